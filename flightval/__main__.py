@@ -1,0 +1,5 @@
+import sys
+
+from flightval.cli import main
+
+sys.exit(main())

@@ -1,0 +1,215 @@
+"""Trim: straight and level flight with the engines running and the FCS in the loop.
+
+The trim is solved on JSBSim's own model. Its unknowns are the angle of
+attack, the throttle and the elevator deflection; every other state follows
+from straight and level flight (wings level, no sideslip, theta = alpha, no
+rates). At trim every loop error of the FCS is zero, so the elevator's
+integrator equals the elevator deflection, the actuator sits at its command
+with zero rate, and the normal-load-factor command equals the load factor
+measured (``nz_c at trim``). JSBSim evaluates the derivatives; a root finder
+drives u_dot, w_dot and q_dot to zero, and the result is accepted only when
+every derivative of the aircraft, rigid body and FCS, is within tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from flightval.aircraft import AircraftSpec, RigidBodyState, Simulation
+from flightval.errors import FlightvalError
+
+#: Acceptance of a trim: translational (m/s^2) and rotational (rad/s^2) residuals.
+ACCEL_TOLERANCE_MPS2 = 1e-3
+ANGULAR_ACCEL_TOLERANCE_RAD_S2 = 1e-4
+#: Residual allowed on any FCS state derivative, in its unit per second.
+FCS_TOLERANCE = 1e-6
+
+ALPHA_BOUNDS_RAD = (math.radians(-10.0), math.radians(20.0))
+
+
+@dataclass(frozen=True)
+class TrimPoint:
+    """A trimmed flight condition: what later stages start from (SI, rad).
+
+    ``fcs_states`` holds every FCS state by name and ``commands`` every FCS
+    command; with ``rigid_body`` and ``throttle`` they restore the trim in
+    JSBSim exactly (see :func:`apply_trim`).
+    """
+
+    aircraft: str
+    altitude_m: float
+    airspeed_mps: float
+    alpha_rad: float
+    theta_rad: float
+    throttle: float
+    rigid_body: RigidBodyState
+    fcs_states: dict[str, float]
+    commands: dict[str, float]
+    residuals: dict[str, float]
+    mass_kg: float
+    jsbsim_dt_s: float
+    surfaces_rad: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def elevator_rad(self) -> float:
+        """Elevator deflection at trim, rad."""
+        return self.surfaces_rad["elevator"]
+
+    def to_dict(self) -> dict:
+        """Plain-data form for JSON, SI units with the unit in each key."""
+        return {
+            "aircraft": self.aircraft,
+            "altitude_m": self.altitude_m,
+            "airspeed_mps": self.airspeed_mps,
+            "alpha_rad": self.alpha_rad,
+            "theta_rad": self.theta_rad,
+            "alpha_deg": math.degrees(self.alpha_rad),
+            "theta_deg": math.degrees(self.theta_rad),
+            "throttle": self.throttle,
+            "elevator_deg": math.degrees(self.surfaces_rad.get("elevator", float("nan"))),
+            "surfaces_deg": {k: math.degrees(v) for k, v in self.surfaces_rad.items()},
+            "mass_kg": self.mass_kg,
+            "jsbsim_dt_s": self.jsbsim_dt_s,
+            "rigid_body": asdict(self.rigid_body),
+            "fcs_states": dict(self.fcs_states),
+            "commands": dict(self.commands),
+            "residuals": dict(self.residuals),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrimPoint:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            aircraft=data["aircraft"], altitude_m=data["altitude_m"], airspeed_mps=data["airspeed_mps"],
+            alpha_rad=data["alpha_rad"], theta_rad=data["theta_rad"], throttle=data["throttle"],
+            rigid_body=RigidBodyState(**data["rigid_body"]), fcs_states=dict(data["fcs_states"]),
+            commands=dict(data["commands"]), residuals=dict(data["residuals"]),
+            mass_kg=data["mass_kg"], jsbsim_dt_s=data["jsbsim_dt_s"],
+            surfaces_rad={k: math.radians(v) for k, v in data["surfaces_deg"].items()})
+
+
+def _level_state(altitude_m: float, airspeed_mps: float, alpha_rad: float) -> RigidBodyState:
+    return RigidBodyState(altitude_m=altitude_m,
+                          u_mps=airspeed_mps * math.cos(alpha_rad), v_mps=0.0,
+                          w_mps=airspeed_mps * math.sin(alpha_rad),
+                          theta_rad=alpha_rad)
+
+
+def _fcs_at_rest(spec: AircraftSpec, elevator_rad: float) -> dict[str, float]:
+    """FCS states at trim: integrators and surfaces at rest, the elevator holding ``elevator_rad``."""
+    states = {s.name: 0.0 for s in spec.fcs_states}
+    states[spec.trim_elevator_integrator] = elevator_rad
+    states[f"{spec.trim_elevator_surface}_position"] = elevator_rad
+    return states
+
+
+def apply_trim(sim: Simulation, trim: TrimPoint) -> None:
+    """Put ``sim`` exactly at ``trim`` (rigid body, FCS states, commands, throttle)."""
+    sim.set_throttle(trim.throttle)
+    for name, value in trim.commands.items():
+        sim.set_command(name, value)
+    sim.set_rigid_body(trim.rigid_body)
+    sim.set_fcs_states(trim.fcs_states)
+    sim.initialize()
+
+
+def _evaluate(sim: Simulation, altitude_m: float, airspeed_mps: float,
+              alpha_rad: float, throttle: float, elevator_rad: float) -> tuple[dict, dict]:
+    """Derivatives of the aircraft at a candidate trim, with nz_c set to the measured nz."""
+    spec = sim.spec
+    sim.set_throttle(throttle)
+    sim.set_command("roll_angle", 0.0)
+    sim.set_command("lateral_load_factor", 0.0)
+    sim.set_rigid_body(_level_state(altitude_m, airspeed_mps, alpha_rad))
+    sim.set_fcs_states(_fcs_at_rest(spec, elevator_rad))
+    sim.initialize()
+    # nz_c at trim is the load factor the aircraft flies; with it the normal
+    # loop's error is zero and the elevator command equals the integrator.
+    sim.set_command("normal_load_factor", sim.load_factors_g()[1])
+    sim.fdm.run_ic()
+    return sim.rigid_body_derivatives(), sim.fcs_derivatives()
+
+
+def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
+         sim: Simulation | None = None) -> TrimPoint:
+    """Trim straight and level flight.
+
+    Parameters
+    ----------
+    spec : AircraftSpec
+        The aircraft.
+    altitude_m : float
+        Altitude above sea level, m (0 to 15000).
+    airspeed_mps : float
+        True airspeed, m/s (positive).
+    sim : Simulation, optional
+        A loaded instance to use; a new one is made otherwise. It is left at the trim.
+
+    Returns
+    -------
+    TrimPoint
+
+    Raises
+    ------
+    FlightvalError
+        Invalid condition, or no trim within the tolerances (outside the
+        aircraft's envelope).
+    """
+    if not (math.isfinite(altitude_m) and 0.0 <= altitude_m <= 15000.0):
+        raise FlightvalError(f"altitude must be between 0 and 15000 m, got {altitude_m} m")
+    if not (math.isfinite(airspeed_mps) and airspeed_mps > 0.0):
+        raise FlightvalError(f"airspeed must be positive, got {airspeed_mps} m/s")
+    if sim is None:
+        sim = Simulation(spec)
+    elevator = spec.surfaces[spec.trim_elevator_surface]
+    elevator_bounds = (sim.get(elevator.prop("position-min-rad")),
+                       sim.get(elevator.prop("position-max-rad")))
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        rigid, _ = _evaluate(sim, altitude_m, airspeed_mps, *x)
+        # scaled so that one unit is one acceptance tolerance in each row
+        return np.array([rigid["u_dot"] / ACCEL_TOLERANCE_MPS2,
+                         rigid["w_dot"] / ACCEL_TOLERANCE_MPS2,
+                         rigid["q_dot"] / ANGULAR_ACCEL_TOLERANCE_RAD_S2])
+
+    lower = [ALPHA_BOUNDS_RAD[0], 0.0, elevator_bounds[0]]
+    upper = [ALPHA_BOUNDS_RAD[1], 1.0, elevator_bounds[1]]
+    x0 = np.array([math.radians(4.0), 0.5, 0.0])
+    solution = least_squares(residual, x0, bounds=(lower, upper), method="trf",
+                             x_scale=[0.01, 0.05, 0.01], diff_step=1e-7,
+                             xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
+    alpha, throttle, elevator_rad = (float(v) for v in solution.x)
+    rigid, fcs = _evaluate(sim, altitude_m, airspeed_mps, alpha, throttle, elevator_rad)
+    residuals = {k: rigid[k] for k in ("u_dot", "v_dot", "w_dot", "p_dot", "q_dot", "r_dot")}
+    worst_fcs = max(fcs.items(), key=lambda kv: abs(kv[1]))
+    converged = (max(abs(residuals[k]) for k in ("u_dot", "v_dot", "w_dot")) < ACCEL_TOLERANCE_MPS2
+                 and max(abs(residuals[k]) for k in ("p_dot", "q_dot", "r_dot"))
+                 < ANGULAR_ACCEL_TOLERANCE_RAD_S2
+                 and abs(worst_fcs[1]) < FCS_TOLERANCE)
+    if not converged:
+        at_bound = []
+        if min(abs(alpha - b) for b in ALPHA_BOUNDS_RAD) < 1e-6:
+            at_bound.append(f"alpha {math.degrees(alpha):.1f} deg")
+        if throttle > 1.0 - 1e-6 or throttle < 1e-6:
+            at_bound.append(f"throttle {throttle:.2f}")
+        if min(abs(elevator_rad - b) for b in elevator_bounds) < 1e-6:
+            at_bound.append(f"elevator {math.degrees(elevator_rad):.1f} deg")
+        why = (f"{', '.join(at_bound)} at its limit" if at_bound
+               else f"residual u_dot {residuals['u_dot']:.2g} m/s2, w_dot {residuals['w_dot']:.2g} m/s2, "
+                    f"q_dot {residuals['q_dot']:.2g} rad/s2")
+        raise FlightvalError(
+            f"cannot trim {spec.name} in level flight at {altitude_m:g} m, {airspeed_mps:g} m/s ({why}); "
+            "the condition is outside its envelope, try another airspeed or altitude")
+    commands = {name: sim.command(name) for name in spec.commands}
+    states = sim.fcs_states()
+    return TrimPoint(
+        aircraft=spec.name, altitude_m=altitude_m, airspeed_mps=airspeed_mps,
+        alpha_rad=alpha, theta_rad=alpha, throttle=throttle,
+        rigid_body=_level_state(altitude_m, airspeed_mps, alpha),
+        fcs_states=states, commands=commands, residuals=residuals,
+        mass_kg=sim.mass_kg(), jsbsim_dt_s=sim.dt_s,
+        surfaces_rad={name: states[f"{name}_position"] for name in spec.surfaces})

@@ -1,0 +1,22 @@
+import pytest
+
+from flightval.aircraft import Simulation, load_spec
+from flightval.trim import apply_trim, trim
+
+
+@pytest.fixture(scope="session")
+def spec():
+    return load_spec("twin_turboprop")
+
+
+@pytest.fixture(scope="session")
+def reference_trim(spec):
+    return trim(spec, 2500.0, 67.0)
+
+
+@pytest.fixture
+def trimmed_sim(spec, reference_trim):
+    """A fresh JSBSim instance at the reference trim."""
+    sim = Simulation(spec)
+    apply_trim(sim, reference_trim)
+    return sim

@@ -1,0 +1,54 @@
+"""The command line as a user meets it: a subprocess, its exit code, stdout and stderr."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "flightval", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_version_and_help():
+    from flightval import __version__
+    assert run("--version").stdout.strip() == f"flightval {__version__}"
+    help_text = run("--help").stdout
+    assert "trim" in help_text and "COMMAND --help" in help_text
+
+
+def test_trim_json_is_machine_readable():
+    result = run("trim", "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    for key in ("altitude_m", "airspeed_mps", "alpha_deg", "theta_deg", "throttle", "elevator_deg"):
+        assert isinstance(data[key], float)
+    assert set(data["residuals"]) == {"u_dot", "v_dot", "w_dot", "p_dot", "q_dot", "r_dot"}
+    assert data["altitude_m"] == 2500.0 and data["airspeed_mps"] == 67.0
+
+
+def test_trim_table_names_its_rows():
+    result = run("trim", "--altitude-m", "2000", "--airspeed-mps", "70")
+    assert result.returncode == 0, result.stderr
+    for label in ("angle of attack", "pitch attitude", "throttle", "elevator", "aileron left",
+                  "aileron right", "rudder", "u_dot", "r_dot", "2000 m", "70 m/s"):
+        assert label in result.stdout
+
+
+@pytest.mark.parametrize("args, says", [
+    (("trim", "--airspeed-mps", "20"), "cannot trim"),
+    (("trim", "--altitude-m", "-100"), "altitude must be between"),
+    (("trim", "--aircraft", "no_such_plane"), "unknown aircraft 'no_such_plane'"),
+    (("trim", "--airspeed-mps", "fast"), "invalid float value"),
+    (("fly",), "invalid choice"),
+])
+def test_bad_input_gives_one_clear_line_and_nonzero_exit(args, says):
+    result = run(*args)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert says in lines[0]
+    assert "Traceback" not in result.stderr
+    assert result.stdout == ""
