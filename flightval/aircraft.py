@@ -25,6 +25,7 @@ from flightval.errors import FlightvalError
 FT_TO_M = 0.3048
 M_TO_FT = 1.0 / FT_TO_M
 SLUG_TO_KG = 14.593902937
+LB_TO_KG = 0.45359237
 
 #: Where the shipped aircraft live; ``FLIGHTVAL_AIRCRAFT_DIR`` or an explicit
 #: ``aircraft_dir`` argument points flightval at a user's own folder instead.
@@ -291,6 +292,16 @@ class Simulation:
         self.set(s.prop("rate-min-rad_s"), rate_min_rad_s)
         self.set(s.prop("rate-max-rad_s"), rate_max_rad_s)
 
+    def tank_contents_kg(self) -> tuple[float, ...]:
+        """Fuel in each tank, kg (the engines burn it as time advances)."""
+        count = self.fdm.query_property_catalog("propulsion/tank").count("/contents-lbs")
+        return tuple(self.get(f"propulsion/tank[{i}]/contents-lbs") * LB_TO_KG for i in range(count))
+
+    def set_tank_contents_kg(self, contents: tuple[float, ...]) -> None:
+        """Refill each tank to ``contents`` kg, so that a replay starts at the trim's mass."""
+        for i, kg in enumerate(contents):
+            self.set(f"propulsion/tank[{i}]/contents-lbs", kg / LB_TO_KG)
+
     def set_throttle(self, throttle: float) -> None:
         """Set every engine's throttle command (0 to 1)."""
         for prop in self.spec.throttles:
@@ -339,12 +350,19 @@ class Simulation:
 
         ``run_ic`` evaluates the model with a zero FCS step, so FCS states keep
         the values set and only their derivatives are recomputed. The FCS
-        runs before JSBSim computes load factors, so one ``run_ic`` sees the
-        previous load factors; the second one, on the same state, sees these.
+        runs before JSBSim computes load factors, hence :meth:`evaluate`.
         """
         self.fdm["propulsion/set-running"] = -1
         self.fdm.run_ic()
         self.fdm.get_propulsion().get_steady_state()
+        self.evaluate()
+
+    def evaluate(self) -> None:
+        """Recompute every derivative at the state set, without advancing time or settling engines.
+
+        Two zero-step passes: in the first the FCS still reads the previous
+        load factors, in the second those of this state.
+        """
         self.fdm.run_ic()
         self.fdm.run_ic()
 
@@ -353,6 +371,16 @@ class Simulation:
         run = self.fdm.run
         for _ in range(frames):
             run()
+
+    def jsbsim_airframe_linearization(self) -> tuple[list[str], "np.ndarray"]:
+        """JSBSim's own FGLinearization of the bare airframe at the current state (cross-check).
+
+        Returns its state names and system matrix (JSBSim units). FGLinearization
+        leaves the time step at zero; it is restored here.
+        """
+        linearization = jsbsim.FGLinearization(self.fdm)
+        self.fdm.set_dt(self.dt_s)
+        return list(linearization.x_names), linearization.system_matrix
 
     # --- outputs ----------------------------------------------------------
     @property

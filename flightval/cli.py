@@ -13,8 +13,10 @@ import math
 import sys
 
 from flightval import __version__
-from flightval.aircraft import load_spec
+from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
+from flightval.linearize import actuator_parameters, classify_modes, lateral_state_names, linearize
+from flightval.results import new_run_dir, save_model, write_json
 from flightval.trim import trim
 
 DEFAULT_AIRCRAFT = "twin_turboprop"
@@ -66,6 +68,53 @@ def _cmd_trim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_linearize(args: argparse.Namespace) -> int:
+    spec = load_spec(args.aircraft, args.aircraft_dir)
+    sim = Simulation(spec)
+    point = trim(spec, args.altitude_m, args.airspeed_mps, sim)
+    model = linearize(sim, point)
+    lateral = model.subsystem(lateral_state_names(model, spec))
+    modes = classify_modes(model)
+    actuators = {name: dict(zip(("natural_frequency_rad_s", "damping_ratio"), actuator_parameters(model, name)))
+                 for name in spec.surfaces}
+    run_dir = new_run_dir(args.out, "linearize")
+    npz, meta = save_model(model, run_dir)
+    save_model(lateral, run_dir, stem="lateral_model")
+    write_json(run_dir / "trim.json", point.to_dict())
+    summary = {
+        "run_dir": str(run_dir),
+        "states": [{"name": s.name, "unit": s.unit} for s in model.states],
+        "inputs": [{"name": s.name, "unit": s.unit} for s in model.inputs],
+        "outputs": [{"name": s.name, "unit": s.unit} for s in model.outputs],
+        "eigenvalues": [[lam.real, lam.imag] for lam, _ in modes],
+        "modes": [label for _, label in modes],
+        "lateral_states": lateral.state_names,
+        "lateral_neglected_coupling": lateral.notes["neglected_coupling"],
+        "actuators": actuators,
+    }
+    if args.json:
+        _print_json(summary)
+        return 0
+    print(f"Closed-loop linear model of {spec.name} at {point.altitude_m:g} m, {point.airspeed_mps:g} m/s "
+          f"({len(model.states)} states, {len(model.inputs)} inputs, {len(model.outputs)} outputs)")
+    print("  states: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states))
+    print("  inputs: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.inputs))
+    print("  eigenvalues (1/s)                          mode")
+    for lam, label in modes:
+        freq = abs(lam)
+        detail = f"wn {freq:7.3f} rad/s, zeta {-lam.real / freq:6.3f}" if abs(lam.imag) > 1e-9 else ""
+        print(f"    {lam.real:10.4f} {lam.imag:+10.4f}j   {detail:<32s} {label}")
+    print("  actuators read back from the model:")
+    for name, a in actuators.items():
+        print(f"    {name:<14s} wn {a['natural_frequency_rad_s']:7.3f} rad/s, zeta {a['damping_ratio']:.4f}")
+    entry = lateral.notes.get("neglected_coupling_entry")
+    print(f"  lateral subsystem ({len(lateral.states)} states): neglected coupling "
+          f"{lateral.notes['neglected_coupling']:.2e} of its largest entry"
+          + (f" (d {entry[0]}/dt from {entry[1]}: {entry[2]:.3g})" if entry else ""))
+    print(f"  wrote {npz}, {meta} and the lateral model beside them")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``flightval`` argument parser with all subcommands."""
     parser = _Parser(
@@ -85,6 +134,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the trim as one JSON object")
     _add_aircraft_options(p)
     p.set_defaults(handler=_cmd_trim)
+
+    p = commands.add_parser("linearize", help="linearize the closed loop at the trim and write the model",
+                            description=("Trim, then linearize the closed loop (airframe, inner loops, "
+                                         "actuators) by central differences of JSBSim's own derivatives. "
+                                         "Writes linear_model.npz/.json and lateral_model.npz/.json into a "
+                                         "new run folder."))
+    p.add_argument("--altitude-m", type=float, default=2500.0, help="altitude above sea level, m (default 2500)")
+    p.add_argument("--airspeed-mps", type=float, default=67.0, help="true airspeed, m/s (default 67)")
+    p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
+    p.add_argument("--json", action="store_true", help="print states, inputs, outputs and eigenvalues as JSON")
+    _add_aircraft_options(p)
+    p.set_defaults(handler=_cmd_linearize)
     return parser
 
 

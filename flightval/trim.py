@@ -53,6 +53,7 @@ class TrimPoint:
     mass_kg: float
     jsbsim_dt_s: float
     surfaces_rad: dict[str, float] = field(default_factory=dict)
+    tank_contents_kg: tuple[float, ...] = ()
 
     @property
     def elevator_rad(self) -> float:
@@ -73,6 +74,7 @@ class TrimPoint:
             "elevator_deg": math.degrees(self.surfaces_rad.get("elevator", float("nan"))),
             "surfaces_deg": {k: math.degrees(v) for k, v in self.surfaces_rad.items()},
             "mass_kg": self.mass_kg,
+            "tank_contents_kg": list(self.tank_contents_kg),
             "jsbsim_dt_s": self.jsbsim_dt_s,
             "rigid_body": asdict(self.rigid_body),
             "fcs_states": dict(self.fcs_states),
@@ -89,6 +91,7 @@ class TrimPoint:
             rigid_body=RigidBodyState(**data["rigid_body"]), fcs_states=dict(data["fcs_states"]),
             commands=dict(data["commands"]), residuals=dict(data["residuals"]),
             mass_kg=data["mass_kg"], jsbsim_dt_s=data["jsbsim_dt_s"],
+            tank_contents_kg=tuple(data["tank_contents_kg"]),
             surfaces_rad={k: math.radians(v) for k, v in data["surfaces_deg"].items()})
 
 
@@ -108,7 +111,8 @@ def _fcs_at_rest(spec: AircraftSpec, elevator_rad: float) -> dict[str, float]:
 
 
 def apply_trim(sim: Simulation, trim: TrimPoint) -> None:
-    """Put ``sim`` exactly at ``trim`` (rigid body, FCS states, commands, throttle)."""
+    """Put ``sim`` exactly at ``trim`` (rigid body, FCS states, commands, throttle, fuel)."""
+    sim.set_tank_contents_kg(trim.tank_contents_kg)
     sim.set_throttle(trim.throttle)
     for name, value in trim.commands.items():
         sim.set_command(name, value)
@@ -130,7 +134,7 @@ def _evaluate(sim: Simulation, altitude_m: float, airspeed_mps: float,
     # nz_c at trim is the load factor the aircraft flies; with it the normal
     # loop's error is zero and the elevator command equals the integrator.
     sim.set_command("normal_load_factor", sim.load_factors_g()[1])
-    sim.fdm.run_ic()
+    sim.evaluate()
     return sim.rigid_body_derivatives(), sim.fcs_derivatives()
 
 
@@ -211,5 +215,5 @@ def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
         alpha_rad=alpha, theta_rad=alpha, throttle=throttle,
         rigid_body=_level_state(altitude_m, airspeed_mps, alpha),
         fcs_states=states, commands=commands, residuals=residuals,
-        mass_kg=sim.mass_kg(), jsbsim_dt_s=sim.dt_s,
+        mass_kg=sim.mass_kg(), jsbsim_dt_s=sim.dt_s, tank_contents_kg=sim.tank_contents_kg(),
         surfaces_rad={name: states[f"{name}_position"] for name in spec.surfaces})

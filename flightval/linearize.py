@@ -1,0 +1,347 @@
+"""Linearization: the closed loop (airframe, inner loops, actuators) around a trim.
+
+The model is computed from JSBSim itself by central finite differences of its
+own state derivatives: rigid-body states through JSBSim's initial conditions,
+FCS states through the properties the aircraft's manifest names. No
+aerodynamic derivative, gain or actuator parameter is typed into Python, so
+an edited aircraft or FCS gives a new model.
+
+State set (SI): airspeed, alpha, q, theta, altitude (longitudinal); beta, p,
+r, phi, psi (lateral-directional); then every FCS state (integrators, then
+each surface's position and rate). Inputs: the FCS commands (roll angle,
+lateral and normal load factor). Thrust is held at the trim throttle, the
+engines at steady state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg
+
+from flightval.aircraft import RigidBodyState, Simulation
+from flightval.errors import FlightvalError
+from flightval.trim import TrimPoint, apply_trim
+
+LONGITUDINAL_STATES = ("airspeed", "alpha", "q", "theta", "altitude")
+LATERAL_STATES = ("beta", "p", "r", "phi", "psi")
+RIGID_BODY_STATES = LONGITUDINAL_STATES + LATERAL_STATES
+RIGID_BODY_UNITS = {"airspeed": "m/s", "alpha": "rad", "q": "rad/s", "theta": "rad", "altitude": "m",
+                    "beta": "rad", "p": "rad/s", "r": "rad/s", "phi": "rad", "psi": "rad"}
+
+#: Central-difference step per kind of variable, in its own unit. Chosen where
+#: truncation and rounding errors are both far below 1e-6 of each row's largest
+#: entry; `linearize(..., step_scale=0.5)` shows the model does not move.
+PERTURBATION = {"m/s": 1e-4, "m": 1e-2, "rad": 1e-6, "rad/s": 1e-6, "g": 1e-6}
+
+
+@dataclass(frozen=True)
+class Signal:
+    """A named scalar of a model with its unit."""
+
+    name: str
+    unit: str
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """x' = A x + B u, y = C x + D u (continuous, ``dt_s`` None) or x+ = A x + B u (discrete).
+
+    Variables are deviations from the trim; names and units ride with the
+    matrices. ``discretization`` says how a discrete model was made.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    states: tuple[Signal, ...]
+    inputs: tuple[Signal, ...]
+    outputs: tuple[Signal, ...]
+    trim: TrimPoint | None = None
+    dt_s: float | None = None
+    discretization: str | None = None
+    notes: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def state_names(self) -> list[str]:
+        return [s.name for s in self.states]
+
+    @property
+    def input_names(self) -> list[str]:
+        return [s.name for s in self.inputs]
+
+    @property
+    def output_names(self) -> list[str]:
+        return [s.name for s in self.outputs]
+
+    def state_index(self, name: str) -> int:
+        """Position of state ``name``."""
+        try:
+            return self.state_names.index(name)
+        except ValueError:
+            raise FlightvalError(f"the model has no state '{name}' "
+                                 f"(states: {', '.join(self.state_names)})") from None
+
+    def input_index(self, name: str) -> int:
+        """Position of input ``name``."""
+        try:
+            return self.input_names.index(name)
+        except ValueError:
+            raise FlightvalError(f"the model has no input '{name}' "
+                                 f"(inputs: {', '.join(self.input_names)})") from None
+
+    def subsystem(self, state_names: list[str] | tuple[str, ...]) -> LinearModel:
+        """The model restricted to ``state_names`` (in that order); other states are dropped.
+
+        Outputs that depend on a dropped state are dropped too. The size of
+        the neglected coupling, the largest |A| entry from a dropped state
+        into a kept one relative to the largest kept entry, is in
+        ``notes['neglected_coupling']``.
+        """
+        keep = [self.state_index(n) for n in state_names]
+        drop = [i for i in range(len(self.states)) if i not in keep]
+        A = self.A[np.ix_(keep, keep)]
+        coupling = self.A[np.ix_(keep, drop)] if drop else np.zeros((len(keep), 0))
+        scale = np.max(np.abs(A)) if A.size else 1.0
+        row_ok = [j for j in range(self.C.shape[0])
+                  if not drop or np.all(self.C[j, drop] == 0.0)]
+        notes = dict(self.notes)
+        notes["neglected_coupling"] = float(np.max(np.abs(coupling)) / scale) if coupling.size else 0.0
+        if coupling.size:
+            i, j = np.unravel_index(np.argmax(np.abs(coupling)), coupling.shape)
+            notes["neglected_coupling_entry"] = [self.states[keep[i]].name, self.states[drop[j]].name,
+                                                 float(coupling[i, j])]
+        return replace(self, A=A, B=self.B[keep, :], C=self.C[np.ix_(row_ok, keep)], D=self.D[row_ok, :],
+                       states=tuple(self.states[i] for i in keep),
+                       outputs=tuple(self.outputs[j] for j in row_ok), notes=notes)
+
+    def discretize(self, dt_s: float, method: str) -> LinearModel:
+        """Sample the continuous model at ``dt_s`` seconds.
+
+        Parameters
+        ----------
+        dt_s : float
+            Sample time, s.
+        method : {"euler", "zoh"}
+            ``euler``: forward Euler, A_d = I + dt A, B_d = dt B (the paper's).
+            ``zoh``: zero-order hold, exact for the linear dynamics with the
+            input held over each sample (matrix exponential).
+        """
+        if self.dt_s is not None:
+            raise FlightvalError("the model is already discrete")
+        if not (dt_s > 0 and math.isfinite(dt_s)):
+            raise FlightvalError(f"sample time must be positive, got {dt_s} s")
+        n, m = self.B.shape
+        if method == "euler":
+            Ad, Bd = np.eye(n) + dt_s * self.A, dt_s * self.B
+        elif method == "zoh":
+            block = np.zeros((n + m, n + m))
+            block[:n, :n], block[:n, n:] = self.A, self.B
+            phi = scipy.linalg.expm(block * dt_s)
+            Ad, Bd = phi[:n, :n], phi[:n, n:]
+        else:
+            raise FlightvalError(f"unknown discretization '{method}' (use 'euler' or 'zoh')")
+        return replace(self, A=Ad, B=Bd, dt_s=float(dt_s), discretization=method)
+
+    def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of A (continuous: 1/s)."""
+        return np.linalg.eigvals(self.A)
+
+
+def _rigid_body_from_vector(values: dict[str, float]) -> RigidBodyState:
+    V, alpha, beta = values["airspeed"], values["alpha"], values["beta"]
+    return RigidBodyState(
+        altitude_m=values["altitude"],
+        u_mps=V * math.cos(alpha) * math.cos(beta), v_mps=V * math.sin(beta),
+        w_mps=V * math.sin(alpha) * math.cos(beta),
+        p_rad_s=values["p"], q_rad_s=values["q"], r_rad_s=values["r"],
+        phi_rad=values["phi"], theta_rad=values["theta"], psi_rad=values["psi"])
+
+
+class _ClosedLoop:
+    """f(x, u) and g(x, u) of the closed loop, evaluated by JSBSim at zero time step."""
+
+    def __init__(self, sim: Simulation):
+        self.sim = sim
+        spec = sim.spec
+        self.fcs = spec.fcs_states
+        self.states = tuple(Signal(n, RIGID_BODY_UNITS[n]) for n in RIGID_BODY_STATES) + tuple(
+            Signal(s.name, s.unit) for s in self.fcs)
+        self.inputs = tuple(Signal(c.name, c.unit) for c in spec.commands.values())
+        surface_outputs = tuple(Signal(s.name, s.unit) for s in self.fcs
+                                if s.name.endswith(("_position", "_rate")))
+        # the command each actuator receives: with it the actuator's own
+        # parameters can be read back from A (see actuator_parameters)
+        self.commanded = {f"{name}_command": surface.prop("cmd-rad") for name, surface in spec.surfaces.items()}
+        surface_outputs += tuple(Signal(name, "rad") for name in self.commanded)
+        self.outputs = (tuple(Signal(n, RIGID_BODY_UNITS[n]) for n in
+                              ("beta", "phi", "psi", "p", "r", "airspeed", "altitude"))
+                        + (Signal("ny", "g"), Signal("nz", "g")) + surface_outputs)
+
+    def evaluate(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sim = self.sim
+        values = dict(zip((s.name for s in self.states), x))
+        for signal, value in zip(self.inputs, u):
+            sim.set_command(signal.name, value)
+        sim.set_rigid_body(_rigid_body_from_vector(values))
+        sim.set_fcs_states({s.name: values[s.name] for s in self.fcs})
+        sim.evaluate()
+        d = sim.rigid_body_derivatives()
+        V, alpha, beta = values["airspeed"], values["alpha"], values["beta"]
+        u_b, v_b, w_b = V * math.cos(alpha) * math.cos(beta), V * math.sin(beta), V * math.sin(alpha) * math.cos(beta)
+        V_dot = (u_b * d["u_dot"] + v_b * d["v_dot"] + w_b * d["w_dot"]) / V
+        alpha_dot = (u_b * d["w_dot"] - w_b * d["u_dot"]) / (u_b**2 + w_b**2)
+        beta_dot = (d["v_dot"] * V - v_b * V_dot) / (V * math.hypot(u_b, w_b))
+        rigid = {"airspeed": V_dot, "alpha": alpha_dot, "q": d["q_dot"], "theta": d["theta_dot"],
+                 "altitude": d["h_dot"], "beta": beta_dot, "p": d["p_dot"], "r": d["r_dot"],
+                 "phi": d["phi_dot"], "psi": d["psi_dot"]}
+        fcs = sim.fcs_derivatives()
+        xdot = np.array([rigid[n] for n in RIGID_BODY_STATES] + [fcs[s.name] for s in self.fcs])
+        ny, nz = sim.load_factors_g()
+        y_values = dict(values, ny=ny, nz=nz)
+        y_values.update({name: sim.get(prop) for name, prop in self.commanded.items()})
+        y = np.array([y_values[s.name] for s in self.outputs])
+        return xdot, y
+
+
+def trim_vectors(trim: TrimPoint, closed_loop: _ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
+    rigid = {"airspeed": trim.airspeed_mps, "alpha": trim.alpha_rad, "q": 0.0, "theta": trim.theta_rad,
+             "altitude": trim.altitude_m, "beta": 0.0, "p": 0.0, "r": 0.0, "phi": 0.0,
+             "psi": trim.rigid_body.psi_rad}
+    x0 = np.array([rigid[n] for n in RIGID_BODY_STATES] + [trim.fcs_states[s.name] for s in closed_loop.fcs])
+    u0 = np.array([trim.commands[s.name] for s in closed_loop.inputs])
+    return x0, u0
+
+
+def linearize(sim: Simulation, trim: TrimPoint, step_scale: float = 1.0) -> LinearModel:
+    """Linearize the closed loop of ``sim``'s aircraft around ``trim``.
+
+    Parameters
+    ----------
+    sim : Simulation
+        A loaded JSBSim instance of the trimmed aircraft; left at the trim.
+    trim : TrimPoint
+        The operating point; engines are settled at its throttle.
+    step_scale : float
+        Multiplies every finite-difference step (see ``PERTURBATION``).
+
+    Returns
+    -------
+    LinearModel
+        Continuous-time model in deviations from the trim; ``notes`` holds
+        the perturbation steps and the trim's derivative residual.
+    """
+    apply_trim(sim, trim)
+    loop = _ClosedLoop(sim)
+    x0, u0 = trim_vectors(trim, loop)
+    f0, y0 = loop.evaluate(x0, u0)
+    n, m, p = len(x0), len(u0), len(y0)
+    A, C = np.empty((n, n)), np.empty((p, n))
+    B, D = np.empty((n, m)), np.empty((p, m))
+    x_steps = np.array([PERTURBATION[s.unit] * step_scale for s in loop.states])
+    u_steps = np.array([PERTURBATION[s.unit] * step_scale for s in loop.inputs])
+    for j, h in enumerate(x_steps):
+        e = np.zeros(n)
+        e[j] = h
+        (fp, yp), (fm, ym) = loop.evaluate(x0 + e, u0), loop.evaluate(x0 - e, u0)
+        A[:, j], C[:, j] = (fp - fm) / (2 * h), (yp - ym) / (2 * h)
+    for j, h in enumerate(u_steps):
+        e = np.zeros(m)
+        e[j] = h
+        (fp, yp), (fm, ym) = loop.evaluate(x0, u0 + e), loop.evaluate(x0, u0 - e)
+        B[:, j], D[:, j] = (fp - fm) / (2 * h), (yp - ym) / (2 * h)
+    apply_trim(sim, trim)
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise FlightvalError("linearization produced non-finite derivatives; check the trim and the FCS")
+    notes = {"state_steps": dict(zip((s.name for s in loop.states), x_steps.tolist())),
+             "input_steps": dict(zip((s.name for s in loop.inputs), u_steps.tolist())),
+             "trim_derivative_residual": float(np.max(np.abs(f0)))}
+    return LinearModel(A=A, B=B, C=C, D=D, states=loop.states, inputs=loop.inputs, outputs=loop.outputs,
+                       trim=trim, notes=notes)
+
+
+def lateral_state_names(model: LinearModel, sim_spec) -> list[str]:
+    """The paper's lateral-directional subsystem: lateral rigid body, lateral controller, lateral actuators.
+
+    Lateral controller states are the integrators other than the trim
+    elevator's; lateral actuators every surface other than the trim elevator.
+    """
+    elevator = sim_spec.trim_elevator_surface
+    names = list(LATERAL_STATES)
+    names += [i.name for i in sim_spec.integrators if i.name != sim_spec.trim_elevator_integrator]
+    for surface in sim_spec.surfaces.values():
+        if surface.name != elevator:
+            names += [s.name for s in surface.states]
+    return names
+
+
+def classify_modes(model: LinearModel) -> list[tuple[complex, str]]:
+    """Each eigenvalue of a continuous model with the mode it belongs to, where it can be told.
+
+    The mode is read off the participation factors |v_ki w_ik| (right and left
+    eigenvectors), which do not depend on the states' units: the kind of
+    state that participates most names the mode.
+    """
+    values, right = np.linalg.eig(model.A)
+    left = np.linalg.inv(right)
+    participation = np.abs(right * left.T)
+    names = model.state_names
+    result = []
+    for i, lam in enumerate(values):
+        share = participation[:, i] / participation[:, i].sum()
+        groups: dict[str, float] = {}
+        for name, s in zip(names, share):
+            if name in LONGITUDINAL_STATES:
+                key = "longitudinal"
+            elif name in LATERAL_STATES:
+                key = "lateral"
+            elif name.endswith(("_position", "_rate")):
+                key = name.rsplit("_", 1)[0] + " actuator"
+            else:
+                key = "controller"
+            groups[key] = groups.get(key, 0.0) + s
+        group = max(groups, key=groups.get)
+        top = names[int(np.argmax(share))]
+        oscillatory = abs(lam.imag) > 1e-9
+        if group.endswith("actuator"):
+            label = group.replace("_", " ")
+        elif group == "controller":
+            label = f"controller ({top.replace('_', ' ')})"
+        elif group == "longitudinal":
+            if oscillatory:
+                fast = share[names.index("alpha")] + share[names.index("q")]
+                slow = share[names.index("airspeed")] + share[names.index("theta")]
+                label = "short period" if fast > slow else "phugoid"
+            else:
+                label = "altitude" if top == "altitude" else f"longitudinal ({top})"
+        else:
+            if oscillatory:
+                label = "Dutch roll"
+            elif top == "psi" and abs(lam) < 1e-6:
+                label = "heading"
+            elif abs(lam.real) > 1.0:
+                label = "roll"
+            else:
+                label = "spiral"
+        mixed = groups[group] < 0.6
+        result.append((complex(lam), label + (" (coupled)" if mixed else "")))
+    return sorted(result, key=lambda item: (-item[0].real, abs(item[0].imag)))
+
+
+def actuator_parameters(model: LinearModel, surface: str) -> tuple[float, float]:
+    """Natural frequency (rad/s) and damping ratio of ``surface``'s actuator, read from the model.
+
+    The actuator's rows are rate_dot = wn^2 (cmd - position) - 2 zeta wn rate,
+    where cmd is itself a function of the state (the controller); with the
+    command as a model output, wn^2 = A[rate, position] / (C[cmd, position] - 1)
+    and 2 zeta wn = wn^2 C[cmd, rate] - A[rate, rate].
+    """
+    pos, rate = model.state_index(f"{surface}_position"), model.state_index(f"{surface}_rate")
+    cmd = model.output_names.index(f"{surface}_command")
+    wn2 = model.A[rate, pos] / (model.C[cmd, pos] - 1.0)
+    two_zeta_wn = wn2 * model.C[cmd, rate] - model.A[rate, rate]
+    wn = math.sqrt(wn2)
+    return wn, two_zeta_wn / (2.0 * wn)
