@@ -1,0 +1,309 @@
+"""Scenario files: the shipped reference, the round trip through TOML and JSON, and validation."""
+
+import json
+import math
+from dataclasses import replace
+
+import pytest
+
+from flightval.errors import FlightvalError
+from flightval.scenario import (ACTUATORS, SHIPPED_SCENARIO_DIR, ActuatorLimits, Scenario,
+                                list_shipped_scenarios, load_scenario)
+
+REFERENCE_FILE = SHIPPED_SCENARIO_DIR / "reference.toml"
+REFERENCE_TEXT = REFERENCE_FILE.read_text()
+
+
+def write(tmp_path, text, name="scenario.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def edited(*edits):
+    """The reference file with each (old, new) replaced; old must occur exactly once."""
+    text = REFERENCE_TEXT
+    for old, new in edits:
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    return text
+
+
+def test_reference_has_the_design_values_in_si():
+    s = load_scenario()
+    assert s.name == "reference"
+    assert s.aircraft == "twin_turboprop"
+    assert s.flight_condition.altitude_m == 2500.0
+    assert s.flight_condition.airspeed_mps == 67.0
+    assert s.horizon.final_time_s == 10.0
+    assert s.horizon.samples == 500
+    assert s.horizon.binary_block_samples == 10
+    assert s.horizon.blocks == 50
+    assert s.horizon.discretization == "euler"
+    assert s.dt_s == 0.02
+    roll = s.controls["roll_angle"]
+    assert (roll.min_rad, roll.max_rad) == (math.radians(-45.0), math.radians(45.0))
+    assert s.fixed_commands.lateral_load_factor_g == 0.0
+    assert s.fixed_commands.normal_load_factor_g is None  # at trim
+    assert s.terminal == {"phi": 0.0, "p": 0.0, "r": 0.0}
+    assert (s.objective.sense, s.objective.state) == ("minimize", "psi")
+    assert list(s.actuators) == list(ACTUATORS)
+    assert s.actuators["aileron_left"] == ActuatorLimits(
+        math.radians(-2.0), math.radians(2.0), math.radians(-40.0), math.radians(40.0), "mld")
+    assert s.actuators["aileron_left"].position_max_rad == math.radians(2)
+    assert s.actuators["aileron_right"].position_max_rad == math.radians(20.0)
+    assert s.actuators["rudder"].position_min_rad == math.radians(-25.0)
+    assert s.actuators["elevator"].saturation == "constraints"
+    assert all(a.rate_max_rad_s == pytest.approx(0.6981317) for a in s.actuators.values())
+    assert s.solver.time_limit_s == 120.0
+    assert s.solver.mip_gap == 1e-4
+    assert s.solver.threads == 1
+    assert s.solver.backend == "highspy"
+    assert s.source == str(REFERENCE_FILE)
+
+
+def test_shipped_scenarios_load_by_name_or_path():
+    assert "reference" in list_shipped_scenarios()
+    assert load_scenario("reference") == load_scenario() == load_scenario(REFERENCE_FILE)
+    assert load_scenario(str(REFERENCE_FILE)).name == "reference"
+
+
+def test_round_trip_through_toml(tmp_path):
+    reference = load_scenario()
+    text = reference.to_toml()
+    again = load_scenario(write(tmp_path, text))
+    assert again == reference
+    assert again.to_toml() == text
+    # degrees at the edge, written as a person would
+    assert "position_limit_deg = [-2.0, 2.0]" in text
+    assert 'normal_load_factor_g = "trim"' in text
+
+
+def test_round_trip_is_exact_for_awkward_values(tmp_path):
+    # for these, radians(degrees(radians(d))) != radians(d): written naively
+    # as degrees(value_rad) they would read back one ulp off
+    r = math.radians
+    assert all(r(math.degrees(r(d))) != r(d) for d in (-36.8, -22.9, 12.0, 18.4))
+    text = edited(
+        ("limit_deg = [-45.0, 45.0]", "limit_deg = [-36.8, 0.7]"),
+        ("position_limit_deg = [-2.0, 2.0]", "position_limit_deg = [-22.9, 12.0]"),
+        ("normal_load_factor_g = \"trim\"", "normal_load_factor_g = 1.25"),
+        ("p_deg_s = 0.0\nr_deg_s = 0.0", "p_deg_s = 18.4\naltitude_m = 2450.5\nairspeed_mps = 66"),
+        ('state = "psi"', 'state = "beta"'),
+        ('sense = "minimize"', 'sense = "maximize"'),
+        ('description = "DESIGN.md', 'description = "quote \\" backslash \\\\ tab \\t \\u00e9 DESIGN.md'),
+    )
+    first = load_scenario(write(tmp_path, text, "awkward.toml"))
+    assert first.controls["roll_angle"].min_rad == math.radians(-36.8)
+    assert first.fixed_commands.normal_load_factor_g == 1.25
+    assert first.terminal == {"phi": 0.0, "p": math.radians(18.4), "altitude": 2450.5, "airspeed": 66.0}
+    assert first.description.startswith('quote " backslash \\ tab \t é')
+    written = first.to_toml()
+    assert load_scenario(write(tmp_path, written, "again.toml")) == first
+    assert "limit_deg = [-36.8, 0.7]" in written
+    assert "position_limit_deg = [-22.9, 12.0]" in written
+    assert "p_deg_s = 18.4" in written
+
+
+def test_empty_terminal_table_round_trips(tmp_path):
+    text = edited(("phi_deg = 0.0\np_deg_s = 0.0\nr_deg_s = 0.0\n", ""))
+    scenario = load_scenario(write(tmp_path, text))
+    assert scenario.terminal == {}
+    assert "[terminal]" in scenario.to_toml()
+    assert load_scenario(write(tmp_path, scenario.to_toml(), "again.toml")) == scenario
+
+
+def test_round_trip_through_json():
+    reference = load_scenario()
+    data = json.loads(json.dumps(reference.to_dict()))
+    assert data["actuators"]["aileron_left"]["position_limit_deg"] == [-2.0, 2.0]
+    assert data["horizon"]["samples"] == 500
+    assert Scenario.from_dict(data) == reference
+
+
+def test_with_overrides_replaces_only_what_is_given():
+    reference = load_scenario()
+    changed = reference.with_overrides(time_limit_s=5.0, threads=2, backend="casadi",
+                                       samples=250, binary_block_samples=5)
+    assert (changed.solver.time_limit_s, changed.solver.threads, changed.solver.backend) == (5.0, 2, "casadi")
+    assert changed.dt_s == 0.04
+    assert changed.horizon.blocks == 50
+    assert changed.solver.mip_gap == reference.solver.mip_gap
+    assert changed.actuators == reference.actuators
+    assert changed.source == reference.source
+    assert reference.solver.time_limit_s == 120.0  # the original is untouched
+    assert replace(changed, solver=reference.solver, horizon=reference.horizon) == reference
+    assert reference.with_overrides() == reference
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"time_limit_s": -1}, "solver.time_limit_s must be positive, got -1"),
+    ({"threads": 0}, "solver.threads must be at least 1, got 0"),
+    ({"threads": 1.5}, "solver.threads must be an integer, got 1.5"),
+    ({"backend": "gurobi"}, 'solver.backend must be "highspy" or "casadi", got a string ("gurobi")'),
+    ({"mip_gap": 1.0}, "solver.mip_gap must be in [0, 1)"),
+    ({"samples": 497}, "horizon.samples (497) must be a multiple of horizon.binary_block_samples (10)"),
+    ({"airspeed_mps": 0.0}, "flight_condition.airspeed_mps must be positive, got 0.0"),
+])
+def test_with_overrides_validates_like_a_file(overrides, message):
+    with pytest.raises(FlightvalError) as error:
+        load_scenario().with_overrides(**overrides)
+    assert message in str(error.value)
+    assert str(error.value).startswith(f"scenario {REFERENCE_FILE} (override): ")
+
+
+ELEVATOR_TABLE = """[actuators.elevator]
+position_limit_deg = [-25.0, 25.0]
+rate_limit_deg_s = [-40.0, 40.0]
+"""
+
+BAD_INPUTS = {
+    "unknown solver key": (
+        [("time_limit_s = 120.0", "time_limit = 120.0")],
+        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend)"),
+    "unknown top-level key": (
+        [('aircraft = "twin_turboprop"', 'aircraft = "twin_turboprop"\ncolour = "red"')],
+        "unknown key 'colour' (known: name, description, aircraft,"),
+    "unknown actuator key": (
+        [('[actuators.rudder]\n', '[actuators.rudder]\nbacklash_deg = 0.1\n')],
+        "unknown key 'actuators.rudder.backlash_deg' "
+        "(known: position_limit_deg, rate_limit_deg_s, saturation)"),
+    "missing key": (
+        [("threads = 1\n", "")],
+        "missing key 'solver.threads' (required: time_limit_s, mip_gap, threads, backend)"),
+    "missing table": (
+        [("[flight_condition]\naltitude_m = 2500.0\nairspeed_mps = 67.0\n", "")],
+        "missing key 'flight_condition' (required: name,"),
+    "table given as a value": (
+        [("[controls.roll_angle]\nlimit_deg = [-45.0, 45.0]", "[controls]\nroll_angle = 45.0")],
+        "controls.roll_angle must be a table, got 45.0"),
+    "string for a number": (
+        [("altitude_m = 2500.0", 'altitude_m = "2500"')],
+        'flight_condition.altitude_m must be a number, got a string ("2500")'),
+    "bool is not a number": (
+        [("lateral_load_factor_g = 0.0", "lateral_load_factor_g = false")],
+        "fixed_commands.lateral_load_factor_g must be a number, got a boolean (false)"),
+    "infinite number": (
+        [("final_time_s = 10.0", "final_time_s = inf")],
+        "horizon.final_time_s must be a finite number, got inf"),
+    "nan in a limit": (
+        [("limit_deg = [-45.0, 45.0]", "limit_deg = [-45.0, nan]")],
+        "controls.roll_angle.limit_deg[1] must be a finite number, got nan"),
+    "limit not a pair": (
+        [("limit_deg = [-45.0, 45.0]", "limit_deg = [45.0]")],
+        "controls.roll_angle.limit_deg must be an array [lower, upper] of two numbers, got an array"),
+    "lower limit above upper": (
+        [("[actuators.rudder]\nposition_limit_deg = [-25.0, 25.0]",
+          "[actuators.rudder]\nposition_limit_deg = [5.0, -5.0]")],
+        "actuators.rudder.position_limit_deg: lower limit 5.0 is above upper limit -5.0"),
+    "zero-width limit": (
+        [("position_limit_deg = [-2.0, 2.0]", "position_limit_deg = [2.0, 2.0]")],
+        "actuators.aileron_left.position_limit_deg: lower and upper limit are both 2.0"),
+    "rate limit without zero": (
+        [("[actuators.aileron_right]\nposition_limit_deg = [-20.0, 20.0]\nrate_limit_deg_s = [-40.0, 40.0]",
+          "[actuators.aileron_right]\nposition_limit_deg = [-20.0, 20.0]\nrate_limit_deg_s = [5.0, 40.0]")],
+        "actuators.aileron_right.rate_limit_deg_s: the range [5.0, 40.0] must contain 0"),
+    "samples not a multiple of the block": (
+        [("samples = 500", "samples = 497")],
+        "horizon.samples (497) must be a multiple of horizon.binary_block_samples (10)"),
+    "samples zero": (
+        [("samples = 500", "samples = 0")],
+        "horizon.samples must be at least 1, got 0"),
+    "samples not an integer": (
+        [("samples = 500", "samples = 500.0")],
+        "horizon.samples must be an integer, got 500.0"),
+    "block length zero": (
+        [("binary_block_samples = 10", "binary_block_samples = 0")],
+        "horizon.binary_block_samples must be at least 1, got 0"),
+    "final time negative": (
+        [("final_time_s = 10.0", "final_time_s = -10.0")],
+        "horizon.final_time_s must be positive, got -10.0"),
+    "discretization unknown": (
+        [('discretization = "euler"', 'discretization = "rk4"')],
+        'horizon.discretization must be "euler" or "zoh", got a string ("rk4")'),
+    "sense unknown": (
+        [('sense = "minimize"', 'sense = "min"')],
+        'objective.sense must be "minimize" or "maximize", got a string ("min")'),
+    "objective state unknown": (
+        [('state = "psi"', 'state = "heading"')],
+        'objective.state must be "beta", "p", "r", "phi", "psi", "airspeed", "alpha", "q", "theta" or '
+        '"altitude", got a string ("heading")'),
+    "objective on a fixed state": (
+        [('state = "psi"', 'state = "phi"')],
+        "objective.state: phi is fixed by terminal.phi_deg"),
+    "saturation unknown": (
+        [('saturation = "constraints"', 'saturation = "clip"')],
+        'actuators.elevator.saturation must be "mld" or "constraints", got a string ("clip")'),
+    "backend unknown": (
+        [('backend = "highspy"', 'backend = "gurobi"')],
+        'solver.backend must be "highspy" or "casadi", got a string ("gurobi")'),
+    "unknown actuator": (
+        [("[actuators.rudder]", "[actuators.flap]")],
+        "unknown actuator 'actuators.flap' (known: aileron_left, aileron_right, rudder, elevator)"),
+    "misspelt actuator": (
+        [(ELEVATOR_TABLE, "[actuators.elevator_]\n")],
+        "unknown actuator 'actuators.elevator_'"),
+    "actuator left out": (
+        [(ELEVATOR_TABLE + 'saturation = "constraints"', "")],
+        "missing actuator 'actuators.elevator' (required: aileron_left, aileron_right, rudder, elevator)"),
+    "unknown terminal state": (
+        [("phi_deg = 0.0", "gamma_deg = 0.0")],
+        "unknown key 'terminal.gamma_deg': 'gamma' is not a state (known: beta_deg, p_deg_s,"),
+    "wrong terminal unit suffix": (
+        [("phi_deg = 0.0", "phi_rad = 0.0")],
+        "terminal.phi_rad: unit suffix '_rad' for phi; write phi_deg"),
+    "terminal without unit suffix": (
+        [("r_deg_s = 0.0", "r = 0.0")],
+        "terminal.r: no unit suffix for r; write r_deg_s"),
+    "normal load factor word": (
+        [('normal_load_factor_g = "trim"', 'normal_load_factor_g = "auto"')],
+        'fixed_commands.normal_load_factor_g must be "trim" or a number in g, got a string ("auto")'),
+    "mip gap of one": (
+        [("mip_gap = 1e-4", "mip_gap = 1.0")],
+        "solver.mip_gap must be in [0, 1) (a relative gap), got 1.0"),
+    "mip gap negative": (
+        [("mip_gap = 1e-4", "mip_gap = -0.1")],
+        "solver.mip_gap must be in [0, 1) (a relative gap), got -0.1"),
+    "threads zero": (
+        [("threads = 1", "threads = 0")],
+        "solver.threads must be at least 1, got 0"),
+    "time limit negative": (
+        [("time_limit_s = 120.0", "time_limit_s = -1")],
+        "solver.time_limit_s must be positive, got -1"),
+    "aircraft a path": (
+        [('aircraft = "twin_turboprop"', 'aircraft = "../twin_turboprop"')],
+        "aircraft must be an aircraft's folder name"),
+    "empty name": (
+        [('name = "reference"', 'name = ""')],
+        "name must not be empty"),
+    "invalid TOML": (
+        [("samples = 500", "samples = = 500")],
+        "invalid TOML: Invalid value (at line"),
+}
+
+
+@pytest.mark.parametrize("edits, message", BAD_INPUTS.values(), ids=BAD_INPUTS.keys())
+def test_bad_input_names_file_key_and_problem(tmp_path, edits, message):
+    path = write(tmp_path, edited(*edits), "bad.toml")
+    with pytest.raises(FlightvalError) as error:
+        load_scenario(path)
+    text = str(error.value)
+    assert text.startswith(f"scenario {path}: ")
+    assert message in text
+    assert "\n" not in text
+
+
+def test_missing_file_lists_the_shipped_scenarios(tmp_path):
+    with pytest.raises(FlightvalError, match=r"nowhere\.toml: file not found .*: reference\)$"):
+        load_scenario(tmp_path / "nowhere.toml")
+    with pytest.raises(FlightvalError, match="scenario referense: file not found"):
+        load_scenario("referense")
+
+
+def test_unreadable_files_are_one_line(tmp_path):
+    with pytest.raises(FlightvalError, match="cannot read the file"):
+        load_scenario(tmp_path)
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"name = \"\xff\"\n")
+    with pytest.raises(FlightvalError, match="binary.toml: not a UTF-8 text file"):
+        load_scenario(binary)
