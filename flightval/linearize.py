@@ -35,6 +35,8 @@ RIGID_BODY_UNITS = {"airspeed": "m/s", "alpha": "rad", "q": "rad/s", "theta": "r
 #: truncation and rounding errors are both far below 1e-6 of each row's largest
 #: entry; `linearize(..., step_scale=0.5)` shows the model does not move.
 PERTURBATION = {"m/s": 1e-4, "m": 1e-2, "rad": 1e-6, "rad/s": 1e-6, "g": 1e-6}
+#: Entries below this fraction of their matrix's largest are rounding noise and set to zero.
+NOISE_FLOOR = 1e-10
 
 
 @dataclass(frozen=True)
@@ -254,11 +256,18 @@ def linearize(sim: Simulation, trim: TrimPoint, step_scale: float = 1.0) -> Line
         (fp, yp), (fm, ym) = loop.evaluate(x0, u0 + e), loop.evaluate(x0, u0 - e)
         B[:, j], D[:, j] = (fp - fm) / (2 * h), (yp - ym) / (2 * h)
     apply_trim(sim, trim)
+    # Entries that are structurally zero come out as rounding noise (about
+    # 1e-15 / step); left in, they reach the optimizer as 1e-25 coefficients.
+    noise_floor = {}
+    for name, matrix in (("A", A), ("B", B), ("C", C), ("D", D)):
+        floor = NOISE_FLOOR * np.abs(matrix).max()
+        matrix[np.abs(matrix) < floor] = 0.0
+        noise_floor[name] = float(floor)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise FlightvalError("linearization produced non-finite derivatives; check the trim and the FCS")
     notes = {"state_steps": dict(zip((s.name for s in loop.states), x_steps.tolist())),
              "input_steps": dict(zip((s.name for s in loop.inputs), u_steps.tolist())),
-             "trim_derivative_residual": float(np.max(np.abs(f0)))}
+             "trim_derivative_residual": float(np.max(np.abs(f0))), "zeroed_below": noise_floor}
     return LinearModel(A=A, B=B, C=C, D=D, states=loop.states, inputs=loop.inputs, outputs=loop.outputs,
                        trim=trim, notes=notes)
 
