@@ -1,0 +1,239 @@
+"""Actuator logic: saturation written as disjunctions, their big-M encoding, and the hybrid simulator.
+
+Per actuator and sample k the discrete model predicts, without saturation,
+position p~ = a_p' x_k + b_p' u_k and rate v~ = a_v' x_k + b_v' u_k. The
+logic decides the successor (p+, v+). It is stated here as a *disjunction*
+(exactly one disjunct holds, each a set of linear constraints); turning a
+disjunction into mixed-integer rows is a separate step (:func:`encode_big_m`),
+with every M computed from variable bounds, never guessed.
+
+``MODES`` names the disjuncts of the paper's Algorithm 1:
+
+========================  ============================  =========================
+mode                      condition                     successor
+========================  ============================  =========================
+free                      (none)                        p+ = p~, v+ = v~
+lower_rate                v~ <= v_lb                    v+ = v_lb, p+ = p~
+upper_rate                v~ >= v_ub                    v+ = v_ub, p+ = p~
+lower_position            p~ <= p_lb and v~ <= 0        p+ = p_lb, v+ = 0
+upper_position            p~ >= p_ub and v~ >= 0        p+ = p_ub, v+ = 0
+========================  ============================  =========================
+
+Algorithm 1 is not well posed (DESIGN.md): some states admit two of these
+successors, some none. :func:`exact_successor` is the rule with exactly one
+successor for every state and input, which defines what the discrete
+actuator does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from flightval.errors import FlightvalError
+
+MODES = ("free", "lower_rate", "upper_rate", "lower_position", "upper_position")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Position (rad) and rate (rad/s) limits of one actuator, in the model's deviation variables."""
+
+    position_min: float
+    position_max: float
+    rate_min: float
+    rate_max: float
+
+
+@dataclass
+class Disjunct:
+    """One alternative: every ``inequalities`` expression <= 0 and every ``equalities`` expression == 0."""
+
+    mode: str
+    inequalities: list
+    equalities: list
+
+
+@dataclass
+class Disjunction:
+    """Exactly one of ``disjuncts`` holds; ``indicators[i]`` (affine in binaries) is 1 for the one that does."""
+
+    name: str
+    disjuncts: list[Disjunct]
+    indicators: list
+
+
+def algorithm1_disjuncts(p_pred, v_pred, p_next, v_next, limits: Limits) -> list[Disjunct]:
+    """The paper's Algorithm 1 for one actuator and sample, in the order of ``MODES``."""
+    return [
+        Disjunct("free", [], [p_next - p_pred, v_next - v_pred]),
+        Disjunct("lower_rate", [v_pred - limits.rate_min], [v_next - limits.rate_min, p_next - p_pred]),
+        Disjunct("upper_rate", [limits.rate_max - v_pred], [v_next - limits.rate_max, p_next - p_pred]),
+        Disjunct("lower_position", [p_pred - limits.position_min, v_pred],
+                 [p_next - limits.position_min, v_next]),
+        Disjunct("upper_position", [limits.position_max - p_pred, -v_pred],
+                 [p_next - limits.position_max, v_next]),
+    ]
+
+
+@dataclass
+class EncodedRows:
+    """Rows ``g <= 0`` of an encoding, with the M of each row (for reporting and tests)."""
+
+    g: ca.SX
+    big_m: np.ndarray
+    rows_dropped: int
+
+
+def affine_coefficients(expressions: ca.SX, z: ca.SX) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Sparse J and offset e0 with ``expressions == J z + e0`` (the expressions must be affine in z)."""
+    jac = ca.jacobian(expressions, z)
+    f = ca.Function("affine", [z], [jac, expressions])
+    J_dm, e0_dm = f(np.zeros(z.numel()))
+    J = sp.csc_matrix(J_dm.sparse()) if hasattr(J_dm, "sparse") else sp.csc_matrix(np.array(J_dm))
+    return sp.csr_matrix(J), np.array(e0_dm).ravel()
+
+
+def interval_max(J: sp.csr_matrix, e0: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """max of each row of J z + e0 over the box lower <= z <= upper (exact: an LP over a box).
+
+    Raises FlightvalError if a row involves a variable with no finite bound
+    in the direction that matters.
+    """
+    positive, negative = J.maximum(0), J.minimum(0)
+    with np.errstate(invalid="ignore"):
+        upper_use = np.where(np.isfinite(upper), upper, np.inf)
+        lower_use = np.where(np.isfinite(lower), lower, -np.inf)
+        pos = positive.multiply(upper_use[None, :]).tocsr() if positive.nnz else positive
+        neg = negative.multiply(lower_use[None, :]).tocsr() if negative.nnz else negative
+    total = np.asarray(pos.sum(axis=1)).ravel() + np.asarray(neg.sum(axis=1)).ravel() + e0
+    if not np.all(np.isfinite(total)):
+        raise FlightvalError("a big-M row involves a variable without a finite bound; "
+                             "bounds of every state in a logic row are needed")
+    return total
+
+
+def encode_big_m(disjunctions: list[Disjunction], z: ca.SX, lower: np.ndarray, upper: np.ndarray,
+                 m_scale: float = 1.0) -> EncodedRows:
+    """Big-M transformation of ``disjunctions`` into rows ``g(z) <= 0``.
+
+    For a disjunct with indicator d and constraint e(z) <= 0 the row is
+    e(z) - M (1 - d) <= 0 with M = max e(z) over the variable box
+    ``lower <= z <= upper`` (the paper's LP over the admissible set of the
+    row's variables; over a box its optimum is the interval bound computed
+    here). An equality e = 0 gives the two rows e <= 0 and -e <= 0. Rows
+    whose M is not positive hold everywhere in the box and are dropped.
+
+    Parameters
+    ----------
+    disjunctions : list of Disjunction
+    z : casadi.SX
+        All decision variables; ``lower``/``upper`` are their bounds.
+    m_scale : float
+        Multiplies every M (for tests: a valid M stays valid when larger).
+    """
+    expressions, indicators = [], []
+    for disjunction in disjunctions:
+        for disjunct, indicator in zip(disjunction.disjuncts, disjunction.indicators):
+            for e in disjunct.inequalities:
+                expressions.append(e)
+                indicators.append(indicator)
+            for e in disjunct.equalities:
+                expressions += [e, -e]
+                indicators += [indicator, indicator]
+    if not expressions:
+        return EncodedRows(ca.SX(0, 1), np.zeros(0), 0)
+    E = ca.vertcat(*expressions)
+    J, e0 = affine_coefficients(E, z)
+    big_m = np.maximum(interval_max(J, e0, lower, upper), 0.0) * m_scale
+    keep = np.flatnonzero(big_m > 0.0)
+    indicator_vec = ca.vertcat(*indicators)
+    rows = E[keep.tolist()] - ca.DM(big_m[keep]) * (1 - indicator_vec[keep.tolist()])
+    return EncodedRows(rows, big_m[keep], len(expressions) - len(keep))
+
+
+# --- the discrete actuator ---------------------------------------------------
+
+def exact_successor(p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float, str]:
+    """The exact discrete actuator rule of DESIGN.md: one successor for every state and input.
+
+    Returns (p+, v+, mode).
+    """
+    if p_pred <= limits.position_min and v_pred <= 0.0:
+        return limits.position_min, 0.0, "lower_position"
+    if p_pred >= limits.position_max and v_pred >= 0.0:
+        return limits.position_max, 0.0, "upper_position"
+    v_next = min(max(v_pred, limits.rate_min), limits.rate_max)
+    p_next = min(max(p_pred, limits.position_min), limits.position_max)
+    mode = "lower_rate" if v_pred < limits.rate_min else "upper_rate" if v_pred > limits.rate_max else "free"
+    return p_next, v_next, mode
+
+
+def mode_successor(mode: str, p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float]:
+    """Successor (p+, v+) of Algorithm 1 in ``mode``."""
+    return {
+        "free": (p_pred, v_pred),
+        "lower_rate": (p_pred, limits.rate_min),
+        "upper_rate": (p_pred, limits.rate_max),
+        "lower_position": (limits.position_min, 0.0),
+        "upper_position": (limits.position_max, 0.0),
+    }[mode]
+
+
+def mode_condition_violation(mode: str, p_pred: float, v_pred: float, limits: Limits) -> float:
+    """How far (p~, v~) is from satisfying ``mode``'s condition in Algorithm 1 (0 when it holds)."""
+    if mode == "lower_rate":
+        return max(v_pred - limits.rate_min, 0.0)
+    if mode == "upper_rate":
+        return max(limits.rate_max - v_pred, 0.0)
+    if mode == "lower_position":
+        return max(p_pred - limits.position_min, v_pred, 0.0)
+    if mode == "upper_position":
+        return max(limits.position_max - p_pred, -v_pred, 0.0)
+    return 0.0
+
+
+@dataclass(frozen=True)
+class SimulatedActuator:
+    """Where an actuator sits in the state vector, and its limits."""
+
+    name: str
+    position_index: int
+    rate_index: int
+    limits: Limits
+
+
+def simulate(A: np.ndarray, B: np.ndarray, x0: np.ndarray, inputs: np.ndarray,
+             actuators: list[SimulatedActuator], modes: dict[str, list[str]] | None = None,
+             offset: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, list[str]]]:
+    """Simulate x+ = A x + B u (+ offset) with saturating actuators.
+
+    Each actuator's (p+, v+) replaces the linear prediction: by the exact rule
+    when ``modes`` is None (the hybrid simulator), else by the successor of
+    the given Algorithm 1 mode for that actuator and sample (a replay of a
+    MILP's mode sequence).
+
+    Returns the states (N+1 x n) and the mode of every actuator at every sample.
+    """
+    N = inputs.shape[0]
+    X = np.empty((N + 1, len(x0)))
+    X[0] = x0
+    taken = {a.name: [] for a in actuators}
+    for k in range(N):
+        x = A @ X[k] + B @ inputs[k]
+        if offset is not None:
+            x = x + offset
+        for a in actuators:
+            p_pred, v_pred = x[a.position_index], x[a.rate_index]
+            if modes is None:
+                p_next, v_next, mode = exact_successor(p_pred, v_pred, a.limits)
+            else:
+                mode = modes[a.name][k]
+                p_next, v_next = mode_successor(mode, p_pred, v_pred, a.limits)
+            x[a.position_index], x[a.rate_index] = p_next, v_next
+            taken[a.name].append(mode)
+        X[k + 1] = x
+    return X, taken

@@ -1,0 +1,212 @@
+"""Solving: a transcription handed to HiGHS, through CasADi's interface or through highspy.
+
+Both backends get the same problem. ``casadi`` uses ``qpsol`` with the
+``highs`` plugin (CasADi bundles its own HiGHS and passes no MIP start);
+``highspy`` passes the matrices to the HiGHS of the highspy wheel and can
+start the MIP from a known feasible point. A time limit is not an error: the
+incumbent comes back with its status, dual bound and gap.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightval.errors import FlightvalError
+from flightval.problem import Transcription
+
+BACKENDS = ("highspy", "casadi")
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """What the solver may spend and aim for."""
+
+    time_limit_s: float = 120.0
+    mip_gap: float = 1e-4
+    threads: int = 1
+
+
+@dataclass
+class SolveResult:
+    """Outcome of one solve. ``objective`` and ``dual_bound`` are in the transcription's units (deg)."""
+
+    backend: str
+    status: str            # "optimal", "time_limit", "infeasible", "unbounded", "error"
+    has_solution: bool
+    z: np.ndarray | None
+    objective: float | None
+    dual_bound: float | None
+    gap: float | None      # relative, as a fraction; None for an LP
+    solve_time_s: float
+    nodes: int | None
+    message: str
+    solver_version: str
+
+    def to_dict(self) -> dict:
+        return {"backend": self.backend, "status": self.status, "has_solution": self.has_solution,
+                "objective": self.objective, "dual_bound": self.dual_bound, "gap": self.gap,
+                "solve_time_s": self.solve_time_s, "nodes": self.nodes, "message": self.message,
+                "solver_version": self.solver_version}
+
+
+def _finite_or_none(value) -> float | None:
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def _relative_gap(primal: float | None, dual: float | None) -> float | None:
+    """HiGHS's definition: |primal - dual| / |primal| (inf where primal is 0)."""
+    if primal is None or dual is None:
+        return None
+    return abs(primal - dual) / max(abs(primal), 1e-12)
+
+
+class ProgressPrinter:
+    """Prints elapsed time, incumbent, bound and gap at most every ``every_s`` seconds (to stderr)."""
+
+    def __init__(self, label: str, every_s: float = 2.0, stream=None):
+        self.label, self.every_s = label, every_s
+        self.stream = stream if stream is not None else sys.stderr
+        self.last = -math.inf
+
+    def __call__(self, elapsed_s: float, incumbent: float | None, bound: float | None, force: bool = False):
+        if not force and elapsed_s - self.last < self.every_s:
+            return
+        self.last = elapsed_s
+        inc = f"{incumbent:9.3f}" if incumbent is not None else "     none"
+        bnd = f"{bound:9.3f}" if bound is not None else "     none"
+        gap = _relative_gap(incumbent, bound)
+        gap_text = f"{100 * gap:7.2f} %" if gap is not None else "      - "
+        print(f"  [{self.label}] {elapsed_s:7.1f} s  incumbent {inc}  bound {bnd}  gap {gap_text}",
+              file=self.stream, flush=True)
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send C-level stdout (CasADi's HiGHS log) to stderr, so ``--json`` stdout stays clean."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: ProgressPrinter | None = None,
+          mip_start: np.ndarray | None = None) -> SolveResult:
+    """Solve ``tr`` with ``backend`` ("highspy" or "casadi").
+
+    Parameters
+    ----------
+    options : SolverOptions
+        Time limit (s), relative MIP gap, threads.
+    progress : ProgressPrinter, optional
+        Called during a MIP with elapsed time, incumbent and dual bound.
+    mip_start : array, optional
+        A feasible z to start from (highspy only; CasADi passes none).
+    """
+    if backend == "highspy":
+        return _solve_highspy(tr, options, progress, mip_start)
+    if backend == "casadi":
+        return _solve_casadi(tr, options, progress)
+    raise FlightvalError(f"unknown solver backend '{backend}' (known: {', '.join(BACKENDS)})")
+
+
+_HIGHS_STATUS = {
+    "Optimal": "optimal", "Time limit reached": "time_limit", "Infeasible": "infeasible",
+    "Primal infeasible or unbounded": "infeasible", "Unbounded": "unbounded",
+    "Iteration limit reached": "iteration_limit", "Interrupted by user": "interrupted",
+}
+
+
+def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_start) -> SolveResult:
+    import highspy
+
+    with _stdout_to_stderr():  # the constructor prints HiGHS's banner on stdout
+        h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("time_limit", float(options.time_limit_s))
+    h.setOptionValue("mip_rel_gap", float(options.mip_gap))
+    h.setOptionValue("threads", int(options.threads))
+    A = tr.A.tocsc()
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
+    lp.col_cost_ = tr.c
+    lp.offset_ = tr.offset
+    lp.col_lower_, lp.col_upper_ = tr.col_lower, tr.col_upper
+    lp.row_lower_, lp.row_upper_ = tr.row_lower, tr.row_upper
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
+    is_mip = bool(tr.integer.any())
+    if is_mip:
+        lp.integrality_ = [highspy.HighsVarType.kInteger if i else highspy.HighsVarType.kContinuous
+                           for i in tr.integer]
+    h.passModel(lp)
+    if is_mip and mip_start is not None:
+        start = highspy.HighsSolution()
+        start.col_value = list(mip_start)
+        start.value_valid = True
+        h.setSolution(start)
+    if is_mip and progress is not None:
+        h.setOptionValue("mip_improving_solution_save", False)
+
+        def report(callback_type, message, data_out, data_in, user_data):
+            primal = _finite_or_none(data_out.mip_primal_bound)
+            dual = _finite_or_none(data_out.mip_dual_bound)
+            progress(data_out.running_time, primal, dual)
+
+        h.setCallback(report, None)
+        h.startCallback(highspy.cb.HighsCallbackType.kCallbackMipInterrupt)
+    start_time = time.perf_counter()
+    h.run()
+    elapsed = time.perf_counter() - start_time
+    status_text = h.modelStatusToString(h.getModelStatus())
+    status = _HIGHS_STATUS.get(status_text, "error")
+    info = h.getInfo()
+    solution = h.getSolution()
+    has_solution = bool(info.primal_solution_status == 2) or (status == "optimal")
+    z = np.array(solution.col_value) if has_solution else None
+    objective = float(info.objective_function_value) if has_solution else None
+    dual = _finite_or_none(info.mip_dual_bound) if is_mip else objective
+    gap = (_finite_or_none(info.mip_gap) if has_solution else None) if is_mip else None
+    nodes = int(info.mip_node_count) if is_mip else None
+    if progress is not None and is_mip:
+        progress(elapsed, objective, dual, force=True)
+    version = f"HiGHS {h.version()}" if hasattr(h, "version") else "HiGHS (highspy)"
+    return SolveResult("highspy", status, has_solution, z, objective, dual, gap, elapsed, nodes,
+                       status_text, version)
+
+
+def _solve_casadi(tr: Transcription, options: SolverOptions, progress) -> SolveResult:
+    import casadi as ca
+
+    is_mip = bool(tr.integer.any())
+    highs_options = {"time_limit": float(options.time_limit_s), "mip_rel_gap": float(options.mip_gap),
+                     "threads": int(options.threads), "output_flag": bool(progress is not None and is_mip),
+                     "log_to_console": bool(progress is not None and is_mip)}
+    qp = {"x": tr.casadi["z"], "f": tr.casadi["f"], "g": tr.casadi["g"]}
+    solver = ca.qpsol("ocp", "highs", qp, {"discrete": tr.integer.tolist(), "error_on_fail": False,
+                                           "highs": highs_options})
+    start_time = time.perf_counter()
+    with _stdout_to_stderr():
+        result = solver(lbx=tr.col_lower, ubx=tr.col_upper, lbg=tr.casadi["lbg"], ubg=tr.casadi["ubg"])
+    elapsed = time.perf_counter() - start_time
+    stats = solver.stats()
+    status_text = stats.get("return_status", "unknown")
+    status = _HIGHS_STATUS.get(status_text, "error")
+    has_solution = stats.get("primal_solution_status") == "Feasible"
+    z = np.array(result["x"]).ravel() if has_solution else None
+    objective = float(result["f"]) if has_solution else None
+    dual = _finite_or_none(stats.get("mip_dual_bound")) if is_mip else objective
+    gap = (_finite_or_none(stats.get("mip_gap")) if has_solution else None) if is_mip else None
+    return SolveResult("casadi", status, has_solution, z, objective, dual, gap, elapsed, None, status_text,
+                       f"HiGHS (CasADi {ca.__version__})")
