@@ -17,6 +17,7 @@ from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
 from flightval.linearize import actuator_parameters, classify_modes, lateral_state_names, linearize
 from flightval.results import new_run_dir, save_model, write_json
+from flightval.scenario import load_scenario
 from flightval.trim import trim
 
 DEFAULT_AIRCRAFT = "twin_turboprop"
@@ -115,6 +116,37 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_optimize(args: argparse.Namespace) -> int:
+    from flightval.optimize import run_optimize
+
+    scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver)
+    formulations = ["constraints", "mld"] if args.formulation == "both" else [args.formulation]
+    run = run_optimize(scenario, formulations, out=args.out, aircraft_dir=args.aircraft_dir,
+                       progress=not args.quiet)
+    table = {name: r.summary() for name, r in run.results.items()}
+    if args.json:
+        _print_json({"run_dir": str(run.run_dir), **{name: {k: row[k] for k in (
+            "psi_tf_deg", "psi_tf_simulated_deg", "status", "solve_time_s", "gap", "dual_bound_deg")}
+            for name, row in table.items()}, "errors": run.errors})
+    else:
+        print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
+              f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
+              f"{scenario.horizon.discretization}, solver {scenario.solver.backend}")
+        print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'time s':>9s}  "
+              f"{'status':<11s}{'gap':>9s}")
+        for name, row in table.items():
+            def num(value, fmt):
+                return format(value, fmt) if value is not None else "-"
+            gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
+            print(f"  {name:<13s}{num(row['psi_tf_deg'], '12.3f'):>12s}{num(row['psi_tf_simulated_deg'], '11.3f'):>11s}"
+                  f"{row['solve_time_s']:9.1f}  {row['status']:<11s}{gap:>9s}")
+        print("  simulated: the same command through the exact discrete actuator rule")
+        print(f"  wrote {run.run_dir}")
+    for message in run.errors:
+        print(f"flightval optimize: error: {message}", file=sys.stderr)
+    return 1 if run.errors else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``flightval`` argument parser with all subcommands."""
     parser = _Parser(
@@ -146,6 +178,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print states, inputs, outputs and eigenvalues as JSON")
     _add_aircraft_options(p)
     p.set_defaults(handler=_cmd_linearize)
+
+    p = commands.add_parser("optimize", help="optimal commands: saturation as constraints (LP) against MLD (MILP)",
+                            description=("Solve the scenario's optimal control problem with actuator "
+                                         "saturation as state constraints (an LP) and as mixed logical "
+                                         "dynamics (a MILP), and write both into a new run folder: "
+                                         "scenario, trim, models, CSV time histories, figures, summary.json."))
+    p.add_argument("--scenario", default=None,
+                   help="scenario TOML file or shipped scenario name (default: the reference scenario)")
+    p.add_argument("--formulation", default="both", choices=("both", "constraints", "mld", "mld-paper"),
+                   help="which problem to solve (default: both; mld is the paper's Algorithm 1)")
+    p.add_argument("--time-limit", type=float, default=None, help="MILP time limit, s (default: the scenario's)")
+    p.add_argument("--solver", default=None, choices=("highspy", "casadi"),
+                   help="HiGHS through highspy (MIP start) or through CasADi (default: the scenario's)")
+    p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
+    p.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    p.set_defaults(handler=_cmd_optimize)
     return parser
 
 

@@ -1,0 +1,263 @@
+"""The optimize stage: scenario -> trim -> lateral model -> each formulation solved -> run folder.
+
+For every formulation it records the optimizer's prediction, what the hybrid
+simulator (the exact discrete actuator rule) gives for the same command,
+and, for Algorithm 1, the samples where the optimizer's successor is not the
+one the exact rule gives.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flightval.actuator_logic import exact_successor, mode_condition_violation, simulate
+from flightval.aircraft import Simulation, load_spec
+from flightval.errors import FlightvalError
+from flightval.heuristic import pattern_search
+from flightval.linearize import LinearModel, lateral_state_names, linearize
+from flightval.problem import OptimalControlProblem, Transcription, problem_from_scenario, transcribe
+from flightval.results import new_run_dir, save_model, versions, write_json
+from flightval.scenario import Scenario
+from flightval.solve import ProgressPrinter, SolverOptions, SolveResult, solve
+from flightval.trim import TrimPoint, trim
+
+#: CLI names of the formulations; ``mld`` is the paper's Algorithm 1 for now.
+FORMULATION_ALIASES = {"constraints": "constraints", "mld": "mld-paper", "mld-paper": "mld-paper"}
+#: Share of the MILP's time limit given to the pattern heuristic before HiGHS starts.
+HEURISTIC_SHARE = 0.25
+
+
+@dataclass
+class FormulationResult:
+    """One formulation's solve and what its command does."""
+
+    name: str
+    transcription: Transcription
+    solve: SolveResult
+    time_s: np.ndarray
+    states: np.ndarray | None = None          # (N+1) x n, deviations (SI)
+    control: np.ndarray | None = None         # N, deviation (rad)
+    modes: dict | None = None
+    simulated_states: np.ndarray | None = None
+    checks: dict = field(default_factory=dict)
+    heuristic: dict | None = None
+    total_time_s: float = 0.0
+
+    def value(self, state: str, simulated: bool = False) -> np.ndarray:
+        X = self.simulated_states if simulated else self.states
+        return X[:, self.transcription.problem.model.state_index(state)]
+
+    @property
+    def psi_tf_deg(self) -> float | None:
+        return None if self.states is None else math.degrees(self.value("psi")[-1])
+
+    @property
+    def psi_tf_simulated_deg(self) -> float | None:
+        return None if self.simulated_states is None else math.degrees(self.value("psi", True)[-1])
+
+    def summary(self) -> dict:
+        return {"formulation": self.name, "psi_tf_deg": self.psi_tf_deg,
+                "psi_tf_simulated_deg": self.psi_tf_simulated_deg, "status": self.solve.status,
+                "solve_time_s": self.total_time_s, "gap": self.solve.gap,
+                "objective_deg": self.solve.objective, "dual_bound_deg": self.solve.dual_bound,
+                "solver": self.solve.to_dict(), "size": self.transcription.stats,
+                "checks": self.checks, "heuristic": self.heuristic}
+
+
+@dataclass
+class OptimizeRun:
+    scenario: Scenario
+    trim: TrimPoint
+    model: LinearModel
+    problem: OptimalControlProblem
+    results: dict[str, FormulationResult]
+    run_dir: Path
+    errors: list[str] = field(default_factory=list)
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> dict:
+    """Replay the command through the discrete model: with the optimizer's modes and with the exact rule."""
+    model = problem.model
+    U = problem.input_sequence(result.control)
+    x0 = np.zeros(len(model.states))
+    actuators = problem.simulated_actuators()
+    exact, exact_modes = simulate(model.A, model.B, x0, U, actuators)
+    result.simulated_states = exact
+    checks = {"psi_tf_simulated_deg": math.degrees(exact[-1, model.state_index("psi")])}
+    if result.modes is not None:
+        logic = [a for a in actuators if a.name in result.modes]
+        # the optimizer's own modes, replayed: reproduces its trajectory if the encoding is right
+        replay, _ = simulate(model.A, model.B, x0, U, logic, modes=result.modes)
+        checks["mode_replay_max_deviation"] = float(np.max(np.abs(replay - result.states)))
+        differ, violated = 0, 0
+        per_actuator = {}
+        for a in logic:
+            count = 0
+            for k in range(problem.samples):
+                pred = model.A @ result.states[k] + model.B @ U[k]
+                p_exact, v_exact, _ = exact_successor(pred[a.position_index], pred[a.rate_index], a.limits)
+                p_opt, v_opt = result.states[k + 1, a.position_index], result.states[k + 1, a.rate_index]
+                if max(abs(p_exact - p_opt), abs(v_exact - v_opt)) > 1e-6:
+                    count += 1
+                if mode_condition_violation(result.modes[a.name][k], pred[a.position_index],
+                                            pred[a.rate_index], a.limits) > 1e-6:
+                    violated += 1
+            per_actuator[a.name] = count
+            differ += count
+        checks["samples_where_successor_differs_from_exact_rule"] = per_actuator
+        checks["mode_condition_violations"] = violated
+    for a in actuators:
+        pos = result.states[1:, a.position_index]
+        rate = result.states[1:, a.rate_index]
+        checks[f"{a.name}_position_range_deg"] = [math.degrees(pos.min()), math.degrees(pos.max())]
+        checks[f"{a.name}_rate_range_deg_s"] = [math.degrees(rate.min()), math.degrees(rate.max())]
+    terminal = {s: float(result.states[-1, model.state_index(s)] - v) for s, v in problem.terminal.items()}
+    checks["terminal_error"] = terminal
+    return checks
+
+
+def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, options: SolverOptions,
+                      lp_result: FormulationResult | None = None, progress: bool = True) -> FormulationResult:
+    """Transcribe, solve and check one formulation. MILPs start from the heuristic's incumbent (highspy)."""
+    started = time.perf_counter()
+    tr = transcribe(problem, name)
+    if progress:
+        _log(f"{name}: {tr.stats['variables']} variables ({tr.stats['binaries']} binary), "
+             f"{tr.stats['rows']} rows, built in {time.perf_counter() - started:.1f} s")
+    time_s = np.arange(problem.samples + 1) * problem.dt_s
+    mip_start, heuristic = None, None
+    remaining = options.time_limit_s
+    if tr.integer.any() and backend == "highspy" and lp_result is not None and lp_result.control is not None:
+        budget = HEURISTIC_SHARE * options.time_limit_s
+        found = pattern_search(tr, lp_result.control, time_budget_s=budget, options=options,
+                               log=(lambda m: _log(f"  [{name}] heuristic {m}")) if progress else None)
+        heuristic = {"time_s": found.time_s, "patterns_tried": len(found.tried),
+                     "best_deg": found.best.objective if found.best else None}
+        # else all binaries at zero: the LP's own trajectory is feasible for Algorithm 1
+        mip_start = found.best.z if found.best is not None else tr.mip_start(lp_result.states, lp_result.control)
+        remaining = max(options.time_limit_s - found.time_s, 1.0)
+    run_options = SolverOptions(time_limit_s=remaining, mip_gap=options.mip_gap, threads=options.threads)
+    printer = ProgressPrinter(name) if progress and tr.integer.any() else None
+    result_solve = solve(tr, backend, run_options, progress=printer,
+                         mip_start=mip_start if backend == "highspy" else None)
+    result = FormulationResult(name, tr, result_solve, time_s, heuristic=heuristic)
+    if result_solve.has_solution:
+        result.states, result.control, result.modes = tr.unpack(result_solve.z)
+        result.checks = _replay_checks(problem, result)
+    result.total_time_s = time.perf_counter() - started
+    return result
+
+
+def _raise_for(result: FormulationResult, options: SolverOptions) -> None:
+    s = result.solve
+    if s.status == "infeasible":
+        raise FlightvalError(f"{result.name}: the problem is infeasible (HiGHS: {s.message}); "
+                             "check the terminal conditions, the limits and the horizon")
+    if not s.has_solution and s.status == "time_limit":
+        raise FlightvalError(f"{result.name}: no feasible command found within the time limit of "
+                             f"{options.time_limit_s:g} s; raise --time-limit, or use --solver highspy, "
+                             "which starts the MILP from the heuristic's incumbent")
+    if not s.has_solution:
+        raise FlightvalError(f"{result.name}: the solver stopped without a solution (HiGHS: {s.message})")
+
+
+def write_time_history(path: Path, problem: OptimalControlProblem, result: FormulationResult) -> None:
+    """CSV: time, command, every state by name and unit (angles in deg), actuator modes."""
+    model = problem.model
+    units = {"rad": ("deg", 180 / math.pi), "rad/s": ("deg_s", 180 / math.pi), "m/s": ("mps", 1.0),
+             "m": ("m", 1.0), "g": ("g", 1.0)}
+    offsets = problem.trim_offsets
+    header = ["time_s", f"{problem.control}_cmd_deg"]
+    columns = []
+    for i, s in enumerate(model.states):
+        unit, factor = units[s.unit]
+        header.append(f"{s.name}_{unit}")
+        columns.append((i, factor))
+    header += [f"{s.name}_simulated_{units[s.unit][0]}" for s in model.states]
+    modes = result.modes or {}
+    header += [f"{name}_mode" for name in modes]
+    control_offset = offsets.get(problem.control, 0.0)
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        for k in range(problem.samples + 1):
+            u = result.control[min(k, problem.samples - 1)] + control_offset
+            row = [f"{result.time_s[k]:.4f}", f"{math.degrees(u):.9g}"]
+            row += [f"{result.states[k, i] * factor:.9g}" for i, factor in columns]
+            row += [f"{result.simulated_states[k, i] * factor:.9g}" for i, factor in columns]
+            row += [modes[name][min(k, problem.samples - 1)] for name in modes]
+            writer.writerow(row)
+
+
+def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = None,
+                 aircraft_dir: str | None = None, progress: bool = True) -> OptimizeRun:
+    """Run the optimize stage on ``scenario``; writes a new run folder.
+
+    Parameters
+    ----------
+    formulations : list of str
+        Names as in ``FORMULATION_ALIASES`` (``constraints`` always runs
+        first when an MLD formulation is asked for: its optimum starts the MILP).
+    out : path, optional
+        Folder that collects run folders (``runs/`` by default).
+    """
+    from flightval import plots
+
+    names = []
+    for f in formulations:
+        if f not in FORMULATION_ALIASES:
+            raise FlightvalError(f"unknown formulation '{f}' (known: both, {', '.join(FORMULATION_ALIASES)})")
+        names.append(FORMULATION_ALIASES[f])
+    spec = load_spec(scenario.aircraft, aircraft_dir)
+    sim = Simulation(spec)
+    point = trim(spec, scenario.flight_condition.altitude_m, scenario.flight_condition.airspeed_mps, sim)
+    model = linearize(sim, point)
+    lateral = model.subsystem(lateral_state_names(model, spec))
+    problem = problem_from_scenario(scenario, lateral, point)
+    options = SolverOptions(scenario.solver.time_limit_s, scenario.solver.mip_gap, scenario.solver.threads)
+    run_dir = new_run_dir(out, "optimize")
+    (run_dir / "scenario.toml").write_text(scenario.to_toml())
+    write_json(run_dir / "trim.json", point.to_dict())
+    save_model(model, run_dir)
+    save_model(problem.model, run_dir, stem="problem_model")
+    if progress:
+        _log(f"run folder {run_dir}")
+    run = OptimizeRun(scenario, point, model, problem, {}, run_dir)
+    order = sorted(set(names), key=lambda n: 0 if n == "constraints" else 1)
+    lp = None
+    if "constraints" not in order:
+        # the MILP starts from the LP's optimum, so it is solved even when not asked for
+        lp = solve_formulation(problem, "constraints", "highspy", options, progress=False)
+    for name in order:
+        result = solve_formulation(problem, name, scenario.solver.backend, options, lp_result=lp,
+                                   progress=progress)
+        if name == "constraints":
+            lp = result
+        run.results[name] = result
+        try:
+            _raise_for(result, options)
+        except FlightvalError as error:
+            run.errors.append(str(error))
+            continue
+        write_time_history(run_dir / f"{name}.csv", problem, result)
+    solved = {n: r for n, r in run.results.items() if r.states is not None}
+    if solved:
+        plots.plot_optimize(run_dir, problem, solved)
+    write_json(run_dir / "summary.json", {
+        "run_dir": str(run_dir), "versions": versions(), "scenario": scenario.to_dict(),
+        "trim": point.to_dict(), "formulations": {n: r.summary() for n, r in run.results.items()},
+        "errors": run.errors,
+        "notes": {"objective": f"{scenario.objective.sense} {scenario.objective.state}(tf); JSBSim heading "
+                               "is clockwise positive, so minimizing psi is a turn to the left"}})
+    return run

@@ -1,0 +1,234 @@
+"""Optimal control with saturating actuators: Algorithm 1 on small instances, the reference LP, the CLI."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from flightval.actuator_logic import Limits, exact_successor, mode_condition_violation, mode_successor, simulate
+from flightval.linearize import LinearModel, Signal, lateral_state_names, linearize
+from flightval.problem import ActuatorSpec, OptimalControlProblem, problem_from_scenario, transcribe
+from flightval.scenario import load_scenario
+from flightval.solve import SolverOptions, solve
+
+DEG = math.radians(1.0)
+WN, ZETA = 40.0, 0.707
+
+
+def toy_problem(surfaces, samples=20, block=2, terminal=None):
+    """Servos (wn = 40 rad/s, zeta = 0.707) sharing one command u, driving y' = sum of positions; max y(tf)."""
+    names = [s[0] for s in surfaces]
+    n = 2 * len(names) + 1
+    A, B = np.zeros((n, n)), np.zeros((n, 1))
+    for i in range(len(names)):
+        p, v = 2 * i, 2 * i + 1
+        A[p, v] = 1.0
+        A[v, p], A[v, v], B[v, 0] = -WN**2, -2 * ZETA * WN, WN**2
+        A[n - 1, p] = 1.0
+    states = tuple(Signal(f"{name}_{q}", unit) for name in names for q, unit in (("position", "rad"), ("rate", "rad/s")))
+    model = LinearModel(A, B, np.eye(n), np.zeros((n, 1)), states + (Signal("y", "rad s"),),
+                        (Signal("u", "rad"),), tuple(Signal(s.name, s.unit) for s in states) + (Signal("y", "rad s"),))
+    actuators = tuple(ActuatorSpec(name, f"{name}_position", f"{name}_rate",
+                                   Limits(-limit, limit, -40 * DEG, 40 * DEG), "mld") for name, limit in surfaces)
+    return OptimalControlProblem(model.discretize(0.02, "euler"), samples, block, "u", (-1.0, 1.0), {},
+                                 terminal or {}, "y", "maximize", actuators)
+
+
+@pytest.fixture(scope="module")
+def faulted_toy():
+    return toy_problem([("faulted", 2 * DEG), ("healthy", 20 * DEG)], samples=20, block=5)
+
+
+def _solve(problem, formulation, **kwargs):
+    tr = transcribe(problem, formulation, **kwargs)
+    result = solve(tr, "highspy", SolverOptions(time_limit_s=60, mip_gap=1e-9))
+    assert result.status == "optimal", result.message
+    return tr, result
+
+
+def test_mld_beats_constraints_when_one_actuator_is_faulted(faulted_toy):
+    tr_lp, lp = _solve(faulted_toy, "constraints")
+    tr_mld, mld = _solve(faulted_toy, "mld-paper")
+    X_lp, _, _ = tr_lp.unpack(lp.z)
+    X, U, modes = tr_mld.unpack(mld.z)
+    # LP: same command, same dynamics, so the healthy servo is held to the faulted one's +-2 deg
+    assert np.abs(X_lp[:, 2]).max() <= 2 * DEG + 1e-9
+    assert np.allclose(X_lp[:, 0], X_lp[:, 2])
+    # MILP: the faulted servo sits at its stop while the healthy one goes far beyond
+    assert np.abs(X[:, 0]).max() <= 2 * DEG + 1e-9
+    assert X[:, 2].max() > 5 * DEG
+    assert -mld.objective > -lp.objective * 1.2  # maximizing y: objective is -y in deg
+    assert "upper_position" in modes["faulted"]
+
+
+def test_every_big_m_is_valid_scaling_it_by_ten_keeps_the_optimum(faulted_toy):
+    _, base = _solve(faulted_toy, "mld-paper")
+    _, scaled = _solve(faulted_toy, "mld-paper", m_scale=10.0)
+    _, per_sample = _solve(faulted_toy, "mld-paper", per_sample_bounds=True)
+    assert scaled.objective == pytest.approx(base.objective, rel=1e-6)
+    assert per_sample.objective == pytest.approx(base.objective, rel=1e-6)
+
+
+def test_each_mode_of_algorithm_1_holds_its_condition_and_successor():
+    problem = toy_problem([("servo", 10 * DEG)], samples=60, block=1)
+    tr = transcribe(problem, "mld-paper")
+    # a fixed command: full up for 0.6 s, then full down: slews, stops, leaves the stop, slews, stops
+    command = np.where(np.arange(60) < 30, 1.0, -1.0)
+    tr.col_lower[tr.u_index] = tr.col_upper[tr.u_index] = command
+    result = solve(tr, "highspy", SolverOptions(time_limit_s=60))
+    assert result.has_solution
+    X, U, modes = tr.unpack(result.z)
+    model, (a,) = problem.model, problem.simulated_actuators()
+    seen = set()
+    for k, mode in enumerate(modes["servo"]):
+        pred = model.A @ X[k] + model.B @ U[k:k + 1]
+        p_pred, v_pred = pred[a.position_index], pred[a.rate_index]
+        assert mode_condition_violation(mode, p_pred, v_pred, a.limits) < 1e-7, (k, mode)
+        assert (X[k + 1, a.position_index], X[k + 1, a.rate_index]) == pytest.approx(
+            mode_successor(mode, p_pred, v_pred, a.limits), abs=1e-7)
+        seen.add(mode)
+    assert {"upper_rate", "upper_position", "lower_rate", "lower_position"} <= seen
+    # the MILP's modes replayed through the model reproduce its trajectory
+    replay, _ = simulate(model.A, model.B, X[0], problem.input_sequence(U), [a], modes=modes)
+    assert np.abs(replay - X).max() < 1e-7
+
+
+def test_algorithm_1_is_not_well_posed_at_a_stop():
+    """At the upper stop with the command pushing, 'free' and 'upper_position' are both feasible."""
+    limits = Limits(-0.1, 0.1, -0.7, 0.7)
+    p, v, dt = 0.1, 0.0, 0.02
+    p_pred, v_pred = p + dt * v, v + dt * (WN**2 * (0.11 - p) - 2 * ZETA * WN * v)
+    free = mode_successor("free", p_pred, v_pred, limits)
+    stop = mode_successor("upper_position", p_pred, v_pred, limits)
+    assert mode_condition_violation("upper_position", p_pred, v_pred, limits) == 0.0
+    assert limits.position_min <= free[0] <= limits.position_max and free[1] <= limits.rate_max
+    assert free != stop  # two successors: v+ = 0.32 rad/s (free) or 0 (stop)
+    assert exact_successor(p_pred, v_pred, limits)[:2] == stop
+
+
+@pytest.fixture(scope="module")
+def reference_problem(spec, reference_trim):
+    from flightval.aircraft import Simulation
+    model = linearize(Simulation(spec), reference_trim)
+    return problem_from_scenario(load_scenario(), model.subsystem(lateral_state_names(model, spec)),
+                                 reference_trim)
+
+
+def test_reference_constraints_lp(reference_problem):
+    tr = transcribe(reference_problem, "constraints")
+    result = solve(tr, "highspy", SolverOptions())
+    assert result.status == "optimal"
+    X, U, _ = tr.unpack(result.z)
+    model = reference_problem.model
+    for a in reference_problem.simulated_actuators():
+        assert np.all(X[:, a.position_index] >= a.limits.position_min - 1e-9)
+        assert np.all(X[:, a.position_index] <= a.limits.position_max + 1e-9)
+        assert np.all(np.abs(X[:, a.rate_index]) <= a.limits.rate_max + 1e-9)
+    left, right = X[:, model.state_index("aileron_left_position")], X[:, model.state_index("aileron_right_position")]
+    assert np.abs(right).max() <= 2 * DEG + 1e-9 and np.allclose(left, right, atol=1e-9)
+    for state in ("phi", "p", "r"):
+        assert abs(X[-1, model.state_index(state)]) < 1e-6
+    psi = math.degrees(X[-1, model.state_index("psi")])
+    assert -30.0 < psi < -5.0  # a turn, limited by the faulted aileron
+    # the same command through the exact actuator rule: the LP never saturates, so nothing changes
+    sim, _ = simulate(model.A, model.B, X[0], reference_problem.input_sequence(U),
+                      reference_problem.simulated_actuators())
+    assert np.abs(sim - X).max() < 1e-6
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "flightval", *args], capture_output=True, text=True,
+                          timeout=600, cwd=cwd)
+
+
+@pytest.mark.slow
+def test_optimize_reference_end_to_end(tmp_path):
+    result = _cli("optimize", "--time-limit", "40", "--out", str(tmp_path), "--json", "--quiet")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    lp, mld = data["constraints"], data["mld-paper"]
+    assert lp["status"] == "optimal" and lp["gap"] is None
+    assert mld["psi_tf_deg"] < lp["psi_tf_deg"] - 1.0  # strictly better, by more than noise
+    # Algorithm 1's relaxation is weak: HiGHS may not even finish its root LP (no bound, no gap)
+    assert mld["gap"] is None if mld["dual_bound_deg"] is None else mld["gap"] > 0.0
+    run = tmp_path / next(p.name for p in tmp_path.iterdir())
+    for name in ("scenario.toml", "trim.json", "linear_model.npz", "summary.json", "constraints.csv",
+                 "mld-paper.csv", "optimal_attitude.png", "optimal_actuators.pdf"):
+        assert (run / name).is_file(), name
+    summary = json.loads((run / "summary.json").read_text())
+    checks = summary["formulations"]["mld-paper"]["checks"]
+    assert checks["mode_replay_max_deviation"] < 1e-6
+    left, right = checks["aileron_left_position_range_deg"], checks["aileron_right_position_range_deg"]
+    assert max(abs(v) for v in left) <= 2.0 + 1e-7
+    assert max(abs(v) for v in right) > 2.5  # asymmetric use of the two ailerons
+    assert summary["versions"]["highspy"] and summary["formulations"]["constraints"]["solver"]["status"] == "optimal"
+    header = (run / "mld-paper.csv").read_text().splitlines()[0].split(",")
+    assert header[:2] == ["time_s", "roll_angle_cmd_deg"] and "aileron_left_position_deg" in header
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "scenario.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture
+def earlier_run(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    earlier = runs / "20000101-000000-optimize"
+    earlier.mkdir()
+    (earlier / "summary.json").write_text('{"kept": true}')
+    return runs, earlier
+
+
+def _assert_untouched(runs, earlier):
+    assert (earlier / "summary.json").read_text() == '{"kept": true}'
+    assert sorted(p.name for p in earlier.iterdir()) == ["summary.json"]
+
+
+@pytest.mark.parametrize("edit, says", [
+    (('samples = 500', 'samples = 505'), "must be a multiple"),
+    (('mip_gap = ', 'mip_gapp = '), "unknown key"),
+    (('position_limit_deg = [-2.0, 2.0]', 'position_limit_deg = [2.0, -2.0]'), "above upper limit"),
+])
+def test_bad_scenario_is_one_line_and_leaves_runs_alone(tmp_path, earlier_run, edit, says):
+    runs, earlier = earlier_run
+    text = load_scenario().to_toml()
+    assert edit[0] in text
+    path = _write(tmp_path, text.replace(edit[0], edit[1], 1))
+    result = _cli("optimize", "--scenario", str(path), "--out", str(runs))
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0] and "Traceback" not in result.stderr
+    _assert_untouched(runs, earlier)
+
+
+def test_negative_time_limit_is_refused(earlier_run):
+    runs, earlier = earlier_run
+    result = _cli("optimize", "--time-limit", "-5", "--out", str(runs))
+    assert result.returncode != 0 and "time_limit_s must be positive" in result.stderr
+    _assert_untouched(runs, earlier)
+
+
+def test_infeasible_scenario_says_so(tmp_path, earlier_run):
+    runs, earlier = earlier_run
+    text = load_scenario().with_overrides(final_time_s=0.2, samples=10, binary_block_samples=5).to_toml()
+    text = text.replace("phi_deg = 0.0", "phi_deg = 60.0")  # 60 deg of bank in 0.2 s
+    result = _cli("optimize", "--scenario", str(_write(tmp_path, text)), "--formulation", "constraints",
+                  "--out", str(runs), "--quiet")
+    assert result.returncode != 0
+    assert "infeasible" in result.stderr and "Traceback" not in result.stderr
+    _assert_untouched(runs, earlier)
+
+
+def test_time_limit_without_incumbent_says_so(earlier_run):
+    runs, earlier = earlier_run
+    result = _cli("optimize", "--formulation", "mld", "--solver", "casadi", "--time-limit", "1",
+                  "--out", str(runs), "--quiet")
+    assert result.returncode != 0
+    assert "no feasible command found within the time limit" in result.stderr
+    _assert_untouched(runs, earlier)
