@@ -79,6 +79,119 @@ def algorithm1_disjuncts(p_pred, v_pred, p_next, v_next, limits: Limits) -> list
     ]
 
 
+#: Separation at the exact rule's strict inequalities (rad, rad/s): a point within
+#: EPSILON of a strict boundary belongs to no region (a dead end 1e-6 thick),
+#: which keeps every region closed, so a MILP can state it, and keeps the
+#: regions apart, so no state has two successors. It must stand well above the
+#: solver's feasibility tolerances (flightval.solve.FEASIBILITY_TOLERANCE,
+#: times the largest M for a relaxed binary), or the solver steps across it:
+#: a surface resting on its stop predicts p~ = p_ub exactly.
+EPSILON = 1e-6
+
+
+def exact_disjunctions(p_pred, v_pred, p_next, v_next, q, w, limits: Limits, eps: float = EPSILON):
+    """The exact discrete actuator rule as three disjunctions: (position clip, rate clip, stop).
+
+    ``q`` and ``w`` are auxiliary variables, q = clip(p~, p_lb, p_ub) and
+    w = clip(v~, v_lb, v_ub):
+
+    position_clip: inside  p_lb <= p~ <= p_ub      q = p~
+                   below   p~ <= p_lb              q = p_lb
+                   above   p~ >= p_ub              q = p_ub
+    rate_clip:     mid     v_lb <= v~ <= v_ub      w = v~
+                   low     v~ <= v_lb              w = v_lb
+                   high    v~ >= v_ub              w = v_ub
+    stop:          core        p_lb+eps <= p~ <= p_ub-eps   p+ = q,    v+ = w
+                   rising      v~ >= eps, p~ <= p_ub-eps    p+ = q,    v+ = w
+                   falling     v~ <= -eps, p~ >= p_lb+eps   p+ = q,    v+ = w
+                   lower_stop  p~ <= p_lb, v~ <= 0          p+ = p_lb, v+ = 0
+                   upper_stop  p~ >= p_ub, v~ >= 0          p+ = p_ub, v+ = 0
+
+    core, rising and falling together are the rule's "else" branch (not in a
+    stop) up to eps; where they overlap they share their successor, and where
+    clip cases touch they agree, so every state has one successor, and the
+    stops lie eps away from every other region. ``rising`` is what lets a
+    surface leave its lower stop (p~ = p_lb, v~ > 0) and slew for a whole
+    block of samples in one mode. Each group's complement mode comes first.
+    """
+    lo, hi, vlo, vhi = limits.position_min, limits.position_max, limits.rate_min, limits.rate_max
+    position_clip = [
+        Disjunct("inside", [lo - p_pred, p_pred - hi], [q - p_pred]),
+        Disjunct("below", [p_pred - lo], [q - lo]),
+        Disjunct("above", [hi - p_pred], [q - hi]),
+    ]
+    rate_clip = [
+        Disjunct("mid", [vlo - v_pred, v_pred - vhi], [w - v_pred]),
+        Disjunct("low", [v_pred - vlo], [w - vlo]),
+        Disjunct("high", [vhi - v_pred], [w - vhi]),
+    ]
+    moving = [p_next - q, v_next - w]
+    stop = [
+        Disjunct("core", [lo + eps - p_pred, p_pred - (hi - eps)], moving),
+        Disjunct("rising", [eps - v_pred, p_pred - (hi - eps)], moving),
+        Disjunct("falling", [v_pred + eps, lo + eps - p_pred], moving),
+        Disjunct("lower_stop", [p_pred - lo, v_pred], [p_next - lo, v_next]),
+        Disjunct("upper_stop", [hi - p_pred, -v_pred], [p_next - hi, v_next]),
+    ]
+    return position_clip, rate_clip, stop
+
+
+def _holds(inequalities, tolerance: float) -> bool:
+    return all(float(e) <= tolerance for e in inequalities)
+
+
+@dataclass(frozen=True)
+class Logic:
+    """A way of stating an actuator's saturation as disjunctions (the encoding comes later).
+
+    ``groups`` names each disjunction and its modes; a group's first mode is
+    the complement of the others (no binary of its own). ``aux`` names the
+    auxiliary variables per sample (``position_clip`` q, ``rate_clip`` w).
+    """
+
+    name: str
+    groups: tuple[tuple[str, tuple[str, ...]], ...]
+    aux: tuple[str, ...]
+
+    def disjunctions(self, p_pred, v_pred, p_next, v_next, aux: dict, limits: Limits) -> list[list[Disjunct]]:
+        """One list of disjuncts per group, in the order of ``groups``."""
+        if self.name == "algorithm1":
+            return [algorithm1_disjuncts(p_pred, v_pred, p_next, v_next, limits)]
+        return list(exact_disjunctions(p_pred, v_pred, p_next, v_next, aux["position_clip"], aux["rate_clip"],
+                                       limits))
+
+    def valid_modes(self, p_pred: float, v_pred: float, limits: Limits, tolerance: float = 1e-9) -> dict[str, list[str]]:
+        """Per group, the modes whose conditions hold at (p~, v~) and whose successor is the exact rule's."""
+        p_exact, v_exact, _ = exact_successor(p_pred, v_pred, limits)
+        aux = {"position_clip": min(max(p_pred, limits.position_min), limits.position_max),
+               "rate_clip": min(max(v_pred, limits.rate_min), limits.rate_max)}
+        valid = {}
+        for (group, _), disjuncts in zip(self.groups, self.disjunctions(p_pred, v_pred, p_exact, v_exact, aux,
+                                                                        limits)):
+            valid[group] = [d.mode for d in disjuncts if _holds(d.inequalities, tolerance)
+                            and all(abs(float(e)) <= 1e-9 for e in d.equalities)]
+        return valid
+
+    def successor(self, modes: dict[str, str], p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float]:
+        """(p+, v+) in the given modes."""
+        if self.name == "algorithm1":
+            return mode_successor(modes["mode"], p_pred, v_pred, limits)
+        if modes["stop"] == "lower_stop":
+            return limits.position_min, 0.0
+        if modes["stop"] == "upper_stop":
+            return limits.position_max, 0.0
+        q = {"inside": p_pred, "below": limits.position_min, "above": limits.position_max}[modes["position_clip"]]
+        w = {"mid": v_pred, "low": limits.rate_min, "high": limits.rate_max}[modes["rate_clip"]]
+        return q, w
+
+
+ALGORITHM1 = Logic("algorithm1", (("mode", MODES),), aux=())
+EXACT = Logic("exact", (("position_clip", ("inside", "below", "above")),
+                        ("rate_clip", ("mid", "low", "high")),
+                        ("stop", ("core", "rising", "falling", "lower_stop", "upper_stop"))),
+              aux=("position_clip", "rate_clip"))
+
+
 @dataclass
 class EncodedRows:
     """Rows ``g <= 0`` of an encoding, with the M of each row (for reporting and tests)."""
@@ -207,16 +320,16 @@ class SimulatedActuator:
 
 
 def simulate(A: np.ndarray, B: np.ndarray, x0: np.ndarray, inputs: np.ndarray,
-             actuators: list[SimulatedActuator], modes: dict[str, list[str]] | None = None,
+             actuators: list[SimulatedActuator], modes: dict | None = None, logic: Logic | None = None,
              offset: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, list[str]]]:
     """Simulate x+ = A x + B u (+ offset) with saturating actuators.
 
     Each actuator's (p+, v+) replaces the linear prediction: by the exact rule
-    when ``modes`` is None (the hybrid simulator), else by the successor of
-    the given Algorithm 1 mode for that actuator and sample (a replay of a
-    MILP's mode sequence).
+    when ``modes`` is None (the hybrid simulator), else by ``logic``'s
+    successor in the given modes (``modes[actuator][group][k]``), a replay of
+    a MILP's mode sequence.
 
-    Returns the states (N+1 x n) and the mode of every actuator at every sample.
+    Returns the states (N+1 x n) and the exact rule's mode of every actuator at every sample.
     """
     N = inputs.shape[0]
     X = np.empty((N + 1, len(x0)))
@@ -228,11 +341,10 @@ def simulate(A: np.ndarray, B: np.ndarray, x0: np.ndarray, inputs: np.ndarray,
             x = x + offset
         for a in actuators:
             p_pred, v_pred = x[a.position_index], x[a.rate_index]
-            if modes is None:
-                p_next, v_next, mode = exact_successor(p_pred, v_pred, a.limits)
-            else:
-                mode = modes[a.name][k]
-                p_next, v_next = mode_successor(mode, p_pred, v_pred, a.limits)
+            p_next, v_next, mode = exact_successor(p_pred, v_pred, a.limits)
+            if modes is not None:
+                given = {group: per_sample[k] for group, per_sample in modes[a.name].items()}
+                p_next, v_next = logic.successor(given, p_pred, v_pred, a.limits)
             x[a.position_index], x[a.rate_index] = p_next, v_next
             taken[a.name].append(mode)
         X[k + 1] = x

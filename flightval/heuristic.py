@@ -1,12 +1,11 @@
 """Primal heuristic for the MLD MILP: mode patterns from simulation, each completed by an LP.
 
-With every binary fixed, the MILP is an LP. A command sequence simulated
-through the exact discrete actuator rule says which mode every logic
-actuator is in at every sample; a block whose samples all share one mode
-keeps it, any other block is set ``free`` (no condition, only the physical
-bounds, so it never makes the LP infeasible by itself). The LP then finds
-the best command with that pattern, whose own simulation gives the next
-pattern. Candidates start from the LP optimum of the ``constraints``
+With most binaries fixed, the MILP is a small MILP (an LP when all are). A
+command sequence simulated through the exact discrete actuator rule says
+which mode every logic actuator is in at every sample; a block whose samples
+all share one mode keeps it, the binaries of any other block are left to
+the solver. The sub-problem then finds the best command with that pattern,
+whose own simulation gives the next pattern. Candidates start from the LP optimum of the ``constraints``
 formulation, amplified, since a stronger command is what lets the healthy
 actuators work while the faulted one sits at its stop.
 
@@ -21,12 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightval.actuator_logic import simulate
-from flightval.problem import BINARY_MODES, Transcription
+from flightval.problem import Transcription
 from flightval.solve import SolverOptions, SolveResult, solve
 
 #: Amplifications of the LP's command tried as starting points.
 AMPLIFICATIONS = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0)
+#: Time limit of one pattern's sub-problem, s.
+PATTERN_TIME_LIMIT_S = 10.0
 
 
 @dataclass
@@ -39,38 +39,39 @@ class HeuristicResult:
     time_s: float
 
 
-def block_modes_of(tr: Transcription, modes: dict[str, list[str]]) -> dict[str, list[str]]:
-    """Per logic actuator and block: the mode all its samples share, else ``free``."""
-    L = tr.problem.block_samples
+def simulated_block_modes(tr: Transcription, control: np.ndarray) -> dict[str, dict[str, list[str | None]]]:
+    """Modes per logic actuator, group and block under which ``control`` does what the exact rule does.
+
+    A block gets, per group, the first mode (in the group's order) that is
+    valid at every one of its samples; where none is, which blocking
+    forbids, the block is None and its binaries are left to the solver.
+    """
+    p, L = tr.problem, tr.problem.block_samples
+    model = p.model
+    X, _ = _exact_trajectory(tr, control)
+    pred = X[:-1] @ model.A.T + p.input_sequence(control) @ model.B.T
     result = {}
-    for name in tr.d_index:
-        per_sample = modes[name]
-        blocks = []
-        for b in range(tr.problem.blocks):
-            chunk = set(per_sample[b * L:(b + 1) * L])
-            blocks.append(chunk.pop() if len(chunk) == 1 else "free")
-        result[name] = blocks
+    for a in p.simulated_actuators():
+        if a.name not in tr.d_index:
+            continue
+        valid = [tr.logic.valid_modes(pred[k, a.position_index], pred[k, a.rate_index], a.limits)
+                 for k in range(p.samples)]
+        result[a.name] = {}
+        for group, mode_names in tr.logic.groups:
+            blocks = []
+            for b in range(p.blocks):
+                samples = valid[b * L:(b + 1) * L]
+                common = [m for m in mode_names if all(m in v[group] for v in samples)]
+                blocks.append(common[0] if common else None)
+            result[a.name][group] = blocks
     return result
 
 
-def with_fixed_modes(tr: Transcription, block_modes: dict[str, list[str]]) -> Transcription:
-    """A copy of ``tr`` whose binaries are fixed to ``block_modes`` (an LP in disguise)."""
-    lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
-    for name, idx in tr.d_index.items():
-        for b, mode in enumerate(block_modes[name]):
-            for j, candidate in enumerate(BINARY_MODES):
-                lower[idx[b, j]] = upper[idx[b, j]] = 1.0 if mode == candidate else 0.0
-    return dataclasses.replace(tr, col_lower=lower, col_upper=upper)
+def _exact_trajectory(tr: Transcription, control: np.ndarray):
+    from flightval.actuator_logic import simulate
 
-
-def simulated_modes(tr: Transcription, control: np.ndarray) -> dict[str, list[str]]:
-    """Modes the exact actuator rule takes for ``control`` (only the logic actuators)."""
     p = tr.problem
-    logic = [a for a in p.simulated_actuators() if a.name in tr.d_index]
-    others = [a for a in p.simulated_actuators() if a.name not in tr.d_index]
-    _, modes = simulate(p.model.A, p.model.B, np.zeros(len(p.model.states)), p.input_sequence(control),
-                        logic + others)
-    return {a.name: modes[a.name] for a in logic}
+    return simulate(p.model.A, p.model.B, p.initial_vector(), p.input_sequence(control), p.simulated_actuators())
 
 
 def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: float = 30.0,
@@ -97,22 +98,38 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: 
     queue = [np.clip(s * lp_control, lo, hi) for s in AMPLIFICATIONS]
     while queue and time.perf_counter() - start < time_budget_s:
         control = queue.pop(0)
-        pattern = block_modes_of(tr, simulated_modes(tr, control))
-        key = tuple(tuple(v) for v in pattern.values())
-        if key in seen:
-            continue
-        seen.add(key)
-        remaining = time_budget_s - (time.perf_counter() - start)
-        result = solve(with_fixed_modes(tr, pattern), "highspy",
-                       dataclasses.replace(options, time_limit_s=max(remaining, 1.0)))
-        tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s})
-        if not result.has_solution or result.status != "optimal":
-            continue
-        if best is None or result.objective < best.objective - 1e-9:
-            best, best_modes = result, pattern
-            if log:
-                log(f"pattern {len(tried)}: {result.objective:.3f} (after {time.perf_counter() - start:.1f} s)")
-            # the improved command's own modes are the next pattern to try
-            _, control_next, _ = tr.unpack(result.z)
-            queue.insert(0, control_next)
+        for _ in range(1):
+            pattern = simulated_block_modes(tr, control)
+            key = tuple(tuple(modes) for groups in pattern.values() for modes in groups.values())
+            if key in seen:
+                continue
+            seen.add(key)
+            remaining = time_budget_s - (time.perf_counter() - start)
+            # one sub-problem may not eat the budget: the next pattern may be better
+            limit = max(min(remaining, PATTERN_TIME_LIMIT_S), 1.0)
+            result = solve(tr.fixed_modes(pattern), "highspy", dataclasses.replace(options, time_limit_s=limit))
+            free_blocks = sum(m is None for groups in pattern.values() for modes in groups.values() for m in modes)
+            tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s,
+                          "free_blocks": free_blocks})
+            if not result.has_solution:
+                continue
+            if best is None or result.objective < best.objective - 1e-9:
+                best, best_modes = result, pattern
+                if log:
+                    log(f"pattern {len(tried)}: {result.objective:.3f} (after {time.perf_counter() - start:.1f} s)")
+                # the improved command's own modes are the next pattern to try
+                queue.insert(0, tr.unpack(result.z)[1])
+            break
     return HeuristicResult(best, best_modes, tried, time.perf_counter() - start)
+
+
+def project_to(tr: Transcription, control: np.ndarray, options: SolverOptions,
+               time_limit_s: float = PATTERN_TIME_LIMIT_S) -> SolveResult:
+    """Best point of ``tr`` whose modes are those ``control`` takes under the exact rule, block by block.
+
+    Used to carry a command found on another logic (Algorithm 1's, whose
+    ``free`` mode has no condition and makes patterns easy to complete) over
+    to the exact logic; blocks with no common mode are left to the solver.
+    """
+    pattern = simulated_block_modes(tr, control)
+    return solve(tr.fixed_modes(pattern), "highspy", dataclasses.replace(options, time_limit_s=time_limit_s))

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from flightval.actuator_logic import exact_successor, mode_condition_violation, simulate
+from flightval.actuator_logic import exact_successor, simulate
 from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
-from flightval.heuristic import pattern_search
+from flightval.heuristic import pattern_search, project_to, simulated_block_modes
 from flightval.linearize import LinearModel, lateral_state_names, linearize
 from flightval.problem import OptimalControlProblem, Transcription, problem_from_scenario, transcribe
 from flightval.results import new_run_dir, save_model, versions, write_json
@@ -28,8 +28,9 @@ from flightval.scenario import Scenario
 from flightval.solve import ProgressPrinter, SolverOptions, SolveResult, solve
 from flightval.trim import TrimPoint, trim
 
-#: CLI names of the formulations; ``mld`` is the paper's Algorithm 1 for now.
-FORMULATION_ALIASES = {"constraints": "constraints", "mld": "mld-paper", "mld-paper": "mld-paper"}
+#: CLI names of the formulations; ``mld`` is the exact, well-posed encoding (README: why).
+FORMULATION_ALIASES = {"constraints": "constraints", "mld": "mld-exact", "mld-paper": "mld-paper",
+                       "mld-exact": "mld-exact"}
 #: Share of the MILP's time limit given to the pattern heuristic before HiGHS starts.
 HEURISTIC_SHARE = 0.25
 
@@ -62,12 +63,22 @@ class FormulationResult:
     def psi_tf_simulated_deg(self) -> float | None:
         return None if self.simulated_states is None else math.degrees(self.value("psi", True)[-1])
 
+    def actuator_models(self) -> dict[str, str]:
+        """How each actuator's saturation was modelled: "logic" or "constraints" (must never saturate).
+
+        An MLD result with any "constraints" actuator solved a restricted
+        problem: its command is feasible for the full one, its bound is not.
+        """
+        logic = set(self.transcription.stats.get("logic_actuators", []))
+        return {a.name: "logic" if a.name in logic else "constraints" for a in self.transcription.problem.actuators}
+
     def summary(self) -> dict:
         return {"formulation": self.name, "psi_tf_deg": self.psi_tf_deg,
                 "psi_tf_simulated_deg": self.psi_tf_simulated_deg, "status": self.solve.status,
                 "solve_time_s": self.total_time_s, "gap": self.solve.gap,
                 "objective_deg": self.solve.objective, "dual_bound_deg": self.solve.dual_bound,
                 "solver": self.solve.to_dict(), "size": self.transcription.stats,
+                "actuator_models": self.actuator_models(),
                 "checks": self.checks, "heuristic": self.heuristic}
 
 
@@ -90,7 +101,7 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
     """Replay the command through the discrete model: with the optimizer's modes and with the exact rule."""
     model = problem.model
     U = problem.input_sequence(result.control)
-    x0 = np.zeros(len(model.states))
+    x0 = problem.initial_vector()
     actuators = problem.simulated_actuators()
     exact, exact_modes = simulate(model.A, model.B, x0, U, actuators)
     result.simulated_states = exact
@@ -98,25 +109,19 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
     if result.modes is not None:
         logic = [a for a in actuators if a.name in result.modes]
         # the optimizer's own modes, replayed: reproduces its trajectory if the encoding is right
-        replay, _ = simulate(model.A, model.B, x0, U, logic, modes=result.modes)
+        replay, _ = simulate(model.A, model.B, x0, U, logic, modes=result.modes,
+                             logic=result.transcription.logic)
         checks["mode_replay_max_deviation"] = float(np.max(np.abs(replay - result.states)))
-        differ, violated = 0, 0
         per_actuator = {}
         for a in logic:
+            pred = result.states[:-1] @ model.A.T + U @ model.B.T
             count = 0
             for k in range(problem.samples):
-                pred = model.A @ result.states[k] + model.B @ U[k]
-                p_exact, v_exact, _ = exact_successor(pred[a.position_index], pred[a.rate_index], a.limits)
+                p_exact, v_exact, _ = exact_successor(pred[k, a.position_index], pred[k, a.rate_index], a.limits)
                 p_opt, v_opt = result.states[k + 1, a.position_index], result.states[k + 1, a.rate_index]
-                if max(abs(p_exact - p_opt), abs(v_exact - v_opt)) > 1e-6:
-                    count += 1
-                if mode_condition_violation(result.modes[a.name][k], pred[a.position_index],
-                                            pred[a.rate_index], a.limits) > 1e-6:
-                    violated += 1
-            per_actuator[a.name] = count
-            differ += count
+                count += max(abs(p_exact - p_opt), abs(v_exact - v_opt)) > 1e-6
+            per_actuator[a.name] = int(count)
         checks["samples_where_successor_differs_from_exact_rule"] = per_actuator
-        checks["mode_condition_violations"] = violated
     for a in actuators:
         pos = result.states[1:, a.position_index]
         rate = result.states[1:, a.rate_index]
@@ -140,13 +145,26 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
     remaining = options.time_limit_s
     if tr.integer.any() and backend == "highspy" and lp_result is not None and lp_result.control is not None:
         budget = HEURISTIC_SHARE * options.time_limit_s
-        found = pattern_search(tr, lp_result.control, time_budget_s=budget, options=options,
-                               log=(lambda m: _log(f"  [{name}] heuristic {m}")) if progress else None)
-        heuristic = {"time_s": found.time_s, "patterns_tried": len(found.tried),
-                     "best_deg": found.best.objective if found.best else None}
-        # else all binaries at zero: the LP's own trajectory is feasible for Algorithm 1
-        mip_start = found.best.z if found.best is not None else tr.mip_start(lp_result.states, lp_result.control)
-        remaining = max(options.time_limit_s - found.time_s, 1.0)
+        heuristic_started = time.perf_counter()
+        log = (lambda m: _log(f"  [{name}] heuristic {m}")) if progress else None
+        # Algorithm 1's patterns are the easy ones to complete; the exact logic takes its commands over
+        guide = tr if tr.logic.name == "algorithm1" else transcribe(problem, "mld-paper")
+        found = pattern_search(guide, lp_result.control, time_budget_s=budget, options=options, log=log)
+        best = found.best
+        if best is not None and guide is not tr:
+            best = project_to(tr, guide.unpack(best.z)[1], options)
+            best = best if best.has_solution else None
+            if log:
+                log(f"carried over to {name}: {best.objective:.3f}" if best else f"could not be carried over to {name}")
+        heuristic = {"time_s": time.perf_counter() - heuristic_started, "patterns_tried": len(found.tried),
+                     "best_deg": best.objective if best else None}
+        if best is not None:
+            mip_start = best.z
+        else:
+            # the LP's trajectory in the modes it takes: for Algorithm 1 all binaries zero, always feasible
+            modes = simulated_block_modes(tr, lp_result.control)
+            mip_start = tr.mip_start(lp_result.states, lp_result.control, modes)
+        remaining = max(options.time_limit_s - (time.perf_counter() - started), 1.0)
     run_options = SolverOptions(time_limit_s=remaining, mip_gap=options.mip_gap, threads=options.threads)
     printer = ProgressPrinter(name) if progress and tr.integer.any() else None
     result_solve = solve(tr, backend, run_options, progress=printer,
@@ -185,8 +203,8 @@ def write_time_history(path: Path, problem: OptimalControlProblem, result: Formu
         header.append(f"{s.name}_{unit}")
         columns.append((i, factor))
     header += [f"{s.name}_simulated_{units[s.unit][0]}" for s in model.states]
-    modes = result.modes or {}
-    header += [f"{name}_mode" for name in modes]
+    mode_columns = [(name, group) for name, groups in (result.modes or {}).items() for group in groups]
+    header += [f"{name}_mode" if group == "mode" else f"{name}_{group}_mode" for name, group in mode_columns]
     control_offset = offsets.get(problem.control, 0.0)
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
@@ -196,7 +214,7 @@ def write_time_history(path: Path, problem: OptimalControlProblem, result: Formu
             row = [f"{result.time_s[k]:.4f}", f"{math.degrees(u):.9g}"]
             row += [f"{result.states[k, i] * factor:.9g}" for i, factor in columns]
             row += [f"{result.simulated_states[k, i] * factor:.9g}" for i, factor in columns]
-            row += [modes[name][min(k, problem.samples - 1)] for name in modes]
+            row += [result.modes[name][group][min(k, problem.samples - 1)] for name, group in mode_columns]
             writer.writerow(row)
 
 

@@ -20,21 +20,21 @@ scaled to degrees so that solver logs read in degrees.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from flightval.actuator_logic import (Disjunction, Limits, SimulatedActuator, affine_coefficients,
-                                      algorithm1_disjuncts, encode_big_m)
+from flightval.actuator_logic import (ALGORITHM1, EXACT, Disjunction, Limits, Logic, SimulatedActuator,
+                                      affine_coefficients, encode_big_m)
 from flightval.errors import FlightvalError
 from flightval.linearize import LinearModel
 from flightval.trim import TrimPoint
 
-FORMULATIONS = ("constraints", "mld-paper")
-#: Binary modes of Algorithm 1 per actuator and block (``free`` is none of them).
-BINARY_MODES = ("lower_rate", "upper_rate", "lower_position", "upper_position")
+FORMULATIONS = ("constraints", "mld-paper", "mld-exact")
+#: The saturation logic of each MLD formulation.
+LOGIC = {"mld-paper": ALGORITHM1, "mld-exact": EXACT}
 RAD_TO_DEG = 180.0 / math.pi
 
 
@@ -70,6 +70,14 @@ class OptimalControlProblem:
     objective_sense: str  # "minimize" or "maximize"
     actuators: tuple[ActuatorSpec, ...]
     trim_offsets: dict[str, float] = field(default_factory=dict)
+    initial_state: dict[str, float] = field(default_factory=dict)  # deviations; the trim (zero) otherwise
+
+    def initial_vector(self) -> np.ndarray:
+        """The initial state x_0 (deviations)."""
+        x0 = np.zeros(len(self.model.states))
+        for name, value in self.initial_state.items():
+            x0[self.model.state_index(name)] = value
+        return x0
 
     def __post_init__(self):
         if self.model.dt_s is None:
@@ -183,23 +191,22 @@ def state_bounds(problem: OptimalControlProblem, per_sample: bool = False) -> tu
     constant = B[free] @ u_fixed
     w_center = np.concatenate([(box_lo + box_hi) / 2, [(u_lo + u_hi) / 2]])
     w_radius = np.concatenate([(box_hi - box_lo) / 2, [(u_hi - u_lo) / 2]])
-    # at k = 0 the actuators sit at the trim exactly; only the control is free
-    w0_center = np.concatenate([np.zeros(len(act)), [(u_lo + u_hi) / 2]])
+    # at k = 0 the state is known exactly; only the control is free
+    x0 = problem.initial_vector()
+    w0_center = np.concatenate([x0[act], [(u_lo + u_hi) / 2]])
     w0_radius = np.concatenate([np.zeros(len(act)), [(u_hi - u_lo) / 2]])
-    lower, upper = np.zeros((N + 1, n)), np.zeros((N + 1, n))
+    lower, upper = np.tile(x0, (N + 1, 1)), np.tile(x0, (N + 1, 1))
     lower[1:, act], upper[1:, act] = box_lo, box_hi
-    center = np.zeros(len(free))
+    center = x0[free].copy()
     radius_tail = np.zeros(len(free))  # sum over m <= k-2 of |A_ff^m G| w_radius
-    power = G.copy()                  # A_ff^(k-1) G
-    powers = [G.copy()]
+    powers = [G]                      # powers[m] = A_ff^m G
     for k in range(1, N + 1):
-        # x_k = A_ff^(k-1) G w_0 + sum_{m=0}^{k-2} A_ff^m G w_(k-1-m) + constants
+        # x_k = A_ff^k x_0 + A_ff^(k-1) G w_0 + sum_{m=0}^{k-2} A_ff^m G w_(k-1-m) + constants
         center = A_ff @ center + (G @ (w0_center if k == 1 else w_center)) + constant
         radius = np.abs(powers[k - 1]) @ w0_radius + radius_tail
         lower[k, free], upper[k, free] = center - radius, center + radius
         radius_tail = radius_tail + np.abs(powers[k - 1]) @ w_radius
-        power = A_ff @ power
-        powers.append(power)
+        powers.append(A_ff @ powers[-1])
     if not per_sample:
         lower[1:, free] = lower[1:, free].min(axis=0)
         upper[1:, free] = upper[1:, free].max(axis=0)
@@ -211,13 +218,15 @@ class Transcription:
     """A problem in matrix form: min c'z + offset s.t. row_lower <= A z <= row_upper, col bounds, integrality.
 
     ``z`` stacks the states of every sample (column by column), the control
-    of every sample, then the binaries (per logic actuator, block and mode).
+    of every sample, then per logic actuator its binaries (per group, mode and
+    block) and, for the exact logic, its clipped predicted rate w per sample.
     ``casadi`` holds the symbolic form (z, f, g with bounds) for CasADi's
     HiGHS interface.
     """
 
     formulation: str
     problem: OptimalControlProblem
+    logic: Logic | None
     c: np.ndarray
     offset: float
     A: sp.csr_matrix
@@ -228,41 +237,64 @@ class Transcription:
     integer: np.ndarray
     x_index: np.ndarray   # (N+1) x n indices into z
     u_index: np.ndarray   # N indices
-    d_index: dict         # actuator -> (blocks x 4) indices
+    d_index: dict         # actuator -> group -> (blocks x binaries of the group) indices
+    aux_index: dict       # actuator -> auxiliary name -> N indices (exact logic: position_clip, rate_clip)
     casadi: dict
     stats: dict
 
-    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, list[str]] | None]:
-        """States (N+1 x n), control (N), and for MILPs the mode of each logic actuator per sample."""
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict | None]:
+        """States (N+1 x n), control (N), and for MILPs each logic actuator's modes per group and sample."""
         X, U = z[self.x_index], z[self.u_index]
         if not self.d_index:
             return X, U, None
         L = self.problem.block_samples
         modes = {}
-        for name, idx in self.d_index.items():
-            d = np.round(z[idx]).astype(int)
-            per_block = [BINARY_MODES[int(np.argmax(row))] if row.sum() else "free" for row in d]
-            modes[name] = [per_block[k // L] for k in range(self.problem.samples)]
+        for name, groups in self.d_index.items():
+            modes[name] = {}
+            for group, mode_names in self.logic.groups:
+                d = np.round(z[groups[group]]).astype(int)
+                per_block = [mode_names[1 + int(np.argmax(row))] if row.sum() else mode_names[0] for row in d]
+                modes[name][group] = [per_block[k // L] for k in range(self.problem.samples)]
         return X, U, modes
 
-    def objective_deg(self, z: np.ndarray) -> float:
-        return float(self.c @ z + self.offset)
+    def fixed_modes(self, block_modes: dict[str, dict[str, list[str]]]) -> Transcription:
+        """A copy whose binaries are fixed to ``block_modes`` (actuator -> group -> mode per block).
 
-    def mip_start(self, X: np.ndarray, U: np.ndarray, modes: dict[str, list[str]] | None = None) -> np.ndarray:
-        """A full z from a state/control trajectory and (for MILPs) a mode per actuator and block."""
+        A block whose mode is None keeps its binaries free.
+        """
+        lower, upper = self.col_lower.copy(), self.col_upper.copy()
+        for name, groups in self.d_index.items():
+            for group, mode_names in self.logic.groups:
+                idx = groups[group]
+                for b, mode in enumerate(block_modes[name][group]):
+                    if mode is None:
+                        continue
+                    for j, candidate in enumerate(mode_names[1:]):
+                        lower[idx[b, j]] = upper[idx[b, j]] = 1.0 if mode == candidate else 0.0
+        return replace(self, col_lower=lower, col_upper=upper)
+
+    def mip_start(self, X: np.ndarray, U: np.ndarray, block_modes: dict | None = None) -> np.ndarray:
+        """A full z from a trajectory and (for MILPs) the modes per actuator, group and block."""
         z = np.zeros(len(self.c))
         z[self.x_index], z[self.u_index] = X, U
-        L = self.problem.block_samples
-        for name, idx in self.d_index.items():
-            block_modes = [modes[name][b * L] if modes else "free" for b in range(self.problem.blocks)]
-            for b, mode in enumerate(block_modes):
-                if mode != "free":
-                    z[idx[b, BINARY_MODES.index(mode)]] = 1.0
+        for name, groups in self.d_index.items():
+            for group, mode_names in self.logic.groups:
+                idx = groups[group]
+                for b in range(self.problem.blocks):
+                    mode = block_modes[name][group][b] if block_modes else mode_names[0]
+                    if mode not in (None, mode_names[0]):
+                        z[idx[b, mode_names.index(mode) - 1]] = 1.0
+        model = self.problem.model
+        inputs = self.problem.input_sequence(U)
+        for a in self.problem.simulated_actuators():
+            for aux, idx in self.aux_index.get(a.name, {}).items():
+                row, lo, hi = _aux_source(a, aux)
+                z[idx] = np.clip(X[:-1] @ model.A[row] + inputs @ model.B[row], lo, hi)
         return z
 
 
 def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: float = 1.0,
-               per_sample_bounds: bool = False) -> Transcription:
+               per_sample_bounds: bool = False, valid_inequalities: bool = False) -> Transcription:
     """Transcribe ``problem`` for ``formulation`` (see module docstring).
 
     Parameters
@@ -271,27 +303,44 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
         Multiplies every big-M (validity tests).
     per_sample_bounds : bool
         M from bounds per sample instead of one bound per state over the horizon.
+    valid_inequalities : bool
+        Add |p(k+1) - p(k)| <= c max|v| for each logic actuator whose
+        predicted position is p + c v (forward Euler, c = dt): every mode of
+        both logics moves the position by at most the predicted step, so the
+        rows cut nothing feasible, but they cut the relaxation, in which a
+        fractional binary lets p+ jump anywhere.
     """
     if formulation not in FORMULATIONS:
         raise FlightvalError(f"unknown formulation '{formulation}' (known: {', '.join(FORMULATIONS)})")
     model, N, L = problem.model, problem.samples, problem.block_samples
     n = len(model.states)
+    logic_kind = LOGIC.get(formulation)
     logic = [a for a in problem.simulated_actuators()
-             if formulation != "constraints" and _saturation(problem, a.name) == "mld"]
+             if logic_kind is not None and _saturation(problem, a.name) == "mld"]
     X = ca.SX.sym("x", n, N + 1)
     U = ca.SX.sym("u", 1, N)
-    D = {a.name: ca.SX.sym(f"d_{a.name}", len(BINARY_MODES), problem.blocks) for a in logic}
-    parts = [ca.vec(X), ca.vec(U)] + [ca.vec(D[a.name].T) for a in logic]
-    z = ca.vertcat(*parts)
-    nz = z.numel()
+    parts = [ca.vec(X), ca.vec(U)]
     x_index = np.arange(n * (N + 1)).reshape(N + 1, n)
     u_index = n * (N + 1) + np.arange(N)
-    d_index, start = {}, n * (N + 1) + N
+    start = n * (N + 1) + N
+    D, AUX, d_index, aux_index = {}, {}, {}, {}
     for a in logic:
-        # vec(D.T) is column-major: all blocks of one mode, then the next mode
-        d_index[a.name] = start + np.arange(problem.blocks * len(BINARY_MODES)).reshape(
-            len(BINARY_MODES), problem.blocks).T
-        start += problem.blocks * len(BINARY_MODES)
+        D[a.name], d_index[a.name] = {}, {}
+        for group, mode_names in logic_kind.groups:
+            count = len(mode_names) - 1
+            D[a.name][group] = ca.SX.sym(f"d_{a.name}_{group}", count, problem.blocks)
+            parts.append(ca.vec(D[a.name][group].T))
+            # vec(D.T) is column-major: all blocks of one mode, then the next mode
+            d_index[a.name][group] = start + np.arange(problem.blocks * count).reshape(count, problem.blocks).T
+            start += problem.blocks * count
+        AUX[a.name], aux_index[a.name] = {}, {}
+        for aux in logic_kind.aux:
+            AUX[a.name][aux] = ca.SX.sym(f"{aux}_{a.name}", 1, N)
+            parts.append(ca.vec(AUX[a.name][aux]))
+            aux_index[a.name][aux] = start + np.arange(N)
+            start += N
+    z = ca.vertcat(*parts)
+    nz = z.numel()
 
     ju = model.input_index(problem.control)
     u_fixed = problem.input_sequence(np.zeros(N))[0]
@@ -308,25 +357,28 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     ubg.append(np.zeros(dyn.numel()))
 
     col_lower, col_upper = np.full(nz, -np.inf), np.full(nz, np.inf)
-    col_lower[x_index[0]] = col_upper[x_index[0]] = 0.0
+    x0 = problem.initial_vector()
+    col_lower[x_index[0]] = col_upper[x_index[0]] = x0
     for a in problem.simulated_actuators():
         col_lower[x_index[1:, a.position_index]] = a.limits.position_min
         col_upper[x_index[1:, a.position_index]] = a.limits.position_max
         col_lower[x_index[1:, a.rate_index]] = a.limits.rate_min
         col_upper[x_index[1:, a.rate_index]] = a.limits.rate_max
+        for aux, idx in aux_index.get(a.name, {}).items():
+            _, col_lower[idx], col_upper[idx] = _aux_source(a, aux)
     col_lower[u_index], col_upper[u_index] = problem.control_bounds
     for state, value in problem.terminal.items():
         i = x_index[N, model.state_index(state)]
         col_lower[i] = col_upper[i] = value
     integer = np.zeros(nz, dtype=bool)
     stats = {"formulation": formulation, "samples": N, "states": n,
-             "logic_actuators": [a.name for a in logic]}
+             "logic_actuators": [a.name for a in logic], "logic": logic_kind.name if logic else None}
 
     if logic:
         for a in logic:
-            idx = d_index[a.name]
-            integer[idx.ravel()] = True
-            col_lower[idx.ravel()], col_upper[idx.ravel()] = 0.0, 1.0
+            for idx in d_index[a.name].values():
+                integer[idx.ravel()] = True
+                col_lower[idx.ravel()], col_upper[idx.ravel()] = 0.0, 1.0
         lo, hi = state_bounds(problem, per_sample=per_sample_bounds)
         box_lower, box_upper = col_lower.copy(), col_upper.copy()
         unbounded = ~np.isfinite(box_lower[x_index]) | ~np.isfinite(box_upper[x_index])
@@ -335,16 +387,23 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
         disjunctions = []
         for a in logic:
             for k in range(N):
-                d = D[a.name][:, k // L]
-                indicators = [1 - ca.sum1(d)] + [d[j] for j in range(len(BINARY_MODES))]
-                disjuncts = algorithm1_disjuncts(
-                    predicted[a.position_index, k], predicted[a.rate_index, k],
-                    X[a.position_index, k + 1], X[a.rate_index, k + 1], a.limits)
-                disjunctions.append(Disjunction(f"{a.name}[{k}]", disjuncts, indicators))
-            at_most_one = ca.sum1(D[a.name]).T
-            g_parts.append(at_most_one)
-            lbg.append(np.full(problem.blocks, -np.inf))
-            ubg.append(np.ones(problem.blocks))
+                aux = {name: var[k] for name, var in AUX[a.name].items()}
+                groups = logic_kind.disjunctions(predicted[a.position_index, k], predicted[a.rate_index, k],
+                                                 X[a.position_index, k + 1], X[a.rate_index, k + 1], aux, a.limits)
+                for (group, _), disjuncts in zip(logic_kind.groups, groups):
+                    d = D[a.name][group][:, k // L]
+                    indicators = [1 - ca.sum1(d)] + [d[j] for j in range(d.numel())]
+                    disjunctions.append(Disjunction(f"{a.name}.{group}[{k}]", disjuncts, indicators))
+            for group in D[a.name].values():
+                g_parts.append(ca.sum1(group).T)  # at most one binary: the complement mode otherwise
+                lbg.append(np.full(problem.blocks, -np.inf))
+                ubg.append(np.ones(problem.blocks))
+        if valid_inequalities:
+            rows = _position_step_rows(problem, logic, X)
+            g_parts.append(rows)
+            lbg.append(np.full(rows.numel(), -np.inf))
+            ubg.append(np.zeros(rows.numel()))
+            stats["valid_inequality_rows"] = int(rows.numel())
         encoded = encode_big_m(disjunctions, z, box_lower, box_upper, m_scale=m_scale)
         g_parts.append(encoded.g)
         lbg.append(np.full(encoded.g.numel(), -np.inf))
@@ -365,10 +424,34 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     lbg_all, ubg_all = np.concatenate(lbg), np.concatenate(ubg)
     stats.update(variables=nz, rows=int(g.numel()), nonzeros=int(A_mat.nnz))
     return Transcription(
-        formulation=formulation, problem=problem, c=np.asarray(c_mat.todense()).ravel(), offset=float(f0[0]),
+        formulation=formulation, problem=problem, logic=logic_kind if logic else None,
+        c=np.asarray(c_mat.todense()).ravel(), offset=float(f0[0]),
         A=A_mat, row_lower=lbg_all - g0, row_upper=ubg_all - g0, col_lower=col_lower, col_upper=col_upper,
-        integer=integer, x_index=x_index, u_index=u_index, d_index=d_index,
+        integer=integer, x_index=x_index, u_index=u_index, d_index=d_index, aux_index=aux_index,
         casadi={"z": z, "f": f, "g": g, "lbg": lbg_all, "ubg": ubg_all}, stats=stats)
+
+
+def _position_step_rows(problem: OptimalControlProblem, logic: list[SimulatedActuator], X) -> ca.SX:
+    """Rows p(k+1) - p(k) - c v_max <= 0 and p(k) - p(k+1) + c v_min <= 0 where p~ = p + c v."""
+    model = problem.model
+    rows = []
+    for a in logic:
+        row, c = model.A[a.position_index].copy(), model.A[a.position_index, a.rate_index]
+        row[a.position_index] -= 1.0
+        row[a.rate_index] -= c
+        if np.any(np.abs(row) > 1e-12) or np.any(np.abs(model.B[a.position_index]) > 1e-12) or c <= 0:
+            continue  # not of the form p + c v (zero-order hold): the step bound does not follow
+        step = X[a.position_index, 1:] - X[a.position_index, :-1]
+        rows += [ca.vec(step - c * a.limits.rate_max), ca.vec(-step + c * a.limits.rate_min)]
+    return ca.vertcat(*rows) if rows else ca.SX(0, 1)
+
+
+def _aux_source(actuator: SimulatedActuator, aux: str) -> tuple[int, float, float]:
+    """The state row an auxiliary clips, and its clip bounds."""
+    lim = actuator.limits
+    if aux == "position_clip":
+        return actuator.position_index, lim.position_min, lim.position_max
+    return actuator.rate_index, lim.rate_min, lim.rate_max
 
 
 def _saturation(problem: OptimalControlProblem, name: str) -> str:

@@ -10,6 +10,7 @@ incumbent comes back with its status, dual bound and gap.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import os
 import sys
@@ -22,6 +23,10 @@ from flightval.errors import FlightvalError
 from flightval.problem import Transcription
 
 BACKENDS = ("highspy", "casadi")
+#: Primal and integrality feasibility tolerance given to HiGHS (its defaults are
+#: 1e-7 and 1e-6): with a big-M of 30, a binary off by 1e-6 moves a row by 3e-5,
+#: more than the exact logic's separation EPSILON.
+FEASIBILITY_TOLERANCE = 1e-8
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,12 @@ class SolveResult:
     nodes: int | None
     message: str
     solver_version: str
+    history: list = None   # (elapsed s, incumbent, dual bound) as the MIP progressed (highspy)
+
+    def incumbent_at(self, seconds: float) -> float | None:
+        """The incumbent objective reached within ``seconds`` (from ``history``)."""
+        found = [inc for t, inc, _ in (self.history or []) if t <= seconds and inc is not None]
+        return found[-1] if found else None
 
     def to_dict(self) -> dict:
         return {"backend": self.backend, "status": self.status, "has_solution": self.has_solution,
@@ -115,10 +126,33 @@ def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: 
         A feasible z to start from (highspy only; CasADi passes none).
     """
     if backend == "highspy":
-        return _solve_highspy(tr, options, progress, mip_start)
-    if backend == "casadi":
-        return _solve_casadi(tr, options, progress)
-    raise FlightvalError(f"unknown solver backend '{backend}' (known: {', '.join(BACKENDS)})")
+        result = _solve_highspy(tr, options, progress, mip_start)
+    elif backend == "casadi":
+        result = _solve_casadi(tr, options, progress)
+    else:
+        raise FlightvalError(f"unknown solver backend '{backend}' (known: {', '.join(BACKENDS)})")
+    return _polished(tr, backend, options, result) if tr.integer.any() and result.has_solution else result
+
+
+def _polished(tr: Transcription, backend: str, options: SolverOptions, result: SolveResult) -> SolveResult:
+    """The MIP solution re-solved as an LP with its binaries fixed to their rounded values.
+
+    A MIP solver accepts binaries within its integrality tolerance of 0 or 1,
+    and a big-M row then moves by M times that: enough to cross the exact
+    logic's separation. With the binaries exactly integral the active
+    disjuncts hold to the LP's feasibility tolerance.
+    """
+    rounded = np.round(result.z[tr.integer])
+    lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
+    lower[tr.integer] = upper[tr.integer] = rounded
+    fixed = dataclasses.replace(tr, col_lower=lower, col_upper=upper, integer=np.zeros_like(tr.integer))
+    lp = _solve_highspy(fixed, options, None, None) if backend == "highspy" else _solve_casadi(fixed, options, None)
+    if lp.status != "optimal":
+        return result
+    gap = _relative_gap(lp.objective, result.dual_bound) if result.gap is not None else None
+    return dataclasses.replace(result, z=lp.z, objective=lp.objective, gap=gap,
+                               solve_time_s=result.solve_time_s + lp.solve_time_s,
+                               message=result.message + "; polished with the binaries fixed")
 
 
 _HIGHS_STATUS = {
@@ -137,6 +171,8 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
     h.setOptionValue("time_limit", float(options.time_limit_s))
     h.setOptionValue("mip_rel_gap", float(options.mip_gap))
     h.setOptionValue("threads", int(options.threads))
+    h.setOptionValue("primal_feasibility_tolerance", FEASIBILITY_TOLERANCE)
+    h.setOptionValue("mip_feasibility_tolerance", FEASIBILITY_TOLERANCE)
     A = tr.A.tocsc()
     lp = highspy.HighsLp()
     lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
@@ -156,13 +192,15 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
         start.col_value = list(mip_start)
         start.value_valid = True
         h.setSolution(start)
-    if is_mip and progress is not None:
-        h.setOptionValue("mip_improving_solution_save", False)
-
+    history = []
+    if is_mip:
         def report(callback_type, message, data_out, data_in, user_data):
             primal = _finite_or_none(data_out.mip_primal_bound)
             dual = _finite_or_none(data_out.mip_dual_bound)
-            progress(data_out.running_time, primal, dual)
+            if not history or history[-1][1:] != (primal, dual):
+                history.append((data_out.running_time, primal, dual))
+            if progress is not None:
+                progress(data_out.running_time, primal, dual)
 
         h.setCallback(report, None)
         h.startCallback(highspy.cb.HighsCallbackType.kCallbackMipInterrupt)
@@ -183,7 +221,7 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
         progress(elapsed, objective, dual, force=True)
     version = f"HiGHS {h.version()}" if hasattr(h, "version") else "HiGHS (highspy)"
     return SolveResult("highspy", status, has_solution, z, objective, dual, gap, elapsed, nodes,
-                       status_text, version)
+                       status_text, version, history)
 
 
 def _solve_casadi(tr: Transcription, options: SolverOptions, progress) -> SolveResult:
@@ -191,7 +229,9 @@ def _solve_casadi(tr: Transcription, options: SolverOptions, progress) -> SolveR
 
     is_mip = bool(tr.integer.any())
     highs_options = {"time_limit": float(options.time_limit_s), "mip_rel_gap": float(options.mip_gap),
-                     "threads": int(options.threads), "output_flag": bool(progress is not None and is_mip),
+                     "threads": int(options.threads), "primal_feasibility_tolerance": FEASIBILITY_TOLERANCE,
+                     "mip_feasibility_tolerance": FEASIBILITY_TOLERANCE,
+                     "output_flag": bool(progress is not None and is_mip),
                      "log_to_console": bool(progress is not None and is_mip)}
     qp = {"x": tr.casadi["z"], "f": tr.casadi["f"], "g": tr.casadi["g"]}
     solver = ca.qpsol("ocp", "highs", qp, {"discrete": tr.integer.tolist(), "error_on_fail": False,

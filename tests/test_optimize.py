@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from flightval.actuator_logic import Limits, exact_successor, mode_condition_violation, mode_successor, simulate
+from flightval.actuator_logic import (ALGORITHM1, Limits, exact_successor, mode_condition_violation,
+                                      mode_successor, simulate)
 from flightval.linearize import LinearModel, Signal, lateral_state_names, linearize
 from flightval.problem import ActuatorSpec, OptimalControlProblem, problem_from_scenario, transcribe
 from flightval.scenario import load_scenario
@@ -61,7 +62,7 @@ def test_mld_beats_constraints_when_one_actuator_is_faulted(faulted_toy):
     assert np.abs(X[:, 0]).max() <= 2 * DEG + 1e-9
     assert X[:, 2].max() > 5 * DEG
     assert -mld.objective > -lp.objective * 1.2  # maximizing y: objective is -y in deg
-    assert "upper_position" in modes["faulted"]
+    assert "upper_position" in modes["faulted"]["mode"]
 
 
 def test_every_big_m_is_valid_scaling_it_by_ten_keeps_the_optimum(faulted_toy):
@@ -70,6 +71,17 @@ def test_every_big_m_is_valid_scaling_it_by_ten_keeps_the_optimum(faulted_toy):
     _, per_sample = _solve(faulted_toy, "mld-paper", per_sample_bounds=True)
     assert scaled.objective == pytest.approx(base.objective, rel=1e-6)
     assert per_sample.objective == pytest.approx(base.objective, rel=1e-6)
+
+
+@pytest.mark.parametrize("formulation", ["mld-paper", "mld-exact"])
+def test_every_tightening_keeps_the_optimum(faulted_toy, formulation):
+    _, base = _solve(faulted_toy, formulation)
+    for options in ({"per_sample_bounds": True}, {"valid_inequalities": True},
+                    {"per_sample_bounds": True, "valid_inequalities": True}, {"m_scale": 10.0}):
+        tr, tight = _solve(faulted_toy, formulation, **options)
+        assert tight.objective == pytest.approx(base.objective, rel=1e-6), options
+        if options.get("valid_inequalities"):
+            assert tr.stats["valid_inequality_rows"] == 2 * 2 * faulted_toy.samples
 
 
 def test_each_mode_of_algorithm_1_holds_its_condition_and_successor():
@@ -83,7 +95,7 @@ def test_each_mode_of_algorithm_1_holds_its_condition_and_successor():
     X, U, modes = tr.unpack(result.z)
     model, (a,) = problem.model, problem.simulated_actuators()
     seen = set()
-    for k, mode in enumerate(modes["servo"]):
+    for k, mode in enumerate(modes["servo"]["mode"]):
         pred = model.A @ X[k] + model.B @ U[k:k + 1]
         p_pred, v_pred = pred[a.position_index], pred[a.rate_index]
         assert mode_condition_violation(mode, p_pred, v_pred, a.limits) < 1e-7, (k, mode)
@@ -92,7 +104,7 @@ def test_each_mode_of_algorithm_1_holds_its_condition_and_successor():
         seen.add(mode)
     assert {"upper_rate", "upper_position", "lower_rate", "lower_position"} <= seen
     # the MILP's modes replayed through the model reproduce its trajectory
-    replay, _ = simulate(model.A, model.B, X[0], problem.input_sequence(U), [a], modes=modes)
+    replay, _ = simulate(model.A, model.B, X[0], problem.input_sequence(U), [a], modes=modes, logic=ALGORITHM1)
     assert np.abs(replay - X).max() < 1e-7
 
 
@@ -149,23 +161,23 @@ def test_optimize_reference_end_to_end(tmp_path):
     result = _cli("optimize", "--time-limit", "40", "--out", str(tmp_path), "--json", "--quiet")
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
-    lp, mld = data["constraints"], data["mld-paper"]
+    lp, mld = data["constraints"], data["mld-exact"]
     assert lp["status"] == "optimal" and lp["gap"] is None
     assert mld["psi_tf_deg"] < lp["psi_tf_deg"] - 1.0  # strictly better, by more than noise
     # Algorithm 1's relaxation is weak: HiGHS may not even finish its root LP (no bound, no gap)
     assert mld["gap"] is None if mld["dual_bound_deg"] is None else mld["gap"] > 0.0
     run = tmp_path / next(p.name for p in tmp_path.iterdir())
     for name in ("scenario.toml", "trim.json", "linear_model.npz", "summary.json", "constraints.csv",
-                 "mld-paper.csv", "optimal_attitude.png", "optimal_actuators.pdf"):
+                 "mld-exact.csv", "optimal_attitude.png", "optimal_actuators.pdf"):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
-    checks = summary["formulations"]["mld-paper"]["checks"]
+    checks = summary["formulations"]["mld-exact"]["checks"]
     assert checks["mode_replay_max_deviation"] < 1e-6
     left, right = checks["aileron_left_position_range_deg"], checks["aileron_right_position_range_deg"]
     assert max(abs(v) for v in left) <= 2.0 + 1e-7
     assert max(abs(v) for v in right) > 2.5  # asymmetric use of the two ailerons
     assert summary["versions"]["highspy"] and summary["formulations"]["constraints"]["solver"]["status"] == "optimal"
-    header = (run / "mld-paper.csv").read_text().splitlines()[0].split(",")
+    header = (run / "mld-exact.csv").read_text().splitlines()[0].split(",")
     assert header[:2] == ["time_s", "roll_angle_cmd_deg"] and "aileron_left_position_deg" in header
 
 

@@ -1,0 +1,199 @@
+"""The exact discrete actuator rule: the hybrid simulator and the mld-exact formulation that matches it."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from flightval.actuator_logic import EXACT, simulate
+from flightval.aircraft import Simulation
+from flightval.linearize import LinearModel, Signal, actuator_parameters, lateral_state_names, linearize
+from flightval.problem import problem_from_scenario, transcribe
+from flightval.scenario import load_scenario
+from flightval.solve import SolverOptions, solve
+
+DEG = math.radians(1.0)
+SAMPLES = 12
+
+
+@pytest.fixture(scope="module")
+def lateral_model(spec, reference_trim):
+    model = linearize(Simulation(spec), reference_trim)
+    return model, model.subsystem(lateral_state_names(model, spec))
+
+
+def short_problem(lateral_model, reference_trim, samples, block, initial_state):
+    _, lateral = lateral_model
+    scenario = load_scenario().with_overrides(final_time_s=0.02 * samples, samples=samples,
+                                              binary_block_samples=block)
+    problem = problem_from_scenario(scenario, lateral, reference_trim)
+    # no terminal conditions: a random command must be able to have a trajectory
+    return dataclasses.replace(problem, terminal={}, initial_state=initial_state)
+
+
+def trajectories_for_fixed_command(problem, formulation, command):
+    """Solve twice with the command fixed: min and max of the sum of all actuator states."""
+    tr = transcribe(problem, formulation)
+    tr.col_lower[tr.u_index] = tr.col_upper[tr.u_index] = command
+    act = [i for a in problem.simulated_actuators() for i in (a.position_index, a.rate_index)]
+    c = np.zeros(len(tr.c))
+    c[tr.x_index[:, act].ravel()] = 1.0
+    found = []
+    for sign in (1.0, -1.0):
+        result = solve(dataclasses.replace(tr, c=sign * c, offset=0.0), "highspy",
+                       SolverOptions(time_limit_s=60, mip_gap=0.0))
+        found.append((result.status, tr.unpack(result.z)[0] if result.has_solution else None))
+    return found
+
+
+def simulator(problem, command):
+    model = problem.model
+    X, _ = simulate(model.A, model.B, problem.initial_vector(), problem.input_sequence(command),
+                    problem.simulated_actuators())
+    return X
+
+
+def _passes_through_dead_end(problem, X, command):
+    """True if at some sample some actuator's prediction lies in no region of the exact logic."""
+    model, inputs = problem.model, problem.input_sequence(command)
+    for k in range(problem.samples):
+        pred = model.A @ X[k] + model.B @ inputs[k]
+        for a in problem.simulated_actuators():
+            valid = EXACT.valid_modes(pred[a.position_index], pred[a.rate_index], a.limits)
+            if not all(valid.values()):
+                return True
+    return False
+
+
+def random_initial_state(problem, draw_fraction):
+    """Admissible actuator states: positions and rates anywhere within their limits."""
+    state, fractions = {}, iter(draw_fraction)
+    for a in problem.actuators:
+        lim = a.limits
+        state[a.position_state] = lim.position_min + next(fractions) * (lim.position_max - lim.position_min)
+        state[a.rate_state] = lim.rate_min + next(fractions) * (lim.rate_max - lim.rate_min)
+    return state
+
+
+commands = st.lists(st.floats(-45.0, 45.0), min_size=SAMPLES, max_size=SAMPLES)
+fractions = st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(command_deg=commands, fraction=fractions)
+def test_mld_exact_has_exactly_one_trajectory_the_simulators(lateral_model, reference_trim, command_deg, fraction):
+    base = short_problem(lateral_model, reference_trim, SAMPLES, 1, {})
+    problem = dataclasses.replace(base, initial_state=random_initial_state(base, fraction))
+    command = np.radians(command_deg)
+    (status_min, low), (status_max, high) = trajectories_for_fixed_command(problem, "mld-exact", command)
+    expected = simulator(problem, command)
+    if status_min == "infeasible":
+        # allowed only where the simulator's trajectory passes within EPSILON of a strict boundary
+        assert _passes_through_dead_end(problem, expected, command)
+        return
+    assert status_min == status_max == "optimal"
+    assert np.abs(low - high).max() < 1e-6  # unique
+    assert np.abs(low - expected).max() < 1e-6  # and the simulator's
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(command_deg=st.lists(st.floats(-45.0, 45.0), min_size=20, max_size=20))
+def test_with_blocks_a_trajectory_is_the_simulators_or_none(lateral_model, reference_trim, command_deg):
+    problem = short_problem(lateral_model, reference_trim, 20, 10, {})
+    command = np.radians(command_deg)
+    (status_min, low), (status_max, high) = trajectories_for_fixed_command(problem, "mld-exact", command)
+    assert status_min == status_max
+    if status_min == "infeasible":
+        # the simulator's modes change inside a block: what blocking costs
+        return
+    assert np.abs(low - high).max() < 1e-6
+    assert np.abs(low - simulator(problem, command)).max() < 1e-6
+
+
+def test_blocked_constant_command_is_feasible(lateral_model, reference_trim):
+    """A command the actuators follow without changing mode inside a block has its trajectory."""
+    problem = short_problem(lateral_model, reference_trim, 20, 10, {})
+    command = np.full(20, 0.1 * DEG)  # tiny: every actuator stays free
+    (status, low), _ = trajectories_for_fixed_command(problem, "mld-exact", command)
+    assert status == "optimal" and np.abs(low - simulator(problem, command)).max() < 1e-6
+
+
+def test_algorithm_1_has_several_successors_and_dead_ends(lateral_model, reference_trim):
+    """The same fixed-command test on mld-paper: documents what DESIGN.md says of Algorithm 1."""
+    rng = np.random.default_rng(7)
+    base = short_problem(lateral_model, reference_trim, SAMPLES, 1, {})
+    non_unique = dead_end = 0
+    for _ in range(12):
+        problem = dataclasses.replace(base, initial_state=random_initial_state(base, rng.uniform(size=6)))
+        command = rng.uniform(-45, 45, SAMPLES) * DEG
+        (status_min, low), (status_max, high) = trajectories_for_fixed_command(problem, "mld-paper", command)
+        if status_min == "infeasible":
+            dead_end += 1
+            continue
+        # two trajectories for one command: at most one of them is what the actuator does
+        non_unique += np.abs(low - high).max() > 1e-6
+    assert non_unique > 0, "no state with two successors found"
+    assert dead_end > 0, "no state without a successor found"
+
+
+def test_dead_end_of_algorithm_1_has_a_successor_in_the_exact_rule(lateral_model, reference_trim):
+    """p~ below the lower stop with v~ > 0: Algorithm 1 has no mode for it, the exact rule has one."""
+    base = short_problem(lateral_model, reference_trim, 1, 1, {})
+    a = base.actuators[2]  # rudder
+    lim = a.limits
+    # moving fast towards the lower stop while the command pulls back hard
+    problem = dataclasses.replace(base, initial_state={a.position_state: lim.position_min + 0.002,
+                                                      a.rate_state: lim.rate_min})
+    command = np.array([45 * DEG])
+    expected = simulator(problem, command)
+    paper = trajectories_for_fixed_command(problem, "mld-paper", command)
+    exact = trajectories_for_fixed_command(problem, "mld-exact", command)
+    pred = problem.model.A @ problem.initial_vector() + problem.model.B @ problem.input_sequence(command)[0]
+    ia = problem.model.state_index(a.position_state)
+    if pred[ia] < lim.position_min and pred[problem.model.state_index(a.rate_state)] > 0:
+        assert paper[0][0] == "infeasible"
+    assert exact[0][0] == "optimal" and np.abs(exact[0][1] - expected).max() < 1e-6
+
+
+def test_simulator_matches_the_jsbsim_actuator_and_converges_with_dt(trimmed_sim, lateral_model):
+    """One aileron driven by the same command: JSBSim at 1 kHz against the discrete rule at dt."""
+    model, _ = lateral_model
+    sim = trimmed_sim
+    sim.set("forces/hold-down", 1)
+    sim.set("fcs/roll-loop/roll-angle-gain", 1.0)
+    sim.set("fcs/roll-loop/integral-gain-1_s", 0.0)
+    sim.set("fcs/roll-loop/roll-rate-gain-s", 0.0)
+    wn, zeta = actuator_parameters(model, "aileron_right")
+    s = sim.spec.surfaces["aileron_right"]
+    limits_rad = [sim.get(s.prop(p)) for p in ("position-min-rad", "position-max-rad", "rate-min-rad_s",
+                                               "rate-max-rad_s")]
+    # up beyond the stop, back down through the range, then a small unsaturated step
+    segments = [(0.6, 30 * DEG), (0.8, -10 * DEG), (0.6, -2 * DEG)]
+    frames_per_s = round(1 / sim.dt_s)
+    jsbsim_pos = []
+    for seconds, cmd in segments:
+        sim.set_command("roll_angle", cmd)
+        for _ in range(round(seconds * frames_per_s)):
+            sim.step()
+            jsbsim_pos.append(sim.get(s.prop("position-rad")))
+    jsbsim_pos = np.array(jsbsim_pos)
+    servo = LinearModel(np.array([[0.0, 1.0], [-wn**2, -2 * zeta * wn]]), np.array([[0.0], [wn**2]]),
+                        np.eye(2), np.zeros((2, 1)), (Signal("p", "rad"), Signal("v", "rad/s")),
+                        (Signal("cmd", "rad"),), (Signal("p", "rad"), Signal("v", "rad/s")))
+    from flightval.actuator_logic import Limits, SimulatedActuator
+    actuator = [SimulatedActuator("aileron_right", 0, 1, Limits(*limits_rad))]
+    errors = {}
+    for dt in (0.02, 0.01, 0.005, 0.002):
+        discrete = servo.discretize(dt, "euler")
+        steps = [round(seconds / dt) for seconds, _ in segments]
+        u = np.concatenate([np.full(n, cmd) for n, (_, cmd) in zip(steps, segments)])[:, None]
+        X, _ = simulate(discrete.A, discrete.B, np.zeros(2), u, actuator)
+        stride = round(dt * frames_per_s)
+        errors[dt] = np.abs(X[1:, 0] - jsbsim_pos[stride - 1::stride][:len(u)]).max()
+    values = [errors[dt] for dt in sorted(errors, reverse=True)]
+    assert all(later < earlier for earlier, later in zip(values, values[1:])), errors
+    assert errors[0.002] < 0.25 * errors[0.02]
+    assert errors[0.02] < 2.0 * DEG  # the 0.02 s Euler actuator is within 2 deg of the 1 kHz one
