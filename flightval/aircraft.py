@@ -80,6 +80,12 @@ class Surface:
         """The full property name of ``suffix`` (e.g. ``position-rad``)."""
         return f"{self.prefix}/{suffix}"
 
+    def limit_properties(self, position_min_rad: float, position_max_rad: float,
+                         rate_min_rad_s: float, rate_max_rad_s: float) -> dict[str, float]:
+        """The properties, with their values, that impose these position (rad) and rate (rad/s) limits."""
+        return {self.prop("position-min-rad"): position_min_rad, self.prop("position-max-rad"): position_max_rad,
+                self.prop("rate-min-rad_s"): rate_min_rad_s, self.prop("rate-max-rad_s"): rate_max_rad_s}
+
     @property
     def states(self) -> tuple[FcsState, FcsState]:
         """Position (rad) and rate (rad/s) as FCS states."""
@@ -110,6 +116,16 @@ class AircraftSpec:
         """Every FCS state: the integrators, then position and rate of each surface."""
         surface_states = tuple(s for surface in self.surfaces.values() for s in surface.states)
         return self.integrators + surface_states
+
+
+def tank_properties(contents_kg: tuple[float, ...]) -> dict[str, float]:
+    """The JSBSim properties, with their values in lbs, that hold ``contents_kg`` in each tank."""
+    return {f"propulsion/tank[{i}]/contents-lbs": kg / LB_TO_KG for i, kg in enumerate(contents_kg)}
+
+
+def jsbsim_engine_dir() -> Path:
+    """JSBSim's own engine library (the jsbsim wheel's ``engine/``): where aircraft find engines by reference."""
+    return Path(jsbsim.get_default_root_dir()) / "engine"
 
 
 def aircraft_dir(explicit: str | os.PathLike | None = None) -> Path:
@@ -235,7 +251,7 @@ class Simulation:
             fdm = jsbsim.FGFDMExec(None)
             fdm.set_debug_level(0)
             fdm.set_aircraft_path(str(spec.directory.parent))
-            fdm.set_engine_path(os.path.join(jsbsim.get_default_root_dir(), "engine"))
+            fdm.set_engine_path(str(jsbsim_engine_dir()))
             fdm.set_systems_path(str(spec.directory / "Systems"))
             fdm.set_dt(self.dt_s)
             loaded = fdm.load_model(spec.name)
@@ -286,11 +302,10 @@ class Simulation:
         """Impose position and rate limits on one actuator (a fault is just a limit)."""
         if not (position_min_rad < position_max_rad and rate_min_rad_s < rate_max_rad_s):
             raise FlightvalError(f"surface '{surface}': each lower limit must be below its upper limit")
-        s = self.spec.surfaces[surface]
-        self.set(s.prop("position-min-rad"), position_min_rad)
-        self.set(s.prop("position-max-rad"), position_max_rad)
-        self.set(s.prop("rate-min-rad_s"), rate_min_rad_s)
-        self.set(s.prop("rate-max-rad_s"), rate_max_rad_s)
+        limits = self.spec.surfaces[surface].limit_properties(position_min_rad, position_max_rad,
+                                                              rate_min_rad_s, rate_max_rad_s)
+        for prop, value in limits.items():
+            self.set(prop, value)
 
     def tank_contents_kg(self) -> tuple[float, ...]:
         """Fuel in each tank, kg (the engines burn it as time advances)."""
@@ -299,8 +314,19 @@ class Simulation:
 
     def set_tank_contents_kg(self, contents: tuple[float, ...]) -> None:
         """Refill each tank to ``contents`` kg, so that a replay starts at the trim's mass."""
-        for i, kg in enumerate(contents):
-            self.set(f"propulsion/tank[{i}]/contents-lbs", kg / LB_TO_KG)
+        for prop, lbs in tank_properties(contents).items():
+            self.set(prop, lbs)
+
+    def engine_properties(self) -> dict[str, float]:
+        """Every read-write property of every engine, in JSBSim's units: their state (N1, N2 of a turbine).
+
+        JSBSim settles engines only at full throttle when it starts them
+        (``propulsion/set-running``); setting these afterwards restores the
+        engines as they are now, e.g. settled at the trim throttle.
+        """
+        catalog = self.fdm.query_property_catalog("propulsion/engine").splitlines()
+        names = [line.split(" ")[0] for line in catalog if line.endswith("(RW)")]
+        return {name: self.get(name) for name in names if not name.endswith("/set-running")}
 
     def set_throttle(self, throttle: float) -> None:
         """Set every engine's throttle command (0 to 1)."""
