@@ -123,28 +123,73 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     formulations = ["constraints", "mld"] if args.formulation == "both" else [args.formulation]
     run = run_optimize(scenario, formulations, out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
-    table = {name: r.summary() for name, r in run.results.items()}
+    errors = list(run.errors)
+    nonlinear = {}
+    # the replay needs a solved formulation; an unsolved one has no time history
+    if not args.no_validate and any((run.run_dir / f"{name}.csv").is_file() for name in run.results):
+        from flightval.validate import validate_run
+
+        validation = validate_run(run.run_dir, aircraft_dir=args.aircraft_dir)
+        nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
+        errors += validation.errors
+    table = {name: {**r.summary(), "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, r in run.results.items()}
     if args.json:
         _print_json({"run_dir": str(run.run_dir), **{name: {k: row[k] for k in (
-            "psi_tf_deg", "psi_tf_simulated_deg", "status", "solve_time_s", "gap", "dual_bound_deg")}
-            for name, row in table.items()}, "errors": run.errors})
+            "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
+            "dual_bound_deg")} for name, row in table.items()}, "errors": errors})
     else:
         print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
               f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
               f"{scenario.horizon.discretization}, solver {scenario.solver.backend}")
-        print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'time s':>9s}  "
+        print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'nonlinear':>11s}{'time s':>9s}  "
               f"{'status':<11s}{'gap':>9s}")
         for name, row in table.items():
-            def num(value, fmt):
-                return format(value, fmt) if value is not None else "-"
             gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
-            print(f"  {name:<13s}{num(row['psi_tf_deg'], '12.3f'):>12s}{num(row['psi_tf_simulated_deg'], '11.3f'):>11s}"
-                  f"{row['solve_time_s']:9.1f}  {row['status']:<11s}{gap:>9s}")
+            print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
+                  f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{row['solve_time_s']:9.1f}  "
+                  f"{row['status']:<11s}{gap:>9s}")
         print("  simulated: the same command through the exact discrete actuator rule")
+        print("  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)"
+              if nonlinear else "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it")
         print(f"  wrote {run.run_dir}")
-    for message in run.errors:
+    for message in errors:
         print(f"flightval optimize: error: {message}", file=sys.stderr)
-    return 1 if run.errors else 0
+    return 1 if errors else 0
+
+
+def _num(value: float | None, fmt: str) -> str:
+    """``value`` formatted, or a right-aligned "-" of the same width for no value."""
+    width = int(fmt.lstrip("+").split(".")[0])
+    return format(value, fmt) if value is not None else format("-", f">{width}")
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from flightval.validate import newest_run_folder, validate_run
+
+    run_dir = args.run_dir if args.run_dir is not None else newest_run_folder(args.runs_dir)
+    validation = validate_run(run_dir, aircraft_dir=args.aircraft_dir)
+    scenario = validation.run.scenario
+    table = {name: r.summary(scenario) for name, r in validation.results.items()}
+    if args.json:
+        _print_json({"run_dir": str(validation.run.path), **table, "errors": validation.errors})
+    else:
+        print(f"Replay in JSBSim of {validation.run.path}: {scenario.aircraft}, full 6-DoF, from the trim, "
+              "the scenario's actuator limits")
+        print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
+              f"{'altitude m':>12s}{'airspeed m/s':>15s}  status")
+        for name, row in table.items():
+            ok = row["status"] == "ok"
+            airspeed = "{:.1f} to {:.1f}".format(*row["airspeed_range_mps"]) if ok else "-"
+            print(f"  {name:<13s}{_num(row['psi_tf_linear_deg'], '12.3f')}{_num(row['psi_tf_nonlinear_deg'], '11.3f')}"
+                  f"{_num(row.get('psi_tf_difference_deg'), '+12.3f')}{_num(row.get('altitude_change_tf_m'), '+12.1f')}"
+                  f"{airspeed:>15s}  {row['status']}")
+        print("  psi(tf): the optimizer's (linear) heading change; nonlinear: the same command in JSBSim;")
+        print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
+        print(f"  wrote {', '.join(r.files['nonlinear_csv'] for r in validation.results.values())}, "
+              f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ of {validation.run.path}")
+    for message in validation.errors:
+        print(f"flightval validate: error: {message}", file=sys.stderr)
+    return 1 if validation.errors else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -194,8 +239,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--no-validate", action="store_true",
+                   help="do not fly the optimal commands in JSBSim afterwards (see the validate command)")
     p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
     p.set_defaults(handler=_cmd_optimize)
+
+    p = commands.add_parser("validate", help="fly an optimize run's commands in JSBSim: linear against nonlinear",
+                            description=("Replay each formulation's optimal command of an optimize run folder in "
+                                         "JSBSim (full nonlinear 6-DoF from the trim, zero-order hold, the "
+                                         "scenario's actuator limits) and write beside it "
+                                         "<formulation>_nonlinear.csv, validation.json, validation_*.png/pdf and "
+                                         "a JSBSim root with one script per formulation that JSBSim flies alone."))
+    p.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
+                   help="an optimize run folder (default: the newest in --runs-dir)")
+    p.add_argument("--runs-dir", default=None, help="where to look for the newest run folder (default: runs/)")
+    p.add_argument("--json", action="store_true", help="print the comparison as one JSON object")
+    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    p.set_defaults(handler=_cmd_validate)
     return parser
 
 

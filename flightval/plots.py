@@ -77,3 +77,66 @@ def plot_optimize(folder: Path, problem, results: dict) -> list[Path]:
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     return paths + _save(fig, folder, "optimal_actuators")
+
+
+def _linear_and_nonlinear(ax, name: str, linear: dict, nonlinear: dict, key: str, factor: float) -> None:
+    """One formulation's signal ``key``: the linear prediction dashed, the JSBSim replay solid."""
+    style = STYLES.get(name, {})
+    if key in linear:
+        ax.plot(linear["time"], linear[key] * factor, ls="--", lw=1.0, label=f"{_label(name)}, linear", **style)
+    ax.plot(nonlinear["time"], nonlinear[key] * factor, lw=1.4, label=f"{_label(name)}, JSBSim", **style)
+
+
+def plot_validation(folder: Path, linear: dict, nonlinear: dict, scenario) -> list[Path]:
+    """Figures 3 and 4 in the paper's spirit: linear prediction against the nonlinear replay.
+
+    ``validation_attitude``: Ψ, Φ, β and the command Φc; ``validation_actuators``:
+    every actuator's deflection and rate with the scenario's limits.
+
+    Parameters
+    ----------
+    folder : Path
+        Where the PNG (200 dpi) and PDF files go.
+    linear, nonlinear : dict
+        Formulation name -> signals by name (``time``, ``psi`` as the heading
+        change from the trim, ``phi``, ``beta``, ``<control>_cmd``,
+        ``<surface>_position``, ``<surface>_rate``), SI units and radians,
+        surface deflections absolute. An actuator missing from a linear
+        history (the elevator, for the lateral model) is drawn for JSBSim only.
+    scenario : flightval.scenario.Scenario
+        Command and actuator limits.
+    """
+    deg = 180.0 / math.pi
+    (control, limits), = scenario.controls.items()
+    fig, axes = plt.subplots(4, 1, figsize=(7, 8.5), sharex=True)
+    for name, replay in nonlinear.items():
+        for ax, state in zip(axes[:3], ("psi", "phi", "beta")):
+            _linear_and_nonlinear(ax, name, linear[name], replay, state, deg)
+        axes[3].step(replay["time"], replay[f"{control}_cmd"] * deg, where="post", label=_label(name),
+                     **STYLES.get(name, {}))
+    for bound in (limits.min_rad, limits.max_rad):
+        axes[3].axhline(bound * deg, color="k", lw=0.8, ls="--")
+    for ax, text in zip(axes, ("heading change Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",
+                               "roll command Φc (deg)")):
+        ax.set_ylabel(text)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=7)
+    axes[-1].set_xlabel("time (s)")
+    paths = _save(fig, folder, "validation_attitude")
+
+    actuators = scenario.actuators
+    fig, axes = plt.subplots(len(actuators), 2, figsize=(9, 2.4 * len(actuators)), sharex=True, squeeze=False)
+    for row, (surface, lim) in enumerate(actuators.items()):
+        for col, (what, lo, hi, unit) in enumerate((("position", lim.position_min_rad, lim.position_max_rad, "deg"),
+                                                    ("rate", lim.rate_min_rad_s, lim.rate_max_rad_s, "deg/s"))):
+            ax = axes[row, col]
+            for name, replay in nonlinear.items():
+                _linear_and_nonlinear(ax, name, linear[name], replay, f"{surface}_{what}", deg)
+            for bound in (lo, hi):
+                ax.axhline(bound * deg, color="k", lw=0.8, ls="--")
+            ax.set_ylabel(f"{surface.replace('_', ' ')}\n{what} ({unit})")
+            ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    return paths + _save(fig, folder, "validation_actuators")

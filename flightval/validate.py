@@ -1,0 +1,527 @@
+"""The validate stage: fly each formulation's optimal command in JSBSim and compare it with the linear prediction.
+
+The replay is open loop and starts at the trim of the optimize run. Each
+sample's roll-angle command is held for the scenario's dt (zero-order hold),
+the load-factor commands keep the scenario's fixed values (ny,c = 0, nz,c at
+trim), the throttle keeps its trim value, and the scenario's limits are
+imposed on all four actuators through their properties (a fault is just a
+limit; the elevator's limits act here only). JSBSim flies its full nonlinear
+6-DoF model with the longitudinal motion, which the lateral model the
+optimizer used leaves out.
+
+A replay that leaves the :class:`Envelope` (or returns NaN) stops there: the
+time history up to that sample is still written, and the formulation is
+reported as diverged. Nothing of the optimize run is changed; validate adds
+``<formulation>_nonlinear.csv``, ``validation_*.png/pdf``, ``validation.json``
+and ``jsbsim/`` (see :mod:`flightval.jsbsim_script`) to its folder.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from flightval.aircraft import Simulation, load_spec
+from flightval.errors import FlightvalError
+from flightval.results import DEFAULT_RUNS_DIR, versions, write_json
+from flightval.scenario import Scenario, load_scenario
+from flightval.trim import TrimPoint, apply_trim
+
+RAD_TO_DEG = 180.0 / math.pi
+#: SI unit of a signal -> (unit suffix of its CSV column, factor from SI to the file's unit).
+FILE_UNITS = {"s": ("s", 1.0), "rad": ("deg", RAD_TO_DEG), "rad/s": ("deg_s", RAD_TO_DEG),
+              "m": ("m", 1.0), "m/s": ("mps", 1.0), "g": ("g", 1.0)}
+#: What a replay records at each sample besides the command and the surfaces, with SI units.
+#: ``psi`` is the heading unwrapped over the replay (it may pass +-180 deg).
+AIRFRAME_SIGNALS = {"psi": "rad", "phi": "rad", "theta": "rad", "beta": "rad", "alpha": "rad",
+                    "p": "rad/s", "q": "rad/s", "r": "rad/s", "altitude": "m", "airspeed": "m/s",
+                    "ny": "g", "nz": "g"}
+#: Each surface's recorded signals: ``<surface>_<suffix>``.
+SURFACE_SIGNALS = {"position": "rad", "rate": "rad/s", "cmd": "rad"}
+#: Folder names of ``optimize`` runs (see flightval.results.new_run_dir).
+_OPTIMIZE_RUN = re.compile(r"(\d{8}-\d{6})-optimize(?:-(\d+))?")
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Where a replay still means something (SI, rad); beyond it the replay stops.
+
+    Far outside these bounds the aircraft is no longer doing the manoeuvre
+    the linear model describes, and JSBSim's aerodynamic tables are
+    extrapolated (or the state is already NaN).
+    """
+
+    max_roll_rad: float = math.radians(90.0)
+    airspeed_ratio: tuple[float, float] = (0.5, 1.5)
+    alpha_rad: tuple[float, float] = (math.radians(-15.0), math.radians(25.0))
+    max_altitude_change_m: float = 1000.0
+
+    def violation(self, sample: dict[str, float], trim: TrimPoint) -> str | None:
+        """What leaves the envelope at ``sample`` (a replay's signals at one sample), or None."""
+        if not all(math.isfinite(value) for value in sample.values()):
+            return "JSBSim returned a non-finite state (NaN)"
+        deg = math.degrees
+        if abs(sample["phi"]) > self.max_roll_rad:
+            return f"roll angle {deg(sample['phi']):.1f} deg is beyond +-{deg(self.max_roll_rad):g} deg"
+        lo, hi = (ratio * trim.airspeed_mps for ratio in self.airspeed_ratio)
+        if not lo <= sample["airspeed"] <= hi:
+            return (f"airspeed {sample['airspeed']:.1f} m/s is outside {lo:.1f} to {hi:.1f} m/s "
+                    f"({self.airspeed_ratio[0]:g} to {self.airspeed_ratio[1]:g} times the trim's)")
+        if not self.alpha_rad[0] <= sample["alpha"] <= self.alpha_rad[1]:
+            return (f"angle of attack {deg(sample['alpha']):.1f} deg is outside "
+                    f"{deg(self.alpha_rad[0]):g} to {deg(self.alpha_rad[1]):g} deg")
+        change = sample["altitude"] - trim.altitude_m
+        if abs(change) > self.max_altitude_change_m:
+            return f"altitude changed by {change:.0f} m, more than {self.max_altitude_change_m:g} m"
+        return None
+
+    def to_dict(self) -> dict:
+        """The bounds in degrees, for validation.json."""
+        return {"max_roll_deg": math.degrees(self.max_roll_rad), "airspeed_ratio": list(self.airspeed_ratio),
+                "alpha_deg": [math.degrees(a) for a in self.alpha_rad],
+                "max_altitude_change_m": self.max_altitude_change_m}
+
+
+DEFAULT_ENVELOPE = Envelope()
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """What validate reads from an optimize run folder: its scenario, trim and solved formulations."""
+
+    path: Path
+    scenario: Scenario
+    trim: TrimPoint
+    formulations: tuple[str, ...]
+
+    def time_history(self, formulation: str) -> dict[str, np.ndarray]:
+        """The optimize stage's time history of ``formulation`` in SI (see :func:`read_time_history`)."""
+        return read_time_history(self.path / f"{formulation}.csv")
+
+
+@dataclass(frozen=True)
+class Replay:
+    """One command profile flown in JSBSim, sampled at the command's samples (SI, rad).
+
+    ``signals`` maps names (``time``, ``<control>_cmd``, the keys of
+    :data:`AIRFRAME_SIGNALS` and ``<surface>_<position|rate|cmd>``) to
+    arrays over the samples flown; ``units`` gives each one's SI unit.
+    ``diverged`` says where and why the replay stopped early, or is None.
+    """
+
+    signals: dict[str, np.ndarray]
+    units: dict[str, str]
+    start: TrimPoint
+    diverged: str | None = None
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.signals["time"]
+
+    @property
+    def heading_change_rad(self) -> np.ndarray:
+        """Heading minus the trim's heading at each sample (the linear model's psi), rad."""
+        return self.signals["psi"] - self.start.rigid_body.psi_rad
+
+
+@dataclass(frozen=True)
+class FormulationValidation:
+    """One formulation: its linear time history, its replay in JSBSim and the files written."""
+
+    name: str
+    linear: dict[str, np.ndarray]
+    replay: Replay
+    files: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def psi_tf_linear_deg(self) -> float:
+        """Heading change at tf the optimizer predicted, deg."""
+        return math.degrees(self.linear["psi"][-1])
+
+    @property
+    def psi_tf_nonlinear_deg(self) -> float | None:
+        """Heading change at tf in JSBSim, deg; None when the replay diverged."""
+        return None if self.replay.diverged else math.degrees(self.replay.heading_change_rad[-1])
+
+    def summary(self, scenario: Scenario) -> dict:
+        """The comparison for validation.json and ``--json`` (degrees, m, m/s, g)."""
+        simulated = self.linear.get("psi_simulated")
+        out = {"psi_tf_linear_deg": self.psi_tf_linear_deg,
+               "psi_tf_linear_simulated_deg": None if simulated is None else math.degrees(simulated[-1]),
+               "psi_tf_nonlinear_deg": self.psi_tf_nonlinear_deg,
+               "status": "diverged" if self.replay.diverged else "ok", "diverged": self.replay.diverged,
+               "flown_until_s": float(self.replay.time_s[-1]), "files": self.files}
+        if self.replay.diverged:
+            return out
+        s, start = self.replay.signals, self.replay.start
+        out["psi_tf_difference_deg"] = self.psi_tf_nonlinear_deg - self.psi_tf_linear_deg
+
+        def span(values, factor=1.0):
+            return [float(values.min() * factor), float(values.max() * factor)]
+
+        out.update({
+            "altitude_change_tf_m": float(s["altitude"][-1] - start.altitude_m),
+            "altitude_change_range_m": span(s["altitude"] - start.altitude_m),
+            "airspeed_range_mps": span(s["airspeed"]), "nz_range_g": span(s["nz"]),
+            "roll_angle_max_abs_deg": float(np.abs(s["phi"]).max() * RAD_TO_DEG),
+            "sideslip_max_abs_deg": float(np.abs(s["beta"]).max() * RAD_TO_DEG),
+            "surfaces": {name: {"position_range_deg": span(s[f"{name}_position"], RAD_TO_DEG),
+                                "rate_range_deg_s": span(s[f"{name}_rate"], RAD_TO_DEG),
+                                "position_limit_deg": [math.degrees(lim.position_min_rad),
+                                                       math.degrees(lim.position_max_rad)],
+                                "rate_limit_deg_s": [math.degrees(lim.rate_min_rad_s),
+                                                     math.degrees(lim.rate_max_rad_s)]}
+                         for name, lim in scenario.actuators.items()},
+        })
+        return out
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Every formulation of a run folder replayed; ``errors`` holds one line per diverged replay."""
+
+    run: RunFolder
+    results: dict[str, FormulationValidation]
+    errors: list[str]
+    figures: list[Path]
+
+
+# --- reading an optimize run -------------------------------------------------
+
+def _column_unit(column: str) -> tuple[str, float] | None:
+    """(signal name, factor to SI) of a CSV column such as ``p_deg_s``; None for a mode column."""
+    if column.endswith("_mode"):
+        return None
+    # longest suffix first: p_deg_s is in deg/s, not a quantity "p_deg" in seconds
+    for suffix, factor in sorted(FILE_UNITS.values(), key=lambda item: -len(item[0])):
+        if column.endswith(f"_{suffix}"):
+            return column[: -len(suffix) - 1], 1.0 / factor
+    return column, 1.0
+
+
+def read_time_history(path: Path) -> dict[str, np.ndarray]:
+    """Read a time-history CSV of flightval (optimize's or validate's) into SI arrays.
+
+    Parameters
+    ----------
+    path : Path
+        A CSV whose header names each column with its unit (``psi_deg``,
+        ``p_deg_s``, ``altitude_m``, ``time_s``); mode columns are left out.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Signal name without unit (``psi``) -> values in SI units and radians.
+
+    Raises
+    ------
+    FlightvalError
+        File missing or unreadable, or a value that is not a number.
+    """
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as error:
+        raise FlightvalError(f"{path}: cannot read the time history ({error.strerror}); "
+                             "rerun `python -m flightval optimize`") from None
+    if len(rows) < 2:
+        raise FlightvalError(f"{path}: no time history in the file (a header and at least one row are needed)")
+    header, data = rows[0], rows[1:]
+    history = {}
+    for i, column in enumerate(header):
+        unit = _column_unit(column)
+        if unit is None:
+            continue
+        name, factor = unit
+        try:
+            history[name] = np.array([float(row[i]) for row in data]) * factor
+        except (ValueError, IndexError):
+            raise FlightvalError(f"{path}: column {column} holds a value that is not a number, or a row "
+                                 "is short; the file is not a flightval time history") from None
+    return history
+
+
+def read_run_folder(path: str | Path) -> RunFolder:
+    """Read the scenario, trim and solved formulations of an optimize run folder.
+
+    The formulations are those of ``summary.json`` with a time history
+    ``<formulation>.csv`` (an unsolved one has none).
+
+    Raises
+    ------
+    FlightvalError
+        Not a run folder of ``optimize``, a file missing or unreadable, or
+        no solved formulation.
+    """
+    folder = Path(path)
+    if not folder.is_dir():
+        raise FlightvalError(f"{folder}: no such run folder (give a folder written by `python -m flightval optimize`)")
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+        trim = TrimPoint.from_dict(json.loads((folder / "trim.json").read_text()))
+        names = list(summary["formulations"])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        what = error.strerror if isinstance(error, OSError) else f"malformed: {error!r}"
+        raise FlightvalError(f"{folder}: not a complete optimize run folder (summary.json or trim.json: "
+                             f"{what}); give a folder written by `python -m flightval optimize`") from None
+    scenario = load_scenario(folder / "scenario.toml")
+    solved = tuple(name for name in names if (folder / f"{name}.csv").is_file())
+    if not solved:
+        raise FlightvalError(f"{folder}: no solved formulation to replay (no <formulation>.csv for any of "
+                             f"{', '.join(names) or 'the formulations'} in summary.json)")
+    return RunFolder(folder, scenario, trim, solved)
+
+
+def newest_run_folder(runs_dir: str | Path | None = None) -> Path:
+    """The newest optimize run folder in ``runs_dir`` (``runs/`` by default), by the time in its name."""
+    root = Path(runs_dir) if runs_dir is not None else DEFAULT_RUNS_DIR
+    found = []
+    for child in (root.iterdir() if root.is_dir() else ()):
+        match = _OPTIMIZE_RUN.fullmatch(child.name)
+        if match and (child / "summary.json").is_file():
+            found.append(((match[1], int(match[2] or 0)), child))
+    if not found:
+        raise FlightvalError(f"no optimize run folder in {root}; run `python -m flightval optimize` first, "
+                             "or name a run folder (or --runs-dir)")
+    return max(found)[1]
+
+
+def command_profile(history: dict[str, np.ndarray], scenario: Scenario, source: Path) -> np.ndarray:
+    """The absolute command of each sample (N values, rad) from an optimize time history.
+
+    Raises
+    ------
+    FlightvalError
+        No command column, a length that does not fit the scenario's horizon, or a non-finite value.
+    """
+    (control,) = scenario.controls
+    key = f"{control}_cmd"
+    if key not in history:
+        raise FlightvalError(f"{source}: no column {key}_deg; the file is not an optimize time history")
+    samples = scenario.horizon.samples
+    values = history[key]
+    if len(values) != samples + 1:
+        raise FlightvalError(f"{source}: {len(values)} rows, but the scenario's horizon has {samples} samples "
+                             f"({samples + 1} rows, the last repeating the last command)")
+    command = values[:-1]
+    bad = np.flatnonzero(~np.isfinite(command))
+    if bad.size:
+        raise FlightvalError(f"{source}: the command of row {bad[0] + 1} is not a finite number")
+    return command
+
+
+# --- flying ------------------------------------------------------------------
+
+def replay_start(trim: TrimPoint, scenario: Scenario) -> TrimPoint:
+    """The trim with the scenario's fixed commands: where every replay starts.
+
+    Raises
+    ------
+    FlightvalError
+        A surface's trim deflection outside the scenario's limits (the replay
+        would start with a jump).
+    """
+    for name, lim in scenario.actuators.items():
+        p0 = trim.surfaces_rad.get(name)
+        if p0 is not None and not lim.position_min_rad <= p0 <= lim.position_max_rad:
+            raise FlightvalError(f"scenario actuators.{name}: the trim deflection {math.degrees(p0):.2f} deg is "
+                                 "outside its position limits; the replay starts from the trim")
+    commands = dict(trim.commands)
+    commands["lateral_load_factor"] = scenario.fixed_commands.lateral_load_factor_g
+    if scenario.fixed_commands.normal_load_factor_g is not None:
+        commands["normal_load_factor"] = scenario.fixed_commands.normal_load_factor_g
+    return replace(trim, commands=commands)
+
+
+def impose_limits(sim: Simulation, scenario: Scenario) -> None:
+    """Impose the scenario's position and rate limits on every actuator of ``sim``."""
+    for name, lim in scenario.actuators.items():
+        if name not in sim.spec.surfaces:
+            raise FlightvalError(f"scenario actuators.{name}: aircraft '{sim.spec.name}' has no such surface "
+                                 f"(its surfaces: {', '.join(sim.spec.surfaces)})")
+        sim.set_surface_limits(name, position_min_rad=lim.position_min_rad, position_max_rad=lim.position_max_rad,
+                               rate_min_rad_s=lim.rate_min_rad_s, rate_max_rad_s=lim.rate_max_rad_s)
+
+
+def frames_per_sample(scenario: Scenario, sim: Simulation) -> int:
+    """JSBSim frames in one sample of the scenario (an integer, or an error)."""
+    ratio = scenario.dt_s / sim.dt_s
+    frames = round(ratio)
+    if frames < 1 or abs(ratio - frames) > 1e-9 * ratio:
+        raise FlightvalError(f"the scenario's dt of {scenario.dt_s:g} s is not a whole number of JSBSim frames of "
+                             f"{sim.dt_s:g} s; choose horizon.samples so that it is")
+    return frames
+
+
+def signal_units(sim: Simulation, scenario: Scenario) -> dict[str, str]:
+    """Name -> SI unit of everything a replay records, in the order of its CSV."""
+    (control,) = scenario.controls
+    units = {"time": "s", f"{control}_cmd": "rad", **AIRFRAME_SIGNALS}
+    for name in sim.spec.surfaces:
+        units.update({f"{name}_{suffix}": unit for suffix, unit in SURFACE_SIGNALS.items()})
+    return units
+
+
+def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
+    """The airframe and surface signals now; heading unwrapped from ``psi_before``."""
+    body = sim.rigid_body()
+    psi = body.psi_rad if psi_before is None else psi_before + math.remainder(body.psi_rad - psi_before,
+                                                                               2.0 * math.pi)
+    ny, nz = sim.load_factors_g()
+    values = {"psi": psi, "phi": body.phi_rad, "theta": body.theta_rad, "beta": sim.beta_rad(),
+              "alpha": sim.alpha_rad(), "p": body.p_rad_s, "q": body.q_rad_s, "r": body.r_rad_s,
+              "altitude": body.altitude_m, "airspeed": sim.airspeed_mps(), "ny": ny, "nz": nz}
+    fcs = sim.fcs_states()
+    for name, surface in sim.spec.surfaces.items():
+        values[f"{name}_position"] = fcs[f"{name}_position"]
+        values[f"{name}_rate"] = fcs[f"{name}_rate"]
+        values[f"{name}_cmd"] = sim.get(surface.prop("cmd-rad"))
+    return values
+
+
+def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.ndarray,
+        envelope: Envelope = DEFAULT_ENVELOPE) -> Replay:
+    """Fly a command profile open loop in JSBSim from the trim, zero-order hold at the scenario's dt.
+
+    Parameters
+    ----------
+    sim : Simulation
+        A loaded JSBSim instance of the scenario's aircraft (reset here).
+    trim : TrimPoint
+        The optimize run's trim; see :func:`replay_start` for the commands.
+    scenario : Scenario
+        Horizon, fixed commands and every actuator's limits.
+    command_rad : ndarray
+        The absolute command of each sample, rad (N values).
+    envelope : Envelope
+        Where the replay stops.
+
+    Returns
+    -------
+    Replay
+        Every signal at samples 0..N, or up to the sample that left the
+        envelope (then ``diverged`` says why).
+    """
+    start = replay_start(trim, scenario)
+    impose_limits(sim, scenario)
+    apply_trim(sim, start)
+    frames = frames_per_sample(scenario, sim)
+    (control,) = scenario.controls
+    rows = [_sample(sim, None)]
+    diverged = None
+    for k, command in enumerate(command_rad):
+        sim.set_command(control, float(command))
+        sim.step(frames)
+        rows.append(_sample(sim, rows[-1]["psi"]))
+        why = envelope.violation(rows[-1], start)
+        if why is not None:
+            diverged = f"at t = {(k + 1) * scenario.dt_s:.2f} s: {why}"
+            break
+    units = signal_units(sim, scenario)
+    signals = {"time": np.arange(len(rows)) * scenario.dt_s,
+               # row k holds the command flown from sample k on; the last row repeats it
+               f"{control}_cmd": np.asarray(command_rad, dtype=float)[np.minimum(np.arange(len(rows)),
+                                                                                 len(command_rad) - 1)]}
+    signals.update({name: np.array([row[name] for row in rows]) for name in units if name not in signals})
+    return Replay(signals, units, start, diverged)
+
+
+# --- writing -----------------------------------------------------------------
+
+def write_replay_csv(path: Path, replay: Replay) -> None:
+    """CSV of a replay: one row per sample, the unit in every header (deg, deg_s, m, mps, g)."""
+    columns = [(name, *FILE_UNITS[unit]) for name, unit in replay.units.items()]
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow([f"{name}_{suffix}" for name, suffix, _ in columns])
+        for k in range(len(replay.time_s)):
+            writer.writerow([f"{replay.signals[name][k] * factor:.9g}" for name, _, factor in columns])
+
+
+def _absolute_linear(history: dict[str, np.ndarray], trim: TrimPoint) -> dict[str, np.ndarray]:
+    """The linear time history as absolute values where the replay records absolute ones (surfaces)."""
+    out = dict(history)
+    for name, p0 in trim.surfaces_rad.items():
+        if f"{name}_position" in out:
+            out[f"{name}_position"] = out[f"{name}_position"] + p0
+    return out
+
+
+def validate_run(run_dir: str | Path, aircraft_dir: str | Path | None = None,
+                 envelope: Envelope = DEFAULT_ENVELOPE) -> Validation:
+    """Replay every solved formulation of an optimize run in JSBSim and write the comparison beside it.
+
+    Parameters
+    ----------
+    run_dir : path
+        A folder written by ``optimize`` (see :func:`newest_run_folder`).
+    aircraft_dir : path, optional
+        Folder that holds the aircraft (see :func:`flightval.aircraft.aircraft_dir`).
+    envelope : Envelope
+        Where a replay stops as diverged.
+
+    Returns
+    -------
+    Validation
+        Per formulation the linear and nonlinear results; one line in
+        ``errors`` for each replay that diverged (its files are written too).
+
+    Raises
+    ------
+    FlightvalError
+        The folder is not a readable optimize run, or the aircraft or a time
+        history does not fit its scenario.
+    """
+    from flightval import jsbsim_script, plots
+
+    run = read_run_folder(run_dir)
+    spec = load_spec(run.scenario.aircraft, aircraft_dir)
+    sim = Simulation(spec)
+    start = replay_start(run.trim, run.scenario)
+    impose_limits(sim, run.scenario)
+    apply_trim(sim, start)
+    root = jsbsim_script.write_jsbsim_root(run.path / "jsbsim", sim, start)
+    properties = jsbsim_script.start_properties(sim, start, run.scenario)
+    results, errors = {}, []
+    for name in run.formulations:
+        source = run.path / f"{name}.csv"
+        linear = run.time_history(name)
+        command = command_profile(linear, run.scenario, source)
+        replay = fly(sim, run.trim, run.scenario, command, envelope)
+        csv_path = run.path / f"{name}_nonlinear.csv"
+        write_replay_csv(csv_path, replay)
+        result = FormulationValidation(name, _absolute_linear(linear, run.trim), replay)
+        script, profile = jsbsim_script.write_replay_script(root, name, sim, run.scenario, properties, command,
+                                                            result.psi_tf_nonlinear_deg)
+        results[name] = replace(result, files={"nonlinear_csv": csv_path.name,
+                                               "jsbsim_script": str(script.relative_to(run.path)),
+                                               "jsbsim_profile_csv": str(profile.relative_to(run.path))})
+        if replay.diverged:
+            errors.append(f"{name}: the JSBSim replay left the envelope {replay.diverged}; it stopped there "
+                          f"and its time history up to then is in {csv_path}; the command in {source.name} "
+                          "is not flyable by the nonlinear aircraft")
+    flown = {name: r for name, r in results.items() if not r.replay.diverged}
+    figures = plots.plot_validation(run.path, {n: r.linear for n, r in flown.items()},
+                                    {n: {**r.replay.signals, "psi": r.replay.heading_change_rad}
+                                     for n, r in flown.items()},
+                                    run.scenario) if flown else []
+    write_json(run.path / "validation.json", {
+        "run_dir": str(run.path), "versions": versions(), "aircraft": spec.name,
+        "jsbsim_dt_s": sim.dt_s, "frames_per_sample": frames_per_sample(run.scenario, sim),
+        "envelope": envelope.to_dict(),
+        "formulations": {name: r.summary(run.scenario) for name, r in results.items()},
+        "figures": [p.name for p in figures], "errors": errors,
+        "notes": {"psi": "psi_tf_*_deg: heading change from the trim at tf; JSBSim heading is clockwise "
+                         "positive, so a turn to the left is negative",
+                  "nonlinear_csv": "absolute values (heading from north, unwrapped; altitude above sea level; "
+                                   "surface deflections), one row per sample; the command column holds the "
+                                   "command flown from that sample on",
+                  "jsbsim": "jsbsim/ is a JSBSim root: each script in jsbsim/scripts flies its formulation's "
+                            "command with JSBSim alone (see the comment at the top of the script)"}})
+    return Validation(run, results, errors, figures)

@@ -1,0 +1,299 @@
+"""Nonlinear validation: the optimal commands of an optimize run flown in JSBSim, and the standalone scripts.
+
+One optimize run of the reference scenario (MILP time limit 30 s) is made for
+the module and replayed once; tests that change a run work on copies of it.
+"""
+
+import csv
+import hashlib
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import jsbsim
+import numpy as np
+import pytest
+
+from flightval.aircraft import Simulation, load_spec
+from flightval.errors import FlightvalError
+from flightval.optimize import run_optimize
+from flightval.scenario import Scenario, load_scenario
+from flightval.validate import (command_profile, fly, newest_run_folder, read_run_folder, read_time_history,
+                                validate_run)
+
+DEG = math.radians(1.0)
+G = 9.80665
+#: Agreement of the standalone JSBSim script with flightval's replay: JSBSim's single run_ic leaves
+#: the load factors the FCS reads in the first frame one pass stale (measured: 6e-5 deg).
+SCRIPT_TOLERANCE_DEG = 1e-3
+#: With three run_ic passes, as flightval's own initialization does, only rounding is left (measured: 1e-7 deg).
+SCRIPT_TOLERANCE_SETTLED_DEG = 1e-6
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    run_optimize(load_scenario().with_overrides(time_limit_s=30), ["constraints", "mld"], out=out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def validation(runs):
+    return validate_run(newest_run_folder(runs))
+
+
+@pytest.fixture(scope="module")
+def mld(validation):
+    """The MLD formulation of the run (whichever encoding ``mld`` names)."""
+    return next(r for name, r in validation.results.items() if name != "constraints")
+
+
+def _copy_run(validation, tmp_path) -> Path:
+    copy = tmp_path / validation.run.path.name
+    shutil.copytree(validation.run.path, copy)
+    return copy
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "flightval", *args], capture_output=True, text=True, timeout=600)
+
+
+def test_constraints_replay_turns_within_10_percent_of_the_linear_prediction(validation):
+    lp = validation.results["constraints"]
+    assert validation.errors == []
+    assert lp.psi_tf_linear_deg < -5.0  # a real left turn, not a trivial one
+    assert lp.psi_tf_nonlinear_deg == pytest.approx(lp.psi_tf_linear_deg, rel=0.10)
+
+
+def test_mld_replay_keeps_the_faulted_aileron_in_its_stops_and_turns_further(validation, mld):
+    left = mld.replay.signals["aileron_left_position"]
+    assert np.abs(left).max() <= 2 * DEG + 1e-12
+    assert np.abs(left).max() > 1.99 * DEG  # it does use the faulted aileron up to its stop
+    # the healthy aileron goes beyond the faulted one's stop in JSBSim too
+    assert np.abs(mld.replay.signals["aileron_right_position"]).max() > 2.2 * DEG
+    assert mld.psi_tf_nonlinear_deg < validation.results["constraints"].psi_tf_nonlinear_deg - 1.0
+
+
+def test_a_banked_turn_at_constant_nz_descends_and_turns_slower_than_the_linear_law(validation):
+    """Why JSBSim turns less than the linear model in a steep turn (measured on a 45 deg bank).
+
+    The linear model's heading follows g phi / V0. In JSBSim the normal loop
+    holds nz near its trim value of about 1 g, so the lift stays near the
+    weight: its horizontal part turns the aircraft at g sin(phi) / V, and the
+    vertical deficit W (1 - cos phi) makes it descend and speed up, which
+    lowers the turn rate further.
+    """
+    run = validation.run
+    scenario = run.scenario
+    t = np.arange(scenario.horizon.samples) * scenario.dt_s
+    command = np.where(t < 0.7 * scenario.horizon.final_time_s, -45 * DEG, 0.0)  # bank left, then roll out
+    replay = fly(Simulation(load_spec(scenario.aircraft)), run.trim, scenario, command)
+    assert replay.diverged is None
+    s = replay.signals
+    v0, h0 = run.trim.airspeed_mps, run.trim.altitude_m
+    assert np.abs(s["phi"]).max() > 40 * DEG
+
+    def heading_deg(rate):
+        return math.degrees(np.trapezoid(rate, s["time"]))
+
+    actual = math.degrees(replay.heading_change_rad[-1])
+    linear_law = heading_deg(G * s["phi"] / v0)
+    constant_nz = heading_deg(G * np.sin(s["phi"]) / s["airspeed"])
+    assert linear_law < actual - 2.0  # the linear law turns further, by degrees
+    assert abs(constant_nz - actual) < 0.25 * abs(linear_law - actual)
+    assert s["altitude"][-1] - h0 < -30.0 and s["airspeed"].max() > 1.05 * v0
+    assert 0.9 < s["nz"].min() and s["nz"].max() < 1.15  # nz near 1 g, far from the level turn's 1.41 g
+
+
+def test_nonlinear_files_beside_the_linear_results(validation):
+    folder = validation.run.path
+    summary = json.loads((folder / "validation.json").read_text())
+    samples = validation.run.scenario.horizon.samples
+    for name, result in validation.results.items():
+        with (folder / f"{name}_nonlinear.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        assert len(rows) == samples + 1
+        header = list(rows[0])
+        assert header[:3] == ["time_s", "roll_angle_cmd_deg", "psi_deg"]
+        for column in ("phi_deg", "beta_deg", "altitude_m", "airspeed_mps", "ny_g", "nz_g", "p_deg_s"):
+            assert column in header
+        for surface in ("aileron_left", "aileron_right", "rudder", "elevator"):
+            assert {f"{surface}_position_deg", f"{surface}_rate_deg_s"} <= set(header)
+        entry = summary["formulations"][name]
+        assert float(rows[-1]["psi_deg"]) == pytest.approx(entry["psi_tf_nonlinear_deg"], abs=1e-6)
+        assert entry["psi_tf_linear_deg"] == pytest.approx(result.psi_tf_linear_deg)
+        # the command flown is the optimizer's, in degrees, held over each sample
+        linear = read_time_history(folder / f"{name}.csv")
+        assert [float(r["roll_angle_cmd_deg"]) for r in rows] == pytest.approx(
+            np.degrees(linear["roll_angle_cmd"]), abs=1e-6)
+    for stem in ("validation_attitude", "validation_actuators"):
+        for suffix in (".png", ".pdf"):
+            assert (folder / f"{stem}{suffix}").stat().st_size > 10_000
+
+
+def _with_limits(scenario: Scenario, surface: str, **limits_deg) -> Scenario:
+    data = scenario.to_dict()
+    data["actuators"][surface].update(limits_deg)
+    return Scenario.from_dict(data)
+
+
+@pytest.mark.parametrize("surface, signal, key", [
+    ("aileron_left", "position", "position_limit_deg"),
+    ("aileron_right", "rate", "rate_limit_deg_s"),
+    ("rudder", "position", "position_limit_deg"),
+    ("elevator", "rate", "rate_limit_deg_s"),
+])
+def test_the_scenarios_limits_reach_the_jsbsim_actuators(validation, mld, surface, signal, key):
+    run = validation.run
+    reached = np.abs(mld.replay.signals[f"{surface}_{signal}"]).max()
+    bound = 0.5 * reached  # half of what the surface reaches with the scenario's own limits
+    if signal == "position":  # around the trim deflection, which must stay inside
+        assert run.trim.surfaces_rad[surface] == 0.0
+    scenario = _with_limits(run.scenario, surface, **{key: [-math.degrees(bound), math.degrees(bound)]})
+    command = command_profile(run.time_history(mld.name), run.scenario, run.path / f"{mld.name}.csv")
+    changed = fly(Simulation(load_spec(run.scenario.aircraft)), run.trim, scenario, command)
+    after = np.abs(changed.signals[f"{surface}_{signal}"]).max()
+    assert after <= bound * (1 + 1e-12)
+    assert after > 0.95 * bound  # it runs into the new limit
+
+
+def test_a_fault_in_the_run_folders_scenario_reaches_the_replay(validation, tmp_path):
+    copy = _copy_run(validation, tmp_path)
+    text = (copy / "scenario.toml").read_text()
+    old = "[actuators.aileron_left]\nposition_limit_deg = [-2.0, 2.0]"
+    assert old in text
+    (copy / "scenario.toml").write_text(text.replace(old, "[actuators.aileron_left]\nposition_limit_deg = [-0.5, 0.5]"))
+    summary = json.loads((copy / "validation.json").read_text())
+    assert max(map(abs, summary["formulations"]["constraints"]["surfaces"]["aileron_left"]["position_range_deg"])) \
+        == pytest.approx(2.0)
+    validate_run(copy)
+    summary = json.loads((copy / "validation.json").read_text())
+    for entry in summary["formulations"].values():
+        left = entry["surfaces"]["aileron_left"]
+        assert left["position_limit_deg"] == [-0.5, 0.5]
+        assert max(map(abs, left["position_range_deg"])) == pytest.approx(0.5, abs=1e-9)
+
+
+def _digest(folder: Path) -> dict:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def test_a_diverging_replay_stops_with_one_clear_line_and_leaves_readable_files(validation, tmp_path):
+    copy = _copy_run(validation, tmp_path)
+    source = copy / "constraints.csv"
+    with source.open() as f:
+        rows = list(csv.reader(f))
+    column = rows[0].index("roll_angle_cmd_deg")
+    for row in rows[1:]:
+        row[column] = "170"  # far beyond anything the aircraft flies: it rolls over
+    with source.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    linear_files = {name: digest for name, digest in _digest(copy).items() if not name.startswith("validation")
+                    and "_nonlinear" not in name}
+
+    result = _cli("validate", str(copy))
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "constraints" in lines[0] and "left the envelope" in lines[0] and "constraints_nonlinear.csv" in lines[0]
+    assert "diverged" in result.stdout
+
+    after = _digest(copy)
+    assert {name: after[name] for name in linear_files} == linear_files  # the optimize run is untouched
+    partial = read_time_history(copy / "constraints_nonlinear.csv")
+    assert 0.0 < partial["time"][-1] < 10.0 and len(partial["time"]) < 501
+    assert np.all(np.isfinite(partial["psi"]))
+    summary = json.loads((copy / "validation.json").read_text())
+    assert summary["formulations"]["constraints"]["status"] == "diverged"
+    others = [name for name in summary["formulations"] if name != "constraints"]
+    assert others and all(summary["formulations"][n]["status"] == "ok" for n in others)
+    assert (copy / "validation_attitude.png").is_file()  # drawn for the replays that did fly
+
+
+def test_a_non_finite_command_is_refused_before_flying(validation, tmp_path):
+    copy = _copy_run(validation, tmp_path)
+    source = copy / "constraints.csv"
+    lines = source.read_text().splitlines()
+    fields = lines[5].split(",")
+    fields[1] = "nan"
+    lines[5] = ",".join(fields)
+    source.write_text("\n".join(lines) + "\n")
+    with pytest.raises(FlightvalError, match="row 5 is not a finite number"):
+        validate_run(copy)
+
+
+def _fly_script(root: Path, name: str, run_ic_passes: int = 1) -> float:
+    """Fly a replay script with JSBSim alone; the heading change at the end, deg."""
+    fdm = jsbsim.FGFDMExec(str(root))
+    fdm.set_debug_level(0)
+    assert fdm.load_script(f"scripts/{name}.xml")
+    for _ in range(run_ic_passes):
+        fdm.run_ic()
+    while fdm.run():
+        pass
+    assert fdm.get_sim_time() == pytest.approx(10.0, abs=1e-9)
+    return math.degrees(math.remainder(fdm["attitude/psi-rad"], 2 * math.pi))
+
+
+def test_the_jsbsim_script_alone_flies_the_same_heading(validation, tmp_path):
+    # the root must work wherever it is: fly a copy, away from the run folder and the repository
+    root = tmp_path / "moved-root"
+    shutil.copytree(validation.run.path / "jsbsim", root)
+    for name, result in validation.results.items():
+        profile = read_time_history(root / "scripts" / f"{name}_roll_angle_cmd.csv")
+        assert profile["roll_angle_cmd"] == pytest.approx(result.linear["roll_angle_cmd"][:-1], abs=1e-9)
+        assert _fly_script(root, name) == pytest.approx(result.psi_tf_nonlinear_deg, abs=SCRIPT_TOLERANCE_DEG)
+    name, result = next(iter(validation.results.items()))
+    assert _fly_script(root, name, run_ic_passes=3) == pytest.approx(result.psi_tf_nonlinear_deg,
+                                                                     abs=SCRIPT_TOLERANCE_SETTLED_DEG)
+
+
+def test_validate_cli_replays_the_newest_run_and_prints_json(validation, tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    shutil.copytree(validation.run.path, runs / "20000101-000000-optimize")
+    newest = runs / "20000101-000000-optimize-1"
+    shutil.copytree(validation.run.path, newest)
+    assert newest_run_folder(runs) == newest
+    result = _cli("validate", "--runs-dir", str(runs), "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["run_dir"] == str(newest) and data["errors"] == []
+    for name in validation.results:
+        assert data[name]["psi_tf_linear_deg"] == pytest.approx(validation.results[name].psi_tf_linear_deg)
+        assert data[name]["psi_tf_nonlinear_deg"] == pytest.approx(validation.results[name].psi_tf_nonlinear_deg)
+
+
+@pytest.mark.parametrize("args, says", [
+    (("--runs-dir", "{tmp}/empty"), "no optimize run folder in"),
+    (("{tmp}/not-a-run",), "no such run folder"),
+])
+def test_validate_cli_errors_are_one_line(tmp_path, args, says):
+    result = _cli("validate", *(a.format(tmp=tmp_path) for a in args))
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0] and "Traceback" not in result.stderr
+    assert result.stdout == ""
+
+
+def test_optimize_ends_with_the_replay_unless_told_not_to(tmp_path):
+    result = _cli("optimize", "--formulation", "constraints", "--out", str(tmp_path / "a"), "--quiet")
+    assert result.returncode == 0, result.stderr
+    header = next(line for line in result.stdout.splitlines() if "formulation" in line)
+    assert "nonlinear" in header and "JSBSim" in result.stdout
+    (run,) = (tmp_path / "a").iterdir()
+    assert (run / "constraints_nonlinear.csv").is_file() and (run / "validation.json").is_file()
+    row = next(line for line in result.stdout.splitlines() if line.strip().startswith("constraints"))
+    linear, simulated, nonlinear = (float(v) for v in row.split()[1:4])
+    assert nonlinear == pytest.approx(linear, rel=0.10)
+
+    result = _cli("optimize", "--formulation", "constraints", "--out", str(tmp_path / "b"), "--quiet", "--json",
+                  "--no-validate")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["constraints"]["psi_tf_nonlinear_deg"] is None
+    (run,) = (tmp_path / "b").iterdir()
+    assert not (run / "constraints_nonlinear.csv").exists() and read_run_folder(run).formulations == ("constraints",)
