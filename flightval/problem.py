@@ -294,15 +294,18 @@ class Transcription:
 
 
 def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: float = 1.0,
-               per_sample_bounds: bool = False, valid_inequalities: bool = False) -> Transcription:
+               per_sample_bounds: bool | None = None, valid_inequalities: bool = False) -> Transcription:
     """Transcribe ``problem`` for ``formulation`` (see module docstring).
 
     Parameters
     ----------
     m_scale : float
         Multiplies every big-M (validity tests).
-    per_sample_bounds : bool
-        M from bounds per sample instead of one bound per state over the horizon.
+    per_sample_bounds : bool, optional
+        M from bounds per sample instead of one bound per state over the
+        horizon. Default: per sample for mld-exact, one bound for mld-paper
+        (the paper's). With one bound, HiGHS 1.16 was seen to declare a
+        feasible fixed-command instance of mld-exact infeasible.
     valid_inequalities : bool
         Add |p(k+1) - p(k)| <= c max|v| for each logic actuator whose
         predicted position is p + c v (forward Euler, c = dt): every mode of
@@ -315,6 +318,8 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     model, N, L = problem.model, problem.samples, problem.block_samples
     n = len(model.states)
     logic_kind = LOGIC.get(formulation)
+    if per_sample_bounds is None:
+        per_sample_bounds = formulation == "mld-exact"
     logic = [a for a in problem.simulated_actuators()
              if logic_kind is not None and _saturation(problem, a.name) == "mld"]
     X = ca.SX.sym("x", n, N + 1)

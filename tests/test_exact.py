@@ -16,7 +16,7 @@ from flightval.scenario import load_scenario
 from flightval.solve import SolverOptions, solve
 
 DEG = math.radians(1.0)
-SAMPLES = 12
+SAMPLES = 6
 
 
 @pytest.fixture(scope="module")

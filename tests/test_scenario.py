@@ -294,7 +294,7 @@ def test_bad_input_names_file_key_and_problem(tmp_path, edits, message):
 
 
 def test_missing_file_lists_the_shipped_scenarios(tmp_path):
-    with pytest.raises(FlightvalError, match=r"nowhere\.toml: file not found .*: reference\)$"):
+    with pytest.raises(FlightvalError, match=r"nowhere\.toml: file not found .*: fault-logic-only, reference\)$"):
         load_scenario(tmp_path / "nowhere.toml")
     with pytest.raises(FlightvalError, match="scenario referense: file not found"):
         load_scenario("referense")
