@@ -120,7 +120,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     from flightval.optimize import run_optimize
 
     scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver)
-    formulations = ["constraints", "mld"] if args.formulation == "both" else [args.formulation]
+    formulations = {"both": ["constraints", "mld"], "all": ["constraints", "mld-exact", "mld-paper"]}.get(
+        args.formulation, [args.formulation])
     run = run_optimize(scenario, formulations, out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
     errors = list(run.errors)
@@ -231,7 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
                                          "scenario, trim, models, CSV time histories, figures, summary.json."))
     p.add_argument("--scenario", default=None,
                    help="scenario TOML file or shipped scenario name (default: the reference scenario)")
-    p.add_argument("--formulation", default="both", choices=("both", "constraints", "mld", "mld-paper"),
+    p.add_argument("--formulation", default="both",
+                   choices=("both", "all", "constraints", "mld", "mld-exact", "mld-paper"),
                    help="which problem to solve (default: both; mld is the paper's Algorithm 1)")
     p.add_argument("--time-limit", type=float, default=None, help="MILP time limit, s (default: the scenario's)")
     p.add_argument("--solver", default=None, choices=("highspy", "casadi"),

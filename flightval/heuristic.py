@@ -37,14 +37,19 @@ class HeuristicResult:
     block_modes: dict[str, list[str]] | None
     tried: list[dict]
     time_s: float
+    improvements: list = dataclasses.field(default_factory=list)  # (elapsed s, objective)
 
 
-def simulated_block_modes(tr: Transcription, control: np.ndarray) -> dict[str, dict[str, list[str | None]]]:
+def simulated_block_modes(tr: Transcription, control: np.ndarray,
+                          mixed: str = "free") -> dict[str, dict[str, list[str | None]]]:
     """Modes per logic actuator, group and block under which ``control`` does what the exact rule does.
 
-    A block gets, per group, the first mode (in the group's order) that is
-    valid at every one of its samples; where none is, which blocking
-    forbids, the block is None and its binaries are left to the solver.
+    A block gets, per group, a mode valid at every one of its samples, the
+    saturated ones first: at a limit both "free" and "stop" can hold, and the
+    stop is what frees the command to grow. Where none is (the mode changes inside
+    the block, which blocking forbids), ``mixed`` decides: ``"complement"``
+    takes the group's first mode (Algorithm 1's ``free``, which has no
+    condition at all), ``"free"`` leaves the block's binaries to the solver.
     """
     p, L = tr.problem, tr.problem.block_samples
     model = p.model
@@ -61,8 +66,8 @@ def simulated_block_modes(tr: Transcription, control: np.ndarray) -> dict[str, d
             blocks = []
             for b in range(p.blocks):
                 samples = valid[b * L:(b + 1) * L]
-                common = [m for m in mode_names if all(m in v[group] for v in samples)]
-                blocks.append(common[0] if common else None)
+                common = [m for m in reversed(mode_names) if all(m in v[group] for v in samples)]
+                blocks.append(common[0] if common else mode_names[0] if mixed == "complement" else None)
             result[a.name][group] = blocks
     return result
 
@@ -94,12 +99,12 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: 
     start = time.perf_counter()
     best: SolveResult | None = None
     best_modes = None
-    tried, seen = [], set()
+    tried, seen, improvements = [], set(), []
     queue = [np.clip(s * lp_control, lo, hi) for s in AMPLIFICATIONS]
     while queue and time.perf_counter() - start < time_budget_s:
         control = queue.pop(0)
-        for _ in range(1):
-            pattern = simulated_block_modes(tr, control)
+        for mixed in ("complement", "free"):
+            pattern = simulated_block_modes(tr, control, mixed)
             key = tuple(tuple(modes) for groups in pattern.values() for modes in groups.values())
             if key in seen:
                 continue
@@ -115,12 +120,13 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: 
                 continue
             if best is None or result.objective < best.objective - 1e-9:
                 best, best_modes = result, pattern
+                improvements.append((time.perf_counter() - start, result.objective))
                 if log:
                     log(f"pattern {len(tried)}: {result.objective:.3f} (after {time.perf_counter() - start:.1f} s)")
                 # the improved command's own modes are the next pattern to try
                 queue.insert(0, tr.unpack(result.z)[1])
             break
-    return HeuristicResult(best, best_modes, tried, time.perf_counter() - start)
+    return HeuristicResult(best, best_modes, tried, time.perf_counter() - start, improvements)
 
 
 def project_to(tr: Transcription, control: np.ndarray, options: SolverOptions,

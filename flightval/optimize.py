@@ -50,6 +50,7 @@ class FormulationResult:
     checks: dict = field(default_factory=dict)
     heuristic: dict | None = None
     total_time_s: float = 0.0
+    timeline: list = field(default_factory=list)
 
     def value(self, state: str, simulated: bool = False) -> np.ndarray:
         X = self.simulated_states if simulated else self.states
@@ -133,15 +134,21 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
 
 
 def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, options: SolverOptions,
-                      lp_result: FormulationResult | None = None, progress: bool = True) -> FormulationResult:
-    """Transcribe, solve and check one formulation. MILPs start from the heuristic's incumbent (highspy)."""
+                      lp_result: FormulationResult | None = None, progress: bool = True,
+                      transcription_options: dict | None = None) -> FormulationResult:
+    """Transcribe, solve and check one formulation. MILPs start from the heuristic's incumbent (highspy).
+
+    ``transcription_options`` go to :func:`flightval.problem.transcribe`
+    (tightening switches); ``timeline`` of the result lists (seconds since
+    the start of this call, incumbent) as better commands were found.
+    """
     started = time.perf_counter()
-    tr = transcribe(problem, name)
+    tr = transcribe(problem, name, **(transcription_options or {}))
     if progress:
         _log(f"{name}: {tr.stats['variables']} variables ({tr.stats['binaries']} binary), "
              f"{tr.stats['rows']} rows, built in {time.perf_counter() - started:.1f} s")
     time_s = np.arange(problem.samples + 1) * problem.dt_s
-    mip_start, heuristic = None, None
+    mip_start, heuristic, timeline = None, None, []
     remaining = options.time_limit_s
     if tr.integer.any() and backend == "highspy" and lp_result is not None and lp_result.control is not None:
         budget = HEURISTIC_SHARE * options.time_limit_s
@@ -156,6 +163,9 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
             best = best if best.has_solution else None
             if log:
                 log(f"carried over to {name}: {best.objective:.3f}" if best else f"could not be carried over to {name}")
+        timeline = [(heuristic_started - started + t, obj) for t, obj in found.improvements]
+        if best is not None:
+            timeline.append((time.perf_counter() - started, best.objective))
         heuristic = {"time_s": time.perf_counter() - heuristic_started, "patterns_tried": len(found.tried),
                      "best_deg": best.objective if best else None}
         if best is not None:
@@ -167,9 +177,13 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
         remaining = max(options.time_limit_s - (time.perf_counter() - started), 1.0)
     run_options = SolverOptions(time_limit_s=remaining, mip_gap=options.mip_gap, threads=options.threads)
     printer = ProgressPrinter(name) if progress and tr.integer.any() else None
+    solver_started = time.perf_counter() - started
     result_solve = solve(tr, backend, run_options, progress=printer,
                          mip_start=mip_start if backend == "highspy" else None)
-    result = FormulationResult(name, tr, result_solve, time_s, heuristic=heuristic)
+    timeline += [(solver_started + t, inc) for t, inc, _ in (result_solve.history or []) if inc is not None]
+    if result_solve.has_solution:
+        timeline.append((time.perf_counter() - started, result_solve.objective))
+    result = FormulationResult(name, tr, result_solve, time_s, heuristic=heuristic, timeline=timeline)
     if result_solve.has_solution:
         result.states, result.control, result.modes = tr.unpack(result_solve.z)
         result.checks = _replay_checks(problem, result)

@@ -24,9 +24,11 @@ from flightval.problem import Transcription
 
 BACKENDS = ("highspy", "casadi")
 #: Primal and integrality feasibility tolerance given to HiGHS (its defaults are
-#: 1e-7 and 1e-6): with a big-M of 30, a binary off by 1e-6 moves a row by 3e-5,
-#: more than the exact logic's separation EPSILON.
-FEASIBILITY_TOLERANCE = 1e-8
+#: 1e-7 and 1e-6). A near-integral binary times a big M of 30 still moves a
+#: row by 3e-6, more than the exact logic's EPSILON, which is why every MIP
+#: solution is polished (see _polished). Tighter (1e-8) made HiGHS 1.16's MIP
+#: presolve declare feasible fixed-command instances infeasible.
+FEASIBILITY_TOLERANCE = 1e-7
 
 
 @dataclass(frozen=True)

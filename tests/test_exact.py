@@ -82,7 +82,7 @@ commands = st.lists(st.floats(-45.0, 45.0), min_size=SAMPLES, max_size=SAMPLES)
 fractions = st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(command_deg=commands, fraction=fractions)
 def test_mld_exact_has_exactly_one_trajectory_the_simulators(lateral_model, reference_trim, command_deg, fraction):
     base = short_problem(lateral_model, reference_trim, SAMPLES, 1, {})
