@@ -38,6 +38,7 @@ class HeuristicResult:
     tried: list[dict]
     time_s: float
     improvements: list = dataclasses.field(default_factory=list)  # (elapsed s, objective)
+    commands: list = dataclasses.field(default_factory=list)      # the improving commands, best last
 
 
 def simulated_block_modes(tr: Transcription, control: np.ndarray,
@@ -99,7 +100,7 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: 
     start = time.perf_counter()
     best: SolveResult | None = None
     best_modes = None
-    tried, seen, improvements = [], set(), []
+    tried, seen, improvements, commands = [], set(), [], []
     queue = [np.clip(s * lp_control, lo, hi) for s in AMPLIFICATIONS]
     while queue and time.perf_counter() - start < time_budget_s:
         control = queue.pop(0)
@@ -121,12 +122,13 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: 
             if best is None or result.objective < best.objective - 1e-9:
                 best, best_modes = result, pattern
                 improvements.append((time.perf_counter() - start, result.objective))
+                commands.append(tr.unpack(result.z)[1])
                 if log:
                     log(f"pattern {len(tried)}: {result.objective:.3f} (after {time.perf_counter() - start:.1f} s)")
                 # the improved command's own modes are the next pattern to try
                 queue.insert(0, tr.unpack(result.z)[1])
             break
-    return HeuristicResult(best, best_modes, tried, time.perf_counter() - start, improvements)
+    return HeuristicResult(best, best_modes, tried, time.perf_counter() - start, improvements, commands)
 
 
 def project_to(tr: Transcription, control: np.ndarray, options: SolverOptions,
@@ -135,7 +137,15 @@ def project_to(tr: Transcription, control: np.ndarray, options: SolverOptions,
 
     Used to carry a command found on another logic (Algorithm 1's, whose
     ``free`` mode has no condition and makes patterns easy to complete) over
-    to the exact logic; blocks with no common mode are left to the solver.
+    to the exact logic. Blocks with no common mode take the complement mode
+    first (an LP, quick to refute), then are left to the solver.
     """
-    pattern = simulated_block_modes(tr, control)
-    return solve(tr.fixed_modes(pattern), "highspy", dataclasses.replace(options, time_limit_s=time_limit_s))
+    started = time.perf_counter()
+    result = None
+    for mixed in ("complement", "free"):
+        remaining = max(time_limit_s - (time.perf_counter() - started), 1.0)
+        result = solve(tr.fixed_modes(simulated_block_modes(tr, control, mixed)), "highspy",
+                       dataclasses.replace(options, time_limit_s=remaining))
+        if result.has_solution:
+            break
+    return result

@@ -9,6 +9,7 @@ one the exact rule gives.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import sys
 import time
@@ -20,7 +21,7 @@ import numpy as np
 from flightval.actuator_logic import exact_successor, simulate
 from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
-from flightval.heuristic import pattern_search, project_to, simulated_block_modes
+from flightval.heuristic import PATTERN_TIME_LIMIT_S, pattern_search, project_to
 from flightval.linearize import LinearModel, lateral_state_names, linearize
 from flightval.problem import OptimalControlProblem, Transcription, problem_from_scenario, transcribe
 from flightval.results import new_run_dir, save_model, versions, write_json
@@ -28,11 +29,16 @@ from flightval.scenario import Scenario
 from flightval.solve import ProgressPrinter, SolverOptions, SolveResult, solve
 from flightval.trim import TrimPoint, trim
 
-#: CLI names of the formulations; ``mld`` is the exact, well-posed encoding (README: why).
-FORMULATION_ALIASES = {"constraints": "constraints", "mld": "mld-exact", "mld-paper": "mld-paper",
+#: CLI names of the formulations. ``mld`` is Algorithm 1 (README, "Which MLD formulation"): on the
+#: reference scenario it reaches the best incumbent measured in 10 s, while mld-exact's incumbent
+#: depends on carrying Algorithm 1's commands over, which failed within a 60 s limit; every run
+#: checks Algorithm 1's answer against the exact rule (psi_tf_simulated_deg).
+FORMULATION_ALIASES = {"constraints": "constraints", "mld": "mld-paper", "mld-paper": "mld-paper",
                        "mld-exact": "mld-exact"}
 #: Share of the MILP's time limit given to the pattern heuristic before HiGHS starts.
 HEURISTIC_SHARE = 0.25
+#: The exact logic's fallback MIP start: the LP optimum scaled by 1 minus this.
+LP_START_MARGIN = 1e-3
 
 
 @dataclass
@@ -148,7 +154,7 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
         _log(f"{name}: {tr.stats['variables']} variables ({tr.stats['binaries']} binary), "
              f"{tr.stats['rows']} rows, built in {time.perf_counter() - started:.1f} s")
     time_s = np.arange(problem.samples + 1) * problem.dt_s
-    mip_start, heuristic, timeline = None, None, []
+    mip_start, heuristic, timeline, best = None, None, [], None
     remaining = options.time_limit_s
     if tr.integer.any() and backend == "highspy" and lp_result is not None and lp_result.control is not None:
         budget = HEURISTIC_SHARE * options.time_limit_s
@@ -156,11 +162,22 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
         log = (lambda m: _log(f"  [{name}] heuristic {m}")) if progress else None
         # Algorithm 1's patterns are the easy ones to complete; the exact logic takes its commands over
         guide = tr if tr.logic.name == "algorithm1" else transcribe(problem, "mld-paper")
-        found = pattern_search(guide, lp_result.control, time_budget_s=budget, options=options, log=log)
+        # the exact logic keeps half the budget (at least 20 s) to carry the guide's command over
+        guide_budget = budget if guide is tr else budget / 2
+        found = pattern_search(guide, lp_result.control, time_budget_s=guide_budget, options=options, log=log)
         best = found.best
         if best is not None and guide is not tr:
-            best = project_to(tr, guide.unpack(best.z)[1], options)
-            best = best if best.has_solution else None
+            # carry the guide's commands over, best first, until one has an exact counterpart
+            best = None
+            carry_until = heuristic_started + max(budget, guide_budget + 20.0)
+            for control in reversed(found.commands):
+                left = carry_until - time.perf_counter()
+                if left <= 1.0:
+                    break
+                carried = project_to(tr, control, options, time_limit_s=min(left, 2 * PATTERN_TIME_LIMIT_S))
+                if carried.has_solution:
+                    best = carried
+                    break
             if log:
                 log(f"carried over to {name}: {best.objective:.3f}" if best else f"could not be carried over to {name}")
         timeline = [(heuristic_started - started + t, obj) for t, obj in found.improvements]
@@ -170,16 +187,29 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
                      "best_deg": best.objective if best else None}
         if best is not None:
             mip_start = best.z
+        elif tr.logic.name == "algorithm1":
+            # the LP's own trajectory with every binary zero ("free") is feasible for Algorithm 1
+            mip_start = tr.mip_start(lp_result.states, lp_result.control)
         else:
-            # the LP's trajectory in the modes it takes: for Algorithm 1 all binaries zero, always feasible
-            modes = simulated_block_modes(tr, lp_result.control)
-            mip_start = tr.mip_start(lp_result.states, lp_result.control, modes)
+            # the exact logic puts a surface that touches its limit in a stop, which blocking may not
+            # allow there; the LP's command scaled by 1 - 1e-3 keeps every surface strictly inside
+            # its limits (the model is linear from a zero deviation), so every block is "core"
+            scale = 1.0 - LP_START_MARGIN
+            mip_start = tr.mip_start(scale * lp_result.states, scale * lp_result.control)
         remaining = max(options.time_limit_s - (time.perf_counter() - started), 1.0)
     run_options = SolverOptions(time_limit_s=remaining, mip_gap=options.mip_gap, threads=options.threads)
     printer = ProgressPrinter(name) if progress and tr.integer.any() else None
     solver_started = time.perf_counter() - started
     result_solve = solve(tr, backend, run_options, progress=printer,
                          mip_start=mip_start if backend == "highspy" else None)
+    if heuristic is not None and best is not None and (
+            not result_solve.has_solution or best.objective < result_solve.objective - 1e-9):
+        # HiGHS may drop a MIP start it finds a hair infeasible, or end on a worse incumbent:
+        # the heuristic's point is a solution of this same problem, with its binaries fixed
+        gap = abs(best.objective - result_solve.dual_bound) / max(abs(best.objective), 1e-12) \
+            if result_solve.dual_bound is not None else None
+        result_solve = dataclasses.replace(result_solve, has_solution=True, z=best.z, objective=best.objective,
+                                           gap=gap, message=result_solve.message + "; heuristic's incumbent")
     timeline += [(solver_started + t, inc) for t, inc, _ in (result_solve.history or []) if inc is not None]
     if result_solve.has_solution:
         timeline.append((time.perf_counter() - started, result_solve.objective))

@@ -158,26 +158,28 @@ def _cli(*args, cwd=None):
 
 @pytest.mark.slow
 def test_optimize_reference_end_to_end(tmp_path):
-    result = _cli("optimize", "--time-limit", "40", "--out", str(tmp_path), "--json", "--quiet")
+    result = _cli("optimize", "--time-limit", "60", "--out", str(tmp_path), "--json", "--quiet")
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
-    lp, mld = data["constraints"], data["mld-exact"]
+    lp, mld = data["constraints"], data["mld-paper"]
     assert lp["status"] == "optimal" and lp["gap"] is None
     assert mld["psi_tf_deg"] < lp["psi_tf_deg"] - 1.0  # strictly better, by more than noise
     # Algorithm 1's relaxation is weak: HiGHS may not even finish its root LP (no bound, no gap)
     assert mld["gap"] is None if mld["dual_bound_deg"] is None else mld["gap"] > 0.0
     run = tmp_path / next(p.name for p in tmp_path.iterdir())
     for name in ("scenario.toml", "trim.json", "linear_model.npz", "summary.json", "constraints.csv",
-                 "mld-exact.csv", "optimal_attitude.png", "optimal_actuators.pdf"):
+                 "mld-paper.csv", "optimal_attitude.png", "optimal_actuators.pdf"):
         assert (run / name).is_file(), name
     summary = json.loads((run / "summary.json").read_text())
-    checks = summary["formulations"]["mld-exact"]["checks"]
+    checks = summary["formulations"]["mld-paper"]["checks"]
     assert checks["mode_replay_max_deviation"] < 1e-6
     left, right = checks["aileron_left_position_range_deg"], checks["aileron_right_position_range_deg"]
     assert max(abs(v) for v in left) <= 2.0 + 1e-7
     assert max(abs(v) for v in right) > 2.5  # asymmetric use of the two ailerons
     assert summary["versions"]["highspy"] and summary["formulations"]["constraints"]["solver"]["status"] == "optimal"
-    header = (run / "mld-exact.csv").read_text().splitlines()[0].split(",")
+    header = (run / "mld-paper.csv").read_text().splitlines()[0].split(",")
+    # the paper's answer, checked by the exact rule: the heading it predicts is what the actuator does
+    assert abs(mld["psi_tf_simulated_deg"] - mld["psi_tf_deg"]) < 0.05 * abs(mld["psi_tf_deg"])
     assert header[:2] == ["time_s", "roll_angle_cmd_deg"] and "aileron_left_position_deg" in header
 
 

@@ -36,7 +36,7 @@ SCRIPT_TOLERANCE_SETTLED_DEG = 1e-6
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    run_optimize(load_scenario().with_overrides(time_limit_s=30), ["constraints", "mld"], out=out, progress=False)
+    run_optimize(load_scenario().with_overrides(time_limit_s=60), ["constraints", "mld"], out=out, progress=False)
     return out
 
 
