@@ -30,9 +30,8 @@ from flightval.solve import ProgressPrinter, SolverOptions, SolveResult, solve
 from flightval.trim import TrimPoint, trim
 
 #: CLI names of the formulations. ``mld`` is Algorithm 1 (README, "Which MLD formulation"): on the
-#: reference scenario it reaches the best incumbent measured in 10 s, while mld-exact's incumbent
-#: depends on carrying Algorithm 1's commands over, which failed within a 60 s limit; every run
-#: checks Algorithm 1's answer against the exact rule (psi_tf_simulated_deg).
+#: reference scenario it reaches -42.7 deg in 120 s where mld-exact stays at the LP's -12.5 deg;
+#: every run checks Algorithm 1's answer against the exact rule (psi_tf_simulated_deg).
 FORMULATION_ALIASES = {"constraints": "constraints", "mld": "mld-paper", "mld-paper": "mld-paper",
                        "mld-exact": "mld-exact"}
 #: Share of the MILP's time limit given to the pattern heuristic before HiGHS starts.
@@ -180,11 +179,13 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
                     break
             if log:
                 log(f"carried over to {name}: {best.objective:.3f}" if best else f"could not be carried over to {name}")
-        timeline = [(heuristic_started - started + t, obj) for t, obj in found.improvements]
+        # the guide's improvements are points of this problem only when the guide is this problem
+        timeline = [(heuristic_started - started + t, obj) for t, obj in found.improvements] if guide is tr else []
         if best is not None:
             timeline.append((time.perf_counter() - started, best.objective))
         heuristic = {"time_s": time.perf_counter() - heuristic_started, "patterns_tried": len(found.tried),
-                     "best_deg": best.objective if best else None}
+                     "best_deg": best.objective if best else None,
+                     "guide": guide.formulation, "guide_best_deg": found.best.objective if found.best else None}
         if best is not None:
             mip_start = best.z
         elif tr.logic.name == "algorithm1":
