@@ -149,8 +149,8 @@ def _polished(tr: Transcription, backend: str, options: SolverOptions, result: S
     lower[tr.integer] = upper[tr.integer] = rounded
     fixed = dataclasses.replace(tr, col_lower=lower, col_upper=upper, integer=np.zeros_like(tr.integer))
     lp = _solve_highspy(fixed, options, None, None) if backend == "highspy" else _solve_casadi(fixed, options, None)
-    if lp.status != "optimal" or lp.objective > result.objective + 1e-6 * max(1.0, abs(result.objective)):
-        # rounding moved it to a worse pattern: the MIP's own point was not integral enough to polish
+    if lp.status != "optimal" or lp.objective > result.objective + 1e-3 * max(1.0, abs(result.objective)):
+        # rounding moved it to another, worse pattern (not a tolerance-sized difference): keep the MIP point
         return result
     gap = _relative_gap(lp.objective, result.dual_bound) if result.gap is not None else None
     return dataclasses.replace(result, z=lp.z, objective=lp.objective, gap=gap,
