@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import jsbsim
+import numpy as np
 
 from flightval.errors import FlightvalError
 
@@ -398,7 +399,7 @@ class Simulation:
         for _ in range(frames):
             run()
 
-    def jsbsim_airframe_linearization(self) -> tuple[list[str], "np.ndarray"]:
+    def jsbsim_airframe_linearization(self) -> tuple[list[str], np.ndarray]:
         """JSBSim's own FGLinearization of the bare airframe at the current state (cross-check).
 
         Returns its state names and system matrix (JSBSim units). FGLinearization
