@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 
 from flightval import __version__
@@ -270,6 +271,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return args.handler(args)
+    except BrokenPipeError:
+        # the reader went away (``| head``): nothing is wrong with the run; silence the flush at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except FlightvalError as error:
         print(f"flightval {args.command}: error: {error}", file=sys.stderr)
         return 1
