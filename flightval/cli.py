@@ -31,6 +31,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def _add_condition_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--altitude-m", type=float, default=2500.0, help="altitude above sea level, m (default 2500)")
+    parser.add_argument("--airspeed-mps", type=float, default=67.0, help="true airspeed, m/s (default 67)")
+
+
 def _add_aircraft_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--aircraft", default=DEFAULT_AIRCRAFT,
                         help=f"aircraft folder name (default: {DEFAULT_AIRCRAFT})")
@@ -208,8 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("trim", help="trim straight and level flight and print the trim table",
                             description=("Trim the aircraft in straight and level flight with the engines "
                                          "running and the flight control system in the loop."))
-    p.add_argument("--altitude-m", type=float, default=2500.0, help="altitude above sea level, m (default 2500)")
-    p.add_argument("--airspeed-mps", type=float, default=67.0, help="true airspeed, m/s (default 67)")
+    _add_condition_options(p)
     p.add_argument("--json", action="store_true", help="print the trim as one JSON object")
     _add_aircraft_options(p)
     p.set_defaults(handler=_cmd_trim)
@@ -219,8 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
                                          "actuators) by central differences of JSBSim's own derivatives. "
                                          "Writes linear_model.npz/.json and lateral_model.npz/.json into a "
                                          "new run folder."))
-    p.add_argument("--altitude-m", type=float, default=2500.0, help="altitude above sea level, m (default 2500)")
-    p.add_argument("--airspeed-mps", type=float, default=67.0, help="true airspeed, m/s (default 67)")
+    _add_condition_options(p)
     p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
     p.add_argument("--json", action="store_true", help="print states, inputs, outputs and eigenvalues as JSON")
     _add_aircraft_options(p)
