@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightval.actuator_logic import simulate
 from flightval.problem import Transcription
 from flightval.solve import SolverOptions, SolveResult, solve
 
@@ -74,8 +75,6 @@ def simulated_block_modes(tr: Transcription, control: np.ndarray,
 
 
 def _exact_trajectory(tr: Transcription, control: np.ndarray):
-    from flightval.actuator_logic import simulate
-
     p = tr.problem
     return simulate(p.model.A, p.model.B, p.initial_vector(), p.input_sequence(control), p.simulated_actuators())
 

@@ -210,11 +210,8 @@ class _ClosedLoop:
 
 
 def trim_vectors(trim: TrimPoint, closed_loop: _ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
-    rigid = {"airspeed": trim.airspeed_mps, "alpha": trim.alpha_rad, "q": 0.0, "theta": trim.theta_rad,
-             "altitude": trim.altitude_m, "beta": 0.0, "p": 0.0, "r": 0.0, "phi": 0.0,
-             "psi": trim.rigid_body.psi_rad}
-    x0 = np.array([rigid[n] for n in RIGID_BODY_STATES] + [trim.fcs_states[s.name] for s in closed_loop.fcs])
-    u0 = np.array([trim.commands[s.name] for s in closed_loop.inputs])
+    x0 = np.array([trim.value(s.name) for s in closed_loop.states])
+    u0 = np.array([trim.value(s.name) for s in closed_loop.inputs])
     return x0, u0
 
 

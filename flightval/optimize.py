@@ -119,8 +119,8 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
                              logic=result.transcription.logic)
         checks["mode_replay_max_deviation"] = float(np.max(np.abs(replay - result.states)))
         per_actuator = {}
+        pred = result.states[:-1] @ model.A.T + U @ model.B.T
         for a in logic:
-            pred = result.states[:-1] @ model.A.T + U @ model.B.T
             count = 0
             for k in range(problem.samples):
                 p_exact, v_exact, _ = exact_successor(pred[k, a.position_index], pred[k, a.rate_index], a.limits)

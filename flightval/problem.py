@@ -108,20 +108,6 @@ class OptimalControlProblem:
         return u
 
 
-def trim_value(trim: TrimPoint, name: str) -> float:
-    """Value at the trim of a model state or input named ``name`` (SI)."""
-    rigid = {"airspeed": trim.airspeed_mps, "alpha": trim.alpha_rad, "q": 0.0, "theta": trim.theta_rad,
-             "altitude": trim.altitude_m, "beta": 0.0, "p": 0.0, "r": 0.0, "phi": 0.0,
-             "psi": trim.rigid_body.psi_rad}
-    if name in rigid:
-        return rigid[name]
-    if name in trim.fcs_states:
-        return trim.fcs_states[name]
-    if name in trim.commands:
-        return trim.commands[name]
-    raise FlightvalError(f"no trim value for '{name}'")
-
-
 def problem_from_scenario(scenario, lateral: LinearModel, trim: TrimPoint) -> OptimalControlProblem:
     """The scenario's problem on the continuous ``lateral`` model, discretized as the scenario says.
 
@@ -132,7 +118,7 @@ def problem_from_scenario(scenario, lateral: LinearModel, trim: TrimPoint) -> Op
     offsets = {}
 
     def deviation(name: str, value: float) -> float:
-        offsets[name] = trim_value(trim, name)
+        offsets[name] = trim.value(name)
         return value - offsets[name]
 
     (control_name, limits), = scenario.controls.items()
@@ -144,7 +130,7 @@ def problem_from_scenario(scenario, lateral: LinearModel, trim: TrimPoint) -> Op
     for name, lim in scenario.actuators.items():
         if f"{name}_position" not in model.state_names:
             continue
-        p0 = trim_value(trim, f"{name}_position")
+        p0 = trim.value(f"{name}_position")
         actuators.append(ActuatorSpec(
             name, f"{name}_position", f"{name}_rate",
             Limits(lim.position_min_rad - p0, lim.position_max_rad - p0, lim.rate_min_rad_s, lim.rate_max_rad_s),

@@ -60,6 +60,16 @@ class TrimPoint:
         """Elevator deflection at trim, rad."""
         return self.surfaces_rad["elevator"]
 
+    def value(self, name: str) -> float:
+        """Value at the trim of a linear-model state or input named ``name`` (SI), e.g. ``"alpha"``."""
+        rigid = {"airspeed": self.airspeed_mps, "alpha": self.alpha_rad, "q": 0.0, "theta": self.theta_rad,
+                 "altitude": self.altitude_m, "beta": 0.0, "p": 0.0, "r": 0.0, "phi": 0.0,
+                 "psi": self.rigid_body.psi_rad}
+        for table in (rigid, self.fcs_states, self.commands):
+            if name in table:
+                return table[name]
+        raise FlightvalError(f"no trim value for '{name}'")
+
     def to_dict(self) -> dict:
         """Plain-data form for JSON, SI units with the unit in each key."""
         return {
