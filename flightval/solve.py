@@ -1,6 +1,6 @@
 """Solving: a transcription handed to HiGHS, through CasADi's interface or through highspy.
 
-Both backends get the same problem. ``casadi`` uses ``qpsol`` with the
+Both backends get the same problem. ``casadi`` uses ``conic`` with the
 ``highs`` plugin (CasADi bundles its own HiGHS and passes no MIP start);
 ``highspy`` passes the matrices to the HiGHS of the highspy wheel and can
 start the MIP from a known feasible point. A time limit is not an error: the
@@ -165,7 +165,8 @@ _HIGHS_STATUS = {
 }
 
 
-def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_start) -> SolveResult:
+def _highs_model(tr: Transcription, options: SolverOptions, integer: bool):
+    """A highspy.Highs holding ``tr`` (as an LP when ``integer`` is False), quiet, with our tolerances."""
     import highspy
 
     with _stdout_to_stderr():  # the constructor prints HiGHS's banner on stdout
@@ -185,11 +186,52 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
     lp.row_lower_, lp.row_upper_ = tr.row_lower, tr.row_upper
     lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
     lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
-    is_mip = bool(tr.integer.any())
-    if is_mip:
+    if integer:
         lp.integrality_ = [highspy.HighsVarType.kInteger if i else highspy.HighsVarType.kContinuous
                            for i in tr.integer]
     h.passModel(lp)
+    return h
+
+
+class FixedBinaryLP:
+    """The LP of a MILP with every binary fixed, re-solved warm for one binary assignment after another.
+
+    A pattern search changes a few binaries between solves; HiGHS's dual
+    simplex then starts from the last basis instead of from scratch (the
+    reference LP takes about 6000 iterations cold).
+    """
+
+    def __init__(self, tr: Transcription, options: SolverOptions):
+        self.tr = tr
+        self.columns = np.flatnonzero(tr.integer)
+        self.highs = _highs_model(tr, options, integer=False)
+
+    def solve(self, binaries: np.ndarray, time_limit_s: float) -> SolveResult:
+        """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``."""
+        h = self.highs
+        h.setOptionValue("time_limit", float(time_limit_s))
+        values = np.asarray(binaries, dtype=float)
+        h.changeColsBounds(len(self.columns), self.columns, values, values)
+        started = time.perf_counter()
+        h.run()
+        elapsed = time.perf_counter() - started
+        status_text = h.modelStatusToString(h.getModelStatus())
+        status = _HIGHS_STATUS.get(status_text, "error")
+        has_solution = status == "optimal"
+        z = np.array(h.getSolution().col_value) if has_solution else None
+        objective = float(h.getInfo().objective_function_value) if has_solution else None
+        if status == "infeasible":
+            # a later, feasible assignment must not start from this one's infeasibility certificate
+            h.clearSolver()
+        return SolveResult("highspy", status, has_solution, z, objective, objective, None, elapsed, None,
+                           status_text, f"HiGHS {h.version()}")
+
+
+def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_start) -> SolveResult:
+    import highspy
+
+    is_mip = bool(tr.integer.any())
+    h = _highs_model(tr, options, integer=is_mip)
     if is_mip and mip_start is not None:
         start = highspy.HighsSolution()
         start.col_value = list(mip_start)
@@ -236,20 +278,26 @@ def _solve_casadi(tr: Transcription, options: SolverOptions, progress) -> SolveR
                      "mip_feasibility_tolerance": FEASIBILITY_TOLERANCE,
                      "output_flag": bool(progress is not None and is_mip),
                      "log_to_console": bool(progress is not None and is_mip)}
-    qp = {"x": tr.casadi["z"], "f": tr.casadi["f"], "g": tr.casadi["g"]}
-    solver = ca.qpsol("ocp", "highs", qp, {"discrete": tr.integer.tolist(), "error_on_fail": False,
-                                           "highs": highs_options})
+    A = tr.A.tocsc()
+    a_sparsity = ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist())
+    n = A.shape[1]
+    # the matrix form both backends share; conic is what qpsol builds from a symbolic problem
+    solver = ca.conic("ocp", "highs", {"a": a_sparsity, "h": ca.Sparsity(n, n)},
+                      {"discrete": tr.integer.tolist(), "error_on_fail": False, "highs": highs_options})
     start_time = time.perf_counter()
     with _stdout_to_stderr():
-        result = solver(lbx=tr.col_lower, ubx=tr.col_upper, lbg=tr.casadi["lbg"], ubg=tr.casadi["ubg"])
+        result = solver(g=tr.c, a=ca.DM(a_sparsity, A.data), lba=tr.row_lower, uba=tr.row_upper,
+                        lbx=tr.col_lower, ubx=tr.col_upper)
     elapsed = time.perf_counter() - start_time
     stats = solver.stats()
     status_text = stats.get("return_status", "unknown")
     status = _HIGHS_STATUS.get(status_text, "error")
     has_solution = stats.get("primal_solution_status") == "Feasible"
     z = np.array(result["x"]).ravel() if has_solution else None
-    objective = float(result["f"]) if has_solution else None
+    objective = float(result["cost"]) + tr.offset if has_solution else None
     dual = _finite_or_none(stats.get("mip_dual_bound")) if is_mip else objective
+    if dual is not None and is_mip:
+        dual += tr.offset
     gap = (_finite_or_none(stats.get("mip_gap")) if has_solution else None) if is_mip else None
     return SolveResult("casadi", status, has_solution, z, objective, dual, gap, elapsed, None, status_text,
                        f"HiGHS (CasADi {ca.__version__})")
