@@ -4,8 +4,10 @@ Per actuator and sample k the discrete model predicts, without saturation,
 position p~ = a_p' x_k + b_p' u_k and rate v~ = a_v' x_k + b_v' u_k. The
 logic decides the successor (p+, v+). It is stated here as a *disjunction*
 (exactly one disjunct holds, each a set of linear constraints); turning a
-disjunction into mixed-integer rows is a separate step (:func:`encode_big_m`),
-with every M computed from variable bounds, never guessed.
+disjunction into mixed-integer rows is a separate, swappable step: big-M
+(:func:`encode_big_m`, every M computed from variable bounds, never guessed)
+or the convex hull (:func:`encode_hull`, disaggregated copies in boxes scaled
+by the indicator).
 
 ``MODES`` names the disjuncts of the paper's Algorithm 1:
 
@@ -119,11 +121,13 @@ def exact_disjunctions(p_pred, v_pred, p_next, v_next, q, w, limits: Limits, eps
         Disjunct("inside", [lo - p_pred, p_pred - hi], [q - p_pred]),
         Disjunct("below", [p_pred - lo], [q - lo]),
         Disjunct("above", [hi - p_pred], [q - hi]),
+        Disjunct("unused", [], []),
     ]
     rate_clip = [
         Disjunct("mid", [vlo - v_pred, v_pred - vhi], [w - v_pred]),
         Disjunct("low", [v_pred - vlo], [w - vlo]),
         Disjunct("high", [vhi - v_pred], [w - vhi]),
+        Disjunct("unused", [], []),
     ]
     moving = [p_next - q, v_next - w]
     stop = [
@@ -152,6 +156,8 @@ class Logic:
     name: str
     groups: tuple[tuple[str, tuple[str, ...]], ...]
     aux: tuple[str, ...]
+    #: ((group, mode), (other group, its modes)): the mode may be taken only with one of those
+    only_with: tuple = ()
 
     def disjunctions(self, p_pred, v_pred, p_next, v_next, aux: dict, limits: Limits) -> list[list[Disjunct]]:
         """One list of disjuncts per group, in the order of ``groups``."""
@@ -170,6 +176,9 @@ class Logic:
                                                                         limits)):
             valid[group] = [d.mode for d in disjuncts if _holds(d.inequalities, tolerance)
                             and all(abs(float(e)) <= 1e-9 for e in d.equalities)]
+        for (group, mode), (other, allowed) in self.only_with:
+            if mode in valid[group] and not set(valid[other]) & set(allowed):
+                valid[group].remove(mode)
         return valid
 
     def successor(self, modes: dict[str, str], p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float]:
@@ -186,10 +195,12 @@ class Logic:
 
 
 ALGORITHM1 = Logic("algorithm1", (("mode", MODES),), aux=())
-EXACT = Logic("exact", (("position_clip", ("inside", "below", "above")),
-                        ("rate_clip", ("mid", "low", "high")),
+EXACT = Logic("exact", (("position_clip", ("inside", "below", "above", "unused")),
+                        ("rate_clip", ("mid", "low", "high", "unused")),
                         ("stop", ("core", "rising", "falling", "lower_stop", "upper_stop"))),
-              aux=("position_clip", "rate_clip"))
+              aux=("position_clip", "rate_clip"),
+              only_with=((("position_clip", "unused"), ("stop", ("lower_stop", "upper_stop"))),
+                         (("rate_clip", "unused"), ("stop", ("lower_stop", "upper_stop")))))
 
 
 @dataclass
@@ -266,6 +277,123 @@ def encode_big_m(disjunctions: list[Disjunction], z: ca.SX, lower: np.ndarray, u
     indicator_vec = ca.vertcat(*indicators)
     rows = E[keep.tolist()] - ca.DM(big_m[keep]) * (1 - indicator_vec[keep.tolist()])
     return EncodedRows(rows, big_m[keep], len(expressions) - len(keep))
+
+
+@dataclass
+class HullRows:
+    """Rows of a hull encoding over ``[z, y]``, where y are the disaggregated copies it adds.
+
+    ``row_lower <= A [z; y] <= row_upper``; ``col_lower``/``col_upper`` bound y.
+    """
+
+    A: sp.csr_matrix
+    row_lower: np.ndarray
+    row_upper: np.ndarray
+    col_lower: np.ndarray
+    col_upper: np.ndarray
+    copies: list  # per disjunction: (columns z_C, [(indicator as (columns, values, constant), y indices)])
+
+    def fill_copies(self, z: np.ndarray) -> None:
+        """Set the copies in ``z`` (the full [z, y] vector) from z and the binaries: y = z_C for the
+        disjunct whose indicator is 1, 0 for the others (a MIP start must give every column)."""
+        for involved, per_disjunct in self.copies:
+            for (cols, values, constant), y in per_disjunct:
+                active = float(values @ z[cols] + constant) > 0.5
+                z[y] = z[involved] if active else 0.0
+
+
+def encode_hull(disjunctions: list[Disjunction], z: ca.SX, lower: np.ndarray, upper: np.ndarray) -> HullRows:
+    """Convex-hull (Balas, disaggregated) transformation of ``disjunctions``.
+
+    For a disjunction over the variables z_C (every variable its disjuncts
+    involve), each disjunct i gets a copy y_i of z_C with
+
+        z_C = sum_i y_i,   J_i y_i + e0_i d_i <= 0 (== 0 for equalities),
+        lower_C d_i <= y_i <= upper_C d_i,
+
+    d_i its indicator (affine in binaries). With the binaries integral this is
+    the disjunction; relaxed, it is the convex hull of the disjuncts within the
+    box ``lower <= z <= upper``, the tightest a linear relaxation of one
+    disjunction can be. It costs a copy of z_C per disjunct. Every variable of
+    a disjunct needs finite bounds; the indicators may not appear in the
+    disjuncts.
+    """
+    n = z.numel()
+    expressions, owner, kinds, indicators = [], [], [], []
+    for j, disjunction in enumerate(disjunctions):
+        for i, (disjunct, indicator) in enumerate(zip(disjunction.disjuncts, disjunction.indicators)):
+            expressions += list(disjunct.inequalities) + list(disjunct.equalities)
+            owner += [len(indicators)] * (len(disjunct.inequalities) + len(disjunct.equalities))
+            kinds += [0] * len(disjunct.inequalities) + [1] * len(disjunct.equalities)
+            indicators.append((j, indicator))
+    J, e0 = affine_coefficients(ca.vertcat(*expressions), z)
+    Jd, d0 = affine_coefficients(ca.vertcat(*[ind for _, ind in indicators]), z)
+    owner, kinds = np.array(owner), np.array(kinds)
+    J = J.tocsr()
+    rows, cols, vals, row_lo, row_hi = [], [], [], [], []
+    y_lower, y_upper = [], []
+    row_count, y_count = 0, 0
+    record = []
+
+    def add(r, c, v, lo, hi):
+        nonlocal row_count
+        rows.append(np.asarray(r) + row_count)
+        cols.append(np.asarray(c))
+        vals.append(np.asarray(v, dtype=float))
+        row_lo.append(lo)
+        row_hi.append(hi)
+        row_count += len(lo)
+
+    by_disjunction: dict[int, list[int]] = {}
+    for slot, (j, _) in enumerate(indicators):
+        by_disjunction.setdefault(j, []).append(slot)
+    for j, slots in by_disjunction.items():
+        own_rows = np.flatnonzero(np.isin(owner, slots))
+        involved = np.unique(J[own_rows].indices)
+        if np.any(Jd[:, involved].getnnz()):
+            raise FlightvalError(f"hull encoding: disjunction {disjunctions[j].name} constrains its own indicators")
+        if not (np.all(np.isfinite(lower[involved])) and np.all(np.isfinite(upper[involved]))):
+            raise FlightvalError(f"hull encoding: disjunction {disjunctions[j].name} involves a variable "
+                                 "without finite bounds")
+        position = np.full(n, -1)
+        position[involved] = np.arange(len(involved))
+        width = len(involved)
+        copies, bookkeeping = [], []
+        for slot in slots:
+            y = n + y_count + np.arange(width)
+            y_count += width
+            copies.append(y)
+            lo_c, hi_c = lower[involved], upper[involved]
+            y_lower.append(np.minimum(lo_c, 0.0))
+            y_upper.append(np.maximum(hi_c, 0.0))
+            ind = Jd[slot]
+            ind_cols, ind_vals, ind_const = ind.indices, ind.data, d0[slot]
+            bookkeeping.append(((ind_cols.copy(), ind_vals.copy(), float(ind_const)), y))
+            # J_i y_i + e0_i (a' z + b) <= 0 (== 0)
+            sub = J[np.flatnonzero(owner == slot)].tocoo()
+            mine = np.flatnonzero(owner == slot)
+            r_local = np.concatenate([sub.row, np.repeat(np.arange(len(mine)), len(ind_cols))])
+            c_all = np.concatenate([y[position[sub.col]], np.tile(ind_cols, len(mine))])
+            v_all = np.concatenate([sub.data, np.outer(e0[mine], ind_vals).ravel()])
+            rhs = -e0[mine] * ind_const
+            add(r_local, c_all, v_all, np.where(kinds[mine] == 1, rhs, -np.inf), rhs)
+            # lower d <= y <= upper d, with d = a' z + b
+            for bound, sign in ((hi_c, 1.0), (lo_c, -1.0)):
+                keep = np.flatnonzero(bound != 0.0) if len(ind_cols) else np.arange(width)
+                r_local = np.concatenate([np.arange(width), np.repeat(keep, len(ind_cols))])
+                c_all = np.concatenate([y, np.tile(ind_cols, len(keep))])
+                v_all = np.concatenate([np.full(width, sign), -sign * np.outer(bound[keep], ind_vals).ravel()])
+                add(r_local, c_all, v_all, np.full(width, -np.inf), sign * bound * ind_const)
+        # z_C = sum of the copies
+        r_local = np.tile(np.arange(width), 1 + len(copies))
+        c_all = np.concatenate([involved] + copies)
+        v_all = np.concatenate([np.ones(width)] + [-np.ones(width)] * len(copies))
+        add(r_local, c_all, v_all, np.zeros(width), np.zeros(width))
+        record.append((involved, bookkeeping))
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(row_count, n + y_count))
+    return HullRows(A, np.concatenate(row_lo), np.concatenate(row_hi),
+                    np.concatenate(y_lower), np.concatenate(y_upper), record)
 
 
 # --- the discrete actuator ---------------------------------------------------

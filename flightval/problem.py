@@ -26,8 +26,8 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from flightval.actuator_logic import (ALGORITHM1, EXACT, Disjunction, Limits, Logic, SimulatedActuator,
-                                      affine_coefficients, encode_big_m)
+from flightval.actuator_logic import (ALGORITHM1, EXACT, Disjunct, Disjunction, HullRows, Limits, Logic,
+                                      SimulatedActuator, affine_coefficients, encode_big_m, encode_hull)
 from flightval.errors import FlightvalError
 from flightval.linearize import LinearModel
 from flightval.trim import TrimPoint
@@ -205,9 +205,8 @@ class Transcription:
 
     ``z`` stacks the states of every sample (column by column), the control
     of every sample, then per logic actuator its binaries (per group, mode and
-    block) and, for the exact logic, its clipped predicted rate w per sample.
-    ``casadi`` holds the symbolic form (z, f, g with bounds) for CasADi's
-    HiGHS interface.
+    block) and, for the exact logic, its clipped predicted position q and rate
+    w per sample; with the hull encoding, its disaggregated copies follow.
     """
 
     formulation: str
@@ -225,7 +224,7 @@ class Transcription:
     u_index: np.ndarray   # N indices
     d_index: dict         # actuator -> group -> (blocks x binaries of the group) indices
     aux_index: dict       # actuator -> auxiliary name -> N indices (exact logic: position_clip, rate_clip)
-    casadi: dict
+    hull: HullRows | None  # the hull encoding's copies (appended after the variables above)
     stats: dict
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict | None]:
@@ -276,11 +275,17 @@ class Transcription:
             for aux, idx in self.aux_index.get(a.name, {}).items():
                 row, lo, hi = _aux_source(a, aux)
                 z[idx] = np.clip(X[:-1] @ model.A[row] + inputs @ model.B[row], lo, hi)
+        if self.hull is not None:
+            self.hull.fill_copies(z)
         return z
 
 
+ENCODINGS = ("big-m", "hull")
+
+
 def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: float = 1.0,
-               per_sample_bounds: bool | None = None, valid_inequalities: bool = False) -> Transcription:
+               per_sample_bounds: bool | None = None, valid_inequalities: bool = False,
+               encoding: str = "big-m", hull_dynamics: bool = True) -> Transcription:
     """Transcribe ``problem`` for ``formulation`` (see module docstring).
 
     Parameters
@@ -298,7 +303,18 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
         both logics moves the position by at most the predicted step, so the
         rows cut nothing feasible, but they cut the relaxation, in which a
         fractional binary lets p+ jump anywhere.
+    encoding : str
+        How each disjunction becomes rows: ``"big-m"`` or ``"hull"``
+        (:func:`flightval.actuator_logic.encode_hull`). A disjunction is one
+        actuator's group over one block of samples (the binaries' unit).
+    hull_dynamics : bool
+        With the hull: intersect every disjunct with the dynamics of the
+        block's samples before taking the hull (a "basic step"), so each
+        copy is a trajectory of the model, scaled by its indicator, rather
+        than free points that only satisfy the logic rows.
     """
+    if encoding not in ENCODINGS:
+        raise FlightvalError(f"unknown encoding '{encoding}' (known: {', '.join(ENCODINGS)})")
     if formulation not in FORMULATIONS:
         raise FlightvalError(f"unknown formulation '{formulation}' (known: {', '.join(FORMULATIONS)})")
     model, N, L = problem.model, problem.samples, problem.block_samples
@@ -376,33 +392,62 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
         box_lower[x_index[unbounded]] = lo[unbounded]
         box_upper[x_index[unbounded]] = hi[unbounded]
         disjunctions = []
+        # the basic step needs only the states that reach a logic actuator's prediction within a block
+        # (not the heading, say, which feeds nothing); fewer copies, same hull
+        reaching = _states_reaching(model.A, sorted(logic_rows), L)
+        step_rows = [r for r, i in enumerate(linear_rows) if i in reaching]
         for a in logic:
+            per_sample = []
             for k in range(N):
                 aux = {name: var[k] for name, var in AUX[a.name].items()}
-                groups = logic_kind.disjunctions(predicted[a.position_index, k], predicted[a.rate_index, k],
-                                                 X[a.position_index, k + 1], X[a.rate_index, k + 1], aux, a.limits)
-                for (group, _), disjuncts in zip(logic_kind.groups, groups):
-                    d = D[a.name][group][:, k // L]
+                per_sample.append(logic_kind.disjunctions(
+                    predicted[a.position_index, k], predicted[a.rate_index, k],
+                    X[a.position_index, k + 1], X[a.rate_index, k + 1], aux, a.limits))
+            for g_i, (group, _) in enumerate(logic_kind.groups):
+                for b in range(problem.blocks):
+                    samples = range(b * L, (b + 1) * L)
+                    # one mode over the block: each disjunct holds at every sample of it
+                    basic_step = [dyn[step_rows, k] for k in samples] if encoding == "hull" and hull_dynamics else []
+                    disjuncts = [Disjunct(first.mode,
+                                          [e for k in samples for e in per_sample[k][g_i][i].inequalities],
+                                          [e for k in samples for e in per_sample[k][g_i][i].equalities]
+                                          + [e for column in basic_step for e in ca.vertsplit(column)])
+                                 for i, first in enumerate(per_sample[b * L][g_i])]
+                    d = D[a.name][group][:, b]
                     indicators = [1 - ca.sum1(d)] + [d[j] for j in range(d.numel())]
-                    disjunctions.append(Disjunction(f"{a.name}.{group}[{k}]", disjuncts, indicators))
+                    disjunctions.append(Disjunction(f"{a.name}.{group}[block {b}]", disjuncts, indicators))
             for group in D[a.name].values():
                 g_parts.append(ca.sum1(group).T)  # at most one binary: the complement mode otherwise
                 lbg.append(np.full(problem.blocks, -np.inf))
                 ubg.append(np.ones(problem.blocks))
+            names = dict(logic_kind.groups)
+            for (group, mode), (other, allowed) in logic_kind.only_with:
+                # complement modes have no binary of their own, so neither side may be one
+                row = D[a.name][group][names[group].index(mode) - 1, :]
+                for m in allowed:
+                    row = row - D[a.name][other][names[other].index(m) - 1, :]
+                g_parts.append(row.T)
+                lbg.append(np.full(problem.blocks, -np.inf))
+                ubg.append(np.zeros(problem.blocks))
         if valid_inequalities:
             rows = _position_step_rows(problem, logic, X)
             g_parts.append(rows)
             lbg.append(np.full(rows.numel(), -np.inf))
             ubg.append(np.zeros(rows.numel()))
             stats["valid_inequality_rows"] = int(rows.numel())
-        encoded = encode_big_m(disjunctions, z, box_lower, box_upper, m_scale=m_scale)
-        g_parts.append(encoded.g)
-        lbg.append(np.full(encoded.g.numel(), -np.inf))
-        ubg.append(np.zeros(encoded.g.numel()))
-        stats.update(binaries=int(integer.sum()), big_m_rows=int(encoded.g.numel()),
-                     big_m_rows_dropped=encoded.rows_dropped,
-                     big_m_min=float(encoded.big_m.min()) if encoded.big_m.size else 0.0,
-                     big_m_max=float(encoded.big_m.max()) if encoded.big_m.size else 0.0,
+        if encoding == "big-m":
+            encoded = encode_big_m(disjunctions, z, box_lower, box_upper, m_scale=m_scale)
+            g_parts.append(encoded.g)
+            lbg.append(np.full(encoded.g.numel(), -np.inf))
+            ubg.append(np.zeros(encoded.g.numel()))
+            stats.update(big_m_rows=int(encoded.g.numel()), big_m_rows_dropped=encoded.rows_dropped,
+                         big_m_min=float(encoded.big_m.min()) if encoded.big_m.size else 0.0,
+                         big_m_max=float(encoded.big_m.max()) if encoded.big_m.size else 0.0)
+        else:
+            hull = encode_hull(disjunctions, z, box_lower, box_upper)
+            stats.update(hull_copies=int(hull.col_lower.size), hull_rows=int(hull.A.shape[0]),
+                         hull_dynamics=hull_dynamics)
+        stats.update(binaries=int(integer.sum()), encoding=encoding,
                      bounds="per sample" if per_sample_bounds else "global")
     else:
         stats.update(binaries=0)
@@ -412,14 +457,34 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     f = sign * RAD_TO_DEG * X[model.state_index(problem.objective_state), N]
     A_mat, g0 = affine_coefficients(g, z)
     c_mat, f0 = affine_coefficients(f, z)
-    lbg_all, ubg_all = np.concatenate(lbg), np.concatenate(ubg)
-    stats.update(variables=nz, rows=int(g.numel()), nonzeros=int(A_mat.nnz))
+    c = np.asarray(c_mat.todense()).ravel()
+    row_lower, row_upper = np.concatenate(lbg) - g0, np.concatenate(ubg) - g0
+    hull_rows = None
+    if logic and encoding == "hull":
+        hull_rows = hull
+        copies = hull.col_lower.size
+        A_mat = sp.vstack([sp.hstack([A_mat, sp.csr_matrix((A_mat.shape[0], copies))]), hull.A]).tocsr()
+        row_lower = np.concatenate([row_lower, hull.row_lower])
+        row_upper = np.concatenate([row_upper, hull.row_upper])
+        c = np.concatenate([c, np.zeros(copies)])
+        col_lower = np.concatenate([col_lower, hull.col_lower])
+        col_upper = np.concatenate([col_upper, hull.col_upper])
+        integer = np.concatenate([integer, np.zeros(copies, dtype=bool)])
+    stats.update(variables=int(A_mat.shape[1]), rows=int(A_mat.shape[0]), nonzeros=int(A_mat.nnz))
     return Transcription(
         formulation=formulation, problem=problem, logic=logic_kind if logic else None,
-        c=np.asarray(c_mat.todense()).ravel(), offset=float(f0[0]),
-        A=A_mat, row_lower=lbg_all - g0, row_upper=ubg_all - g0, col_lower=col_lower, col_upper=col_upper,
+        c=c, offset=float(f0[0]), A=A_mat, row_lower=row_lower, row_upper=row_upper,
+        col_lower=col_lower, col_upper=col_upper,
         integer=integer, x_index=x_index, u_index=u_index, d_index=d_index, aux_index=aux_index,
-        casadi={"z": z, "f": f, "g": g, "lbg": lbg_all, "ubg": ubg_all}, stats=stats)
+        hull=hull_rows, stats=stats)
+
+
+def _states_reaching(A: np.ndarray, targets: list[int], steps: int) -> set[int]:
+    """States whose value reaches a ``targets`` state within ``steps`` steps of x+ = A x."""
+    reached = set(targets)
+    for _ in range(steps):
+        reached |= set(np.flatnonzero(np.abs(A[sorted(reached)]).sum(axis=0) > 0).tolist())
+    return reached
 
 
 def _position_step_rows(problem: OptimalControlProblem, logic: list[SimulatedActuator], X) -> ca.SX:

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from flightval.actuator_logic import EXACT, simulate
+from flightval.actuator_logic import EXACT, Limits, simulate
 from flightval.aircraft import Simulation
 from flightval.linearize import LinearModel, Signal, actuator_parameters, lateral_state_names, linearize
-from flightval.problem import problem_from_scenario, transcribe
+from flightval.problem import problem_from_scenario, state_bounds, transcribe
 from flightval.scenario import load_scenario
 from flightval.solve import SolverOptions, solve
 
@@ -197,3 +197,39 @@ def test_simulator_matches_the_jsbsim_actuator_and_converges_with_dt(trimmed_sim
     assert all(later < earlier for earlier, later in zip(values, values[1:])), errors
     assert errors[0.002] < 0.25 * errors[0.02]
     assert errors[0.02] < 2.0 * DEG  # the 0.02 s Euler actuator is within 2 deg of the 1 kHz one
+
+
+@pytest.mark.parametrize("per_sample", [True, False])
+def test_state_bounds_contain_every_simulated_trajectory(lateral_model, reference_trim, per_sample):
+    """The bounds the big-M and hull boxes come from hold for the hybrid simulator under random commands."""
+    problem = short_problem(lateral_model, reference_trim, 100, 10, {})
+    lo, hi = state_bounds(problem, per_sample=per_sample)
+    rng = np.random.default_rng(7)
+    u_lo, u_hi = problem.control_bounds
+    widths = []
+    for trial in range(40):
+        # bang-bang, random-walk and constant commands: saturating and not
+        kind = trial % 3
+        if kind == 0:
+            command = rng.choice([u_lo, u_hi], size=problem.samples)
+        elif kind == 1:
+            command = np.clip(np.cumsum(rng.normal(0, 0.1, problem.samples)), u_lo, u_hi)
+        else:
+            command = np.full(problem.samples, rng.uniform(u_lo, u_hi))
+        X = simulator(problem, command)
+        assert np.all(X >= lo - 1e-9) and np.all(X <= hi + 1e-9)
+        widths.append(X.max(axis=0) - X.min(axis=0))
+    assert np.max(widths) > 0.0
+
+
+def test_clip_groups_are_unused_exactly_in_a_stop():
+    """In a stop the successor takes neither clip, so a block resting on a stop may have its predicted
+    rate cross a rate limit; 'unused' is valid there and nowhere else."""
+    limits = Limits(-2 * DEG, 2 * DEG, -40 * DEG, 40 * DEG)
+    for rate in (1 * DEG, 39 * DEG, 41 * DEG, 400 * DEG):  # pressing on the upper stop, below and above the limit
+        valid = EXACT.valid_modes(2.5 * DEG, rate, limits)
+        assert valid["stop"] == ["upper_stop"]
+        assert "unused" in valid["position_clip"] and "unused" in valid["rate_clip"]
+    for position, rate in ((0.0, 10 * DEG), (0.0, 400 * DEG), (-2.5 * DEG, 10 * DEG)):  # moving or leaving
+        valid = EXACT.valid_modes(position, rate, limits)
+        assert "unused" not in valid["position_clip"] and "unused" not in valid["rate_clip"]

@@ -1,5 +1,6 @@
 """Optimal control with saturating actuators: Algorithm 1 on small instances, the reference LP, the CLI."""
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -77,7 +78,9 @@ def test_every_big_m_is_valid_scaling_it_by_ten_keeps_the_optimum(faulted_toy):
 def test_every_tightening_keeps_the_optimum(faulted_toy, formulation):
     _, base = _solve(faulted_toy, formulation)
     for options in ({"per_sample_bounds": True}, {"valid_inequalities": True},
-                    {"per_sample_bounds": True, "valid_inequalities": True}, {"m_scale": 10.0}):
+                    {"per_sample_bounds": True, "valid_inequalities": True}, {"m_scale": 10.0},
+                    {"encoding": "hull", "hull_dynamics": False}, {"encoding": "hull", "per_sample_bounds": True},
+                    {"encoding": "hull", "valid_inequalities": True}):
         tr, tight = _solve(faulted_toy, formulation, **options)
         assert tight.objective == pytest.approx(base.objective, rel=1e-6), options
         if options.get("valid_inequalities"):
@@ -246,3 +249,36 @@ def test_time_limit_without_incumbent_says_so(earlier_run):
     assert result.returncode != 0
     assert "no feasible command found within the time limit" in result.stderr
     _assert_untouched(runs, earlier)
+
+
+@pytest.mark.parametrize("formulation", ["mld-paper", "mld-exact"])
+def test_hull_relaxation_is_at_least_as_tight_as_big_m(faulted_toy, formulation):
+    """The hull of a disjunction lies inside every big-M relaxation of it; the basic step tightens it further."""
+    def relaxed(**options):
+        tr = transcribe(faulted_toy, formulation, per_sample_bounds=True, **options)
+        result = solve(dataclasses.replace(tr, integer=np.zeros_like(tr.integer)), "highspy", SolverOptions(60))
+        assert result.status == "optimal"
+        return result.objective  # maximizing: the objective is -y, so a larger value is a tighter bound
+
+    big_m, hull, hull_dynamics = relaxed(), relaxed(encoding="hull", hull_dynamics=False), relaxed(encoding="hull")
+    _, integral = _solve(faulted_toy, formulation)
+    assert big_m - 1e-6 <= hull <= hull_dynamics + 1e-6 <= integral.objective + 2e-6
+    assert hull_dynamics > big_m + 1e-3  # strictly tighter here, or the encoding would be pointless
+
+
+def test_hull_mip_start_from_a_solution_is_feasible(faulted_toy):
+    """mip_start fills every disaggregated copy: the point satisfies all rows of the hull encoding."""
+    tr_m, solved = _solve(faulted_toy, "mld-paper")
+    X, U, modes = tr_m.unpack(solved.z)
+    tr = transcribe(faulted_toy, "mld-paper", encoding="hull")
+    L = faulted_toy.block_samples
+    z = tr.mip_start(X, U, {n: {g: m[::L] for g, m in gs.items()} for n, gs in modes.items()})
+    assert tr.stats["hull_copies"] > 0 and len(z) == tr.A.shape[1]
+    rows = tr.A @ z
+    assert np.all(rows >= tr.row_lower - 1e-7) and np.all(rows <= tr.row_upper + 1e-7)
+    assert np.all(z >= tr.col_lower - 1e-9) and np.all(z <= tr.col_upper + 1e-9)
+
+
+def test_unknown_encoding_is_refused(faulted_toy):
+    with pytest.raises(Exception, match="unknown encoding 'sos1'"):
+        transcribe(faulted_toy, "mld-paper", encoding="sos1")
