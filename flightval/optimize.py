@@ -21,7 +21,7 @@ import numpy as np
 from flightval.actuator_logic import exact_successor, simulate
 from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
-from flightval.heuristic import PATTERN_TIME_LIMIT_S, pattern_search, project_to
+from flightval.heuristic import PATTERN_TIME_LIMIT_S, pattern_search, project_to, solution_block_modes
 from flightval.linearize import LinearModel, lateral_state_names, linearize
 from flightval.problem import OptimalControlProblem, Transcription, problem_from_scenario, transcribe
 from flightval.results import new_run_dir, save_model, versions, write_json
@@ -35,7 +35,7 @@ from flightval.trim import TrimPoint, trim
 FORMULATION_ALIASES = {"constraints": "constraints", "mld": "mld-paper", "mld-paper": "mld-paper",
                        "mld-exact": "mld-exact"}
 #: Share of the MILP's time limit given to the pattern heuristic before HiGHS starts.
-HEURISTIC_SHARE = 0.25
+HEURISTIC_SHARE = 0.5
 #: The exact logic's fallback MIP start: the LP optimum scaled by 1 minus this.
 LP_START_MARGIN = 1e-3
 
@@ -159,13 +159,20 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
         budget = HEURISTIC_SHARE * options.time_limit_s
         heuristic_started = time.perf_counter()
         log = (lambda m: _log(f"  [{name}] heuristic {m}")) if progress else None
-        # Algorithm 1's patterns are the easy ones to complete; the exact logic takes its commands over
-        guide = tr if tr.logic.name == "algorithm1" else transcribe(problem, "mld-paper")
+        # Algorithm 1's patterns are the easy ones to complete, and its big-M LP the quickest to
+        # re-solve: the guide of every encoding; the exact logic takes its commands over
+        algorithm1 = tr.logic.name == "algorithm1"
+        plain = algorithm1 and tr.stats["encoding"] == "big-m"
+        guide = tr if plain else transcribe(problem, "mld-paper")
         # the exact logic keeps half the budget (at least 20 s) to carry the guide's command over
-        guide_budget = budget if guide is tr else budget / 2
+        guide_budget = budget if algorithm1 else budget / 2
         found = pattern_search(guide, lp_result.control, time_budget_s=guide_budget, options=options, log=log)
         best = found.best
-        if best is not None and guide is not tr:
+        if best is not None and algorithm1 and not plain:
+            # the same logic, another encoding: the point maps over with its modes
+            X, U, _ = guide.unpack(best.z)
+            best = dataclasses.replace(best, z=tr.mip_start(X, U, solution_block_modes(guide, best.z)))
+        if best is not None and not algorithm1:
             # carry the guide's commands over, best first, until one has an exact counterpart
             best = None
             carry_until = heuristic_started + max(budget, guide_budget + 20.0)
@@ -179,8 +186,15 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
                     break
             if log:
                 log(f"carried over to {name}: {best.objective:.3f}" if best else f"could not be carried over to {name}")
+            left = carry_until - time.perf_counter()
+            if best is not None and left > 1.0:
+                # improve the carried point in the exact logic's own modes
+                native = pattern_search(tr, tr.unpack(best.z)[1], time_budget_s=left, options=options, log=log,
+                                        amplifications=(1.0,))
+                if native.best is not None and native.best.objective < best.objective - 1e-9:
+                    best = native.best
         # the guide's improvements are points of this problem only when the guide is this problem
-        timeline = [(heuristic_started - started + t, obj) for t, obj in found.improvements] if guide is tr else []
+        timeline = [(heuristic_started - started + t, obj) for t, obj in found.improvements] if algorithm1 else []
         if best is not None:
             timeline.append((time.perf_counter() - started, best.objective))
         heuristic = {"time_s": time.perf_counter() - heuristic_started, "patterns_tried": len(found.tried),
