@@ -34,6 +34,9 @@ CONFIGS = {
     "exact-global": ("mld-exact", {"per_sample_bounds": False}),
     "exact": ("mld-exact", {"per_sample_bounds": True}),
     "exact-vi": ("mld-exact", {"per_sample_bounds": True, "valid_inequalities": True}),
+    "paper-hull": ("mld-paper", {"per_sample_bounds": True, "encoding": "hull", "hull_dynamics": False}),
+    "exact-hull": ("mld-exact", {"per_sample_bounds": True, "encoding": "hull", "hull_dynamics": False}),
+    "paper-hull-dynamics": ("mld-paper", {"per_sample_bounds": True, "encoding": "hull", "hull_dynamics": True}),
 }
 
 
@@ -46,7 +49,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--time-limit", type=float, default=120.0)
     parser.add_argument("--scenarios", nargs="+", default=["reference", "fault-logic-only"])
-    parser.add_argument("--configs", nargs="+", default=["paper", "exact-global", "exact", "exact-vi"],
+    parser.add_argument("--configs", nargs="+",
+                        default=["paper", "paper-hull", "exact-global", "exact", "exact-vi", "exact-hull"],
                         choices=sorted(CONFIGS))
     parser.add_argument("--backends", nargs="+", default=["highspy"])
     parser.add_argument("--csv", default="benchmarks/results/milp.csv")

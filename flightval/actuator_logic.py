@@ -38,6 +38,8 @@ import scipy.sparse as sp
 from flightval.errors import FlightvalError
 
 MODES = ("free", "lower_rate", "upper_rate", "lower_position", "upper_position")
+#: Transformations of a disjunction into mixed-integer rows (encode_big_m, encode_hull).
+ENCODINGS = ("big-m", "hull")
 
 
 @dataclass(frozen=True)

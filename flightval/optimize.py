@@ -318,7 +318,8 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         lp = solve_formulation(problem, "constraints", "highspy", options, progress=False)
     for name in order:
         result = solve_formulation(problem, name, scenario.solver.backend, options, lp_result=lp,
-                                   progress=progress)
+                                   progress=progress,
+                                   transcription_options={"encoding": scenario.solver.encoding})
         if name == "constraints":
             lp = result
         run.results[name] = result

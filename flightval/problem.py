@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from flightval.actuator_logic import (ALGORITHM1, EXACT, Disjunct, Disjunction, HullRows, Limits, Logic,
+from flightval.actuator_logic import (ALGORITHM1, ENCODINGS, EXACT, Disjunct, Disjunction, HullRows, Limits, Logic,
                                       SimulatedActuator, affine_coefficients, encode_big_m, encode_hull)
 from flightval.errors import FlightvalError
 from flightval.linearize import LinearModel
@@ -280,9 +280,6 @@ class Transcription:
         return z
 
 
-ENCODINGS = ("big-m", "hull")
-
-
 def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: float = 1.0,
                per_sample_bounds: bool | None = None, valid_inequalities: bool = False,
                encoding: str = "big-m", hull_dynamics: bool = True) -> Transcription:
@@ -293,9 +290,9 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     m_scale : float
         Multiplies every big-M (validity tests).
     per_sample_bounds : bool, optional
-        M from bounds per sample instead of one bound per state over the
-        horizon. Default: per sample for mld-exact, one bound for mld-paper
-        (the paper's). With one bound, HiGHS 1.16 was seen to declare a
+        M (or hull boxes) from bounds per sample instead of one bound per
+        state over the horizon. Default: per sample for mld-exact and for the
+        hull, one bound for mld-paper with big-M (the paper's). With one bound, HiGHS 1.16 was seen to declare a
         feasible fixed-command instance of mld-exact infeasible.
     valid_inequalities : bool
         Add |p(k+1) - p(k)| <= c max|v| for each logic actuator whose
@@ -321,7 +318,7 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     n = len(model.states)
     logic_kind = LOGIC.get(formulation)
     if per_sample_bounds is None:
-        per_sample_bounds = formulation == "mld-exact"
+        per_sample_bounds = formulation == "mld-exact" or encoding == "hull"
     logic = [a for a in problem.simulated_actuators()
              if logic_kind is not None and _saturation(problem, a.name) == "mld"]
     X = ca.SX.sym("x", n, N + 1)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from flightval import __version__
+from flightval.actuator_logic import ENCODINGS
 from flightval.errors import FlightvalError
 
 #: Where the shipped scenarios live; a bare name given to :func:`load_scenario` is looked up here.
@@ -82,7 +83,7 @@ _CONTROL_KEYS = ("limit_deg",)
 _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
-_SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend")
+_SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
 
 #: An aircraft is a folder name (see flightval.aircraft), never a path.
 _FOLDER_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
@@ -171,6 +172,7 @@ class SolverOptions:
     mip_gap: float
     threads: int
     backend: str
+    encoding: str  # how the MLD logic becomes rows: "big-m" or "hull" (flightval.actuator_logic)
 
 
 @dataclass(frozen=True)
@@ -230,7 +232,8 @@ class Scenario:
                                  "saturation": a.saturation}
                           for name, a in self.actuators.items()},
             "solver": {"time_limit_s": self.solver.time_limit_s, "mip_gap": self.solver.mip_gap,
-                       "threads": self.solver.threads, "backend": self.solver.backend},
+                       "threads": self.solver.threads, "backend": self.solver.backend,
+                       "encoding": self.solver.encoding},
         }
 
     @classmethod
@@ -265,7 +268,8 @@ class Scenario:
                        final_time_s: float | None = None, samples: int | None = None,
                        binary_block_samples: int | None = None, discretization: str | None = None,
                        time_limit_s: float | None = None, mip_gap: float | None = None,
-                       threads: int | None = None, backend: str | None = None) -> Scenario:
+                       threads: int | None = None, backend: str | None = None,
+                       encoding: str | None = None) -> Scenario:
         """A copy with some values replaced, validated as a file would be.
 
         Parameters
@@ -278,7 +282,7 @@ class Scenario:
             Horizon samples and the length of a binary block, in samples.
         discretization : str, optional
             ``"euler"`` or ``"zoh"``.
-        time_limit_s, mip_gap, threads, backend : optional
+        time_limit_s, mip_gap, threads, backend, encoding : optional
             Solver options, as in :class:`SolverOptions`.
 
         Returns
@@ -297,7 +301,7 @@ class Scenario:
             "horizon": {"final_time_s": final_time_s, "samples": samples,
                         "binary_block_samples": binary_block_samples, "discretization": discretization},
             "solver": {"time_limit_s": time_limit_s, "mip_gap": mip_gap, "threads": threads,
-                       "backend": backend},
+                       "backend": backend, "encoding": encoding},
         }
         data = self.to_dict()
         for table, values in overrides.items():
@@ -544,7 +548,8 @@ def _build(top: _Table) -> Scenario:
     if not 0.0 <= mip_gap < 1.0:
         raise _Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
     solver = SolverOptions(time_limit_s=time_limit_s, mip_gap=mip_gap,
-                           threads=s.integer("threads"), backend=s.choice("backend", BACKENDS))
+                           threads=s.integer("threads"), backend=s.choice("backend", BACKENDS),
+                           encoding=s.choice("encoding", ENCODINGS))
 
     return Scenario(name=name, description=description, aircraft=aircraft,
                     flight_condition=flight_condition, horizon=horizon, controls=controls,
@@ -583,6 +588,7 @@ _KEY_COMMENTS = {
     "saturation": '"mld" (saturates as logic) or "constraints" (must never saturate)',
     "mip_gap": "relative",
     "backend": _one_of(BACKENDS),
+    "encoding": _one_of(ENCODINGS) + " (the MLD logic's rows)",
 }
 
 

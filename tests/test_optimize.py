@@ -282,3 +282,19 @@ def test_hull_mip_start_from_a_solution_is_feasible(faulted_toy):
 def test_unknown_encoding_is_refused(faulted_toy):
     with pytest.raises(Exception, match="unknown encoding 'sos1'"):
         transcribe(faulted_toy, "mld-paper", encoding="sos1")
+
+
+def test_scenario_encoding_reaches_the_transcription(tmp_path):
+    """The scenario's solver.encoding is what optimize transcribes with, and what the run records."""
+    from flightval.optimize import run_optimize
+
+    assert load_scenario("fault-logic-only").solver.encoding == "big-m"
+    scenario = load_scenario("fault-logic-only").with_overrides(final_time_s=1.0, samples=50, time_limit_s=20.0,
+                                                                encoding="hull")
+    run = run_optimize(scenario, ["constraints", "mld"], out=str(tmp_path), progress=False)
+    mld = run.results["mld-paper"]
+    assert mld.transcription.stats["encoding"] == "hull" and mld.transcription.stats["hull_copies"] > 0
+    assert mld.states is not None and mld.psi_tf_deg <= run.results["constraints"].psi_tf_deg + 1e-6
+    summary = json.loads((run.run_dir / "summary.json").read_text())
+    assert summary["scenario"]["solver"]["encoding"] == "hull"
+    assert summary["formulations"]["mld-paper"]["size"]["encoding"] == "hull"

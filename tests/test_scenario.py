@@ -160,7 +160,7 @@ rate_limit_deg_s = [-40.0, 40.0]
 BAD_INPUTS = {
     "unknown solver key": (
         [("time_limit_s = 120.0", "time_limit = 120.0")],
-        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend)"),
+        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend, encoding)"),
     "unknown top-level key": (
         [('aircraft = "twin_turboprop"', 'aircraft = "twin_turboprop"\ncolour = "red"')],
         "unknown key 'colour' (known: name, description, aircraft,"),
@@ -170,7 +170,7 @@ BAD_INPUTS = {
         "(known: position_limit_deg, rate_limit_deg_s, saturation)"),
     "missing key": (
         [("threads = 1\n", "")],
-        "missing key 'solver.threads' (required: time_limit_s, mip_gap, threads, backend)"),
+        "missing key 'solver.threads' (required: time_limit_s, mip_gap, threads, backend, encoding)"),
     "missing table": (
         [("[flight_condition]\naltitude_m = 2500.0\nairspeed_mps = 67.0\n", "")],
         "missing key 'flight_condition' (required: name,"),
@@ -237,6 +237,9 @@ BAD_INPUTS = {
     "backend unknown": (
         [('backend = "highspy"', 'backend = "gurobi"')],
         'solver.backend must be "highspy" or "casadi", got a string ("gurobi")'),
+    "encoding unknown": (
+        [('encoding = "big-m"', 'encoding = "sos1"')],
+        'solver.encoding must be "big-m" or "hull", got a string ("sos1")'),
     "unknown actuator": (
         [("[actuators.rudder]", "[actuators.flap]")],
         "unknown actuator 'actuators.flap' (known: aileron_left, aileron_right, rudder, elevator)"),
