@@ -1,7 +1,7 @@
 """Benchmark of the MLD MILP: formulations and tightening switches, on both shipped scenarios.
 
     python benchmarks/milp.py [--time-limit 120] [--scenarios reference fault-logic-only]
-                              [--configs paper exact exact-global exact-vi] [--backends highspy casadi]
+                              [--configs paper paper-hull exact exact-hull ...] [--backends highspy casadi]
                               [--csv benchmarks/results/milp.csv]
 
 For each scenario the LP (saturation as constraints) is solved first; each
@@ -10,7 +10,8 @@ heuristic, MIP start, HiGHS; casadi: HiGHS alone), within one time limit
 that includes build and heuristic. Columns: time to the first incumbent
 better than the LP, incumbent at 10, 30 and 120 s, final dual bound and gap,
 nodes, size. All headings in degrees of psi(tf) (minimized: more negative
-is better).
+is better). Threads are the scenario's (2 in the shipped ones); run
+configurations one at a time for comparable timings.
 """
 
 import argparse

@@ -14,6 +14,7 @@ import os
 import sys
 
 from flightval import __version__
+from flightval.actuator_logic import ENCODINGS
 from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
 from flightval.linearize import actuator_parameters, classify_modes, lateral_state_names, linearize
@@ -125,7 +126,8 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
 def _cmd_optimize(args: argparse.Namespace) -> int:
     from flightval.optimize import run_optimize
 
-    scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver)
+    scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver,
+                                                           encoding=args.encoding)
     formulations = {"both": ["constraints", "mld"], "all": ["constraints", "mld-exact", "mld-paper"]}.get(
         args.formulation, [args.formulation])
     run = run_optimize(scenario, formulations, out=args.out, aircraft_dir=args.aircraft_dir,
@@ -147,7 +149,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     else:
         print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
               f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
-              f"{scenario.horizon.discretization}, solver {scenario.solver.backend}")
+              f"{scenario.horizon.discretization}, solver {scenario.solver.backend}, "
+              f"encoding {scenario.solver.encoding}")
         print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'nonlinear':>11s}{'time s':>9s}  "
               f"{'status':<11s}{'gap':>9s}")
         for name, row in table.items():
@@ -242,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit", type=float, default=None, help="MILP time limit, s (default: the scenario's)")
     p.add_argument("--solver", default=None, choices=("highspy", "casadi"),
                    help="HiGHS through highspy (MIP start) or through CasADi (default: the scenario's)")
+    p.add_argument("--encoding", default=None, choices=ENCODINGS,
+                   help="the MLD logic as big-M rows or as the convex hull of each block's disjunction "
+                        "(default: the scenario's)")
     p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")

@@ -7,7 +7,10 @@ all share one mode keeps it, the binaries of any other block are left to
 the solver. The sub-problem then finds the best command with that pattern,
 whose own simulation gives the next pattern. Candidates start from the LP optimum of the ``constraints``
 formulation, amplified, since a stronger command is what lets the healthy
-actuators work while the faulted one sits at its stop.
+actuators work while the faulted one sits at its stop. When simulation has
+no new pattern to offer, the best pattern's neighbours are tried (a mode
+change moved by one block, one block in another mode) until none improves:
+a local optimum, where the search stops and leaves the time to the solver.
 
 The result is a feasible point of the MILP (a MIP start), not a bound.
 """
@@ -210,7 +213,7 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: 
                 queue.insert(0, tr.unpack(result.z)[1])
                 break
         if not improved:
-            break  # a local optimum of the block-shift neighbourhood
+            break  # a local optimum of both neighbourhoods
     return HeuristicResult(best, best_modes, tried, time.perf_counter() - start, improvements, commands)
 
 

@@ -165,10 +165,20 @@ _HIGHS_STATUS = {
 }
 
 
+#: Thread count HiGHS's global scheduler was started with in this process (None: not yet).
+_scheduler_threads: int | None = None
+
+
 def _highs_model(tr: Transcription, options: SolverOptions, integer: bool):
     """A highspy.Highs holding ``tr`` (as an LP when ``integer`` is False), quiet, with our tolerances."""
     import highspy
 
+    global _scheduler_threads
+    if _scheduler_threads is not None and _scheduler_threads != int(options.threads):
+        # HiGHS fixes its thread count at the first run in a process and refuses any other
+        # later (run() returns an error, status "Not Set"); restart the scheduler instead
+        highspy.Highs.resetGlobalScheduler(True)
+    _scheduler_threads = int(options.threads)
     with _stdout_to_stderr():  # the constructor prints HiGHS's banner on stdout
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)

@@ -43,6 +43,7 @@ def test_trim_table_names_its_rows():
     (("trim", "--aircraft", "no_such_plane"), "unknown aircraft 'no_such_plane'"),
     (("trim", "--airspeed-mps", "fast"), "invalid float value"),
     (("fly",), "invalid choice"),
+    (("optimize", "--encoding", "sos1"), "invalid choice: 'sos1'"),
 ])
 def test_bad_input_gives_one_clear_line_and_nonzero_exit(args, says):
     result = run(*args)

@@ -293,8 +293,17 @@ def test_scenario_encoding_reaches_the_transcription(tmp_path):
                                                                 encoding="hull")
     run = run_optimize(scenario, ["constraints", "mld"], out=str(tmp_path), progress=False)
     mld = run.results["mld-paper"]
-    assert mld.transcription.stats["encoding"] == "hull" and mld.transcription.stats["hull_copies"] > 0
-    assert mld.states is not None and mld.psi_tf_deg <= run.results["constraints"].psi_tf_deg + 1e-6
+    assert mld.transcription.stats["encoding"] == "hull" and mld.transcription.stats["hull_copies"] > 0, mld.solve
+    assert mld.states is not None, (mld.solve, run.errors)
+    assert mld.psi_tf_deg <= run.results["constraints"].psi_tf_deg + 1e-6
     summary = json.loads((run.run_dir / "summary.json").read_text())
     assert summary["scenario"]["solver"]["encoding"] == "hull"
     assert summary["formulations"]["mld-paper"]["size"]["encoding"] == "hull"
+
+
+def test_one_process_may_solve_with_different_thread_counts(faulted_toy):
+    """HiGHS fixes its thread count at its first run in a process; a later count must still solve."""
+    tr = transcribe(faulted_toy, "constraints")
+    results = [solve(tr, "highspy", SolverOptions(time_limit_s=30, threads=threads)) for threads in (1, 2, 1)]
+    assert [r.status for r in results] == ["optimal"] * 3
+    assert results[1].objective == pytest.approx(results[0].objective, rel=1e-9)

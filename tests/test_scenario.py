@@ -57,7 +57,7 @@ def test_reference_has_the_design_values_in_si():
     assert all(a.rate_max_rad_s == pytest.approx(0.6981317) for a in s.actuators.values())
     assert s.solver.time_limit_s == 120.0
     assert s.solver.mip_gap == 1e-4
-    assert s.solver.threads == 1
+    assert s.solver.threads == 2
     assert s.solver.backend == "highspy"
     assert s.source == str(REFERENCE_FILE)
 
@@ -123,9 +123,9 @@ def test_round_trip_through_json():
 
 def test_with_overrides_replaces_only_what_is_given():
     reference = load_scenario()
-    changed = reference.with_overrides(time_limit_s=5.0, threads=2, backend="casadi",
+    changed = reference.with_overrides(time_limit_s=5.0, threads=1, backend="casadi",
                                        samples=250, binary_block_samples=5)
-    assert (changed.solver.time_limit_s, changed.solver.threads, changed.solver.backend) == (5.0, 2, "casadi")
+    assert (changed.solver.time_limit_s, changed.solver.threads, changed.solver.backend) == (5.0, 1, "casadi")
     assert changed.dt_s == 0.04
     assert changed.horizon.blocks == 50
     assert changed.solver.mip_gap == reference.solver.mip_gap
@@ -169,7 +169,7 @@ BAD_INPUTS = {
         "unknown key 'actuators.rudder.backlash_deg' "
         "(known: position_limit_deg, rate_limit_deg_s, saturation)"),
     "missing key": (
-        [("threads = 1\n", "")],
+        [('threads = 2                    # both cores of the machine the 120 s are measured on\n', "")],
         "missing key 'solver.threads' (required: time_limit_s, mip_gap, threads, backend, encoding)"),
     "missing table": (
         [("[flight_condition]\naltitude_m = 2500.0\nairspeed_mps = 67.0\n", "")],
@@ -268,7 +268,7 @@ BAD_INPUTS = {
         [("mip_gap = 1e-4", "mip_gap = -0.1")],
         "solver.mip_gap must be in [0, 1) (a relative gap), got -0.1"),
     "threads zero": (
-        [("threads = 1", "threads = 0")],
+        [("threads = 2", "threads = 0")],
         "solver.threads must be at least 1, got 0"),
     "time limit negative": (
         [("time_limit_s = 120.0", "time_limit_s = -1")],
