@@ -381,7 +381,7 @@ def encode_hull(disjunctions: list[Disjunction], z: ca.SX, lower: np.ndarray, up
             add(r_local, c_all, v_all, np.where(kinds[mine] == 1, rhs, -np.inf), rhs)
             # lower d <= y <= upper d, with d = a' z + b
             for bound, sign in ((hi_c, 1.0), (lo_c, -1.0)):
-                keep = np.flatnonzero(bound != 0.0) if len(ind_cols) else np.arange(width)
+                keep = np.flatnonzero(bound != 0.0)  # a zero bound scales no indicator
                 r_local = np.concatenate([np.arange(width), np.repeat(keep, len(ind_cols))])
                 c_all = np.concatenate([y, np.tile(ind_cols, len(keep))])
                 v_all = np.concatenate([np.full(width, sign), -sign * np.outer(bound[keep], ind_vals).ravel()])

@@ -212,7 +212,6 @@ class FixedBinaryLP:
     """
 
     def __init__(self, tr: Transcription, options: SolverOptions):
-        self.tr = tr
         self.columns = np.flatnonzero(tr.integer)
         self.highs = _highs_model(tr, options, integer=False)
 
