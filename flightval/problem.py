@@ -282,7 +282,7 @@ class Transcription:
 
 def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: float = 1.0,
                per_sample_bounds: bool | None = None, valid_inequalities: bool = False,
-               encoding: str = "big-m", hull_dynamics: bool = True) -> Transcription:
+               encoding: str = "big-m", hull_dynamics: bool = False) -> Transcription:
     """Transcribe ``problem`` for ``formulation`` (see module docstring).
 
     Parameters
@@ -308,7 +308,9 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
         With the hull: intersect every disjunct with the dynamics of the
         block's samples before taking the hull (a "basic step"), so each
         copy is a trajectory of the model, scaled by its indicator, rather
-        than free points that only satisfy the logic rows.
+        than free points that only satisfy the logic rows. Tighter, but its
+        LP took about 90 s by interior point on fault-logic-only (README),
+        so it is off unless asked for.
     """
     if encoding not in ENCODINGS:
         raise FlightvalError(f"unknown encoding '{encoding}' (known: {', '.join(ENCODINGS)})")

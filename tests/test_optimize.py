@@ -79,8 +79,8 @@ def test_every_tightening_keeps_the_optimum(faulted_toy, formulation):
     _, base = _solve(faulted_toy, formulation)
     for options in ({"per_sample_bounds": True}, {"valid_inequalities": True},
                     {"per_sample_bounds": True, "valid_inequalities": True}, {"m_scale": 10.0},
-                    {"encoding": "hull", "hull_dynamics": False}, {"encoding": "hull", "per_sample_bounds": True},
-                    {"encoding": "hull", "valid_inequalities": True}):
+                    {"encoding": "hull"}, {"encoding": "hull", "hull_dynamics": True, "per_sample_bounds": False},
+                    {"encoding": "hull", "hull_dynamics": True, "valid_inequalities": True}):
         tr, tight = _solve(faulted_toy, formulation, **options)
         assert tight.objective == pytest.approx(base.objective, rel=1e-6), options
         if options.get("valid_inequalities"):
@@ -260,7 +260,7 @@ def test_hull_relaxation_is_at_least_as_tight_as_big_m(faulted_toy, formulation)
         assert result.status == "optimal"
         return result.objective  # maximizing: the objective is -y, so a larger value is a tighter bound
 
-    big_m, hull, hull_dynamics = relaxed(), relaxed(encoding="hull", hull_dynamics=False), relaxed(encoding="hull")
+    big_m, hull, hull_dynamics = relaxed(), relaxed(encoding="hull"), relaxed(encoding="hull", hull_dynamics=True)
     _, integral = _solve(faulted_toy, formulation)
     assert big_m - 1e-6 <= hull <= hull_dynamics + 1e-6 <= integral.objective + 2e-6
     assert hull_dynamics > big_m + 1e-3  # strictly tighter here, or the encoding would be pointless
@@ -270,7 +270,7 @@ def test_hull_mip_start_from_a_solution_is_feasible(faulted_toy):
     """mip_start fills every disaggregated copy: the point satisfies all rows of the hull encoding."""
     tr_m, solved = _solve(faulted_toy, "mld-paper")
     X, U, modes = tr_m.unpack(solved.z)
-    tr = transcribe(faulted_toy, "mld-paper", encoding="hull")
+    tr = transcribe(faulted_toy, "mld-paper", encoding="hull", hull_dynamics=True)
     L = faulted_toy.block_samples
     z = tr.mip_start(X, U, {n: {g: m[::L] for g, m in gs.items()} for n, gs in modes.items()})
     assert tr.stats["hull_copies"] > 0 and len(z) == tr.A.shape[1]
