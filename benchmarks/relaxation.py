@@ -20,7 +20,7 @@ from flightval.linearize import lateral_state_names, linearize
 from flightval.problem import problem_from_scenario, transcribe
 from flightval.results import versions
 from flightval.scenario import load_scenario
-from flightval.solve import _highs_model, SolverOptions
+from flightval.solve import SolverOptions, highs_model
 from flightval.trim import trim
 
 from milp import CONFIGS
@@ -46,7 +46,7 @@ def main():
         formulation, switches = CONFIGS[config]
         tr = transcribe(problem, formulation, **switches)
         relaxed = dataclasses.replace(tr, integer=np.zeros_like(tr.integer))
-        h = _highs_model(relaxed, SolverOptions(args.time_limit, threads=1), integer=False)
+        h = highs_model(relaxed, SolverOptions(args.time_limit, threads=1), integer=False)
         if args.solver == "ipm":
             h.setOptionValue("solver", "ipm")
             h.setOptionValue("run_crossover", "off")

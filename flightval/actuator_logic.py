@@ -360,20 +360,19 @@ def encode_hull(disjunctions: list[Disjunction], z: ca.SX, lower: np.ndarray, up
         position = np.full(n, -1)
         position[involved] = np.arange(len(involved))
         width = len(involved)
-        copies, bookkeeping = [], []
+        lo_c, hi_c = lower[involved], upper[involved]
+        bookkeeping = []
         for slot in slots:
             y = n + y_count + np.arange(width)
             y_count += width
-            copies.append(y)
-            lo_c, hi_c = lower[involved], upper[involved]
             y_lower.append(np.minimum(lo_c, 0.0))
             y_upper.append(np.maximum(hi_c, 0.0))
             ind = Jd[slot]
             ind_cols, ind_vals, ind_const = ind.indices, ind.data, d0[slot]
             bookkeeping.append(((ind_cols.copy(), ind_vals.copy(), float(ind_const)), y))
             # J_i y_i + e0_i (a' z + b) <= 0 (== 0)
-            sub = J[np.flatnonzero(owner == slot)].tocoo()
             mine = np.flatnonzero(owner == slot)
+            sub = J[mine].tocoo()
             r_local = np.concatenate([sub.row, np.repeat(np.arange(len(mine)), len(ind_cols))])
             c_all = np.concatenate([y[position[sub.col]], np.tile(ind_cols, len(mine))])
             v_all = np.concatenate([sub.data, np.outer(e0[mine], ind_vals).ravel()])
@@ -387,6 +386,7 @@ def encode_hull(disjunctions: list[Disjunction], z: ca.SX, lower: np.ndarray, up
                 v_all = np.concatenate([np.full(width, sign), -sign * np.outer(bound[keep], ind_vals).ravel()])
                 add(r_local, c_all, v_all, np.full(width, -np.inf), sign * bound * ind_const)
         # z_C = sum of the copies
+        copies = [y for _, y in bookkeeping]
         r_local = np.tile(np.arange(width), 1 + len(copies))
         c_all = np.concatenate([involved] + copies)
         v_all = np.concatenate([np.ones(width)] + [-np.ones(width)] * len(copies))

@@ -169,7 +169,7 @@ _HIGHS_STATUS = {
 _scheduler_threads: int | None = None
 
 
-def _highs_model(tr: Transcription, options: SolverOptions, integer: bool):
+def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
     """A highspy.Highs holding ``tr`` (as an LP when ``integer`` is False), quiet, with our tolerances."""
     import highspy
 
@@ -213,7 +213,7 @@ class FixedBinaryLP:
 
     def __init__(self, tr: Transcription, options: SolverOptions):
         self.columns = np.flatnonzero(tr.integer)
-        self.highs = _highs_model(tr, options, integer=False)
+        self.highs = highs_model(tr, options, integer=False)
 
     def solve(self, binaries: np.ndarray, time_limit_s: float) -> SolveResult:
         """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``."""
@@ -240,7 +240,7 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
     import highspy
 
     is_mip = bool(tr.integer.any())
-    h = _highs_model(tr, options, integer=is_mip)
+    h = highs_model(tr, options, integer=is_mip)
     if is_mip and mip_start is not None:
         start = highspy.HighsSolution()
         start.col_value = list(mip_start)
