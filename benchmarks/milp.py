@@ -15,18 +15,15 @@ configurations one at a time for comparable timings.
 """
 
 import argparse
+import dataclasses
 import csv
 import math
 from pathlib import Path
 
-from flightval.aircraft import Simulation, load_spec
-from flightval.linearize import lateral_state_names, linearize
 from flightval.optimize import solve_formulation
-from flightval.problem import problem_from_scenario
+from flightval.pipeline import build_problem
 from flightval.results import versions
 from flightval.scenario import load_scenario
-from flightval.solve import SolverOptions
-from flightval.trim import trim
 
 #: name -> (formulation, transcription switches)
 CONFIGS = {
@@ -63,12 +60,8 @@ def main():
     rows = []
     for name in args.scenarios:
         scenario = load_scenario(name)
-        spec = load_spec(scenario.aircraft)
-        sim = Simulation(spec)
-        point = trim(spec, scenario.flight_condition.altitude_m, scenario.flight_condition.airspeed_mps, sim)
-        model = linearize(sim, point)
-        problem = problem_from_scenario(scenario, model.subsystem(lateral_state_names(model, spec)), point)
-        options = SolverOptions(args.time_limit, scenario.solver.mip_gap, scenario.solver.threads)
+        problem = build_problem(scenario).problem
+        options = dataclasses.replace(scenario.solver, time_limit_s=args.time_limit)
         lp = solve_formulation(problem, "constraints", "highspy", options, progress=False)
         for config in args.configs:
             formulation, switches = CONFIGS[config]

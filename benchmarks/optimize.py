@@ -8,18 +8,16 @@ time is included; casadi: no MIP start).
 """
 
 import argparse
+import dataclasses
 import math
 import platform
 import time
 
-from flightval.aircraft import Simulation, load_spec
-from flightval.linearize import lateral_state_names, linearize
 from flightval.optimize import solve_formulation
-from flightval.problem import problem_from_scenario, transcribe
+from flightval.pipeline import build_problem
+from flightval.problem import transcribe
 from flightval.results import versions
 from flightval.scenario import load_scenario
-from flightval.solve import SolverOptions
-from flightval.trim import trim
 
 
 def main():
@@ -29,17 +27,11 @@ def main():
     parser.add_argument("--backends", nargs="+", default=["highspy", "casadi"])
     args = parser.parse_args()
     scenario = load_scenario(args.scenario)
-    spec = load_spec(scenario.aircraft)
-    sim = Simulation(spec)
     t0 = time.perf_counter()
-    point = trim(spec, scenario.flight_condition.altitude_m, scenario.flight_condition.airspeed_mps, sim)
-    t1 = time.perf_counter()
-    model = linearize(sim, point)
-    t2 = time.perf_counter()
-    problem = problem_from_scenario(scenario, model.subsystem(lateral_state_names(model, spec)), point)
-    print(f"scenario {scenario.name}; trim {t1 - t0:.3f} s, linearize {t2 - t1:.3f} s; "
+    problem = build_problem(scenario).problem
+    print(f"scenario {scenario.name}; load, trim and linearize {time.perf_counter() - t0:.3f} s; "
           f"{platform.processor() or platform.machine()}, {versions()}")
-    options = SolverOptions(args.time_limit, scenario.solver.mip_gap, scenario.solver.threads)
+    options = dataclasses.replace(scenario.solver, time_limit_s=args.time_limit)
     rows = []
     for backend in args.backends:
         lp = None

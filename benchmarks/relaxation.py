@@ -15,13 +15,12 @@ import time
 
 import numpy as np
 
-from flightval.aircraft import Simulation, load_spec
-from flightval.linearize import lateral_state_names, linearize
-from flightval.problem import problem_from_scenario, transcribe
+from flightval.pipeline import build_problem
+from flightval.problem import transcribe
 from flightval.results import versions
 from flightval.scenario import load_scenario
-from flightval.solve import SolverOptions, highs_model
-from flightval.trim import trim
+from flightval.options import SolverOptions
+from flightval.solve import highs_model
 
 from milp import CONFIGS
 
@@ -36,11 +35,7 @@ def main():
     args = parser.parse_args()
     print(f"versions: {versions()}")
     scenario = load_scenario(args.scenario)
-    spec = load_spec(scenario.aircraft)
-    sim = Simulation(spec)
-    point = trim(spec, scenario.flight_condition.altitude_m, scenario.flight_condition.airspeed_mps, sim)
-    model = linearize(sim, point)
-    problem = problem_from_scenario(scenario, model.subsystem(lateral_state_names(model, spec)), point)
+    problem = build_problem(scenario).problem
     print(f"{'config':<21}{'rows':>8}{'columns':>9}{'root bound deg':>16}{'LP s':>8}  status")
     for config in args.configs:
         formulation, switches = CONFIGS[config]

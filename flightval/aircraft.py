@@ -11,7 +11,6 @@ surfaces (see ``aircraft/twin_turboprop/flightval.toml``).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import tomllib
@@ -21,6 +20,7 @@ from pathlib import Path
 import jsbsim
 import numpy as np
 
+from flightval.console import c_stdout_to
 from flightval.errors import FlightvalError
 
 FT_TO_M = 0.3048
@@ -212,23 +212,6 @@ class RigidBodyState:
     psi_rad: float = 0.0
 
 
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence JSBSim's C++ console output, which would corrupt ``--json`` output."""
-    try:
-        fd = os.dup(1)
-    except OSError:
-        yield
-        return
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(fd, 1)
-        os.close(fd)
-
-
 class Simulation:
     """One loaded JSBSim instance of an aircraft, with SI accessors.
 
@@ -248,7 +231,7 @@ class Simulation:
         if not (self.dt_s > 0.0 and math.isfinite(self.dt_s)):
             raise FlightvalError(f"JSBSim time step must be positive, got {self.dt_s} s")
         jsbsim.FGJSBBase().debug_lvl = 0
-        with _quiet_stdout():
+        with c_stdout_to("devnull"):
             fdm = jsbsim.FGFDMExec(None)
             fdm.set_debug_level(0)
             fdm.set_aircraft_path(str(spec.directory.parent))

@@ -15,9 +15,11 @@ import sys
 
 from flightval import __version__
 from flightval.actuator_logic import ENCODINGS
-from flightval.aircraft import Simulation, load_spec
+from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
-from flightval.linearize import actuator_parameters, classify_modes, lateral_state_names, linearize
+from flightval.formulations import CHOICES as FORMULATION_CHOICES
+from flightval.linearize import actuator_parameters, classify_modes
+from flightval.pipeline import linearize_at
 from flightval.results import new_run_dir, save_model, write_json
 from flightval.scenario import load_scenario
 from flightval.trim import trim
@@ -78,10 +80,8 @@ def _cmd_trim(args: argparse.Namespace) -> int:
 
 def _cmd_linearize(args: argparse.Namespace) -> int:
     spec = load_spec(args.aircraft, args.aircraft_dir)
-    sim = Simulation(spec)
-    point = trim(spec, args.altitude_m, args.airspeed_mps, sim)
-    model = linearize(sim, point)
-    lateral = model.subsystem(lateral_state_names(model, spec))
+    found = linearize_at(spec, args.altitude_m, args.airspeed_mps)
+    point, model, lateral = found.trim, found.model, found.lateral
     modes = classify_modes(model)
     actuators = {name: dict(zip(("natural_frequency_rad_s", "damping_ratio"), actuator_parameters(model, name)))
                  for name in spec.surfaces}
@@ -128,9 +128,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver,
                                                            encoding=args.encoding)
-    formulations = {"both": ["constraints", "mld"], "all": ["constraints", "mld-exact", "mld-paper"]}.get(
-        args.formulation, [args.formulation])
-    run = run_optimize(scenario, formulations, out=args.out, aircraft_dir=args.aircraft_dir,
+    run = run_optimize(scenario, [args.formulation], out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
     errors = list(run.errors)
     nonlinear = {}
@@ -240,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None,
                    help="scenario TOML file or shipped scenario name (default: the reference scenario)")
     p.add_argument("--formulation", default="both",
-                   choices=("both", "all", "constraints", "mld", "mld-exact", "mld-paper"),
+                   choices=FORMULATION_CHOICES,
                    help="which problem to solve (default: both; mld is the paper's Algorithm 1)")
     p.add_argument("--time-limit", type=float, default=None, help="MILP time limit, s (default: the scenario's)")
     p.add_argument("--solver", default=None, choices=("highspy", "casadi"),

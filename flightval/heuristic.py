@@ -25,7 +25,8 @@ import numpy as np
 
 from flightval.actuator_logic import simulate
 from flightval.problem import Transcription
-from flightval.solve import FixedBinaryLP, SolverOptions, SolveResult, solve
+from flightval.options import SolverOptions
+from flightval.solve import FixedBinaryLP, SolveResult, solve
 
 #: Amplifications of the LP's command tried as starting points.
 AMPLIFICATIONS = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0)

@@ -19,21 +19,19 @@ from pathlib import Path
 import numpy as np
 
 from flightval.actuator_logic import exact_successor, simulate
-from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
+from flightval.formulations import expand
 from flightval.heuristic import PATTERN_TIME_LIMIT_S, pattern_search, project_to, solution_block_modes
-from flightval.linearize import LinearModel, lateral_state_names, linearize
-from flightval.problem import OptimalControlProblem, Transcription, problem_from_scenario, transcribe
+from flightval.linearize import LinearModel
+from flightval.options import SolverOptions
+from flightval.pipeline import build_problem
+from flightval.problem import OptimalControlProblem, Transcription, transcribe
 from flightval.results import new_run_dir, save_model, versions, write_json
 from flightval.scenario import Scenario
-from flightval.solve import ProgressPrinter, SolverOptions, SolveResult, solve
-from flightval.trim import TrimPoint, trim
+from flightval.solve import ProgressPrinter, SolveResult, solve
+from flightval.trim import TrimPoint
+from flightval.units import FILE_UNITS
 
-#: CLI names of the formulations. ``mld`` is Algorithm 1 (README, "Which MLD formulation"): on the
-#: reference scenario it reaches -42.7 deg in 120 s where mld-exact stays at the LP's -12.5 deg;
-#: every run checks Algorithm 1's answer against the exact rule (psi_tf_simulated_deg).
-FORMULATION_ALIASES = {"constraints": "constraints", "mld": "mld-paper", "mld-paper": "mld-paper",
-                       "mld-exact": "mld-exact"}
 #: Share of the MILP's time limit given to the pattern heuristic before HiGHS starts.
 HEURISTIC_SHARE = 0.5
 #: The exact logic's fallback MIP start: the LP optimum scaled by 1 minus this.
@@ -212,7 +210,7 @@ def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, o
             scale = 1.0 - LP_START_MARGIN
             mip_start = tr.mip_start(scale * lp_result.states, scale * lp_result.control)
         remaining = max(options.time_limit_s - (time.perf_counter() - started), 1.0)
-    run_options = SolverOptions(time_limit_s=remaining, mip_gap=options.mip_gap, threads=options.threads)
+    run_options = dataclasses.replace(options, time_limit_s=remaining)
     printer = ProgressPrinter(name) if progress and tr.integer.any() else None
     solver_started = time.perf_counter() - started
     result_solve = solve(tr, backend, run_options, progress=printer,
@@ -252,8 +250,7 @@ def _raise_for(result: FormulationResult, options: SolverOptions) -> None:
 def write_time_history(path: Path, problem: OptimalControlProblem, result: FormulationResult) -> None:
     """CSV: time, command, every state by name and unit (angles in deg), actuator modes."""
     model = problem.model
-    units = {"rad": ("deg", 180 / math.pi), "rad/s": ("deg_s", 180 / math.pi), "m/s": ("mps", 1.0),
-             "m": ("m", 1.0), "g": ("g", 1.0)}
+    units = FILE_UNITS
     offsets = problem.trim_offsets
     header = ["time_s", f"{problem.control}_cmd_deg"]
     columns = []
@@ -284,25 +281,17 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
     Parameters
     ----------
     formulations : list of str
-        Names as in ``FORMULATION_ALIASES`` (``constraints`` always runs
-        first when an MLD formulation is asked for: its optimum starts the MILP).
+        Names, aliases or sets of :mod:`flightval.formulations` (``constraints``
+        always runs first when an MLD formulation is asked for: its optimum starts the MILP).
     out : path, optional
         Folder that collects run folders (``runs/`` by default).
     """
     from flightval import plots
 
-    names = []
-    for f in formulations:
-        if f not in FORMULATION_ALIASES:
-            raise FlightvalError(f"unknown formulation '{f}' (known: both, {', '.join(FORMULATION_ALIASES)})")
-        names.append(FORMULATION_ALIASES[f])
-    spec = load_spec(scenario.aircraft, aircraft_dir)
-    sim = Simulation(spec)
-    point = trim(spec, scenario.flight_condition.altitude_m, scenario.flight_condition.airspeed_mps, sim)
-    model = linearize(sim, point)
-    lateral = model.subsystem(lateral_state_names(model, spec))
-    problem = problem_from_scenario(scenario, lateral, point)
-    options = SolverOptions(scenario.solver.time_limit_s, scenario.solver.mip_gap, scenario.solver.threads)
+    order = expand(formulations)
+    setup = build_problem(scenario, aircraft_dir)
+    point, model, problem = setup.trim, setup.model, setup.problem
+    options = scenario.solver
     run_dir = new_run_dir(out, "optimize")
     (run_dir / "scenario.toml").write_text(scenario.to_toml())
     write_json(run_dir / "trim.json", point.to_dict())
@@ -311,7 +300,6 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
     if progress:
         _log(f"run folder {run_dir}")
     run = OptimizeRun(scenario, point, model, problem, {}, run_dir)
-    order = sorted(set(names), key=lambda n: 0 if n == "constraints" else 1)
     lp = None
     if "constraints" not in order:
         # the MILP starts from the LP's optimum, so it is solved even when not asked for

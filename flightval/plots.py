@@ -6,7 +6,6 @@ column of a paper or a slide.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import matplotlib
@@ -14,10 +13,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-LABELS = {"constraints": "saturation as constraints (LP)", "mld-paper": "MLD, Algorithm 1 (MILP)",
-          "mld-exact": "MLD, exact rule (MILP)"}
-STYLES = {"constraints": {"color": "tab:blue"}, "mld-paper": {"color": "tab:red"},
-          "mld-exact": {"color": "tab:green"}}
+from flightval.formulations import formulation, label  # noqa: E402
+from flightval.units import RAD_TO_DEG  # noqa: E402
+
+
+
+def style(name: str) -> dict:
+    """Line style of formulation ``name`` in every figure (its colour)."""
+    return {"color": formulation(name).color}
 
 
 def _save(fig, folder: Path, stem: str) -> list[Path]:
@@ -29,25 +32,21 @@ def _save(fig, folder: Path, stem: str) -> list[Path]:
     return paths
 
 
-def _label(name: str) -> str:
-    return LABELS.get(name, name)
-
-
 def plot_optimize(folder: Path, problem, results: dict) -> list[Path]:
     """Figure 1 and 2 in the paper's spirit: attitude and command; actuator positions and rates.
 
     ``results`` maps formulation names to solved
     :class:`flightval.optimize.FormulationResult` objects.
     """
-    deg = 180.0 / math.pi
+    deg = RAD_TO_DEG
     offsets = problem.trim_offsets
     fig, axes = plt.subplots(4, 1, figsize=(7, 8.5), sharex=True)
     for name, r in results.items():
-        style = STYLES.get(name, {})
+        line = style(name)
         for ax, state in zip(axes[:3], ("psi", "phi", "beta")):
-            ax.plot(r.time_s, r.value(state) * deg, label=_label(name), **style)
+            ax.plot(r.time_s, r.value(state) * deg, label=label(name), **line)
         axes[3].step(r.time_s[:-1], (r.control + offsets.get(problem.control, 0.0)) * deg, where="post",
-                     label=_label(name), **style)
+                     label=label(name), **line)
     for ax, text in zip(axes, ("heading Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",
                                "roll command Φc (deg)")):
         ax.set_ylabel(text)
@@ -63,9 +62,9 @@ def plot_optimize(folder: Path, problem, results: dict) -> list[Path]:
     fig, axes = plt.subplots(len(actuators), 2, figsize=(9, 2.4 * len(actuators)), sharex=True, squeeze=False)
     for row, a in enumerate(actuators):
         for name, r in results.items():
-            style = STYLES.get(name, {})
-            axes[row, 0].plot(r.time_s, r.value(a.position_state) * deg, label=_label(name), **style)
-            axes[row, 1].plot(r.time_s, r.value(a.rate_state) * deg, label=_label(name), **style)
+            line = style(name)
+            axes[row, 0].plot(r.time_s, r.value(a.position_state) * deg, label=label(name), **line)
+            axes[row, 1].plot(r.time_s, r.value(a.rate_state) * deg, label=label(name), **line)
         for col, (lo, hi, unit) in enumerate(((a.limits.position_min, a.limits.position_max, "deg"),
                                               (a.limits.rate_min, a.limits.rate_max, "deg/s"))):
             for bound in (lo, hi):
@@ -81,10 +80,10 @@ def plot_optimize(folder: Path, problem, results: dict) -> list[Path]:
 
 def _linear_and_nonlinear(ax, name: str, linear: dict, nonlinear: dict, key: str, factor: float) -> None:
     """One formulation's signal ``key``: the linear prediction dashed, the JSBSim replay solid."""
-    style = STYLES.get(name, {})
+    line = style(name)
     if key in linear:
-        ax.plot(linear["time"], linear[key] * factor, ls="--", lw=1.0, label=f"{_label(name)}, linear", **style)
-    ax.plot(nonlinear["time"], nonlinear[key] * factor, lw=1.4, label=f"{_label(name)}, JSBSim", **style)
+        ax.plot(linear["time"], linear[key] * factor, ls="--", lw=1.0, label=f"{label(name)}, linear", **line)
+    ax.plot(nonlinear["time"], nonlinear[key] * factor, lw=1.4, label=f"{label(name)}, JSBSim", **line)
 
 
 def plot_validation(folder: Path, linear: dict, nonlinear: dict, scenario) -> list[Path]:
@@ -106,14 +105,14 @@ def plot_validation(folder: Path, linear: dict, nonlinear: dict, scenario) -> li
     scenario : flightval.scenario.Scenario
         Command and actuator limits.
     """
-    deg = 180.0 / math.pi
+    deg = RAD_TO_DEG
     (control, limits), = scenario.controls.items()
     fig, axes = plt.subplots(4, 1, figsize=(7, 8.5), sharex=True)
     for name, replay in nonlinear.items():
         for ax, state in zip(axes[:3], ("psi", "phi", "beta")):
             _linear_and_nonlinear(ax, name, linear[name], replay, state, deg)
-        axes[3].step(replay["time"], replay[f"{control}_cmd"] * deg, where="post", label=_label(name),
-                     **STYLES.get(name, {}))
+        axes[3].step(replay["time"], replay[f"{control}_cmd"] * deg, where="post", label=label(name),
+                     **style(name))
     for bound in (limits.min_rad, limits.max_rad):
         axes[3].axhline(bound * deg, color="k", lw=0.8, ls="--")
     for ax, text in zip(axes, ("heading change Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",

@@ -19,23 +19,18 @@ scaled to degrees so that solver logs read in degrees.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from flightval.actuator_logic import (ALGORITHM1, ENCODINGS, EXACT, Disjunct, Disjunction, HullRows, Limits, Logic,
+from flightval.actuator_logic import (ENCODINGS, Disjunct, Disjunction, HullRows, Limits, Logic,
                                       SimulatedActuator, affine_coefficients, encode_big_m, encode_hull)
 from flightval.errors import FlightvalError
+from flightval.formulations import formulation as find_formulation
 from flightval.linearize import LinearModel
-from flightval.trim import TrimPoint
-
-FORMULATIONS = ("constraints", "mld-paper", "mld-exact")
-#: The saturation logic of each MLD formulation.
-LOGIC = {"mld-paper": ALGORITHM1, "mld-exact": EXACT}
-RAD_TO_DEG = 180.0 / math.pi
+from flightval.units import RAD_TO_DEG
 
 
 @dataclass(frozen=True)
@@ -106,48 +101,6 @@ class OptimalControlProblem:
             u[:, self.model.input_index(name)] = value
         u[:, self.model.input_index(self.control)] = control
         return u
-
-
-def problem_from_scenario(scenario, lateral: LinearModel, trim: TrimPoint) -> OptimalControlProblem:
-    """The scenario's problem on the continuous ``lateral`` model, discretized as the scenario says.
-
-    Actuators of the scenario that are not in the model (the elevator, for
-    the lateral problem) are left out here; their limits act in the replay.
-    """
-    model = lateral.discretize(scenario.dt_s, scenario.horizon.discretization)
-    offsets = {}
-
-    def deviation(name: str, value: float) -> float:
-        offsets[name] = trim.value(name)
-        return value - offsets[name]
-
-    (control_name, limits), = scenario.controls.items()
-    fixed = {"lateral_load_factor": scenario.fixed_commands.lateral_load_factor_g}
-    nz = scenario.fixed_commands.normal_load_factor_g
-    fixed["normal_load_factor"] = trim.commands["normal_load_factor"] if nz is None else nz
-    fixed_dev = {name: deviation(name, value) for name, value in fixed.items() if name in model.input_names}
-    actuators = []
-    for name, lim in scenario.actuators.items():
-        if f"{name}_position" not in model.state_names:
-            continue
-        p0 = trim.value(f"{name}_position")
-        actuators.append(ActuatorSpec(
-            name, f"{name}_position", f"{name}_rate",
-            Limits(lim.position_min_rad - p0, lim.position_max_rad - p0, lim.rate_min_rad_s, lim.rate_max_rad_s),
-            lim.saturation))
-        if not (lim.position_min_rad < p0 < lim.position_max_rad):
-            raise FlightvalError(f"scenario: actuators.{name}: the trim position {math.degrees(p0):.2f} deg "
-                                 "is outside the position limits")
-    for state in scenario.terminal:
-        model.state_index(state)
-    return OptimalControlProblem(
-        model=model, samples=scenario.horizon.samples, block_samples=scenario.horizon.binary_block_samples,
-        control=control_name,
-        control_bounds=(deviation(control_name, limits.min_rad), limits.max_rad - offsets[control_name]),
-        fixed_inputs=fixed_dev,
-        terminal={state: deviation(state, value) for state, value in scenario.terminal.items()},
-        objective_state=scenario.objective.state, objective_sense=scenario.objective.sense,
-        actuators=tuple(actuators), trim_offsets=offsets)
 
 
 def state_bounds(problem: OptimalControlProblem, per_sample: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -314,11 +267,10 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     """
     if encoding not in ENCODINGS:
         raise FlightvalError(f"unknown encoding '{encoding}' (known: {', '.join(ENCODINGS)})")
-    if formulation not in FORMULATIONS:
-        raise FlightvalError(f"unknown formulation '{formulation}' (known: {', '.join(FORMULATIONS)})")
+    formulation = find_formulation(formulation).name
     model, N, L = problem.model, problem.samples, problem.block_samples
     n = len(model.states)
-    logic_kind = LOGIC.get(formulation)
+    logic_kind = find_formulation(formulation).logic
     if per_sample_bounds is None:
         per_sample_bounds = formulation == "mld-exact" or encoding == "hull"
     logic = [a for a in problem.simulated_actuators()

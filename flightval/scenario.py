@@ -24,6 +24,7 @@ from pathlib import Path
 from flightval import __version__
 from flightval.actuator_logic import ENCODINGS
 from flightval.errors import FlightvalError
+from flightval.options import BACKENDS, SolverOptions
 
 #: Where the shipped scenarios live; a bare name given to :func:`load_scenario` is looked up here.
 SHIPPED_SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -72,7 +73,6 @@ SENSES = ("minimize", "maximize")
 #: "mld": the actuator saturates as mixed logical dynamics; "constraints":
 #: its limits are state constraints, so the optimum never saturates it.
 SATURATIONS = ("mld", "constraints")
-BACKENDS = ("highspy", "casadi")
 TRIM = "trim"
 
 _TOP_KEYS = ("name", "description", "aircraft", "flight_condition", "horizon", "controls",
@@ -162,17 +162,6 @@ class ActuatorLimits:
     rate_min_rad_s: float
     rate_max_rad_s: float
     saturation: str
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    """MILP/LP solver settings; ``mip_gap`` is relative."""
-
-    time_limit_s: float
-    mip_gap: float
-    threads: int
-    backend: str
-    encoding: str  # how the MLD logic becomes rows: "big-m" or "hull" (flightval.actuator_logic)
 
 
 @dataclass(frozen=True)

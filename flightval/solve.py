@@ -9,35 +9,25 @@ incumbent comes back with its status, dual bound and gap.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from flightval.console import c_stdout_to
 from flightval.errors import FlightvalError
+from flightval.options import BACKENDS, SolverOptions
 from flightval.problem import Transcription
 
-BACKENDS = ("highspy", "casadi")
 #: Primal and integrality feasibility tolerance given to HiGHS (its defaults are
 #: 1e-7 and 1e-6). A near-integral binary times a big M of 30 still moves a
 #: row by 3e-6, more than the exact logic's EPSILON, which is why every MIP
 #: solution is polished (see _polished). Tighter (1e-8) made HiGHS 1.16's MIP
 #: presolve declare feasible fixed-command instances infeasible.
 FEASIBILITY_TOLERANCE = 1e-7
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    """What the solver may spend and aim for."""
-
-    time_limit_s: float = 120.0
-    mip_gap: float = 1e-4
-    threads: int = 1
 
 
 @dataclass
@@ -98,20 +88,6 @@ class ProgressPrinter:
         gap_text = f"{100 * gap:7.2f} %" if gap is not None else "      - "
         print(f"  [{self.label}] {elapsed_s:7.1f} s  incumbent {inc}  bound {bnd}  gap {gap_text}",
               file=self.stream, flush=True)
-
-
-@contextlib.contextmanager
-def _stdout_to_stderr():
-    """Send C-level stdout (CasADi's HiGHS log) to stderr, so ``--json`` stdout stays clean."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: ProgressPrinter | None = None,
@@ -179,7 +155,7 @@ def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
         # later (run() returns an error, status "Not Set"); restart the scheduler instead
         highspy.Highs.resetGlobalScheduler(True)
     _scheduler_threads = int(options.threads)
-    with _stdout_to_stderr():  # the constructor prints HiGHS's banner on stdout
+    with c_stdout_to("stderr"):  # the constructor prints HiGHS's banner on stdout
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("time_limit", float(options.time_limit_s))
@@ -294,7 +270,7 @@ def _solve_casadi(tr: Transcription, options: SolverOptions, progress) -> SolveR
     solver = ca.conic("ocp", "highs", {"a": a_sparsity, "h": ca.Sparsity(n, n)},
                       {"discrete": tr.integer.tolist(), "error_on_fail": False, "highs": highs_options})
     start_time = time.perf_counter()
-    with _stdout_to_stderr():
+    with c_stdout_to("stderr"):
         result = solver(g=tr.c, a=ca.DM(a_sparsity, A.data), lba=tr.row_lower, uba=tr.row_upper,
                         lbx=tr.col_lower, ubx=tr.col_upper)
     elapsed = time.perf_counter() - start_time

@@ -32,11 +32,8 @@ from flightval.errors import FlightvalError
 from flightval.results import DEFAULT_RUNS_DIR, versions, write_json
 from flightval.scenario import Scenario, load_scenario
 from flightval.trim import TrimPoint, apply_trim
+from flightval.units import FILE_UNITS, RAD_TO_DEG
 
-RAD_TO_DEG = 180.0 / math.pi
-#: SI unit of a signal -> (unit suffix of its CSV column, factor from SI to the file's unit).
-FILE_UNITS = {"s": ("s", 1.0), "rad": ("deg", RAD_TO_DEG), "rad/s": ("deg_s", RAD_TO_DEG),
-              "m": ("m", 1.0), "m/s": ("mps", 1.0), "g": ("g", 1.0)}
 #: What a replay records at each sample besides the command and the surfaces, with SI units.
 #: ``psi`` is the heading unwrapped over the replay (it may pass +-180 deg).
 AIRFRAME_SIGNALS = {"psi": "rad", "phi": "rad", "theta": "rad", "beta": "rad", "alpha": "rad",

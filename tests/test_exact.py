@@ -9,11 +9,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flightval.actuator_logic import EXACT, Limits, simulate
-from flightval.aircraft import Simulation
-from flightval.linearize import LinearModel, Signal, actuator_parameters, lateral_state_names, linearize
-from flightval.problem import problem_from_scenario, state_bounds, transcribe
+from flightval.linearize import LinearModel, Signal, actuator_parameters
+from flightval.pipeline import linearize_at, problem_from_scenario
+from flightval.problem import state_bounds, transcribe
 from flightval.scenario import load_scenario
-from flightval.solve import SolverOptions, solve
+from flightval.options import SolverOptions
+from flightval.solve import solve
 
 DEG = math.radians(1.0)
 SAMPLES = 6
@@ -21,8 +22,8 @@ SAMPLES = 6
 
 @pytest.fixture(scope="module")
 def lateral_model(spec, reference_trim):
-    model = linearize(Simulation(spec), reference_trim)
-    return model, model.subsystem(lateral_state_names(model, spec))
+    found = linearize_at(spec, reference_trim.altitude_m, reference_trim.airspeed_mps)
+    return found.model, found.lateral
 
 
 def short_problem(lateral_model, reference_trim, samples, block, initial_state):

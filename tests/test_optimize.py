@@ -11,10 +11,12 @@ import pytest
 
 from flightval.actuator_logic import (ALGORITHM1, Limits, exact_successor, mode_condition_violation,
                                       mode_successor, simulate)
-from flightval.linearize import LinearModel, Signal, lateral_state_names, linearize
-from flightval.problem import ActuatorSpec, OptimalControlProblem, problem_from_scenario, transcribe
+from flightval.linearize import LinearModel, Signal
+from flightval.pipeline import build_problem
+from flightval.problem import ActuatorSpec, OptimalControlProblem, transcribe
 from flightval.scenario import load_scenario
-from flightval.solve import SolverOptions, solve
+from flightval.options import SolverOptions
+from flightval.solve import solve
 
 DEG = math.radians(1.0)
 WN, ZETA = 40.0, 0.707
@@ -125,11 +127,8 @@ def test_algorithm_1_is_not_well_posed_at_a_stop():
 
 
 @pytest.fixture(scope="module")
-def reference_problem(spec, reference_trim):
-    from flightval.aircraft import Simulation
-    model = linearize(Simulation(spec), reference_trim)
-    return problem_from_scenario(load_scenario(), model.subsystem(lateral_state_names(model, spec)),
-                                 reference_trim)
+def reference_problem():
+    return build_problem(load_scenario()).problem
 
 
 def test_reference_constraints_lp(reference_problem):
