@@ -16,13 +16,12 @@ configurations one at a time for comparable timings.
 
 import argparse
 import dataclasses
-import csv
 import math
 from pathlib import Path
 
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
-from flightval.results import versions
+from flightval.runfolder import versions, write_table
 from flightval.scenario import load_scenario
 
 #: name -> (formulation, transcription switches)
@@ -88,8 +87,7 @@ def main():
               f"{gap:>9}{show(r[15], '7d'):>7}")
     out = Path(args.csv)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("w", newline="") as f:
-        csv.writer(f).writerows([header] + rows)
+    write_table(out, header, rows)
     print(f"wrote {out}")
 
 

@@ -16,7 +16,7 @@ import time
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe
-from flightval.results import versions
+from flightval.runfolder import versions
 from flightval.scenario import load_scenario
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe
-from flightval.results import versions
+from flightval.runfolder import versions
 from flightval.scenario import load_scenario
 from flightval.options import SolverOptions
 from flightval.solve import highs_model

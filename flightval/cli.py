@@ -20,7 +20,7 @@ from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.pipeline import linearize_at
-from flightval.results import new_run_dir, save_model, write_json
+from flightval.runfolder import new_run_dir, newest_run_folder, read_run, save_model, write_json
 from flightval.scenario import load_scenario
 from flightval.trim import trim
 
@@ -132,8 +132,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
                        progress=not args.quiet)
     errors = list(run.errors)
     nonlinear = {}
-    # the replay needs a solved formulation; an unsolved one has no time history
-    if not args.no_validate and any((run.run_dir / f"{name}.csv").is_file() for name in run.results):
+    # the replay needs a solved formulation: the run folder's summary says which are
+    if not args.no_validate and read_run(run.run_dir).solved:
         from flightval.validate import validate_run
 
         validation = validate_run(run.run_dir, aircraft_dir=args.aircraft_dir)
@@ -172,7 +172,7 @@ def _num(value: float | None, fmt: str) -> str:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from flightval.validate import newest_run_folder, validate_run
+    from flightval.validate import validate_run
 
     run_dir = args.run_dir if args.run_dir is not None else newest_run_folder(args.runs_dir)
     validation = validate_run(run_dir, aircraft_dir=args.aircraft_dir)

@@ -31,18 +31,17 @@ still flown, so a script ends at tf - dt to stop exactly at tf.
 
 from __future__ import annotations
 
-import csv
 import math
-import shutil
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from flightval import __version__
-from flightval.aircraft import M_TO_FT, Simulation, jsbsim_engine_dir, tank_properties
+from flightval import __version__, runfolder
+from flightval.aircraft import M_TO_FT, AircraftSpec, Simulation, jsbsim_engine_dir, tank_properties
 from flightval.errors import FlightvalError
+from flightval.runfolder import TimeHistory
 from flightval.scenario import Scenario
 from flightval.trim import TrimPoint
 
@@ -75,6 +74,8 @@ def _engine_files(model: Path) -> set[str]:
 def write_jsbsim_root(root: Path, sim: Simulation, start: TrimPoint) -> Path:
     """Make ``root`` a JSBSim root that flies from ``start``: aircraft copy, engine files, initialization file.
 
+    Every file is written atomically (:mod:`flightval.runfolder`).
+
     Parameters
     ----------
     root : Path
@@ -90,8 +91,7 @@ def write_jsbsim_root(root: Path, sim: Simulation, start: TrimPoint) -> Path:
         ``root``.
     """
     spec = sim.spec
-    aircraft = root / "aircraft" / spec.name
-    shutil.copytree(spec.directory, aircraft, dirs_exist_ok=True)
+    aircraft = runfolder.copy_tree(spec.directory, root / "aircraft" / spec.name)
     (root / "engine").mkdir(parents=True, exist_ok=True)
     (root / "scripts").mkdir(exist_ok=True)
     for name in sorted(_engine_files(spec.directory / f"{spec.name}.xml")):
@@ -102,9 +102,9 @@ def write_jsbsim_root(root: Path, sim: Simulation, start: TrimPoint) -> Path:
         if not source.is_file():
             raise FlightvalError(f"aircraft '{spec.name}' names engine file '{name}', found neither in its "
                                  f"Engines/ nor in {jsbsim_engine_dir()}")
-        shutil.copy2(source, root / "engine" / source.name)
+        runfolder.copy_file(source, root / "engine" / source.name)
     body = start.rigid_body
-    (aircraft / f"{INIT_FILE}.xml").write_text(f"""<?xml version="1.0"?>
+    runfolder.write_text(aircraft / f"{INIT_FILE}.xml", f"""<?xml version="1.0"?>
 <!-- The trim of a flightval optimize run (written by flightval {__version__}): straight and level at
      {start.altitude_m:g} m and {start.airspeed_mps:g} m/s. Body rates, engines, fuel, throttle and the FCS
      are set by the scripts in ../../scripts, which use this file. -->
@@ -121,17 +121,31 @@ def write_jsbsim_root(root: Path, sim: Simulation, start: TrimPoint) -> Path:
     return root
 
 
-def start_properties(sim: Simulation, start: TrimPoint, scenario: Scenario) -> list[tuple[str, float]]:
-    """What a script sets, in this order, to start where ``sim`` is (JSBSim's units).
+def start_properties(spec: AircraftSpec, start: TrimPoint, scenario: Scenario,
+                     engine_properties: dict[str, float]) -> list[tuple[str, float]]:
+    """What a script sets, in this order, to start at ``start`` (JSBSim's units).
 
-    ``sim`` must be at ``start`` (engines settled at its throttle).
-    ``propulsion/set-running`` starts the engines, which JSBSim settles at
-    full throttle; the engine properties read here then put them back where
-    flightval settled them. The body rates are initial conditions the
-    initialization file format cannot hold.
+    Parameters
+    ----------
+    spec : AircraftSpec
+        The aircraft (its throttle, command, FCS-state and limit properties).
+    start : TrimPoint
+        The replay's start (:func:`flightval.validate.replay_start`).
+    scenario : Scenario
+        The actuator limits the script imposes.
+    engine_properties : dict
+        The engines' state at ``start``: :meth:`flightval.aircraft.Simulation.engine_properties`
+        of a simulation put at ``start`` by :func:`flightval.trim.apply_trim`.
+        ``propulsion/set-running`` starts the engines, which JSBSim settles
+        at full throttle; these values then put them back where flightval
+        settled them.
+
+    Returns
+    -------
+    list of (property, value)
+        The body rates last: initial conditions the initialization file format cannot hold.
     """
-    spec = sim.spec
-    properties = [("propulsion/set-running", -1.0), *sim.engine_properties().items(),
+    properties = [("propulsion/set-running", -1.0), *engine_properties.items(),
                   *tank_properties(start.tank_contents_kg).items()]
     properties += [(prop, start.throttle) for prop in spec.throttles]
     properties += [(spec.commands[name].property, value) for name, value in start.commands.items()]
@@ -142,6 +156,86 @@ def start_properties(sim: Simulation, start: TrimPoint, scenario: Scenario) -> l
     body = start.rigid_body
     properties += [("ic/p-rad_sec", body.p_rad_s), ("ic/q-rad_sec", body.q_rad_s), ("ic/r-rad_sec", body.r_rad_s)]
     return properties
+
+
+def _description(name: str, control: str, scenario: Scenario, dt_s: float, profile: str,
+                 psi_tf_deg: float | None) -> str:
+    """The script's description: what it flies, how to fly it, what flightval's replay gave."""
+    expected = (f"flightval's replay of this profile ends at a heading change of {psi_tf_deg:.6f} deg"
+                if psi_tf_deg is not None else "flightval's replay of this profile left its envelope")
+    return escape(f'''
+    Written by flightval {__version__}: the {control.replace("_", "-")} command of formulation '{name}' of
+    scenario '{scenario.name}', flown open loop from the trim, held over each {scenario.dt_s:g} s sample.
+    Fly it with JSBSim alone, from any folder:
+      jsbsim --root=ROOT --simulation-rate={1.0 / dt_s:g} ROOT/scripts/{name}.xml
+    (ROOT is the folder that holds aircraft/, engine/ and scripts/; without --simulation-rate the
+    jsbsim command overrides this script's dt), or in Python:
+      fdm = jsbsim.FGFDMExec(ROOT); fdm.load_script("scripts/{name}.xml"); fdm.run_ic()
+      while fdm.run(): pass
+    The table below is {profile} (JSBSim cannot read a CSV); {expected}.
+    JSBSim writes {name}_jsbsim_output.csv into its output folder, one row per sample.
+  ''')
+
+
+def _command_events(control: str, command_property: str, scenario: Scenario, dt_s: float,
+                    command_rad: np.ndarray) -> str:
+    """The two events of the ``<run>`` section: the sample number from the time, then its command."""
+    table = "\n".join(f"            {k:5d} {_number(v)}" for k, v in enumerate(command_rad))
+    return f"""    <!-- the clock is advanced before the events run: at time t the frame from t - dt to t is flown -->
+    <event name="sample of the command profile" continuous="true">
+      <condition> simulation/sim-time-sec ge 0.0 </condition>
+      <set name="{SAMPLE_PROPERTY}">
+        <function>
+          <floor>
+            <quotient>
+              <difference> <property> simulation/sim-time-sec </property> <value> {_number(dt_s / 2)} </value> </difference>
+              <value> {_number(scenario.dt_s)} </value>
+            </quotient>
+          </floor>
+        </function>
+      </set>
+    </event>
+    <event name="{control.replace("_", "-")} command, zero-order hold" continuous="true">
+      <condition> simulation/sim-time-sec ge 0.0 </condition>
+      <set name="{command_property}">
+        <function>
+          <table>
+            <independentVar lookup="row"> {SAMPLE_PROPERTY} </independentVar>
+            <tableData>
+{table}
+            </tableData>
+          </table>
+        </function>
+      </set>
+    </event>
+"""
+
+
+def _script_text(name: str, sim: Simulation, scenario: Scenario, properties: list[tuple[str, float]],
+                 command_rad: np.ndarray, profile: str, psi_tf_deg: float | None) -> str:
+    """The whole JSBSim script of :func:`write_replay_script`."""
+    spec, dt = sim.spec, sim.dt_s
+    (control,) = scenario.controls
+    command_property = spec.commands[control].property
+    run_lines = "\n".join(f"    <property value={quoteattr(_number(v))}> {p} </property>" for p, v in properties)
+    logged = [*OUTPUT_PROPERTIES, command_property, *(s.prop("position-rad") for s in spec.surfaces.values())]
+    output_lines = "\n".join(f"    <property> {p} </property>" for p in logged)
+    return f"""<?xml version="1.0"?>
+<runscript name={quoteattr(f"flightval replay: {name}")}>
+  <description>{_description(name, control, scenario, dt, profile, psi_tf_deg)}</description>
+  <use aircraft={quoteattr(spec.name)} initialize="{INIT_FILE}"/>
+  <!-- JSBSim still flies the frame in which the script reports its end: end = tf - dt stops at tf -->
+  <run start="0.0" end="{_number(scenario.horizon.final_time_s - dt)}" dt="{_number(dt)}">
+    <!-- the start: engines, fuel, throttle, FCS commands and states, actuator limits, body rates -->
+{run_lines}
+    <property value="0"> {SAMPLE_PROPERTY} </property>
+
+{_command_events(control, command_property, scenario, dt, command_rad)}  </run>
+  <output name="{name}_jsbsim_output.csv" type="CSV" rate="{1.0 / scenario.dt_s:g}">
+{output_lines}
+  </output>
+</runscript>
+"""
 
 
 def write_replay_script(root: Path, name: str, sim: Simulation, scenario: Scenario,
@@ -169,77 +263,14 @@ def write_replay_script(root: Path, name: str, sim: Simulation, scenario: Scenar
     Returns
     -------
     (Path, Path)
-        The script and the profile CSV.
+        The script and the profile CSV (a time history of :mod:`flightval.runfolder`, one row per sample).
     """
-    spec = sim.spec
     (control,) = scenario.controls
-    command_property = spec.commands[control].property
     scripts = root / "scripts"
     script, profile = scripts / f"{name}.xml", scripts / f"{name}_{control}_cmd.csv"
-    with profile.open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["sample", "time_s", f"{control}_cmd_deg", f"{control}_cmd_rad"])
-        for k, value in enumerate(command_rad):
-            writer.writerow([k, f"{k * scenario.dt_s:.4f}", f"{math.degrees(value):.9g}", _number(value)])
-    dt = sim.dt_s
-    expected = (f"flightval's replay of this profile ends at a heading change of {psi_tf_deg:.6f} deg"
-                if psi_tf_deg is not None else "flightval's replay of this profile left its envelope")
-    run_lines = "\n".join(f"    <property value={quoteattr(_number(v))}> {p} </property>" for p, v in properties)
-    table = "\n".join(f"            {k:5d} {_number(v)}" for k, v in enumerate(command_rad))
-    logged = [*OUTPUT_PROPERTIES, command_property, *(s.prop("position-rad") for s in spec.surfaces.values())]
-    output_lines = "\n".join(f"    <property> {p} </property>" for p in logged)
-    script.write_text(f"""<?xml version="1.0"?>
-<runscript name={quoteattr(f"flightval replay: {name}")}>
-  <description>{escape(f'''
-    Written by flightval {__version__}: the {control.replace("_", "-")} command of formulation '{name}' of
-    scenario '{scenario.name}', flown open loop from the trim, held over each {scenario.dt_s:g} s sample.
-    Fly it with JSBSim alone, from any folder:
-      jsbsim --root=ROOT --simulation-rate={1.0 / dt:g} ROOT/scripts/{name}.xml
-    (ROOT is the folder that holds aircraft/, engine/ and scripts/; without --simulation-rate the
-    jsbsim command overrides this script's dt), or in Python:
-      fdm = jsbsim.FGFDMExec(ROOT); fdm.load_script("scripts/{name}.xml"); fdm.run_ic()
-      while fdm.run(): pass
-    The table below is {profile.name} (JSBSim cannot read a CSV); {expected}.
-    JSBSim writes {name}_jsbsim_output.csv into its output folder, one row per sample.
-  ''')}</description>
-  <use aircraft={quoteattr(spec.name)} initialize="{INIT_FILE}"/>
-  <!-- JSBSim still flies the frame in which the script reports its end: end = tf - dt stops at tf -->
-  <run start="0.0" end="{_number(scenario.horizon.final_time_s - dt)}" dt="{_number(dt)}">
-    <!-- the start: engines, fuel, throttle, FCS commands and states, actuator limits, body rates -->
-{run_lines}
-    <property value="0"> {SAMPLE_PROPERTY} </property>
-
-    <!-- the clock is advanced before the events run: at time t the frame from t - dt to t is flown -->
-    <event name="sample of the command profile" continuous="true">
-      <condition> simulation/sim-time-sec ge 0.0 </condition>
-      <set name="{SAMPLE_PROPERTY}">
-        <function>
-          <floor>
-            <quotient>
-              <difference> <property> simulation/sim-time-sec </property> <value> {_number(dt / 2)} </value> </difference>
-              <value> {_number(scenario.dt_s)} </value>
-            </quotient>
-          </floor>
-        </function>
-      </set>
-    </event>
-    <event name="{control.replace("_", "-")} command, zero-order hold" continuous="true">
-      <condition> simulation/sim-time-sec ge 0.0 </condition>
-      <set name="{command_property}">
-        <function>
-          <table>
-            <independentVar lookup="row"> {SAMPLE_PROPERTY} </independentVar>
-            <tableData>
-{table}
-            </tableData>
-          </table>
-        </function>
-      </set>
-    </event>
-  </run>
-  <output name="{name}_jsbsim_output.csv" type="CSV" rate="{1.0 / scenario.dt_s:g}">
-{output_lines}
-  </output>
-</runscript>
-""")
+    command = np.asarray(command_rad, dtype=float)
+    runfolder.write_time_history(profile, TimeHistory(
+        {"time": np.arange(len(command)) * scenario.dt_s, f"{control}_cmd": command},
+        {"time": "s", f"{control}_cmd": "rad"}))
+    runfolder.write_text(script, _script_text(name, sim, scenario, properties, command, profile.name, psi_tf_deg))
     return script, profile

@@ -8,7 +8,6 @@ one the exact rule gives.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 import sys
@@ -26,11 +25,9 @@ from flightval.linearize import LinearModel
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import OptimalControlProblem, Transcription, transcribe
-from flightval.results import new_run_dir, save_model, versions, write_json
 from flightval.scenario import Scenario
 from flightval.solve import ProgressPrinter, SolveResult, solve
 from flightval.trim import TrimPoint
-from flightval.units import FILE_UNITS
 
 #: Share of the MILP's time limit given to the pattern heuristic before HiGHS starts.
 HEURISTIC_SHARE = 0.5
@@ -247,33 +244,6 @@ def _raise_for(result: FormulationResult, options: SolverOptions) -> None:
         raise FlightvalError(f"{result.name}: the solver stopped without a solution (HiGHS: {s.message})")
 
 
-def write_time_history(path: Path, problem: OptimalControlProblem, result: FormulationResult) -> None:
-    """CSV: time, command, every state by name and unit (angles in deg), actuator modes."""
-    model = problem.model
-    units = FILE_UNITS
-    offsets = problem.trim_offsets
-    header = ["time_s", f"{problem.control}_cmd_deg"]
-    columns = []
-    for i, s in enumerate(model.states):
-        unit, factor = units[s.unit]
-        header.append(f"{s.name}_{unit}")
-        columns.append((i, factor))
-    header += [f"{s.name}_simulated_{units[s.unit][0]}" for s in model.states]
-    mode_columns = [(name, group) for name, groups in (result.modes or {}).items() for group in groups]
-    header += [f"{name}_mode" if group == "mode" else f"{name}_{group}_mode" for name, group in mode_columns]
-    control_offset = offsets.get(problem.control, 0.0)
-    with path.open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(header)
-        for k in range(problem.samples + 1):
-            u = result.control[min(k, problem.samples - 1)] + control_offset
-            row = [f"{result.time_s[k]:.4f}", f"{math.degrees(u):.9g}"]
-            row += [f"{result.states[k, i] * factor:.9g}" for i, factor in columns]
-            row += [f"{result.simulated_states[k, i] * factor:.9g}" for i, factor in columns]
-            row += [result.modes[name][group][min(k, problem.samples - 1)] for name, group in mode_columns]
-            writer.writerow(row)
-
-
 def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = None,
                  aircraft_dir: str | None = None, progress: bool = True) -> OptimizeRun:
     """Run the optimize stage on ``scenario``; writes a new run folder.
@@ -286,17 +256,14 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
     out : path, optional
         Folder that collects run folders (``runs/`` by default).
     """
-    from flightval import plots
+    from flightval import plots, runfolder
 
     order = expand(formulations)
     setup = build_problem(scenario, aircraft_dir)
     point, model, problem = setup.trim, setup.model, setup.problem
     options = scenario.solver
-    run_dir = new_run_dir(out, "optimize")
-    (run_dir / "scenario.toml").write_text(scenario.to_toml())
-    write_json(run_dir / "trim.json", point.to_dict())
-    save_model(model, run_dir)
-    save_model(problem.model, run_dir, stem="problem_model")
+    run_dir = runfolder.new_run_dir(out, "optimize")
+    runfolder.write_optimize_inputs(run_dir, scenario, point, model, problem)
     if progress:
         _log(f"run folder {run_dir}")
     run = OptimizeRun(scenario, point, model, problem, {}, run_dir)
@@ -304,6 +271,7 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
     if "constraints" not in order:
         # the MILP starts from the LP's optimum, so it is solved even when not asked for
         lp = solve_formulation(problem, "constraints", "highspy", options, progress=False)
+    histories = {}
     for name in order:
         result = solve_formulation(problem, name, scenario.solver.backend, options, lp_result=lp,
                                    progress=progress,
@@ -316,14 +284,14 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         except FlightvalError as error:
             run.errors.append(str(error))
             continue
-        write_time_history(run_dir / f"{name}.csv", problem, result)
-    solved = {n: r for n, r in run.results.items() if r.states is not None}
-    if solved:
-        plots.plot_optimize(run_dir, problem, solved)
-    write_json(run_dir / "summary.json", {
-        "run_dir": str(run_dir), "versions": versions(), "scenario": scenario.to_dict(),
+        histories[name] = runfolder.write_formulation(run_dir, problem, point, result)
+    if histories:
+        runfolder.write_figures(run_dir, "optimize", plots.optimize_figures(histories, scenario, point))
+    runfolder.write_summary(run_dir, {
+        "run_dir": str(run_dir), "versions": runfolder.versions(), "scenario": scenario.to_dict(),
         "trim": point.to_dict(), "formulations": {n: r.summary() for n, r in run.results.items()},
         "errors": run.errors,
         "notes": {"objective": f"{scenario.objective.sense} {scenario.objective.state}(tf); JSBSim heading "
-                               "is clockwise positive, so minimizing psi is a turn to the left"}})
+                               "is clockwise positive, so minimizing psi is a turn to the left"}},
+        solved=histories)
     return run

@@ -1,21 +1,24 @@
 """Figures for reports: time histories of the optimal commands, in degrees, with limits drawn.
 
-Each figure is written as PNG (200 dpi) and PDF (vector), sized for one
-column of a paper or a slide.
+Figures are drawn with matplotlib's object-oriented API (a
+:class:`matplotlib.figure.Figure`, no pyplot), so drawing them neither needs
+a display nor changes the backend of a notebook. Each function returns its
+figures by name; :func:`flightval.runfolder.write_figures` writes them as PNG
+and PDF, sized for one column of a paper or a slide. The signals drawn are a
+run's time histories (:class:`flightval.runfolder.TimeHistory`): absolute
+values, SI units and radians; the heading is drawn as its change from the trim.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+from matplotlib.figure import Figure
 
-import matplotlib
+from flightval.formulations import formulation, label
+from flightval.scenario import Scenario
+from flightval.trim import TrimPoint
+from flightval.units import RAD_TO_DEG
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from flightval.formulations import formulation, label  # noqa: E402
-from flightval.units import RAD_TO_DEG  # noqa: E402
-
+_ATTITUDE = (("psi", "heading change Ψ (deg)"), ("phi", "roll angle Φ (deg)"), ("beta", "sideslip β (deg)"))
 
 
 def style(name: str) -> dict:
@@ -23,119 +26,107 @@ def style(name: str) -> dict:
     return {"color": formulation(name).color}
 
 
-def _save(fig, folder: Path, stem: str) -> list[Path]:
-    fig.tight_layout()
-    paths = [folder / f"{stem}.png", folder / f"{stem}.pdf"]
-    fig.savefig(paths[0], dpi=200)
-    fig.savefig(paths[1])
-    plt.close(fig)
-    return paths
+def _attitude_figure(lines: list, commands: list, scenario: Scenario, trim: TrimPoint) -> Figure:
+    """Ψ, Φ, β of every line and the command of every entry of ``commands``, with the command's limits.
 
-
-def plot_optimize(folder: Path, problem, results: dict) -> list[Path]:
-    """Figure 1 and 2 in the paper's spirit: attitude and command; actuator positions and rates.
-
-    ``results`` maps formulation names to solved
-    :class:`flightval.optimize.FormulationResult` objects.
+    ``lines`` and ``commands`` hold (signals, legend label, line style); the
+    heading is drawn relative to the trim's.
     """
-    deg = RAD_TO_DEG
-    offsets = problem.trim_offsets
-    fig, axes = plt.subplots(4, 1, figsize=(7, 8.5), sharex=True)
-    for name, r in results.items():
-        line = style(name)
-        for ax, state in zip(axes[:3], ("psi", "phi", "beta")):
-            ax.plot(r.time_s, r.value(state) * deg, label=label(name), **line)
-        axes[3].step(r.time_s[:-1], (r.control + offsets.get(problem.control, 0.0)) * deg, where="post",
-                     label=label(name), **line)
-    for ax, text in zip(axes, ("heading Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",
-                               "roll command Φc (deg)")):
-        ax.set_ylabel(text)
-        ax.grid(True, alpha=0.3)
-    lo, hi = problem.control_bounds
-    for bound in (lo, hi):
-        axes[3].axhline((bound + offsets.get(problem.control, 0.0)) * deg, color="k", lw=0.8, ls="--")
-    axes[0].legend(loc="best", fontsize=8)
-    axes[-1].set_xlabel("time (s)")
-    paths = _save(fig, folder, "optimal_attitude")
-
-    actuators = problem.actuators
-    fig, axes = plt.subplots(len(actuators), 2, figsize=(9, 2.4 * len(actuators)), sharex=True, squeeze=False)
-    for row, a in enumerate(actuators):
-        for name, r in results.items():
-            line = style(name)
-            axes[row, 0].plot(r.time_s, r.value(a.position_state) * deg, label=label(name), **line)
-            axes[row, 1].plot(r.time_s, r.value(a.rate_state) * deg, label=label(name), **line)
-        for col, (lo, hi, unit) in enumerate(((a.limits.position_min, a.limits.position_max, "deg"),
-                                              (a.limits.rate_min, a.limits.rate_max, "deg/s"))):
-            for bound in (lo, hi):
-                axes[row, col].axhline(bound * deg, color="k", lw=0.8, ls="--")
-            what = "position" if col == 0 else "rate"
-            axes[row, col].set_ylabel(f"{a.name.replace('_', ' ')}\n{what} ({unit})")
-            axes[row, col].grid(True, alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize=8)
-    for ax in axes[-1]:
-        ax.set_xlabel("time (s)")
-    return paths + _save(fig, folder, "optimal_actuators")
-
-
-def _linear_and_nonlinear(ax, name: str, linear: dict, nonlinear: dict, key: str, factor: float) -> None:
-    """One formulation's signal ``key``: the linear prediction dashed, the JSBSim replay solid."""
-    line = style(name)
-    if key in linear:
-        ax.plot(linear["time"], linear[key] * factor, ls="--", lw=1.0, label=f"{label(name)}, linear", **line)
-    ax.plot(nonlinear["time"], nonlinear[key] * factor, lw=1.4, label=f"{label(name)}, JSBSim", **line)
-
-
-def plot_validation(folder: Path, linear: dict, nonlinear: dict, scenario) -> list[Path]:
-    """Figures 3 and 4 in the paper's spirit: linear prediction against the nonlinear replay.
-
-    ``validation_attitude``: Ψ, Φ, β and the command Φc; ``validation_actuators``:
-    every actuator's deflection and rate with the scenario's limits.
-
-    Parameters
-    ----------
-    folder : Path
-        Where the PNG (200 dpi) and PDF files go.
-    linear, nonlinear : dict
-        Formulation name -> signals by name (``time``, ``psi`` as the heading
-        change from the trim, ``phi``, ``beta``, ``<control>_cmd``,
-        ``<surface>_position``, ``<surface>_rate``), SI units and radians,
-        surface deflections absolute. An actuator missing from a linear
-        history (the elevator, for the lateral model) is drawn for JSBSim only.
-    scenario : flightval.scenario.Scenario
-        Command and actuator limits.
-    """
-    deg = RAD_TO_DEG
     (control, limits), = scenario.controls.items()
-    fig, axes = plt.subplots(4, 1, figsize=(7, 8.5), sharex=True)
-    for name, replay in nonlinear.items():
-        for ax, state in zip(axes[:3], ("psi", "phi", "beta")):
-            _linear_and_nonlinear(ax, name, linear[name], replay, state, deg)
-        axes[3].step(replay["time"], replay[f"{control}_cmd"] * deg, where="post", label=label(name),
-                     **style(name))
+    heading0 = trim.rigid_body.psi_rad
+    fig = Figure(figsize=(7, 8.5), layout="tight")
+    axes = fig.subplots(4, 1, sharex=True)
+    for signals, text, line in lines:
+        for ax, (state, _) in zip(axes, _ATTITUDE):
+            offset = heading0 if state == "psi" else 0.0
+            ax.plot(signals["time"], (signals[state] - offset) * RAD_TO_DEG, label=text, **line)
+    for signals, text, line in commands:
+        axes[3].step(signals["time"], signals[f"{control}_cmd"] * RAD_TO_DEG, where="post", label=text, **line)
     for bound in (limits.min_rad, limits.max_rad):
-        axes[3].axhline(bound * deg, color="k", lw=0.8, ls="--")
-    for ax, text in zip(axes, ("heading change Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",
-                               "roll command Φc (deg)")):
+        axes[3].axhline(bound * RAD_TO_DEG, color="k", lw=0.8, ls="--")
+    for ax, text in zip(axes, [text for _, text in _ATTITUDE] + ["roll command Φc (deg)"]):
         ax.set_ylabel(text)
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time (s)")
-    paths = _save(fig, folder, "validation_attitude")
+    return fig
 
-    actuators = scenario.actuators
-    fig, axes = plt.subplots(len(actuators), 2, figsize=(9, 2.4 * len(actuators)), sharex=True, squeeze=False)
+
+def _actuator_figure(lines: list, scenario: Scenario) -> Figure:
+    """Position and rate of every actuator of the scenario that a line holds, with the scenario's limits.
+
+    A line without an actuator (the lateral model has no elevator) is left
+    out of its panels.
+    """
+    actuators = {name: lim for name, lim in scenario.actuators.items()
+                 if any(f"{name}_position" in signals for signals, _, _ in lines)}
+    fig = Figure(figsize=(9, 2.4 * len(actuators)), layout="tight")
+    axes = fig.subplots(len(actuators), 2, sharex=True, squeeze=False)
     for row, (surface, lim) in enumerate(actuators.items()):
         for col, (what, lo, hi, unit) in enumerate((("position", lim.position_min_rad, lim.position_max_rad, "deg"),
                                                     ("rate", lim.rate_min_rad_s, lim.rate_max_rad_s, "deg/s"))):
             ax = axes[row, col]
-            for name, replay in nonlinear.items():
-                _linear_and_nonlinear(ax, name, linear[name], replay, f"{surface}_{what}", deg)
+            for signals, text, line in lines:
+                if f"{surface}_{what}" in signals:
+                    ax.plot(signals["time"], signals[f"{surface}_{what}"] * RAD_TO_DEG, label=text, **line)
             for bound in (lo, hi):
-                ax.axhline(bound * deg, color="k", lw=0.8, ls="--")
+                ax.axhline(bound * RAD_TO_DEG, color="k", lw=0.8, ls="--")
             ax.set_ylabel(f"{surface.replace('_', ' ')}\n{what} ({unit})")
             ax.grid(True, alpha=0.3)
     axes[0, 0].legend(loc="best", fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-    return paths + _save(fig, folder, "validation_actuators")
+    return fig
+
+
+def optimize_figures(histories: dict, scenario: Scenario, trim: TrimPoint) -> dict[str, Figure]:
+    """Figures 1 and 2 in the paper's spirit: attitude and command; actuator positions and rates.
+
+    Parameters
+    ----------
+    histories : dict
+        Formulation name -> its time history (``time``, ``psi``, ``phi``,
+        ``beta``, ``<control>_cmd``, ``<surface>_position``, ``<surface>_rate``;
+        absolute, SI, rad).
+    scenario : Scenario
+        Command and actuator limits (absolute).
+    trim : TrimPoint
+        The trim; its heading is the zero of the heading change.
+
+    Returns
+    -------
+    dict
+        ``attitude`` and ``actuators`` figures.
+    """
+    lines = [(history, label(name), style(name)) for name, history in histories.items()]
+    return {"attitude": _attitude_figure(lines, lines, scenario, trim), "actuators": _actuator_figure(lines, scenario)}
+
+
+def validation_figures(linear: dict, nonlinear: dict, scenario: Scenario, trim: TrimPoint) -> dict[str, Figure]:
+    """Figures 3 and 4 in the paper's spirit: the linear prediction (dashed) against the JSBSim replay (solid).
+
+    Parameters
+    ----------
+    linear, nonlinear : dict
+        Formulation name -> time history (as for :func:`optimize_figures`):
+        the optimizer's, and the JSBSim replay's of the same command. An
+        actuator missing from a linear history (the elevator, for the
+        lateral model) is drawn for JSBSim only.
+    scenario : Scenario
+        Command and actuator limits (absolute).
+    trim : TrimPoint
+        The trim both start from.
+
+    Returns
+    -------
+    dict
+        ``attitude`` (Ψ, Φ, β and the command) and ``actuators`` (every
+        actuator's deflection and rate) figures.
+    """
+    lines, commands = [], []
+    for name, replay in nonlinear.items():
+        lines.append((linear[name], f"{label(name)}, linear", {**style(name), "ls": "--", "lw": 1.0}))
+        lines.append((replay, f"{label(name)}, JSBSim", {**style(name), "lw": 1.4}))
+        commands.append((replay, label(name), style(name)))
+    return {"attitude": _attitude_figure(lines, commands, scenario, trim),
+            "actuators": _actuator_figure(lines, scenario)}

@@ -12,27 +12,26 @@ optimizer used leaves out.
 A replay that leaves the :class:`Envelope` (or returns NaN) stops there: the
 time history up to that sample is still written, and the formulation is
 reported as diverged. Nothing of the optimize run is changed; validate adds
-``<formulation>_nonlinear.csv``, ``validation_*.png/pdf``, ``validation.json``
-and ``jsbsim/`` (see :mod:`flightval.jsbsim_script`) to its folder.
+``<formulation>_nonlinear.csv``, ``validation_*.png/pdf``, ``jsbsim/`` (see
+:mod:`flightval.jsbsim_script`) and, last, ``validation.json`` to its folder,
+all through :mod:`flightval.runfolder`, which reads the run too.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import math
-import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from flightval import runfolder
 from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
-from flightval.results import DEFAULT_RUNS_DIR, versions, write_json
-from flightval.scenario import Scenario, load_scenario
+from flightval.runfolder import RunFolder, TimeHistory
+from flightval.scenario import Scenario
 from flightval.trim import TrimPoint, apply_trim
-from flightval.units import FILE_UNITS, RAD_TO_DEG
+from flightval.units import RAD_TO_DEG
 
 #: What a replay records at each sample besides the command and the surfaces, with SI units.
 #: ``psi`` is the heading unwrapped over the replay (it may pass +-180 deg).
@@ -41,8 +40,6 @@ AIRFRAME_SIGNALS = {"psi": "rad", "phi": "rad", "theta": "rad", "beta": "rad", "
                     "ny": "g", "nz": "g"}
 #: Each surface's recorded signals: ``<surface>_<suffix>``.
 SURFACE_SIGNALS = {"position": "rad", "rate": "rad/s", "cmd": "rad"}
-#: Folder names of ``optimize`` runs (see flightval.results.new_run_dir).
-_OPTIMIZE_RUN = re.compile(r"(\d{8}-\d{6})-optimize(?:-(\d+))?")
 
 
 @dataclass(frozen=True)
@@ -89,20 +86,6 @@ DEFAULT_ENVELOPE = Envelope()
 
 
 @dataclass(frozen=True)
-class RunFolder:
-    """What validate reads from an optimize run folder: its scenario, trim and solved formulations."""
-
-    path: Path
-    scenario: Scenario
-    trim: TrimPoint
-    formulations: tuple[str, ...]
-
-    def time_history(self, formulation: str) -> dict[str, np.ndarray]:
-        """The optimize stage's time history of ``formulation`` in SI (see :func:`read_time_history`)."""
-        return read_time_history(self.path / f"{formulation}.csv")
-
-
-@dataclass(frozen=True)
 class Replay:
     """One command profile flown in JSBSim, sampled at the command's samples (SI, rad).
 
@@ -126,20 +109,30 @@ class Replay:
         """Heading minus the trim's heading at each sample (the linear model's psi), rad."""
         return self.signals["psi"] - self.start.rigid_body.psi_rad
 
+    @property
+    def history(self) -> TimeHistory:
+        """The replay as its CSV holds it."""
+        return TimeHistory(self.signals, self.units)
+
 
 @dataclass(frozen=True)
 class FormulationValidation:
-    """One formulation: its linear time history, its replay in JSBSim and the files written."""
+    """One formulation: its linear time history (absolute, SI), its replay in JSBSim and the files written."""
 
     name: str
-    linear: dict[str, np.ndarray]
+    linear: TimeHistory
     replay: Replay
     files: dict[str, str] = field(default_factory=dict)
 
     @property
+    def linear_heading_change_rad(self) -> np.ndarray:
+        """The optimizer's heading minus the trim's at each sample, rad."""
+        return self.linear["psi"] - self.replay.start.rigid_body.psi_rad
+
+    @property
     def psi_tf_linear_deg(self) -> float:
         """Heading change at tf the optimizer predicted, deg."""
-        return math.degrees(self.linear["psi"][-1])
+        return math.degrees(self.linear_heading_change_rad[-1])
 
     @property
     def psi_tf_nonlinear_deg(self) -> float | None:
@@ -148,9 +141,9 @@ class FormulationValidation:
 
     def summary(self, scenario: Scenario) -> dict:
         """The comparison for validation.json and ``--json`` (degrees, m, m/s, g)."""
-        simulated = self.linear.get("psi_simulated")
-        out = {"psi_tf_linear_deg": self.psi_tf_linear_deg,
-               "psi_tf_linear_simulated_deg": None if simulated is None else math.degrees(simulated[-1]),
+        simulated = (math.degrees(self.linear["psi_simulated"][-1] - self.replay.start.rigid_body.psi_rad)
+                     if "psi_simulated" in self.linear else None)
+        out = {"psi_tf_linear_deg": self.psi_tf_linear_deg, "psi_tf_linear_simulated_deg": simulated,
                "psi_tf_nonlinear_deg": self.psi_tf_nonlinear_deg,
                "status": "diverged" if self.replay.diverged else "ok", "diverged": self.replay.diverged,
                "flown_until_s": float(self.replay.time_s[-1]), "files": self.files}
@@ -189,107 +182,7 @@ class Validation:
     figures: list[Path]
 
 
-# --- reading an optimize run -------------------------------------------------
-
-def _column_unit(column: str) -> tuple[str, float] | None:
-    """(signal name, factor to SI) of a CSV column such as ``p_deg_s``; None for a mode column."""
-    if column.endswith("_mode"):
-        return None
-    # longest suffix first: p_deg_s is in deg/s, not a quantity "p_deg" in seconds
-    for suffix, factor in sorted(FILE_UNITS.values(), key=lambda item: -len(item[0])):
-        if column.endswith(f"_{suffix}"):
-            return column[: -len(suffix) - 1], 1.0 / factor
-    return column, 1.0
-
-
-def read_time_history(path: Path) -> dict[str, np.ndarray]:
-    """Read a time-history CSV of flightval (optimize's or validate's) into SI arrays.
-
-    Parameters
-    ----------
-    path : Path
-        A CSV whose header names each column with its unit (``psi_deg``,
-        ``p_deg_s``, ``altitude_m``, ``time_s``); mode columns are left out.
-
-    Returns
-    -------
-    dict of str to ndarray
-        Signal name without unit (``psi``) -> values in SI units and radians.
-
-    Raises
-    ------
-    FlightvalError
-        File missing or unreadable, or a value that is not a number.
-    """
-    try:
-        with path.open(newline="") as f:
-            rows = list(csv.reader(f))
-    except OSError as error:
-        raise FlightvalError(f"{path}: cannot read the time history ({error.strerror}); "
-                             "rerun `python -m flightval optimize`") from None
-    if len(rows) < 2:
-        raise FlightvalError(f"{path}: no time history in the file (a header and at least one row are needed)")
-    header, data = rows[0], rows[1:]
-    history = {}
-    for i, column in enumerate(header):
-        unit = _column_unit(column)
-        if unit is None:
-            continue
-        name, factor = unit
-        try:
-            history[name] = np.array([float(row[i]) for row in data]) * factor
-        except (ValueError, IndexError):
-            raise FlightvalError(f"{path}: column {column} holds a value that is not a number, or a row "
-                                 "is short; the file is not a flightval time history") from None
-    return history
-
-
-def read_run_folder(path: str | Path) -> RunFolder:
-    """Read the scenario, trim and solved formulations of an optimize run folder.
-
-    The formulations are those of ``summary.json`` with a time history
-    ``<formulation>.csv`` (an unsolved one has none).
-
-    Raises
-    ------
-    FlightvalError
-        Not a run folder of ``optimize``, a file missing or unreadable, or
-        no solved formulation.
-    """
-    folder = Path(path)
-    if not folder.is_dir():
-        raise FlightvalError(f"{folder}: no such run folder (give a folder written by `python -m flightval optimize`)")
-    try:
-        summary = json.loads((folder / "summary.json").read_text())
-        trim = TrimPoint.from_dict(json.loads((folder / "trim.json").read_text()))
-        names = list(summary["formulations"])
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        what = error.strerror if isinstance(error, OSError) else f"malformed: {error!r}"
-        raise FlightvalError(f"{folder}: not a complete optimize run folder (summary.json or trim.json: "
-                             f"{what}); give a folder written by `python -m flightval optimize`") from None
-    scenario = load_scenario(folder / "scenario.toml")
-    solved = tuple(name for name in names if (folder / f"{name}.csv").is_file())
-    if not solved:
-        raise FlightvalError(f"{folder}: no solved formulation to replay (no <formulation>.csv for any of "
-                             f"{', '.join(names) or 'the formulations'} in summary.json)")
-    return RunFolder(folder, scenario, trim, solved)
-
-
-def newest_run_folder(runs_dir: str | Path | None = None) -> Path:
-    """The newest optimize run folder in ``runs_dir`` (``runs/`` by default), by the time in its name."""
-    root = Path(runs_dir) if runs_dir is not None else DEFAULT_RUNS_DIR
-    found = []
-    for child in (root.iterdir() if root.is_dir() else ()):
-        match = _OPTIMIZE_RUN.fullmatch(child.name)
-        if match and (child / "summary.json").is_file():
-            found.append(((match[1], int(match[2] or 0)), child))
-    if not found:
-        raise FlightvalError(f"no optimize run folder in {root}; run `python -m flightval optimize` first, "
-                             "or name a run folder (or --runs-dir)")
-    return max(found)[1]
-
-
-def command_profile(history: dict[str, np.ndarray], scenario: Scenario, source: Path) -> np.ndarray:
+def command_profile(history: TimeHistory, scenario: Scenario, source: Path) -> np.ndarray:
     """The absolute command of each sample (N values, rad) from an optimize time history.
 
     Raises
@@ -300,7 +193,8 @@ def command_profile(history: dict[str, np.ndarray], scenario: Scenario, source: 
     (control,) = scenario.controls
     key = f"{control}_cmd"
     if key not in history:
-        raise FlightvalError(f"{source}: no column {key}_deg; the file is not an optimize time history")
+        raise FlightvalError(f"{source}: no column {runfolder.column_name(key, 'rad')}; the file is not an "
+                             "optimize time history")
     samples = scenario.horizon.samples
     values = history[key]
     if len(values) != samples + 1:
@@ -429,25 +323,29 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     return Replay(signals, units, start, diverged)
 
 
-# --- writing -----------------------------------------------------------------
+# --- the stage ---------------------------------------------------------------
 
-def write_replay_csv(path: Path, replay: Replay) -> None:
-    """CSV of a replay: one row per sample, the unit in every header (deg, deg_s, m, mps, g)."""
-    columns = [(name, *FILE_UNITS[unit]) for name, unit in replay.units.items()]
-    with path.open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow([f"{name}_{suffix}" for name, suffix, _ in columns])
-        for k in range(len(replay.time_s)):
-            writer.writerow([f"{replay.signals[name][k] * factor:.9g}" for name, _, factor in columns])
+def _replay_formulation(run: RunFolder, name: str, sim: Simulation, properties: list,
+                        envelope: Envelope) -> tuple[FormulationValidation, str | None]:
+    """Fly one solved formulation, write its nonlinear CSV and JSBSim script; (result, error line or None)."""
+    from flightval import jsbsim_script
 
-
-def _absolute_linear(history: dict[str, np.ndarray], trim: TrimPoint) -> dict[str, np.ndarray]:
-    """The linear time history as absolute values where the replay records absolute ones (surfaces)."""
-    out = dict(history)
-    for name, p0 in trim.surfaces_rad.items():
-        if f"{name}_position" in out:
-            out[f"{name}_position"] = out[f"{name}_position"] + p0
-    return out
+    source = run.path / runfolder.history_file(name)
+    linear = run.time_history(name)
+    command = command_profile(linear, run.scenario, source)
+    replay = fly(sim, run.trim, run.scenario, command, envelope)
+    csv_path = runfolder.write_nonlinear(run.path, name, replay.history)
+    result = FormulationValidation(name, linear, replay)
+    script, profile = jsbsim_script.write_replay_script(runfolder.jsbsim_root(run.path), name, sim, run.scenario,
+                                                        properties, command, result.psi_tf_nonlinear_deg)
+    result = replace(result, files={"nonlinear_csv": csv_path.name,
+                                    "jsbsim_script": str(script.relative_to(run.path)),
+                                    "jsbsim_profile_csv": str(profile.relative_to(run.path))})
+    if not replay.diverged:
+        return result, None
+    return result, (f"{name}: the JSBSim replay left the envelope {replay.diverged}; it stopped there and its "
+                    f"time history up to then is in {csv_path}; the command in {source.name} is not flyable by "
+                    "the nonlinear aircraft")
 
 
 def validate_run(run_dir: str | Path, aircraft_dir: str | Path | None = None,
@@ -457,7 +355,8 @@ def validate_run(run_dir: str | Path, aircraft_dir: str | Path | None = None,
     Parameters
     ----------
     run_dir : path
-        A folder written by ``optimize`` (see :func:`newest_run_folder`).
+        A complete folder written by ``optimize`` (see
+        :func:`flightval.runfolder.newest_run_folder`).
     aircraft_dir : path, optional
         Folder that holds the aircraft (see :func:`flightval.aircraft.aircraft_dir`).
     envelope : Envelope
@@ -472,53 +371,37 @@ def validate_run(run_dir: str | Path, aircraft_dir: str | Path | None = None,
     Raises
     ------
     FlightvalError
-        The folder is not a readable optimize run, or the aircraft or a time
-        history does not fit its scenario.
+        The folder is not a complete optimize run (:func:`flightval.runfolder.read_run`),
+        has no solved formulation, or the aircraft or a time history does not fit its scenario.
     """
     from flightval import jsbsim_script, plots
 
-    run = read_run_folder(run_dir)
+    run = runfolder.read_run(run_dir)
+    if not run.solved:
+        raise FlightvalError(f"{run.path}: no solved formulation to replay ({runfolder.SUMMARY_FILE}: none of "
+                             f"{', '.join(run.summary['formulations']) or 'its formulations'} has a solution)")
+    runfolder.start_validation(run.path)
     spec = load_spec(run.scenario.aircraft, aircraft_dir)
     sim = Simulation(spec)
     start = replay_start(run.trim, run.scenario)
     impose_limits(sim, run.scenario)
     apply_trim(sim, start)
-    root = jsbsim_script.write_jsbsim_root(run.path / "jsbsim", sim, start)
-    properties = jsbsim_script.start_properties(sim, start, run.scenario)
+    jsbsim_script.write_jsbsim_root(runfolder.jsbsim_root(run.path), sim, start)
+    properties = jsbsim_script.start_properties(spec, start, run.scenario, sim.engine_properties())
     results, errors = {}, []
-    for name in run.formulations:
-        source = run.path / f"{name}.csv"
-        linear = run.time_history(name)
-        command = command_profile(linear, run.scenario, source)
-        replay = fly(sim, run.trim, run.scenario, command, envelope)
-        csv_path = run.path / f"{name}_nonlinear.csv"
-        write_replay_csv(csv_path, replay)
-        result = FormulationValidation(name, _absolute_linear(linear, run.trim), replay)
-        script, profile = jsbsim_script.write_replay_script(root, name, sim, run.scenario, properties, command,
-                                                            result.psi_tf_nonlinear_deg)
-        results[name] = replace(result, files={"nonlinear_csv": csv_path.name,
-                                               "jsbsim_script": str(script.relative_to(run.path)),
-                                               "jsbsim_profile_csv": str(profile.relative_to(run.path))})
-        if replay.diverged:
-            errors.append(f"{name}: the JSBSim replay left the envelope {replay.diverged}; it stopped there "
-                          f"and its time history up to then is in {csv_path}; the command in {source.name} "
-                          "is not flyable by the nonlinear aircraft")
+    for name in run.solved:
+        results[name], error = _replay_formulation(run, name, sim, properties, envelope)
+        errors += [error] if error else []
     flown = {name: r for name, r in results.items() if not r.replay.diverged}
-    figures = plots.plot_validation(run.path, {n: r.linear for n, r in flown.items()},
-                                    {n: {**r.replay.signals, "psi": r.replay.heading_change_rad}
-                                     for n, r in flown.items()},
-                                    run.scenario) if flown else []
-    write_json(run.path / "validation.json", {
-        "run_dir": str(run.path), "versions": versions(), "aircraft": spec.name,
+    figures = runfolder.write_figures(run.path, "validate", plots.validation_figures(
+        {n: r.linear for n, r in flown.items()}, {n: r.replay.history for n, r in flown.items()},
+        run.scenario, run.trim)) if flown else []
+    runfolder.write_validation(run.path, {
+        "run_dir": str(run.path), "versions": runfolder.versions(), "aircraft": spec.name,
         "jsbsim_dt_s": sim.dt_s, "frames_per_sample": frames_per_sample(run.scenario, sim),
         "envelope": envelope.to_dict(),
         "formulations": {name: r.summary(run.scenario) for name, r in results.items()},
         "figures": [p.name for p in figures], "errors": errors,
         "notes": {"psi": "psi_tf_*_deg: heading change from the trim at tf; JSBSim heading is clockwise "
-                         "positive, so a turn to the left is negative",
-                  "nonlinear_csv": "absolute values (heading from north, unwrapped; altitude above sea level; "
-                                   "surface deflections), one row per sample; the command column holds the "
-                                   "command flown from that sample on",
-                  "jsbsim": "jsbsim/ is a JSBSim root: each script in jsbsim/scripts flies its formulation's "
-                            "command with JSBSim alone (see the comment at the top of the script)"}})
+                         "positive, so a turn to the left is negative"}})
     return Validation(run, results, errors, figures)

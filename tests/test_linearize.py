@@ -9,7 +9,7 @@ import pytest
 from flightval.aircraft import Simulation
 from flightval.linearize import (RIGID_BODY_STATES, actuator_parameters, classify_modes,
                                  lateral_state_names, linearize)
-from flightval.results import load_model, save_model
+from flightval.runfolder import load_model, save_model
 from flightval.trim import apply_trim, trim
 
 DEG = math.radians(1.0)

@@ -21,8 +21,8 @@ from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
 from flightval.optimize import run_optimize
 from flightval.scenario import Scenario, load_scenario
-from flightval.validate import (command_profile, fly, newest_run_folder, read_run_folder, read_time_history,
-                                validate_run)
+from flightval.runfolder import newest_run_folder, read_run, read_time_history
+from flightval.validate import command_profile, fly, validate_run
 
 DEG = math.radians(1.0)
 G = 9.80665
@@ -296,4 +296,4 @@ def test_optimize_ends_with_the_replay_unless_told_not_to(tmp_path):
     data = json.loads(result.stdout)
     assert data["constraints"]["psi_tf_nonlinear_deg"] is None
     (run,) = (tmp_path / "b").iterdir()
-    assert not (run / "constraints_nonlinear.csv").exists() and read_run_folder(run).formulations == ("constraints",)
+    assert not (run / "constraints_nonlinear.csv").exists() and read_run(run).solved == ("constraints",)

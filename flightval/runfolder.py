@@ -1,0 +1,618 @@
+"""The run folder: every file a run writes is written and read here, completely or not at all.
+
+``optimize`` writes a new folder ``runs/<UTC time>-optimize/`` (never an
+earlier one), ``validate`` adds its files to it:
+
+=================================  ==========  ===============================================================
+file                               written by  content
+=================================  ==========  ===============================================================
+``scenario.toml``                  optimize    the scenario as solved
+``trim.json``                      optimize    the trim (SI, the unit in every key)
+``linear_model.npz`` / ``.json``   optimize    the closed-loop model at the trim (matrices; names, units, trim)
+``problem_model.npz`` / ``.json``  optimize    the discrete lateral model and the problem statement solved on it
+``<formulation>.csv``              optimize    time history of each solved formulation (columns below)
+``optimal_*.png`` / ``.pdf``       optimize    figures (:data:`FIGURES`)
+``summary.json``                   optimize    solver results; written last, with ``"complete": true``
+``<formulation>_nonlinear.csv``    validate    the same command flown in JSBSim (columns below)
+``validation_*.png`` / ``.pdf``    validate    figures (:data:`FIGURES`)
+``jsbsim/``                        validate    a JSBSim root that flies each replay alone (:mod:`flightval.jsbsim_script`)
+``validation.json``                validate    the comparison; removed when validate starts, written last
+=================================  ==========  ===============================================================
+
+**Time-history CSVs.** One row per sample, one column per signal, named
+``<signal>_<unit>`` with the unit suffix of :data:`flightval.units.FILE_UNITS`
+(``deg``, ``deg_s``, ``m``, ``mps``, ``g``, ``s``). Every number is an
+absolute value, never a deviation from the trim: ``psi`` is the heading from
+north, unwrapped; surface positions are deflections; ``altitude`` is above
+sea level. The heading change the optimizer minimizes is ``psi`` minus the
+trim's heading (``trim.json``: ``rigid_body.psi_rad``). ``<state>_simulated``
+is the same command through the exact discrete actuator rule; text columns
+``<actuator>[_<group>]_mode`` hold the optimizer's mode of each actuator.
+Row k's command is the one held from sample k on; the last row, at tf,
+repeats it. A column's unit is the longest suffix of FILE_UNITS its name
+ends with, and the writer refuses a signal name that would read back
+otherwise, so every header says exactly what it holds.
+
+**Precision.** Every float is written as its shortest repr, which reads back
+as the same float, in CSV and JSON. A value in a unit other than SI
+(degrees) is ``value_si * factor`` exactly as written; reading it back
+divides by the factor, which can differ from the SI value by one unit in the
+last place.
+
+**Completeness.** Every file is written under a temporary name in its folder
+and renamed into place (:func:`write_bytes`), so a file is whole or absent.
+``summary.json`` is the last file optimize writes and carries ``"complete":
+true``; :func:`read_run` refuses a folder without it, in one line. It also
+says per formulation whether it was ``solved``: that, not the presence of a
+CSV, decides what validate replays, and a solved formulation without its CSV
+is refused too.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime as _dt
+import importlib.metadata
+import io
+import json
+import os
+import platform
+import re
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flightval import __version__
+from flightval.actuator_logic import Limits
+from flightval.errors import FlightvalError
+from flightval.linearize import LinearModel, Signal
+from flightval.problem import ActuatorSpec, OptimalControlProblem
+from flightval.scenario import Scenario, load_scenario
+from flightval.trim import TrimPoint
+from flightval.units import FILE_UNITS, file_unit
+
+#: Where run folders go by default: ``runs/`` of the working directory (the CLI's).
+DEFAULT_RUNS_DIR = Path("runs")
+#: ``runs/`` of the repository flightval runs from, beside its ``aircraft/`` (git ignores it).
+REPOSITORY_RUNS_DIR = Path(__file__).resolve().parent.parent / "runs"
+
+SCENARIO_FILE = "scenario.toml"
+TRIM_FILE = "trim.json"
+LINEAR_MODEL = "linear_model"
+PROBLEM_MODEL = "problem_model"
+SUMMARY_FILE = "summary.json"
+VALIDATION_FILE = "validation.json"
+JSBSIM_ROOT = "jsbsim"
+#: Figure file stems per stage and figure; each is written as PNG (200 dpi) and PDF.
+FIGURES = {
+    "optimize": {"attitude": "optimal_attitude", "actuators": "optimal_actuators"},
+    "validate": {"attitude": "validation_attitude", "actuators": "validation_actuators"},
+    "notebook": {"heading": "linear_vs_nonlinear_heading"},
+}
+_FIGURE_FORMATS = (("png", 200), ("pdf", None))
+
+_CSV_COLUMNS = ("one row per sample; columns <signal>_<unit> (deg, deg_s, m, mps, g, s); every value absolute, "
+                "not a deviation from the trim: psi is the heading from north, unwrapped (psi minus "
+                "trim.json's rigid_body.psi_rad is the heading change), surface positions are deflections, "
+                "altitude is above sea level; row k's command is held from sample k on, the last row repeats "
+                "it; floats read back exactly as written (shortest repr)")
+#: What summary.json says about the files of an optimize run.
+OPTIMIZE_FILES = {
+    SCENARIO_FILE: "the scenario as solved",
+    TRIM_FILE: "the trim, SI units, the unit in every key",
+    f"{LINEAR_MODEL}.npz/.json": "closed-loop model at the trim (deviations from it): matrices; names, units, trim",
+    f"{PROBLEM_MODEL}.npz/.json": "the discrete lateral model the problem was solved on, and the problem "
+                                  "statement (deviations from the trim, SI)",
+    "<formulation>.csv": f"time history of each solved formulation: {_CSV_COLUMNS}; <state>_simulated_<unit>: "
+                         "the same command through the exact discrete actuator rule; <actuator>[_<group>]_mode: "
+                         "the optimizer's mode of each actuator",
+    "figures": ", ".join(f"{stem}.png/.pdf" for stem in FIGURES["optimize"].values()),
+    SUMMARY_FILE: "written last: \"complete\": true marks a finished run; per formulation \"solved\" says whether "
+                  "it has a solution (then \"time_history\" names its CSV)",
+}
+#: What validation.json says about the files validate adds.
+VALIDATION_FILES = {
+    "<formulation>_nonlinear.csv": f"the command flown in JSBSim: {_CSV_COLUMNS}",
+    "figures": ", ".join(f"{stem}.png/.pdf" for stem in FIGURES["validate"].values()),
+    JSBSIM_ROOT: "a JSBSim root: each script in jsbsim/scripts flies its formulation's command with JSBSim alone "
+                 "(see the comment at the top of the script)",
+    VALIDATION_FILE: "removed when validate starts and written last: \"complete\": true marks a finished validation",
+}
+_PACKAGES = ("jsbsim", "numpy", "scipy", "casadi", "highspy", "matplotlib")
+#: Folder names of runs (see :func:`new_run_dir`): time stamp, stage, a counter within one second.
+_RUN_NAME = re.compile(r"(\d{8}-\d{6})-(\w+?)(?:-(\d+))?")
+
+
+# --- folders and provenance ------------------------------------------------------
+
+def versions() -> dict[str, str]:
+    """Versions of flightval, Python and every package a result depends on."""
+    found = {"flightval": __version__, "python": platform.python_version()}
+    for name in _PACKAGES:
+        try:
+            found[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            found[name] = "not installed"
+    return found
+
+
+def new_run_dir(parent: str | Path | None, command: str) -> Path:
+    """Create and return a fresh folder ``parent/<UTC time>-<command>``; never reuses one.
+
+    Parameters
+    ----------
+    parent : path or None
+        Folder that collects runs (:data:`DEFAULT_RUNS_DIR` when None); created if missing.
+    command : str
+        The stage that writes into it, e.g. ``"optimize"``.
+    """
+    root = Path(parent) if parent is not None else DEFAULT_RUNS_DIR
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        for attempt in range(1000):
+            candidate = root / (f"{stamp}-{command}" if attempt == 0 else f"{stamp}-{command}-{attempt}")
+            try:
+                candidate.mkdir()
+                return candidate
+            except FileExistsError:
+                continue
+    except OSError as error:
+        raise FlightvalError(f"cannot create a run folder in {root}: {error.strerror}") from None
+    raise FlightvalError(f"cannot create a new run folder in {root}: too many runs this second")
+
+
+def newest_run_folder(runs_dir: str | Path | None = None, command: str = "optimize") -> Path:
+    """The newest run folder of ``command`` in ``runs_dir`` (:data:`DEFAULT_RUNS_DIR` when None), by its name.
+
+    It may be incomplete: :func:`read_run` says so.
+
+    Raises
+    ------
+    FlightvalError
+        No such folder there.
+    """
+    root = Path(runs_dir) if runs_dir is not None else DEFAULT_RUNS_DIR
+    found = []
+    for child in (root.iterdir() if root.is_dir() else ()):
+        match = _RUN_NAME.fullmatch(child.name)
+        if match and match[2] == command and child.is_dir():
+            found.append(((match[1], int(match[3] or 0)), child))
+    if not found:
+        raise FlightvalError(f"no {command} run folder in {root}; run `python -m flightval {command}` first, "
+                             "or name a run folder (or --runs-dir)")
+    return max(found)[1]
+
+
+# --- writing: whole files only ---------------------------------------------------
+
+def write_bytes(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically: a temporary name in the same folder, then :func:`os.replace`.
+
+    An interrupted write leaves the previous file (or none), never part of one.
+
+    Raises
+    ------
+    FlightvalError
+        The folder cannot be written.
+    """
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        with temporary.open("wb") as f:
+            f.write(data)
+        os.replace(temporary, path)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        raise FlightvalError(f"{path}: cannot write ({error.strerror})") from None
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_text(path: Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`write_bytes`)."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def copy_file(source: str | Path, target: str | Path) -> Path:
+    """Copy the file ``source`` to ``target`` atomically; a ``copy_function`` for :func:`shutil.copytree`."""
+    return write_bytes(Path(target), Path(source).read_bytes())
+
+
+def copy_tree(source: Path, target: Path) -> Path:
+    """Copy the folder ``source`` into ``target`` (merged with what is there), each file atomically."""
+    shutil.copytree(source, target, dirs_exist_ok=True, copy_function=copy_file)
+    return target
+
+
+def write_json(path: Path, data: dict) -> Path:
+    """Write ``data`` as indented JSON, atomically; floats read back exactly, NaN is refused (JSON has none)."""
+    return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+def write_table(path: Path, header: list[str], rows: list[list]) -> Path:
+    """Write a CSV table (``str`` of each value, so floats at full precision), atomically."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerows([header, *rows])
+    return write_text(path, buffer.getvalue())
+
+
+def write_figures(folder: Path, stage: str, figures: dict) -> list[Path]:
+    """Write each matplotlib figure of ``figures`` (name -> Figure) as PNG and PDF under its :data:`FIGURES` stem.
+
+    Returns the paths written.
+    """
+    stems = FIGURES[stage]
+    paths = []
+    for name, figure in figures.items():
+        for suffix, dpi in _FIGURE_FORMATS:
+            buffer = io.BytesIO()
+            figure.savefig(buffer, format=suffix, dpi=dpi)
+            paths.append(write_bytes(folder / f"{stems[name]}.{suffix}", buffer.getvalue()))
+    return paths
+
+
+# --- models ------------------------------------------------------------------------
+
+def _signals(signals: tuple[Signal, ...]) -> list[dict]:
+    return [{"name": s.name, "unit": s.unit} for s in signals]
+
+
+def save_model(model: LinearModel, folder: Path, stem: str = LINEAR_MODEL,
+               extra: dict | None = None) -> tuple[Path, Path]:
+    """Write ``model`` as ``stem.npz`` (matrices) and ``stem.json`` (names, units, trim, versions, ``extra``)."""
+    buffer = io.BytesIO()
+    np.savez(buffer, A=model.A, B=model.B, C=model.C, D=model.D)
+    npz = write_bytes(folder / f"{stem}.npz", buffer.getvalue())
+    meta = write_json(folder / f"{stem}.json", {
+        "states": _signals(model.states), "inputs": _signals(model.inputs), "outputs": _signals(model.outputs),
+        "dt_s": model.dt_s, "discretization": model.discretization,
+        "trim": model.trim.to_dict() if model.trim is not None else None,
+        "notes": model.notes, "versions": versions(),
+        "convention": "x' = A x + B u, y = C x + D u in deviations from the trim (x+ = A x + B u when dt_s is set)",
+        **(extra or {}),
+    })
+    return npz, meta
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except OSError as error:
+        raise FlightvalError(f"{path}: cannot read ({error.strerror})") from None
+    except ValueError as error:
+        raise FlightvalError(f"{path}: not valid JSON ({error})") from None
+
+
+def load_model(folder: str | Path, stem: str = LINEAR_MODEL) -> LinearModel:
+    """Read a model written by :func:`save_model`."""
+    folder = Path(folder)
+    meta = _read_json(folder / f"{stem}.json")
+    try:
+        with np.load(folder / f"{stem}.npz") as matrices:
+            A, B, C, D = (matrices[key] for key in "ABCD")
+    except (OSError, ValueError, KeyError) as error:
+        raise FlightvalError(f"cannot read the model {stem}.npz in {folder}: {error}") from None
+
+    def signals(key):
+        return tuple(Signal(s["name"], s["unit"]) for s in meta[key])
+
+    return LinearModel(A=A, B=B, C=C, D=D, states=signals("states"), inputs=signals("inputs"),
+                       outputs=signals("outputs"), trim=TrimPoint.from_dict(meta["trim"]) if meta["trim"] else None,
+                       dt_s=meta["dt_s"], discretization=meta["discretization"], notes=meta["notes"])
+
+
+def save_problem(problem: OptimalControlProblem, folder: Path) -> tuple[Path, Path]:
+    """Write ``problem``'s model as ``problem_model.npz/.json``, its statement under the JSON's ``problem`` key."""
+    statement = {f.name: getattr(problem, f.name) for f in dataclasses.fields(problem) if f.name != "model"}
+    statement["actuators"] = [dataclasses.asdict(a) for a in problem.actuators]
+    return save_model(problem.model, folder, PROBLEM_MODEL, extra={"problem": statement})
+
+
+def load_problem(folder: str | Path) -> OptimalControlProblem:
+    """The optimal control problem a run solved, from ``problem_model.npz/.json`` (deviations from the trim, SI)."""
+    folder = Path(folder)
+    try:
+        statement = dict(_read_json(folder / f"{PROBLEM_MODEL}.json")["problem"])
+        statement["actuators"] = tuple(ActuatorSpec(**{**a, "limits": Limits(**a["limits"])})
+                                       for a in statement["actuators"])
+        statement["control_bounds"] = tuple(statement["control_bounds"])
+        return OptimalControlProblem(model=load_model(folder, PROBLEM_MODEL), **statement)
+    except (KeyError, TypeError) as error:
+        raise FlightvalError(f"{folder / PROBLEM_MODEL}.json: no problem statement ({error!r}); it was written "
+                             "by another version of flightval; rerun `python -m flightval optimize`") from None
+
+
+# --- time histories ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TimeHistory:
+    """What a time-history CSV holds: signals over the samples, absolute values in SI units and radians.
+
+    ``signals`` maps names (``time``, ``roll_angle_cmd``, ``psi``, ...) to
+    arrays of one value per row; ``units`` gives each one's SI unit (a key
+    of :data:`flightval.units.FILE_UNITS`); ``modes`` maps mode columns'
+    names (``aileron_left`` or ``aileron_left_stop``) to one mode name per row.
+    """
+
+    signals: dict[str, np.ndarray]
+    units: dict[str, str]
+    modes: dict[str, list[str]] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.signals
+
+    @property
+    def rows(self) -> int:
+        return len(self.signals["time"])
+
+
+def column_name(signal: str, si_unit: str) -> str:
+    """The CSV column of ``signal`` in ``si_unit``: ``<signal>_<unit suffix>`` (``p`` in rad/s: ``p_deg_s``)."""
+    column = f"{signal}_{file_unit(si_unit)[0]}"
+    if _parse_column(column) != (signal, si_unit):
+        raise ValueError(f"signal '{signal}' in {si_unit} would be written as column {column}, which reads back "
+                         "as another signal or unit; rename the signal")
+    return column
+
+
+def _parse_column(column: str) -> tuple[str, str | None]:
+    """(signal, SI unit) of a column; SI unit None for a mode column; ValueError for a column without a unit."""
+    if column.endswith("_mode"):
+        return column[: -len("_mode")], None
+    # the longest suffix first: p_deg_s is p in deg/s, not a signal p_deg in s
+    for si_unit, (suffix, _) in sorted(FILE_UNITS.items(), key=lambda item: -len(item[1][0])):
+        if column.endswith(f"_{suffix}") and len(column) > len(suffix) + 1:
+            return column[: -len(suffix) - 1], si_unit
+    raise ValueError(column)
+
+
+def _number(value: float) -> str:
+    """A float as the shortest text that reads back as the same float."""
+    return repr(float(value))
+
+
+def write_time_history(path: Path, history: TimeHistory) -> Path:
+    """Write ``history`` as a CSV in the scheme of this module's docstring, atomically."""
+    numeric = [(column_name(name, history.units[name]), values, file_unit(history.units[name])[1])
+               for name, values in history.signals.items()]
+    header = [column for column, _, _ in numeric] + [f"{name}_mode" for name in history.modes]
+    rows = [header]
+    for k in range(history.rows):
+        rows.append([_number(values[k] * factor) for _, values, factor in numeric]
+                    + [modes[k] for modes in history.modes.values()])
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerows(rows)
+    return write_text(path, buffer.getvalue())
+
+
+def read_time_history(path: str | Path) -> TimeHistory:
+    """Read a time-history CSV written by :func:`write_time_history` into SI, absolute values.
+
+    Raises
+    ------
+    FlightvalError
+        File missing or unreadable, a column without a unit suffix, a value
+        that is not a number, or a short row.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as error:
+        raise FlightvalError(f"{path}: cannot read the time history ({error.strerror}); "
+                             "rerun `python -m flightval optimize`") from None
+    if len(rows) < 2:
+        raise FlightvalError(f"{path}: no time history in the file (a header and at least one row are needed)")
+    header, data = rows[0], rows[1:]
+    signals, units, modes = {}, {}, {}
+    if any(len(row) != len(header) for row in data):
+        raise FlightvalError(f"{path}: a row has not as many values as the header has columns; the file is not "
+                             "a whole time history")
+    for i, column in enumerate(header):
+        try:
+            name, si_unit = _parse_column(column)
+        except ValueError:
+            suffixes = ", ".join(suffix for suffix, _ in FILE_UNITS.values())
+            raise FlightvalError(f"{path}: column {column} names no unit (<signal>_<unit> with unit one of "
+                                 f"{suffixes}, or <name>_mode); the file is not a flightval time history") from None
+        values = [row[i] for row in data]
+        if si_unit is None:
+            modes[name] = values
+            continue
+        try:
+            signals[name] = np.array([float(v) for v in values]) / file_unit(si_unit)[1]
+        except ValueError:
+            raise FlightvalError(f"{path}: column {column} holds a value that is not a number") from None
+        units[name] = si_unit
+    if "time" not in signals:
+        raise FlightvalError(f"{path}: no column time_s; the file is not a flightval time history")
+    return TimeHistory(signals, units, modes)
+
+
+# --- optimize --------------------------------------------------------------------
+
+def history_file(formulation: str) -> str:
+    """The file name of ``formulation``'s optimize time history."""
+    return f"{formulation}.csv"
+
+
+def nonlinear_file(formulation: str) -> str:
+    """The file name of ``formulation``'s JSBSim replay."""
+    return f"{formulation}_nonlinear.csv"
+
+
+def write_optimize_inputs(run_dir: Path, scenario: Scenario, trim: TrimPoint, model: LinearModel,
+                          problem: OptimalControlProblem) -> None:
+    """Write what an optimize run solves: scenario.toml, trim.json, linear_model.*, problem_model.*."""
+    write_text(run_dir / SCENARIO_FILE, scenario.to_toml())
+    write_json(run_dir / TRIM_FILE, trim.to_dict())
+    save_model(model, run_dir)
+    save_problem(problem, run_dir)
+
+
+def formulation_history(problem: OptimalControlProblem, trim: TrimPoint, result) -> TimeHistory:
+    """A solved formulation as its CSV holds it: absolute values (the deviations plus the trim).
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+        The problem solved.
+    trim : TrimPoint
+        Its trim.
+    result : flightval.optimize.FormulationResult
+        Solved: ``time_s`` (N+1), ``control`` (N), ``states`` and
+        ``simulated_states`` ((N+1) x n, deviations, SI), ``modes``
+        (actuator -> group -> mode per sample, or None).
+    """
+    model, N = problem.model, problem.samples
+    held = np.minimum(np.arange(N + 1), N - 1)  # row k holds the command from sample k on; row N repeats it
+    signals = {"time": np.asarray(result.time_s, dtype=float),
+               f"{problem.control}_cmd": np.asarray(result.control)[held] + trim.value(problem.control)}
+    units = {"time": "s", f"{problem.control}_cmd": model.inputs[model.input_index(problem.control)].unit}
+    for label, states in (("", result.states), ("_simulated", result.simulated_states)):
+        for i, state in enumerate(model.states):
+            signals[f"{state.name}{label}"] = states[:, i] + trim.value(state.name)
+            units[f"{state.name}{label}"] = state.unit
+    modes = {name if group == "mode" else f"{name}_{group}": [per_sample[k] for k in held]
+             for name, groups in (result.modes or {}).items() for group, per_sample in groups.items()}
+    return TimeHistory(signals, units, modes)
+
+
+def write_formulation(run_dir: Path, problem: OptimalControlProblem, trim: TrimPoint, result) -> TimeHistory:
+    """Write a solved formulation's ``<formulation>.csv`` (see :func:`formulation_history`); returns its history."""
+    history = formulation_history(problem, trim, result)
+    write_time_history(run_dir / history_file(result.name), history)
+    return history
+
+
+def write_summary(run_dir: Path, summary: dict, solved) -> Path:
+    """Write summary.json, the last file of an optimize run: ``summary`` marked complete.
+
+    Each entry of ``summary["formulations"]`` gets ``solved`` (its name is
+    in ``solved``: it has a solution) and ``time_history`` (its CSV, or None).
+    """
+    solved = set(solved)
+    formulations = {name: {**entry, "solved": name in solved,
+                           "time_history": history_file(name) if name in solved else None}
+                    for name, entry in summary["formulations"].items()}
+    return write_json(run_dir / SUMMARY_FILE, {**summary, "formulations": formulations,
+                                               "files": OPTIMIZE_FILES, "complete": True})
+
+
+# --- validate --------------------------------------------------------------------
+
+def jsbsim_root(run_dir: Path) -> Path:
+    """The folder of the standalone JSBSim root in a run folder."""
+    return Path(run_dir) / JSBSIM_ROOT
+
+
+def start_validation(run_dir: Path) -> None:
+    """Remove an earlier validation.json, so that until validate ends the folder says it is not validated."""
+    (Path(run_dir) / VALIDATION_FILE).unlink(missing_ok=True)
+
+
+def write_nonlinear(run_dir: Path, formulation: str, history: TimeHistory) -> Path:
+    """Write ``<formulation>_nonlinear.csv``, the JSBSim replay; returns its path."""
+    return write_time_history(Path(run_dir) / nonlinear_file(formulation), history)
+
+
+def write_validation(run_dir: Path, validation: dict) -> Path:
+    """Write validation.json, the last file of validate: ``validation`` marked complete, with the files' notes."""
+    return write_json(Path(run_dir) / VALIDATION_FILE, {**validation, "files": VALIDATION_FILES, "complete": True})
+
+
+# --- reading a run ---------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunFolder:
+    """A complete optimize run folder, read by :func:`read_run`.
+
+    ``solved`` lists the formulations summary.json says have a solution, in
+    its order; each has its time history.
+    """
+
+    path: Path
+    scenario: Scenario
+    trim: TrimPoint
+    summary: dict
+    solved: tuple[str, ...]
+
+    def time_history(self, formulation: str) -> TimeHistory:
+        """The optimizer's time history of ``formulation`` (absolute, SI)."""
+        return read_time_history(self.path / history_file(formulation))
+
+    def nonlinear_history(self, formulation: str) -> TimeHistory:
+        """The JSBSim replay of ``formulation`` written by validate (absolute, SI)."""
+        return read_time_history(self.path / nonlinear_file(formulation))
+
+    def heading_change_rad(self, history: TimeHistory) -> np.ndarray:
+        """``psi`` of ``history`` minus the trim's heading: the heading change the optimizer minimizes, rad."""
+        return history["psi"] - self.trim.rigid_body.psi_rad
+
+    def problem(self) -> OptimalControlProblem:
+        """The problem solved (see :func:`load_problem`)."""
+        return load_problem(self.path)
+
+    def validation(self) -> dict:
+        """validation.json, refused unless validate finished.
+
+        Raises
+        ------
+        FlightvalError
+            No validation.json, or one without ``"complete": true``.
+        """
+        return _completed(self.path, VALIDATION_FILE, "validate was not run, is running or was interrupted",
+                          "validate")
+
+
+def _completed(folder: Path, name: str, why_missing: str, stage: str) -> dict:
+    """The JSON completion mark ``name`` of ``folder``; one line naming what is missing otherwise."""
+    path = folder / name
+    if not path.is_file():
+        raise FlightvalError(f"{folder}: incomplete run folder (no {name}: {why_missing}); "
+                             f"rerun `python -m flightval {stage}`")
+    data = _read_json(path)
+    if not isinstance(data, dict) or data.get("complete") is not True:
+        raise FlightvalError(f"{folder}: incomplete run folder ({name} does not say \"complete\": true; it was "
+                             f"written by another version of flightval); rerun `python -m flightval {stage}`")
+    return data
+
+
+def read_run(path: str | Path) -> RunFolder:
+    """Read a complete optimize run folder: scenario, trim, summary and which formulations were solved.
+
+    Raises
+    ------
+    FlightvalError
+        One line: not a folder, incomplete (no summary.json marked complete),
+        a file unreadable, or a formulation summary.json says was solved
+        without its time history.
+    """
+    folder = Path(path)
+    if not folder.is_dir():
+        raise FlightvalError(f"{folder}: no such run folder (give a folder written by `python -m flightval optimize`)")
+    summary = _completed(folder, SUMMARY_FILE, "the run is still going, was interrupted or failed", "optimize")
+    try:
+        solved = tuple(name for name, entry in summary["formulations"].items() if entry["solved"])
+    except (KeyError, TypeError, AttributeError):
+        raise FlightvalError(f"{folder}: {SUMMARY_FILE} has no \"formulations\" with \"solved\" each; "
+                             "rerun `python -m flightval optimize`") from None
+    for name in solved:
+        if not (folder / history_file(name)).is_file():
+            raise FlightvalError(f"{folder}: {SUMMARY_FILE} says {name} was solved, but {history_file(name)} is "
+                                 "missing; the folder was changed after the run; rerun `python -m flightval optimize`")
+    try:
+        trim = TrimPoint.from_dict(_read_json(folder / TRIM_FILE))
+    except (KeyError, TypeError) as error:
+        raise FlightvalError(f"{folder / TRIM_FILE}: malformed ({error!r}); rerun `python -m flightval optimize`") \
+            from None
+    return RunFolder(folder, load_scenario(folder / SCENARIO_FILE), trim, summary, solved)
