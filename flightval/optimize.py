@@ -284,7 +284,7 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         except FlightvalError as error:
             run.errors.append(str(error))
             continue
-        histories[name] = runfolder.write_formulation(run_dir, problem, point, result)
+        histories[name] = runfolder.write_formulation(run_dir, name, problem, point, result)
     if histories:
         runfolder.write_figures(run_dir, "optimize", plots.optimize_figures(histories, scenario, point))
     runfolder.write_summary(run_dir, {

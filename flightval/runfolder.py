@@ -60,6 +60,7 @@ import os
 import platform
 import re
 import shutil
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -94,7 +95,8 @@ FIGURES = {
 }
 _FIGURE_FORMATS = (("png", 200), ("pdf", None))
 
-_CSV_COLUMNS = ("one row per sample; columns <signal>_<unit> (deg, deg_s, m, mps, g, s); every value absolute, "
+_UNIT_SUFFIXES = ", ".join(suffix for suffix, _ in FILE_UNITS.values())
+_CSV_COLUMNS = (f"one row per sample; columns <signal>_<unit> ({_UNIT_SUFFIXES}); every value absolute, "
                 "not a deviation from the trim: psi is the heading from north, unwrapped (psi minus "
                 "trim.json's rigid_body.psi_rad is the heading change), surface positions are deflections, "
                 "altitude is above sea level; row k's command is held from sample k on, the last row repeats "
@@ -421,9 +423,8 @@ def read_time_history(path: str | Path) -> TimeHistory:
         try:
             name, si_unit = _parse_column(column)
         except ValueError:
-            suffixes = ", ".join(suffix for suffix, _ in FILE_UNITS.values())
             raise FlightvalError(f"{path}: column {column} names no unit (<signal>_<unit> with unit one of "
-                                 f"{suffixes}, or <name>_mode); the file is not a flightval time history") from None
+                                 f"{_UNIT_SUFFIXES}, or <name>_mode); the file is not a flightval time history") from None
         values = [row[i] for row in data]
         if si_unit is None:
             modes[name] = values
@@ -487,14 +488,15 @@ def formulation_history(problem: OptimalControlProblem, trim: TrimPoint, result)
     return TimeHistory(signals, units, modes)
 
 
-def write_formulation(run_dir: Path, problem: OptimalControlProblem, trim: TrimPoint, result) -> TimeHistory:
-    """Write a solved formulation's ``<formulation>.csv`` (see :func:`formulation_history`); returns its history."""
+def write_formulation(run_dir: Path, formulation: str, problem: OptimalControlProblem, trim: TrimPoint,
+                      result) -> TimeHistory:
+    """Write ``<formulation>.csv`` of a solved formulation (see :func:`formulation_history`); returns its history."""
     history = formulation_history(problem, trim, result)
-    write_time_history(run_dir / history_file(result.name), history)
+    write_time_history(run_dir / history_file(formulation), history)
     return history
 
 
-def write_summary(run_dir: Path, summary: dict, solved) -> Path:
+def write_summary(run_dir: Path, summary: dict, solved: Iterable[str]) -> Path:
     """Write summary.json, the last file of an optimize run: ``summary`` marked complete.
 
     Each entry of ``summary["formulations"]`` gets ``solved`` (its name is
