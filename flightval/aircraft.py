@@ -5,23 +5,32 @@ units and radians; JSBSim's imperial units are converted here.
 
 An aircraft is a folder ``<aircraft_dir>/<name>/`` with the JSBSim model
 ``<name>.xml`` and a manifest ``flightval.toml`` that names the properties of
-the flight control system: its commands, its integrator states and its
-surfaces (see ``aircraft/twin_turboprop/flightval.toml``).
+the flight control system: its commands and the role each plays, its
+integrator states, its surfaces, what the trim holds and which states the
+lateral problem has (every key is explained in
+``aircraft/twin_turboprop/flightval.toml``). This module is the only one that
+reads a manifest; every other module takes surface, command and state names
+from the :class:`AircraftSpec` it gives. A manifest is checked twice: its
+keys when it is read (:func:`load_spec`), every property it names against
+the loaded model before flightval sets any (:class:`Simulation`).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from xml.parsers import expat
 
 import jsbsim
 import numpy as np
 
 from flightval.console import c_stdout_to
 from flightval.errors import FlightvalError
+from flightval.toml_table import Invalid, Table, one_of
 
 FT_TO_M = 0.3048
 M_TO_FT = 1.0 / FT_TO_M
@@ -48,6 +57,67 @@ RIGID_BODY_DERIVATIVES = {
 }
 
 
+#: The manifest in each aircraft's folder.
+MANIFEST = "flightval.toml"
+
+#: What flightval does with an FCS command (a manifest command's ``role``), and
+#: the unit that role's command must have. Each role is played by one command.
+ROLE_UNITS = {
+    # the roll-angle command: the one the optimizer chooses; 0 at trim
+    "roll_angle": "rad",
+    # held at the scenario's fixed_commands.lateral_load_factor_g; 0 at trim
+    "lateral_load_factor": "g",
+    # held at the scenario's fixed_commands.normal_load_factor_g; the trim sets it to the load factor flown
+    "normal_load_factor": "g",
+}
+#: Units an integrator state may have (each has a finite-difference step in flightval.linearize).
+INTEGRATOR_UNITS = ("rad", "rad/s", "g")
+#: The properties of a surface under its manifest prefix, and whether flightval sets
+#: them (True) or only reads them. Systems/actuators.xml of twin_turboprop defines them.
+SURFACE_PROPERTIES = {
+    "position-rad": True, "rate-rad_s": True, "position-dot-rad_s": False, "rate-dot-rad_s2": False,
+    "cmd-rad": False, "position-min-rad": True, "position-max-rad": True, "rate-min-rad_s": True,
+    "rate-max-rad_s": True, "natural-frequency-rad_s": False, "damping-ratio": False,
+}
+
+_MANIFEST_KEYS = ("jsbsim_dt_s", "commands", "integrators", "surfaces", "trim", "lateral")
+_COMMAND_KEYS = ("property", "unit", "role")
+_INTEGRATOR_KEYS = ("name", "property", "derivative", "unit")
+_TRIM_KEYS = ("elevator_surface", "elevator_integrator", "throttles")
+_LATERAL_KEYS = ("surfaces", "integrators")
+#: Top-level model elements that load a system file. JSBSim looks for the file in the
+#: aircraft's folder, then in its Systems/ (FGFCS::FindFullPathName; the systems path
+#: Simulation gives it is Systems/ too), adding ".xml" to a name without it.
+_SYSTEM_ELEMENTS = ("system", "autopilot", "flight_control")
+
+
+#: A surface's FCS states are named ``<surface>_position`` (rad) and ``<surface>_rate`` (rad/s).
+POSITION_SUFFIX, RATE_SUFFIX = "_position", "_rate"
+
+
+def position_state(surface: str) -> str:
+    """Name of ``surface``'s position state (rad)."""
+    return surface + POSITION_SUFFIX
+
+
+def rate_state(surface: str) -> str:
+    """Name of ``surface``'s rate state (rad/s)."""
+    return surface + RATE_SUFFIX
+
+
+def command_signal(surface: str) -> str:
+    """Name of the model output that is ``surface``'s actuator command (rad)."""
+    return f"{surface}_command"
+
+
+def surface_of_state(state: str) -> str | None:
+    """The surface whose position or rate ``state`` is, or None for any other state."""
+    for suffix in (POSITION_SUFFIX, RATE_SUFFIX):
+        if state.endswith(suffix) and state != suffix:
+            return state[: -len(suffix)]
+    return None
+
+
 @dataclass(frozen=True)
 class Command:
     """An input of the FCS: a pilot or guidance command."""
@@ -55,6 +125,15 @@ class Command:
     name: str
     property: str
     unit: str
+
+
+@dataclass(frozen=True)
+class CommandRoles:
+    """Which command (a name of the manifest's [commands]) plays each role; see :data:`ROLE_UNITS`."""
+
+    roll_angle: str
+    lateral_load_factor: str
+    normal_load_factor: str
 
 
 @dataclass(frozen=True)
@@ -71,7 +150,8 @@ class FcsState:
 class Surface:
     """A control-surface actuator: second order, with position and rate limits.
 
-    All its properties live under ``prefix`` (e.g. ``fcs/aileron-left``).
+    All its properties live under ``prefix`` (e.g. ``fcs/aileron-left``),
+    named as :data:`SURFACE_PROPERTIES` lists.
     """
 
     name: str
@@ -91,32 +171,61 @@ class Surface:
     def states(self) -> tuple[FcsState, FcsState]:
         """Position (rad) and rate (rad/s) as FCS states."""
         return (
-            FcsState(f"{self.name}_position", self.prop("position-rad"),
-                     self.prop("position-dot-rad_s"), "rad"),
-            FcsState(f"{self.name}_rate", self.prop("rate-rad_s"),
-                     self.prop("rate-dot-rad_s2"), "rad/s"),
+            FcsState(position_state(self.name), self.prop("position-rad"), self.prop("position-dot-rad_s"), "rad"),
+            FcsState(rate_state(self.name), self.prop("rate-rad_s"), self.prop("rate-dot-rad_s2"), "rad/s"),
         )
 
 
 @dataclass(frozen=True)
 class AircraftSpec:
-    """What flightval knows about an aircraft: where its model is and how its FCS is wired."""
+    """What flightval knows about an aircraft: where its model is and how its FCS is wired (its manifest).
+
+    ``roles`` says which command is the optimizer's control and which are
+    held; the trim holds the elevator deflection in
+    ``trim_elevator_integrator`` and ``trim_elevator_surface``;
+    ``lateral_surfaces`` and ``lateral_integrators`` are the FCS states of
+    the lateral problem.
+    """
 
     name: str
     directory: Path
     jsbsim_dt_s: float
     commands: dict[str, Command]
+    roles: CommandRoles
     integrators: tuple[FcsState, ...]
     surfaces: dict[str, Surface]
     trim_elevator_surface: str
     trim_elevator_integrator: str
     throttles: tuple[str, ...]
+    lateral_surfaces: tuple[str, ...]
+    lateral_integrators: tuple[str, ...]
+
+    @property
+    def manifest(self) -> Path:
+        """The manifest file."""
+        return self.directory / MANIFEST
+
+    @property
+    def model_file(self) -> Path:
+        """The JSBSim model, ``<name>.xml``."""
+        return self.directory / f"{self.name}.xml"
 
     @property
     def fcs_states(self) -> tuple[FcsState, ...]:
         """Every FCS state: the integrators, then position and rate of each surface."""
         surface_states = tuple(s for surface in self.surfaces.values() for s in surface.states)
         return self.integrators + surface_states
+
+    def named_properties(self) -> list[tuple[str, str, bool]]:
+        """Every JSBSim property the manifest names: (its manifest key, the property, whether flightval sets it)."""
+        named = [(f"commands.{c.name}.property", c.property, True) for c in self.commands.values()]
+        for i, state in enumerate(self.integrators):
+            named += [(f"integrators[{i}].property", state.property, True),
+                      (f"integrators[{i}].derivative", state.derivative, False)]
+        named += [(f"surfaces.{surface.name}", surface.prop(suffix), written)
+                  for surface in self.surfaces.values() for suffix, written in SURFACE_PROPERTIES.items()]
+        named += [(f"trim.throttles[{i}]", prop, True) for i, prop in enumerate(self.throttles)]
+        return named
 
 
 def tank_properties(contents_kg: tuple[float, ...]) -> dict[str, float]:
@@ -141,11 +250,11 @@ def available_aircraft(directory: Path) -> list[str]:
     if not directory.is_dir():
         return []
     return sorted(p.name for p in directory.iterdir()
-                  if (p / f"{p.name}.xml").is_file() and (p / "flightval.toml").is_file())
+                  if (p / f"{p.name}.xml").is_file() and (p / MANIFEST).is_file())
 
 
 def load_spec(name: str, directory: str | os.PathLike | None = None) -> AircraftSpec:
-    """Read the manifest of aircraft ``name``.
+    """Read and check the manifest of aircraft ``name`` (its properties are checked when JSBSim loads it).
 
     Parameters
     ----------
@@ -157,43 +266,158 @@ def load_spec(name: str, directory: str | os.PathLike | None = None) -> Aircraft
     Raises
     ------
     FlightvalError
-        Unknown aircraft, or a manifest with a missing or malformed entry.
+        Unknown aircraft, or a manifest with a missing, unknown or malformed
+        key: one line naming the file and the key.
     """
     root = aircraft_dir(directory)
     folder = root / name
-    manifest = folder / "flightval.toml"
+    manifest = folder / MANIFEST
     if not (folder / f"{name}.xml").is_file() or not manifest.is_file():
         known = ", ".join(available_aircraft(root)) or "none"
         raise FlightvalError(
             f"unknown aircraft '{name}' in {root} (available: {known}); "
-            "an aircraft is a folder NAME/ with NAME.xml and flightval.toml")
+            f"an aircraft is a folder NAME/ with NAME.xml and {MANIFEST}")
     try:
         with manifest.open("rb") as f:
             data = tomllib.load(f)
-        commands = {key: Command(key, value["property"], value["unit"])
-                    for key, value in data["commands"].items()}
-        integrators = tuple(FcsState(i["name"], i["property"], i["derivative"], i["unit"])
-                            for i in data["integrators"])
-        surfaces = {key: Surface(key, prefix) for key, prefix in data["surfaces"].items()}
-        trim = data["trim"]
-        spec = AircraftSpec(
-            name=name, directory=folder, jsbsim_dt_s=float(data["jsbsim_dt_s"]),
-            commands=commands, integrators=integrators, surfaces=surfaces,
-            trim_elevator_surface=trim["elevator_surface"],
-            trim_elevator_integrator=trim["elevator_integrator"],
-            throttles=tuple(trim["throttles"]))
-    except (KeyError, TypeError, ValueError, tomllib.TOMLDecodeError) as error:
-        raise FlightvalError(f"{manifest}: malformed manifest ({error!r})") from None
-    for key in ("roll_angle", "lateral_load_factor", "normal_load_factor"):
-        if key not in spec.commands:
-            raise FlightvalError(f"{manifest}: [commands] needs '{key}'")
-    if spec.trim_elevator_surface not in spec.surfaces:
-        raise FlightvalError(f"{manifest}: trim.elevator_surface "
-                             f"'{spec.trim_elevator_surface}' is not a surface")
-    if spec.trim_elevator_integrator not in {i.name for i in spec.integrators}:
-        raise FlightvalError(f"{manifest}: trim.elevator_integrator "
-                             f"'{spec.trim_elevator_integrator}' is not an integrator")
+    except tomllib.TOMLDecodeError as error:
+        raise FlightvalError(f"{manifest}: invalid TOML: {error}") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise FlightvalError(f"{manifest}: cannot read the manifest ({error})") from None
+    try:
+        return _read_manifest(Table(data, "", _MANIFEST_KEYS), name, folder)
+    except Invalid as issue:
+        raise FlightvalError(f"{manifest}: {issue}") from None
+
+
+def _read_manifest(top: Table, name: str, folder: Path) -> AircraftSpec:
+    # read in the order of the file, so the first problem in it is the one reported
+    jsbsim_dt_s = top.positive("jsbsim_dt_s")
+    commands, roles = _read_commands(top.table("commands", None, what="command"))
+    integrators = tuple(FcsState(t.name("name"), t.string("property"), t.string("derivative"),
+                                 t.choice("unit", INTEGRATOR_UNITS))
+                        for t in top.tables("integrators", _INTEGRATOR_KEYS))
+    if not integrators:
+        raise Invalid("integrators: none given; the trim needs at least the elevator's ([[integrators]])")
+    s = top.table("surfaces", None, what="surface")
+    surfaces = {key: Surface(key, s.string(key).rstrip("/")) for key in s.data}
+    if not surfaces:
+        raise Invalid('surfaces: none given; name each surface with its property prefix (aileron = "fcs/aileron")')
+    state_names = [i.name for i in integrators] + [s.name for v in surfaces.values() for s in v.states]
+    for i, state in enumerate(integrators):
+        if state_names.count(state.name) > 1:
+            raise Invalid(f'integrators[{i}].name: "{state.name}" names another FCS state too '
+                          "(each integrator and each <surface>_position, <surface>_rate needs its own name)")
+    integrator_names = tuple(i.name for i in integrators)
+    trim = top.table("trim", _TRIM_KEYS)
+    lateral = top.table("lateral", _LATERAL_KEYS)
+    spec = AircraftSpec(
+        name=name, directory=folder, jsbsim_dt_s=jsbsim_dt_s, commands=commands, roles=roles,
+        integrators=integrators, surfaces=surfaces,
+        trim_elevator_surface=trim.choice("elevator_surface", tuple(surfaces)),
+        trim_elevator_integrator=trim.choice("elevator_integrator", integrator_names),
+        throttles=trim.strings("throttles"),
+        lateral_surfaces=lateral.choices("surfaces", tuple(surfaces)),
+        lateral_integrators=lateral.choices("integrators", integrator_names))
+    if not spec.lateral_surfaces:
+        raise Invalid("lateral.surfaces: none given; the lateral problem needs the surfaces whose saturation it models")
     return spec
+
+
+def _read_commands(table: Table) -> tuple[dict[str, Command], CommandRoles]:
+    """The manifest's [commands] and which of them plays each role (each role exactly once)."""
+    commands, roles = {}, {}
+    for key in table.data:
+        t = table.table(key, _COMMAND_KEYS)
+        prop = t.string("property")
+        role = t.choice("role", tuple(ROLE_UNITS))
+        if role in roles:
+            raise Invalid(f'{t.where("role")}: commands.{roles[role]} has the role "{role}" already; '
+                          "each role is one command's")
+        commands[key] = Command(key, prop, t.choice("unit", (ROLE_UNITS[role],)))
+        roles[role] = key
+    for role in ROLE_UNITS:
+        if role not in roles:
+            raise Invalid(f'commands: no command has role = "{role}" (each of {one_of(ROLE_UNITS)} '
+                          "needs one command)")
+    return commands, CommandRoles(**roles)
+
+
+def _top_level_file_references(path: Path) -> list[tuple[str, str, int]]:
+    """(tag, file attribute, line) of each top-level element of XML file ``path`` that names a file.
+
+    Raises
+    ------
+    FlightvalError
+        ``path`` unreadable or not well-formed XML: its line, once.
+    """
+    parser = expat.ParserCreate()
+    references, depth = [], 0
+
+    def start(tag, attributes):
+        nonlocal depth
+        if depth == 1 and "file" in attributes:
+            references.append((tag, attributes["file"], parser.CurrentLineNumber))
+        depth += 1
+
+    def end(tag):
+        nonlocal depth
+        depth -= 1
+
+    parser.StartElementHandler, parser.EndElementHandler = start, end
+    try:
+        parser.Parse(path.read_bytes(), True)
+    except OSError as error:
+        raise FlightvalError(f"{path}: cannot read the aircraft file ({error.strerror})") from None
+    except expat.ExpatError as error:
+        raise FlightvalError(f"{path}, line {error.lineno}: broken XML ({expat.ErrorString(error.code)}); "
+                             "JSBSim cannot load the aircraft until the file is fixed") from None
+    return references
+
+
+def check_model_files(spec: AircraftSpec) -> None:
+    """Check that the model and every system file it loads exist and are well-formed XML, before JSBSim reads them.
+
+    JSBSim reports a broken file with a long traceback; this says which file
+    and line, once.
+
+    Raises
+    ------
+    FlightvalError
+        A file that is not well-formed XML, or a system file the model names that is not there.
+    """
+    for tag, file, line in _top_level_file_references(spec.model_file):
+        if tag not in _SYSTEM_ELEMENTS:
+            continue
+        filename = file if file.endswith(".xml") else f"{file}.xml"
+        candidates = [spec.directory / filename, spec.directory / "Systems" / filename]
+        found = next((path for path in candidates if path.is_file()), None)
+        if found is None:
+            raise FlightvalError(f'{spec.model_file}, line {line}: <{tag} file="{file}"> names no file '
+                                 f"(looked for {' and '.join(map(str, candidates))})")
+        _top_level_file_references(found)
+
+
+def _check_properties(spec: AircraftSpec, fdm: jsbsim.FGFDMExec) -> None:
+    """Check every property the manifest names against those the loaded model defines (JSBSim's catalog).
+
+    JSBSim creates any property it is asked to set, so a misspelt name would
+    otherwise be accepted and act on nothing. Run right after loading,
+    before anything is set.
+    """
+    access = {}
+    for line in fdm.query_property_catalog("").splitlines():
+        name, _, mode = line.rpartition(" (")
+        access[name] = mode
+    for key, prop, written in spec.named_properties():
+        # the catalog names element 0 of an indexed property without its index
+        mode = access.get(re.sub(r"\[0\](?=/|$)", "", prop))
+        if mode is None:
+            raise FlightvalError(f"{spec.manifest}: {key}: aircraft '{spec.name}' defines no property "
+                                 f"'{prop}' (check the name against {spec.model_file.name} and Systems/)")
+        if written and "W" not in mode:
+            raise FlightvalError(f"{spec.manifest}: {key}: property '{prop}' of aircraft '{spec.name}' is "
+                                 "read-only, but flightval sets it")
 
 
 @dataclass(frozen=True)
@@ -230,6 +454,7 @@ class Simulation:
         self.dt_s = float(dt_s if dt_s is not None else spec.jsbsim_dt_s)
         if not (self.dt_s > 0.0 and math.isfinite(self.dt_s)):
             raise FlightvalError(f"JSBSim time step must be positive, got {self.dt_s} s")
+        check_model_files(spec)
         jsbsim.FGJSBBase().debug_lvl = 0
         with c_stdout_to("devnull"):
             fdm = jsbsim.FGFDMExec(None)
@@ -238,16 +463,19 @@ class Simulation:
             fdm.set_engine_path(str(jsbsim_engine_dir()))
             fdm.set_systems_path(str(spec.directory / "Systems"))
             fdm.set_dt(self.dt_s)
-            loaded = fdm.load_model(spec.name)
+            try:
+                loaded = fdm.load_model(spec.name)
+            except jsbsim.BaseError as error:
+                raise FlightvalError(f"JSBSim could not load aircraft '{spec.name}' from {spec.directory}: "
+                                     f"{' '.join(str(error).split())}") from None
         if not loaded:
             raise FlightvalError(f"JSBSim could not load aircraft '{spec.name}' from {spec.directory}")
         self.fdm = fdm
-        missing = [s.property for s in spec.fcs_states if not fdm.query_property_catalog(s.property)]
-        missing += [s.derivative for s in spec.fcs_states if not fdm.query_property_catalog(s.derivative)]
-        missing += [c.property for c in spec.commands.values() if not fdm.query_property_catalog(c.property)]
-        if missing:
-            raise FlightvalError(f"aircraft '{spec.name}': its FCS has no property {missing[0]} "
-                                 "named in flightval.toml")
+        _check_properties(spec, fdm)
+        catalog = fdm.query_property_catalog("propulsion/engine").splitlines()
+        self._engine_property_names = [line.split(" ")[0] for line in catalog if line.endswith("(RW)")
+                                       and not line.split(" ")[0].endswith("/set-running")]
+        self._settled_engines: dict[str, float] | None = None
 
     # --- raw properties -------------------------------------------------
     def get(self, prop: str) -> float:
@@ -302,15 +530,24 @@ class Simulation:
             self.set(prop, lbs)
 
     def engine_properties(self) -> dict[str, float]:
-        """Every read-write property of every engine, in JSBSim's units: their state (N1, N2 of a turbine).
+        """The engines' state as the last :meth:`initialize` settled it, in JSBSim's units.
 
-        JSBSim settles engines only at full throttle when it starts them
+        Every read-write property of every engine (N1, N2 of a turbine),
+        recorded by :meth:`initialize` once the engines were settled at the
+        throttle then set; steps taken since do not change it. JSBSim settles
+        engines only at full throttle when it starts them
         (``propulsion/set-running``); setting these afterwards restores the
-        engines as they are now, e.g. settled at the trim throttle.
+        engines as :meth:`initialize` left them.
+
+        Raises
+        ------
+        RuntimeError
+            :meth:`initialize` has not run on this instance yet.
         """
-        catalog = self.fdm.query_property_catalog("propulsion/engine").splitlines()
-        names = [line.split(" ")[0] for line in catalog if line.endswith("(RW)")]
-        return {name: self.get(name) for name in names if not name.endswith("/set-running")}
+        if self._settled_engines is None:
+            raise RuntimeError("Simulation.engine_properties: no engine has been settled yet; call initialize() "
+                               "(flightval.trim.apply_trim does) first")
+        return dict(self._settled_engines)
 
     def set_throttle(self, throttle: float) -> None:
         """Set every engine's throttle command (0 to 1)."""
@@ -361,11 +598,13 @@ class Simulation:
         ``run_ic`` evaluates the model with a zero FCS step, so FCS states keep
         the values set and only their derivatives are recomputed. The FCS
         runs before JSBSim computes load factors, hence :meth:`evaluate`.
+        The settled engines are recorded for :meth:`engine_properties`.
         """
         self.fdm["propulsion/set-running"] = -1
         self.fdm.run_ic()
         self.fdm.get_propulsion().get_steady_state()
         self.evaluate()
+        self._settled_engines = {name: self.get(name) for name in self._engine_property_names}
 
     def evaluate(self) -> None:
         """Recompute every derivative at the state set, without advancing time or settling engines.

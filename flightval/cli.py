@@ -63,7 +63,7 @@ def _cmd_trim(args: argparse.Namespace) -> int:
         ("pitch attitude", f"{deg(point.theta_rad):9.4f} deg"),
         ("throttle", f"{point.throttle:9.4f}"),
         *((f"{name.replace('_', ' ')}", f"{deg(value):9.4f} deg") for name, value in point.surfaces_rad.items()),
-        ("normal load factor command", f"{point.commands['normal_load_factor']:9.4f} g"),
+        ("normal load factor command", f"{point.commands[spec.roles.normal_load_factor]:9.4f} g"),
         ("mass", f"{point.mass_kg:9.1f} kg"),
     ]
     units = {"u_dot": "m/s2", "v_dot": "m/s2", "w_dot": "m/s2",

@@ -8,9 +8,10 @@ an edited aircraft or FCS gives a new model.
 
 State set (SI): airspeed, alpha, q, theta, altitude (longitudinal); beta, p,
 r, phi, psi (lateral-directional); then every FCS state (integrators, then
-each surface's position and rate). Inputs: the FCS commands (roll angle,
-lateral and normal load factor). Thrust is held at the trim throttle, the
-engines at steady state.
+each surface's position and rate). Inputs: every FCS command of the
+aircraft's manifest (for the twin turboprop: roll angle, lateral and normal
+load factor). Thrust is held at the trim throttle, the engines at steady
+state. The lateral subsystem's FCS states are the manifest's ``[lateral]``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.linalg
 
-from flightval.aircraft import RigidBodyState, Simulation
+from flightval.aircraft import (AircraftSpec, RigidBodyState, Simulation, command_signal, position_state,
+                                rate_state, surface_of_state)
 from flightval.errors import FlightvalError
 from flightval.trim import TrimPoint, apply_trim
 
@@ -172,12 +174,16 @@ class _ClosedLoop:
         self.fcs = spec.fcs_states
         self.states = tuple(Signal(n, RIGID_BODY_UNITS[n]) for n in RIGID_BODY_STATES) + tuple(
             Signal(s.name, s.unit) for s in self.fcs)
+        names = [s.name for s in self.states]
+        repeated = sorted({name for name in names if names.count(name) > 1})
+        if repeated:
+            raise FlightvalError(f"{spec.manifest}: FCS state '{repeated[0]}' has the name of a rigid-body state "
+                                 f"({', '.join(RIGID_BODY_STATES)}); rename it")
         self.inputs = tuple(Signal(c.name, c.unit) for c in spec.commands.values())
-        surface_outputs = tuple(Signal(s.name, s.unit) for s in self.fcs
-                                if s.name.endswith(("_position", "_rate")))
+        surface_outputs = tuple(Signal(s.name, s.unit) for surface in spec.surfaces.values() for s in surface.states)
         # the command each actuator receives: with it the actuator's own
         # parameters can be read back from A (see actuator_parameters)
-        self.commanded = {f"{name}_command": surface.prop("cmd-rad") for name, surface in spec.surfaces.items()}
+        self.commanded = {command_signal(name): surface.prop("cmd-rad") for name, surface in spec.surfaces.items()}
         surface_outputs += tuple(Signal(name, "rad") for name in self.commanded)
         self.outputs = (tuple(Signal(n, RIGID_BODY_UNITS[n]) for n in
                               ("beta", "phi", "psi", "p", "r", "airspeed", "altitude"))
@@ -269,18 +275,16 @@ def linearize(sim: Simulation, trim: TrimPoint, step_scale: float = 1.0) -> Line
                        trim=trim, notes=notes)
 
 
-def lateral_state_names(model: LinearModel, sim_spec) -> list[str]:
+def lateral_state_names(spec: AircraftSpec) -> list[str]:
     """The paper's lateral-directional subsystem: lateral rigid body, lateral controller, lateral actuators.
 
-    Lateral controller states are the integrators other than the trim
-    elevator's; lateral actuators every surface other than the trim elevator.
+    The controller's integrators and the surfaces are the manifest's
+    ``[lateral]`` ones, in its order; each surface contributes its position
+    and rate.
     """
-    elevator = sim_spec.trim_elevator_surface
-    names = list(LATERAL_STATES)
-    names += [i.name for i in sim_spec.integrators if i.name != sim_spec.trim_elevator_integrator]
-    for surface in sim_spec.surfaces.values():
-        if surface.name != elevator:
-            names += [s.name for s in surface.states]
+    names = list(LATERAL_STATES) + list(spec.lateral_integrators)
+    for surface in spec.lateral_surfaces:
+        names += [s.name for s in spec.surfaces[surface].states]
     return names
 
 
@@ -304,8 +308,8 @@ def classify_modes(model: LinearModel) -> list[tuple[complex, str]]:
                 key = "longitudinal"
             elif name in LATERAL_STATES:
                 key = "lateral"
-            elif name.endswith(("_position", "_rate")):
-                key = name.rsplit("_", 1)[0] + " actuator"
+            elif surface_of_state(name) is not None:
+                key = surface_of_state(name) + " actuator"
             else:
                 key = "controller"
             groups[key] = groups.get(key, 0.0) + s
@@ -345,8 +349,8 @@ def actuator_parameters(model: LinearModel, surface: str) -> tuple[float, float]
     command as a model output, wn^2 = A[rate, position] / (C[cmd, position] - 1)
     and 2 zeta wn = wn^2 C[cmd, rate] - A[rate, rate].
     """
-    pos, rate = model.state_index(f"{surface}_position"), model.state_index(f"{surface}_rate")
-    cmd = model.output_names.index(f"{surface}_command")
+    pos, rate = model.state_index(position_state(surface)), model.state_index(rate_state(surface))
+    cmd = model.output_names.index(command_signal(surface))
     wn2 = model.A[rate, pos] / (model.C[cmd, pos] - 1.0)
     two_zeta_wn = wn2 * model.C[cmd, rate] - model.A[rate, rate]
     wn = math.sqrt(wn2)

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from flightval.actuator_logic import Limits
-from flightval.aircraft import AircraftSpec, Simulation, load_spec
+from flightval.aircraft import AircraftSpec, Simulation, load_spec, position_state, rate_state
 from flightval.errors import FlightvalError
 from flightval.linearize import LinearModel, lateral_state_names, linearize
 from flightval.problem import ActuatorSpec, OptimalControlProblem
@@ -46,7 +46,7 @@ def linearize_at(spec: AircraftSpec, altitude_m: float, airspeed_mps: float) -> 
     sim = Simulation(spec)
     point = trim(spec, altitude_m, airspeed_mps, sim)
     model = linearize(sim, point)
-    return Linearization(spec, sim, point, model, model.subsystem(lateral_state_names(model, spec)))
+    return Linearization(spec, sim, point, model, model.subsystem(lateral_state_names(spec)))
 
 
 @dataclass(frozen=True)
@@ -80,25 +80,42 @@ def build_problem(scenario: Scenario, aircraft_dir: str | None = None) -> Proble
     Raises
     ------
     FlightvalError
-        Unknown aircraft, failed trim, or a scenario that does not fit the model.
+        Unknown aircraft, a scenario that does not fit the aircraft (see
+        :meth:`Scenario.check_aircraft`), or a failed trim.
     """
     spec = load_spec(scenario.aircraft, aircraft_dir)
+    scenario.check_aircraft(spec)  # before the trim: a misnamed surface is the first thing to hear about
     found = linearize_at(spec, scenario.flight_condition.altitude_m, scenario.flight_condition.airspeed_mps)
-    return ProblemSetup(scenario, found, problem_from_scenario(scenario, found.lateral, found.trim))
+    return ProblemSetup(scenario, found, problem_from_scenario(scenario, found.lateral, found.trim, spec))
 
 
-def problem_from_scenario(scenario: Scenario, lateral: LinearModel, trim: TrimPoint) -> OptimalControlProblem:
+def held_commands(scenario: Scenario, spec: AircraftSpec, trim: TrimPoint) -> dict[str, float]:
+    """The commands the scenario holds over the horizon, by the aircraft's command names (absolute, in g).
+
+    The lateral load factor command at the scenario's value, the normal one
+    at the scenario's or, for ``"trim"``, at the trim's (see the manifest's roles).
+    """
+    roles, nz = spec.roles, scenario.fixed_commands.normal_load_factor_g
+    return {roles.lateral_load_factor: scenario.fixed_commands.lateral_load_factor_g,
+            roles.normal_load_factor: trim.commands[roles.normal_load_factor] if nz is None else nz}
+
+
+def problem_from_scenario(scenario: Scenario, lateral: LinearModel, trim: TrimPoint,
+                          spec: AircraftSpec) -> OptimalControlProblem:
     """The scenario's problem on the continuous ``lateral`` model, discretized as the scenario says.
 
     Values become deviations from ``trim``. Actuators of the scenario that
     are not in the model (the elevator, for the lateral problem) are left
-    out here; their limits act in the replay.
+    out here; their limits act in the replay. ``spec`` is the aircraft
+    trimmed and linearized (its command roles and surfaces).
 
     Raises
     ------
     FlightvalError
-        A trim deflection outside its limits, or a terminal state the model lacks.
+        A scenario that does not fit ``spec``, a trim deflection outside its
+        limits, or a terminal state the model lacks.
     """
+    scenario.check_aircraft(spec)
     model = lateral.discretize(scenario.dt_s, scenario.horizon.discretization)
     offsets = {}
 
@@ -107,22 +124,21 @@ def problem_from_scenario(scenario: Scenario, lateral: LinearModel, trim: TrimPo
         return value - offsets[name]
 
     (control_name, limits), = scenario.controls.items()
-    fixed = {"lateral_load_factor": scenario.fixed_commands.lateral_load_factor_g}
-    nz = scenario.fixed_commands.normal_load_factor_g
-    fixed["normal_load_factor"] = trim.commands["normal_load_factor"] if nz is None else nz
-    fixed_dev = {name: deviation(name, value) for name, value in fixed.items() if name in model.input_names}
+    fixed_dev = {name: deviation(name, value) for name, value in held_commands(scenario, spec, trim).items()
+                 if name in model.input_names}
     actuators = []
     for name, lim in scenario.actuators.items():
-        if f"{name}_position" not in model.state_names:
+        position, rate = position_state(name), rate_state(name)
+        if position not in model.state_names:
             continue
-        p0 = trim.value(f"{name}_position")
+        p0 = trim.value(position)
         actuators.append(ActuatorSpec(
-            name, f"{name}_position", f"{name}_rate",
+            name, position, rate,
             Limits(lim.position_min_rad - p0, lim.position_max_rad - p0, lim.rate_min_rad_s, lim.rate_max_rad_s),
             lim.saturation))
         if not (lim.position_min_rad < p0 < lim.position_max_rad):
-            raise FlightvalError(f"scenario: actuators.{name}: the trim position {math.degrees(p0):.2f} deg "
-                                 "is outside the position limits")
+            raise FlightvalError(f"scenario {scenario.source or scenario.name}: actuators.{name}: the trim "
+                                 f"position {math.degrees(p0):.2f} deg is outside the position limits")
     for state in scenario.terminal:
         model.state_index(state)
     return OptimalControlProblem(

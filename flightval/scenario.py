@@ -5,8 +5,13 @@ limits, the terminal conditions, the objective, every actuator's position and
 rate limits (a fault is just a limit) and the solver options. The file speaks
 degrees and g, with the unit in every key (``limit_deg``, ``rate_limit_deg_s``);
 a :class:`Scenario` holds SI values and radians. The shipped reference
-scenario (DESIGN.md, "The reference scenario") is
+scenario (docs/design.md, "The reference scenario") is
 ``flightval/scenarios/reference.toml``.
+
+The command it optimizes and the surfaces it limits are named as the
+aircraft's manifest names them; reading a file checks only that they are
+names, :meth:`Scenario.check_aircraft` checks them against the aircraft
+where the two meet (the problem's building, the replay).
 
 Every problem in a file is a :class:`~flightval.errors.FlightvalError` with a
 one-line message naming the file, the key path and what would be valid.
@@ -20,11 +25,16 @@ import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from flightval import __version__
 from flightval.actuator_logic import ENCODINGS
 from flightval.errors import FlightvalError
 from flightval.options import BACKENDS, SolverOptions
+from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
+
+if TYPE_CHECKING:
+    from flightval.aircraft import AircraftSpec
 
 #: Where the shipped scenarios live; a bare name given to :func:`load_scenario` is looked up here.
 SHIPPED_SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -66,8 +76,6 @@ _UNIT_CONVERSIONS = {
     "mps": (float, float),
 }
 
-ACTUATORS = ("aileron_left", "aileron_right", "rudder", "elevator")
-CONTROLS = ("roll_angle",)
 DISCRETIZATIONS = ("euler", "zoh")
 SENSES = ("minimize", "maximize")
 #: "mld": the actuator saturates as mixed logical dynamics; "constraints":
@@ -299,6 +307,34 @@ class Scenario:
         scenario = _parse(data, f"{self.source or self.name} (override)")
         return replace(scenario, source=self.source)
 
+    def check_aircraft(self, spec: AircraftSpec) -> None:
+        """Check that the scenario fits aircraft ``spec``: the control and every actuator are the aircraft's.
+
+        The control must be the aircraft's roll-angle command (its manifest's
+        ``role = "roll_angle"``); ``actuators`` must limit every surface of
+        the aircraft and no other.
+
+        Raises
+        ------
+        FlightvalError
+            One line naming the scenario file, the key and what the aircraft has.
+        """
+        label = f"scenario {self.source or self.name}"
+        surfaces = ", ".join(spec.surfaces)
+        for name in self.actuators:
+            if name not in spec.surfaces:
+                raise FlightvalError(f"{label}: actuators.{name}: aircraft '{spec.name}' has no such surface "
+                                     f"(its surfaces: {surfaces})")
+        for name in spec.surfaces:
+            if name not in self.actuators:
+                raise FlightvalError(f"{label}: actuators: no table actuators.{name}, but aircraft '{spec.name}' "
+                                     f"has surface '{name}' (its surfaces: {surfaces}; the scenario limits each)")
+        roll = spec.roles.roll_angle
+        for name in self.controls:
+            if name != roll:
+                raise FlightvalError(f"{label}: controls.{name}: aircraft '{spec.name}' has no such command to "
+                                     f"optimize; its roll-angle command is '{roll}' ([controls.{roll}])")
+
 
 def list_shipped_scenarios() -> list[str]:
     """Names of the scenarios shipped with flightval (each loadable by name)."""
@@ -348,145 +384,21 @@ def load_scenario(path: str | os.PathLike | None = None) -> Scenario:
 
 # --- reading ---------------------------------------------------------------
 
-class _Invalid(Exception):
-    """A problem at a key path; :func:`_parse` prefixes the source and makes it a FlightvalError."""
-
-
-def _describe(value) -> str:
-    """A value as TOML would name its type, for "got ..." in messages."""
-    if isinstance(value, bool):
-        return f"a boolean ({str(value).lower()})"
-    if isinstance(value, str):
-        return f'a string ("{value}")'
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, list):
-        return "an array"
-    if isinstance(value, (int, float)):
-        return str(value)
-    return f"a {type(value).__name__} ({value})"
-
-
-def _one_of(options) -> str:
-    quoted = [f'"{o}"' for o in options]
-    return quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
-
-
-def _is_number(value) -> bool:
-    # TOML's true/false are Python bools, which are ints: never a number here
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-class _Table:
-    """A TOML table being read, with its key path for messages; its keys are checked on entry.
-
-    ``keys`` are the required and only allowed keys; ``what`` names them in
-    messages ("key", "actuator", ...).
-    """
-
-    def __init__(self, data, path: str, keys: tuple[str, ...], what: str = "key"):
-        if not isinstance(data, dict):
-            raise _Invalid(f"{path} must be a table, got {_describe(data)}")
-        known = ", ".join(keys)
-        for key in data:
-            if key not in keys:
-                raise _Invalid(f"unknown {what} '{self._join(path, key)}' (known: {known})")
-        for key in keys:
-            if key not in data:
-                raise _Invalid(f"missing {what} '{self._join(path, key)}' (required: {known})")
-        self.data = data
-        self.path = path
-
-    @staticmethod
-    def _join(path: str, key: str) -> str:
-        return f"{path}.{key}" if path else key
-
-    def where(self, key: str) -> str:
-        """The key path of ``key``."""
-        return self._join(self.path, key)
-
-    def table(self, key: str, keys: tuple[str, ...], what: str = "key") -> _Table:
-        """The sub-table ``key``, its keys checked."""
-        return _Table(self.data[key], self.where(key), keys, what)
-
-    def number(self, key: str) -> float:
-        """A finite number (an integer is accepted as a float)."""
-        return _finite(self.data[key], self.where(key))
-
-    def positive(self, key: str) -> float:
-        """A finite number above zero."""
-        value = self.number(key)
-        if value <= 0.0:
-            raise _Invalid(f"{self.where(key)} must be positive, got {self.data[key]}")
-        return value
-
-    def integer(self, key: str, minimum: int = 1) -> int:
-        """An integer of at least ``minimum``."""
-        value = self.data[key]
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise _Invalid(f"{self.where(key)} must be an integer, got {_describe(value)}")
-        if value < minimum:
-            raise _Invalid(f"{self.where(key)} must be at least {minimum}, got {value}")
-        return value
-
-    def string(self, key: str, empty_ok: bool = False) -> str:
-        """A string, non-empty unless ``empty_ok``."""
-        value = self.data[key]
-        if not isinstance(value, str):
-            raise _Invalid(f"{self.where(key)} must be a string, got {_describe(value)}")
-        if not (empty_ok or value.strip()):
-            raise _Invalid(f"{self.where(key)} must not be empty")
-        return value
-
-    def choice(self, key: str, options: tuple[str, ...]) -> str:
-        """One string of ``options``."""
-        value = self.data[key]
-        if value not in options:
-            raise _Invalid(f"{self.where(key)} must be {_one_of(options)}, got {_describe(value)}")
-        return value
-
-    def limits_rad(self, key: str, *, contains_zero: str | None = None) -> tuple[float, float]:
-        """A range ``[lower, upper]`` in degrees (or deg/s), returned in radians.
-
-        ``contains_zero``, if given, requires lower <= 0 <= upper and says why.
-        """
-        value, where = self.data[key], self.where(key)
-        if not (isinstance(value, list) and len(value) == 2):
-            raise _Invalid(f"{where} must be an array [lower, upper] of two numbers, got {_describe(value)}")
-        lower, upper = (_finite(v, f"{where}[{i}]") for i, v in enumerate(value))
-        if lower > upper:
-            raise _Invalid(f"{where}: lower limit {value[0]} is above upper limit {value[1]}")
-        if lower == upper:
-            raise _Invalid(f"{where}: lower and upper limit are both {value[0]}; "
-                           "a range needs a positive width (lower < upper)")
-        if contains_zero and not lower <= 0.0 <= upper:
-            raise _Invalid(f"{where}: the range [{value[0]}, {value[1]}] must contain 0 ({contains_zero})")
-        return math.radians(lower), math.radians(upper)
-
-
-def _finite(value, where: str) -> float:
-    if not _is_number(value):
-        raise _Invalid(f"{where} must be a number, got {_describe(value)}")
-    if not math.isfinite(value):
-        raise _Invalid(f"{where} must be a finite number, got {value}")
-    return float(value)
-
-
 def _parse(data: dict, label: str) -> Scenario:
     """Validate the parsed layout of a scenario file and build the Scenario."""
     try:
-        return _build(_Table(data, "", _TOP_KEYS))
-    except _Invalid as issue:
+        return _build(Table(data, "", _TOP_KEYS))
+    except Invalid as issue:
         raise FlightvalError(f"scenario {label}: {issue}") from None
 
 
-def _build(top: _Table) -> Scenario:
+def _build(top: Table) -> Scenario:
     # checked in the order of the file, so the first problem in it is the one reported
     name = top.string("name")
     description = top.string("description", empty_ok=True)
     aircraft = top.string("aircraft")
     if not _FOLDER_NAME.fullmatch(aircraft):
-        raise _Invalid(f"aircraft must be an aircraft's folder name (letters, digits, _ . -), "
+        raise Invalid(f"aircraft must be an aircraft's folder name (letters, digits, _ . -), "
                        f'got "{aircraft}"')
 
     fc = top.table("flight_condition", _FLIGHT_CONDITION_KEYS)
@@ -499,18 +411,22 @@ def _build(top: _Table) -> Scenario:
                       binary_block_samples=h.integer("binary_block_samples"),
                       discretization=h.choice("discretization", DISCRETIZATIONS))
     if horizon.samples % horizon.binary_block_samples:
-        raise _Invalid(f"horizon.samples ({horizon.samples}) must be a multiple of "
+        raise Invalid(f"horizon.samples ({horizon.samples}) must be a multiple of "
                        f"horizon.binary_block_samples ({horizon.binary_block_samples})")
 
-    c = top.table("controls", CONTROLS, what="control")
+    # names of commands and surfaces are the aircraft's: Scenario.check_aircraft checks them
+    c = top.table("controls", None, what="control")
+    if len(c.data) != 1:
+        raise Invalid(f"controls must hold exactly one table, the command to optimize (as [controls.<command>]), "
+                      f"got {len(c.data)}")
     controls = {control: ControlLimits(*c.table(control, _CONTROL_KEYS).limits_rad("limit_deg"))
-                for control in CONTROLS}
+                for control in c.data}
 
     f = top.table("fixed_commands", _FIXED_COMMAND_KEYS)
     normal = f.data["normal_load_factor_g"]
-    if not (normal == TRIM or _is_number(normal)):
-        raise _Invalid(f'{f.where("normal_load_factor_g")} must be "{TRIM}" or a number in g, '
-                       f"got {_describe(normal)}")
+    if not (normal == TRIM or is_number(normal)):
+        raise Invalid(f'{f.where("normal_load_factor_g")} must be "{TRIM}" or a number in g, '
+                       f"got {describe(normal)}")
     fixed = FixedCommands(lateral_load_factor_g=f.number("lateral_load_factor_g"),
                           normal_load_factor_g=None if normal == TRIM else f.number("normal_load_factor_g"))
 
@@ -520,12 +436,14 @@ def _build(top: _Table) -> Scenario:
     objective = Objective(sense=o.choice("sense", SENSES), state=o.choice("state", tuple(STATE_UNITS)))
     if objective.state in terminal:
         key = f"{objective.state}_{STATE_UNITS[objective.state]}"
-        raise _Invalid(f"objective.state: {objective.state} is fixed by terminal.{key}, so the "
+        raise Invalid(f"objective.state: {objective.state} is fixed by terminal.{key}, so the "
                        "objective would be constant; optimize another state or drop the terminal value")
 
-    a = top.table("actuators", ACTUATORS, what="actuator")
+    a = top.table("actuators", None, what="actuator")
+    if not a.data:
+        raise Invalid("actuators must hold a table [actuators.<surface>] for each surface of the aircraft, got none")
     actuators = {}
-    for actuator in ACTUATORS:
+    for actuator in a.data:
         t = a.table(actuator, _ACTUATOR_KEYS)
         position = t.limits_rad("position_limit_deg")
         rate = t.limits_rad("rate_limit_deg_s", contains_zero="a surface at rest has zero rate")
@@ -535,7 +453,7 @@ def _build(top: _Table) -> Scenario:
     time_limit_s = s.positive("time_limit_s")
     mip_gap = s.number("mip_gap")
     if not 0.0 <= mip_gap < 1.0:
-        raise _Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
+        raise Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
     solver = SolverOptions(time_limit_s=time_limit_s, mip_gap=mip_gap,
                            threads=s.integer("threads"), backend=s.choice("backend", BACKENDS),
                            encoding=s.choice("encoding", ENCODINGS))
@@ -549,7 +467,7 @@ def _build(top: _Table) -> Scenario:
 def _terminal(data) -> dict[str, float]:
     """Terminal conditions: ``<state>_<unit> = value`` -> {state: SI value}."""
     if not isinstance(data, dict):
-        raise _Invalid(f"terminal must be a table, got {_describe(data)}")
+        raise Invalid(f"terminal must be a table, got {describe(data)}")
     terminal = {}
     for key, value in data.items():
         where = f"terminal.{key}"
@@ -557,12 +475,12 @@ def _terminal(data) -> dict[str, float]:
         state, _, unit = key.partition("_")
         if state not in STATE_UNITS:
             examples = ", ".join(f"{s}_{u}" for s, u in STATE_UNITS.items())
-            raise _Invalid(f"unknown key '{where}': '{state}' is not a state (known: {examples})")
+            raise Invalid(f"unknown key '{where}': '{state}' is not a state (known: {examples})")
         expected = STATE_UNITS[state]
         if unit != expected:
             got = f"unit suffix '_{unit}'" if unit else "no unit suffix"
-            raise _Invalid(f"{where}: {got} for {state}; write {state}_{expected} ({state} is in {expected})")
-        terminal[state] = _UNIT_CONVERSIONS[unit][0](_finite(value, where))
+            raise Invalid(f"{where}: {got} for {state}; write {state}_{expected} ({state} is in {expected})")
+        terminal[state] = _UNIT_CONVERSIONS[unit][0](finite(value, where))
     return terminal
 
 
@@ -570,14 +488,14 @@ def _terminal(data) -> dict[str, float]:
 
 #: The comment written after a key, saying what would be valid.
 _KEY_COMMENTS = {
-    "discretization": _one_of(DISCRETIZATIONS),
+    "discretization": one_of(DISCRETIZATIONS),
     "normal_load_factor_g": f'"{TRIM}" or a number in g',
-    "sense": _one_of(SENSES),
+    "sense": one_of(SENSES),
     "state": "final value of this state",
     "saturation": '"mld" (saturates as logic) or "constraints" (must never saturate)',
     "mip_gap": "relative",
-    "backend": _one_of(BACKENDS),
-    "encoding": _one_of(ENCODINGS) + " (the MLD logic's rows)",
+    "backend": one_of(BACKENDS),
+    "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
 }
 
 

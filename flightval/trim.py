@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from flightval.aircraft import AircraftSpec, RigidBodyState, Simulation
+from flightval.aircraft import AircraftSpec, RigidBodyState, Simulation, position_state
 from flightval.errors import FlightvalError
 
 #: Acceptance of a trim: translational (m/s^2) and rotational (rad/s^2) residuals.
@@ -37,7 +37,8 @@ class TrimPoint:
 
     ``fcs_states`` holds every FCS state by name and ``commands`` every FCS
     command; with ``rigid_body`` and ``throttle`` they restore the trim in
-    JSBSim exactly (see :func:`apply_trim`).
+    JSBSim exactly (see :func:`apply_trim`). ``elevator_rad`` is the trim
+    elevator's deflection (the manifest's ``trim.elevator_surface``).
     """
 
     aircraft: str
@@ -46,6 +47,7 @@ class TrimPoint:
     alpha_rad: float
     theta_rad: float
     throttle: float
+    elevator_rad: float
     rigid_body: RigidBodyState
     fcs_states: dict[str, float]
     commands: dict[str, float]
@@ -54,11 +56,6 @@ class TrimPoint:
     jsbsim_dt_s: float
     surfaces_rad: dict[str, float] = field(default_factory=dict)
     tank_contents_kg: tuple[float, ...] = ()
-
-    @property
-    def elevator_rad(self) -> float:
-        """Elevator deflection at trim, rad."""
-        return self.surfaces_rad["elevator"]
 
     def value(self, name: str) -> float:
         """Value at the trim of a linear-model state or input named ``name`` (SI), e.g. ``"alpha"``."""
@@ -81,7 +78,8 @@ class TrimPoint:
             "alpha_deg": math.degrees(self.alpha_rad),
             "theta_deg": math.degrees(self.theta_rad),
             "throttle": self.throttle,
-            "elevator_deg": math.degrees(self.surfaces_rad.get("elevator", float("nan"))),
+            "elevator_rad": self.elevator_rad,
+            "elevator_deg": math.degrees(self.elevator_rad),
             "surfaces_deg": {k: math.degrees(v) for k, v in self.surfaces_rad.items()},
             "mass_kg": self.mass_kg,
             "tank_contents_kg": list(self.tank_contents_kg),
@@ -98,6 +96,7 @@ class TrimPoint:
         return cls(
             aircraft=data["aircraft"], altitude_m=data["altitude_m"], airspeed_mps=data["airspeed_mps"],
             alpha_rad=data["alpha_rad"], theta_rad=data["theta_rad"], throttle=data["throttle"],
+            elevator_rad=data["elevator_rad"],
             rigid_body=RigidBodyState(**data["rigid_body"]), fcs_states=dict(data["fcs_states"]),
             commands=dict(data["commands"]), residuals=dict(data["residuals"]),
             mass_kg=data["mass_kg"], jsbsim_dt_s=data["jsbsim_dt_s"],
@@ -116,7 +115,7 @@ def _fcs_at_rest(spec: AircraftSpec, elevator_rad: float) -> dict[str, float]:
     """FCS states at trim: integrators and surfaces at rest, the elevator holding ``elevator_rad``."""
     states = {s.name: 0.0 for s in spec.fcs_states}
     states[spec.trim_elevator_integrator] = elevator_rad
-    states[f"{spec.trim_elevator_surface}_position"] = elevator_rad
+    states[position_state(spec.trim_elevator_surface)] = elevator_rad
     return states
 
 
@@ -136,14 +135,14 @@ def _evaluate(sim: Simulation, altitude_m: float, airspeed_mps: float,
     """Derivatives of the aircraft at a candidate trim, with nz_c set to the measured nz."""
     spec = sim.spec
     sim.set_throttle(throttle)
-    sim.set_command("roll_angle", 0.0)
-    sim.set_command("lateral_load_factor", 0.0)
+    sim.set_command(spec.roles.roll_angle, 0.0)
+    sim.set_command(spec.roles.lateral_load_factor, 0.0)
     sim.set_rigid_body(_level_state(altitude_m, airspeed_mps, alpha_rad))
     sim.set_fcs_states(_fcs_at_rest(spec, elevator_rad))
     sim.initialize()
     # nz_c at trim is the load factor the aircraft flies; with it the normal
     # loop's error is zero and the elevator command equals the integrator.
-    sim.set_command("normal_load_factor", sim.load_factors_g()[1])
+    sim.set_command(spec.roles.normal_load_factor, sim.load_factors_g()[1])
     sim.evaluate()
     return sim.rigid_body_derivatives(), sim.fcs_derivatives()
 
@@ -211,7 +210,7 @@ def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
         if throttle > 1.0 - 1e-6 or throttle < 1e-6:
             at_bound.append(f"throttle {throttle:.2f}")
         if min(abs(elevator_rad - b) for b in elevator_bounds) < 1e-6:
-            at_bound.append(f"elevator {math.degrees(elevator_rad):.1f} deg")
+            at_bound.append(f"{spec.trim_elevator_surface} {math.degrees(elevator_rad):.1f} deg")
         why = (f"{', '.join(at_bound)} at its limit" if at_bound
                else f"residual u_dot {residuals['u_dot']:.2g} m/s2, w_dot {residuals['w_dot']:.2g} m/s2, "
                     f"q_dot {residuals['q_dot']:.2g} rad/s2")
@@ -222,8 +221,8 @@ def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
     states = sim.fcs_states()
     return TrimPoint(
         aircraft=spec.name, altitude_m=altitude_m, airspeed_mps=airspeed_mps,
-        alpha_rad=alpha, theta_rad=alpha, throttle=throttle,
+        alpha_rad=alpha, theta_rad=alpha, throttle=throttle, elevator_rad=elevator_rad,
         rigid_body=_level_state(altitude_m, airspeed_mps, alpha),
         fcs_states=states, commands=commands, residuals=residuals,
         mass_kg=sim.mass_kg(), jsbsim_dt_s=sim.dt_s, tank_contents_kg=sim.tank_contents_kg(),
-        surfaces_rad={name: states[f"{name}_position"] for name in spec.surfaces})
+        surfaces_rad={name: states[position_state(name)] for name in spec.surfaces})

@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flightval.aircraft import Simulation, load_spec
+from flightval.aircraft import AircraftSpec, Simulation, load_spec, position_state, rate_state
 from flightval.errors import FlightvalError
+from flightval.pipeline import held_commands
 from flightval.results import DEFAULT_RUNS_DIR, versions, write_json
 from flightval.scenario import Scenario, load_scenario
 from flightval.trim import TrimPoint, apply_trim
@@ -315,7 +316,7 @@ def command_profile(history: dict[str, np.ndarray], scenario: Scenario, source: 
 
 # --- flying ------------------------------------------------------------------
 
-def replay_start(trim: TrimPoint, scenario: Scenario) -> TrimPoint:
+def replay_start(trim: TrimPoint, scenario: Scenario, spec: AircraftSpec) -> TrimPoint:
     """The trim with the scenario's fixed commands: where every replay starts.
 
     Raises
@@ -329,19 +330,13 @@ def replay_start(trim: TrimPoint, scenario: Scenario) -> TrimPoint:
         if p0 is not None and not lim.position_min_rad <= p0 <= lim.position_max_rad:
             raise FlightvalError(f"scenario actuators.{name}: the trim deflection {math.degrees(p0):.2f} deg is "
                                  "outside its position limits; the replay starts from the trim")
-    commands = dict(trim.commands)
-    commands["lateral_load_factor"] = scenario.fixed_commands.lateral_load_factor_g
-    if scenario.fixed_commands.normal_load_factor_g is not None:
-        commands["normal_load_factor"] = scenario.fixed_commands.normal_load_factor_g
-    return replace(trim, commands=commands)
+    return replace(trim, commands={**trim.commands, **held_commands(scenario, spec, trim)})
 
 
 def impose_limits(sim: Simulation, scenario: Scenario) -> None:
     """Impose the scenario's position and rate limits on every actuator of ``sim``."""
+    scenario.check_aircraft(sim.spec)
     for name, lim in scenario.actuators.items():
-        if name not in sim.spec.surfaces:
-            raise FlightvalError(f"scenario actuators.{name}: aircraft '{sim.spec.name}' has no such surface "
-                                 f"(its surfaces: {', '.join(sim.spec.surfaces)})")
         sim.set_surface_limits(name, position_min_rad=lim.position_min_rad, position_max_rad=lim.position_max_rad,
                                rate_min_rad_s=lim.rate_min_rad_s, rate_max_rad_s=lim.rate_max_rad_s)
 
@@ -376,8 +371,8 @@ def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
               "altitude": body.altitude_m, "airspeed": sim.airspeed_mps(), "ny": ny, "nz": nz}
     fcs = sim.fcs_states()
     for name, surface in sim.spec.surfaces.items():
-        values[f"{name}_position"] = fcs[f"{name}_position"]
-        values[f"{name}_rate"] = fcs[f"{name}_rate"]
+        values[f"{name}_position"] = fcs[position_state(name)]
+        values[f"{name}_rate"] = fcs[rate_state(name)]
         values[f"{name}_cmd"] = sim.get(surface.prop("cmd-rad"))
     return values
 
@@ -405,7 +400,7 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
         Every signal at samples 0..N, or up to the sample that left the
         envelope (then ``diverged`` says why).
     """
-    start = replay_start(trim, scenario)
+    start = replay_start(trim, scenario, sim.spec)
     impose_limits(sim, scenario)
     apply_trim(sim, start)
     frames = frames_per_sample(scenario, sim)
@@ -445,8 +440,8 @@ def _absolute_linear(history: dict[str, np.ndarray], trim: TrimPoint) -> dict[st
     """The linear time history as absolute values where the replay records absolute ones (surfaces)."""
     out = dict(history)
     for name, p0 in trim.surfaces_rad.items():
-        if f"{name}_position" in out:
-            out[f"{name}_position"] = out[f"{name}_position"] + p0
+        if position_state(name) in out:
+            out[position_state(name)] = out[position_state(name)] + p0
     return out
 
 
@@ -480,7 +475,7 @@ def validate_run(run_dir: str | Path, aircraft_dir: str | Path | None = None,
     run = read_run_folder(run_dir)
     spec = load_spec(run.scenario.aircraft, aircraft_dir)
     sim = Simulation(spec)
-    start = replay_start(run.trim, run.scenario)
+    start = replay_start(run.trim, run.scenario, spec)
     impose_limits(sim, run.scenario)
     apply_trim(sim, start)
     root = jsbsim_script.write_jsbsim_root(run.path / "jsbsim", sim, start)

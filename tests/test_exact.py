@@ -9,6 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flightval.actuator_logic import EXACT, Limits, simulate
+from flightval.aircraft import load_spec
 from flightval.linearize import LinearModel, Signal, actuator_parameters
 from flightval.pipeline import linearize_at, problem_from_scenario
 from flightval.problem import state_bounds, transcribe
@@ -30,7 +31,7 @@ def short_problem(lateral_model, reference_trim, samples, block, initial_state):
     _, lateral = lateral_model
     scenario = load_scenario().with_overrides(final_time_s=0.02 * samples, samples=samples,
                                               binary_block_samples=block)
-    problem = problem_from_scenario(scenario, lateral, reference_trim)
+    problem = problem_from_scenario(scenario, lateral, reference_trim, load_spec(reference_trim.aircraft))
     # no terminal conditions: a random command must be able to have a trajectory
     return dataclasses.replace(problem, terminal={}, initial_state=initial_state)
 

@@ -109,7 +109,7 @@ def test_small_roll_doublet_linear_model_agrees_with_jsbsim(model_and_sim, refer
 
 def test_lateral_subsystem_and_its_neglected_coupling(model_and_sim, spec):
     model, _ = model_and_sim
-    lateral = model.subsystem(lateral_state_names(model, spec))
+    lateral = model.subsystem(lateral_state_names(spec))
     assert lateral.state_names == ["beta", "p", "r", "phi", "psi", "roll_integrator", "lateral_integrator",
                                    "aileron_left_position", "aileron_left_rate", "aileron_right_position",
                                    "aileron_right_rate", "rudder_position", "rudder_rate"]

@@ -7,8 +7,8 @@ from dataclasses import replace
 import pytest
 
 from flightval.errors import FlightvalError
-from flightval.scenario import (ACTUATORS, SHIPPED_SCENARIO_DIR, ActuatorLimits, Scenario,
-                                list_shipped_scenarios, load_scenario)
+from flightval.scenario import (SHIPPED_SCENARIO_DIR, ActuatorLimits, Scenario, list_shipped_scenarios,
+                                load_scenario)
 
 REFERENCE_FILE = SHIPPED_SCENARIO_DIR / "reference.toml"
 REFERENCE_TEXT = REFERENCE_FILE.read_text()
@@ -29,7 +29,7 @@ def edited(*edits):
     return text
 
 
-def test_reference_has_the_design_values_in_si():
+def test_reference_has_the_design_values_in_si(spec):
     s = load_scenario()
     assert s.name == "reference"
     assert s.aircraft == "twin_turboprop"
@@ -47,7 +47,8 @@ def test_reference_has_the_design_values_in_si():
     assert s.fixed_commands.normal_load_factor_g is None  # at trim
     assert s.terminal == {"phi": 0.0, "p": 0.0, "r": 0.0}
     assert (s.objective.sense, s.objective.state) == ("minimize", "psi")
-    assert list(s.actuators) == list(ACTUATORS)
+    assert list(s.actuators) == list(spec.surfaces)
+    s.check_aircraft(spec)  # the shipped scenario fits the shipped aircraft
     assert s.actuators["aileron_left"] == ActuatorLimits(
         math.radians(-2.0), math.radians(2.0), math.radians(-40.0), math.radians(40.0), "mld")
     assert s.actuators["aileron_left"].position_max_rad == math.radians(2)
@@ -152,6 +153,7 @@ def test_with_overrides_validates_like_a_file(overrides, message):
     assert str(error.value).startswith(f"scenario {REFERENCE_FILE} (override): ")
 
 
+ACTUATOR_TABLES = REFERENCE_TEXT[REFERENCE_TEXT.index("[actuators.aileron_left]"):REFERENCE_TEXT.index("[solver]")]
 ELEVATOR_TABLE = """[actuators.elevator]
 position_limit_deg = [-25.0, 25.0]
 rate_limit_deg_s = [-40.0, 40.0]
@@ -240,15 +242,19 @@ BAD_INPUTS = {
     "encoding unknown": (
         [('encoding = "big-m"', 'encoding = "sos1"')],
         'solver.encoding must be "big-m" or "hull", got a string ("sos1")'),
-    "unknown actuator": (
-        [("[actuators.rudder]", "[actuators.flap]")],
-        "unknown actuator 'actuators.flap' (known: aileron_left, aileron_right, rudder, elevator)"),
-    "misspelt actuator": (
+    "actuator not a name": (
+        [("[actuators.rudder]", '[actuators."rudder-1"]')],
+        "actuator 'actuators.rudder-1' is not a name (a letter, then letters, digits or _)"),
+    "misspelt actuator key is still checked": (
         [(ELEVATOR_TABLE, "[actuators.elevator_]\n")],
-        "unknown actuator 'actuators.elevator_'"),
-    "actuator left out": (
-        [(ELEVATOR_TABLE + 'saturation = "constraints"', "")],
-        "missing actuator 'actuators.elevator' (required: aileron_left, aileron_right, rudder, elevator)"),
+        "missing key 'actuators.elevator_.position_limit_deg'"),
+    "no actuators": (
+        [(ACTUATOR_TABLES, "[actuators]\n\n")],
+        "actuators must hold a table [actuators.<surface>] for each surface of the aircraft, got none"),
+    "two controls": (
+        [("[controls.roll_angle]\nlimit_deg = [-45.0, 45.0]",
+          "[controls.roll_angle]\nlimit_deg = [-45.0, 45.0]\n[controls.yaw]\nlimit_deg = [-1.0, 1.0]")],
+        "controls must hold exactly one table, the command to optimize (as [controls.<command>]), got 2"),
     "unknown terminal state": (
         [("phi_deg = 0.0", "gamma_deg = 0.0")],
         "unknown key 'terminal.gamma_deg': 'gamma' is not a state (known: beta_deg, p_deg_s,"),
@@ -310,3 +316,29 @@ def test_unreadable_files_are_one_line(tmp_path):
     binary.write_bytes(b"name = \"\xff\"\n")
     with pytest.raises(FlightvalError, match="binary.toml: not a UTF-8 text file"):
         load_scenario(binary)
+
+
+FITS_AIRCRAFT = {
+    "actuator the aircraft lacks": (
+        [("[actuators.rudder]", "[actuators.flap]")],
+        "actuators.flap: aircraft 'twin_turboprop' has no such surface "
+        "(its surfaces: aileron_left, aileron_right, rudder, elevator)"),
+    "surface the scenario does not limit": (
+        [(ELEVATOR_TABLE + 'saturation = "constraints"', "")],
+        "actuators: no table actuators.elevator, but aircraft 'twin_turboprop' has surface 'elevator' "
+        "(its surfaces: aileron_left, aileron_right, rudder, elevator; the scenario limits each)"),
+    "control that is not the roll-angle command": (
+        [("[controls.roll_angle]", "[controls.bank_angle]")],
+        "controls.bank_angle: aircraft 'twin_turboprop' has no such command to optimize; "
+        "its roll-angle command is 'roll_angle' ([controls.roll_angle])"),
+}
+
+
+@pytest.mark.parametrize("edits, message", FITS_AIRCRAFT.values(), ids=FITS_AIRCRAFT.keys())
+def test_scenario_is_checked_against_the_aircraft_where_both_meet(tmp_path, spec, edits, message):
+    # the file alone is valid: names of surfaces and commands are the aircraft's to judge
+    path = write(tmp_path, edited(*edits), "other.toml")
+    scenario = load_scenario(path)
+    with pytest.raises(FlightvalError) as error:
+        scenario.check_aircraft(spec)
+    assert str(error.value) == f"scenario {path}: {message}"
