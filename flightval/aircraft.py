@@ -277,6 +277,9 @@ def load_spec(name: str, directory: str | os.PathLike | None = None) -> Aircraft
         raise FlightvalError(
             f"unknown aircraft '{name}' in {root} (available: {known}); "
             f"an aircraft is a folder NAME/ with NAME.xml and {MANIFEST}")
+    # absolute: JSBSim resolves a relative aircraft path against its own root, not the working folder
+    folder = folder.resolve()
+    manifest = folder / MANIFEST
     try:
         with manifest.open("rb") as f:
             data = tomllib.load(f)

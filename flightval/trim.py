@@ -147,6 +147,23 @@ def _evaluate(sim: Simulation, altitude_m: float, airspeed_mps: float,
     return sim.rigid_body_derivatives(), sim.fcs_derivatives()
 
 
+def _why_not_trimmed(spec: AircraftSpec, unknowns: tuple[float, float, float],
+                     elevator_bounds: tuple[float, float], residuals: dict[str, float]) -> str:
+    """Why the trim failed: the unknowns (alpha rad, throttle, elevator rad) at a limit, else the residuals."""
+    alpha, throttle, elevator_rad = unknowns
+    at_bound = []
+    if min(abs(alpha - b) for b in ALPHA_BOUNDS_RAD) < 1e-6:
+        at_bound.append(f"alpha {math.degrees(alpha):.1f} deg")
+    if throttle > 1.0 - 1e-6 or throttle < 1e-6:
+        at_bound.append(f"throttle {throttle:.2f}")
+    if min(abs(elevator_rad - b) for b in elevator_bounds) < 1e-6:
+        at_bound.append(f"{spec.trim_elevator_surface} {math.degrees(elevator_rad):.1f} deg")
+    if at_bound:
+        return f"{', '.join(at_bound)} at its limit"
+    return (f"residual u_dot {residuals['u_dot']:.2g} m/s2, w_dot {residuals['w_dot']:.2g} m/s2, "
+            f"q_dot {residuals['q_dot']:.2g} rad/s2")
+
+
 def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
          sim: Simulation | None = None) -> TrimPoint:
     """Trim straight and level flight.
@@ -204,16 +221,7 @@ def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
                  < ANGULAR_ACCEL_TOLERANCE_RAD_S2
                  and abs(worst_fcs[1]) < FCS_TOLERANCE)
     if not converged:
-        at_bound = []
-        if min(abs(alpha - b) for b in ALPHA_BOUNDS_RAD) < 1e-6:
-            at_bound.append(f"alpha {math.degrees(alpha):.1f} deg")
-        if throttle > 1.0 - 1e-6 or throttle < 1e-6:
-            at_bound.append(f"throttle {throttle:.2f}")
-        if min(abs(elevator_rad - b) for b in elevator_bounds) < 1e-6:
-            at_bound.append(f"{spec.trim_elevator_surface} {math.degrees(elevator_rad):.1f} deg")
-        why = (f"{', '.join(at_bound)} at its limit" if at_bound
-               else f"residual u_dot {residuals['u_dot']:.2g} m/s2, w_dot {residuals['w_dot']:.2g} m/s2, "
-                    f"q_dot {residuals['q_dot']:.2g} rad/s2")
+        why = _why_not_trimmed(spec, (alpha, throttle, elevator_rad), elevator_bounds, residuals)
         raise FlightvalError(
             f"cannot trim {spec.name} in level flight at {altitude_m:g} m, {airspeed_mps:g} m/s ({why}); "
             "the condition is outside its envelope, try another airspeed or altitude")

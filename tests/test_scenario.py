@@ -92,7 +92,7 @@ def test_round_trip_is_exact_for_awkward_values(tmp_path):
         ("p_deg_s = 0.0\nr_deg_s = 0.0", "p_deg_s = 18.4\naltitude_m = 2450.5\nairspeed_mps = 66"),
         ('state = "psi"', 'state = "beta"'),
         ('sense = "minimize"', 'sense = "maximize"'),
-        ('description = "DESIGN.md', 'description = "quote \\" backslash \\\\ tab \\t \\u00e9 DESIGN.md'),
+        ('description = "The reference', 'description = "quote \\" backslash \\\\ tab \\t \\u00e9 The reference'),
     )
     first = load_scenario(write(tmp_path, text, "awkward.toml"))
     assert first.controls["roll_angle"].min_rad == math.radians(-36.8)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from flightval.aircraft import Simulation
+from flightval.aircraft import Simulation, rate_state
 from flightval.errors import FlightvalError
 from flightval.trim import TrimPoint, apply_trim, trim
 
@@ -16,7 +16,7 @@ def test_trim_residuals_within_tolerance(reference_trim):
     assert max(abs(r[k]) for k in ("p_dot", "q_dot", "r_dot")) < 1e-4
 
 
-def test_trim_is_level_flight_of_a_dhc6_class_aircraft(reference_trim):
+def test_trim_is_level_flight_of_a_dhc6_class_aircraft(reference_trim, spec):
     # lift equals weight within the normal load factor JSBSim measures
     assert 5500 < reference_trim.mass_kg < 5900
     assert reference_trim.theta_rad == pytest.approx(reference_trim.alpha_rad)
@@ -25,9 +25,12 @@ def test_trim_is_level_flight_of_a_dhc6_class_aircraft(reference_trim):
     assert reference_trim.commands["normal_load_factor"] == pytest.approx(
         math.cos(reference_trim.alpha_rad), abs=0.02)
     # every FCS state is at rest: surfaces at their commands, no rate
-    assert all(abs(reference_trim.fcs_states[f"{s}_rate"]) < 1e-12
-               for s in ("aileron_left", "aileron_right", "rudder", "elevator"))
-    assert reference_trim.fcs_states["normal_integrator"] == pytest.approx(reference_trim.elevator_rad)
+    assert all(abs(reference_trim.fcs_states[rate_state(s)]) < 1e-12 for s in spec.surfaces)
+    assert list(reference_trim.surfaces_rad) == ["aileron_left", "aileron_right", "rudder", "elevator"]
+    # the elevator's integrator holds the trim deflection (the manifest's [trim])
+    assert reference_trim.fcs_states["normal_integrator"] == reference_trim.elevator_rad
+    assert reference_trim.surfaces_rad["elevator"] == reference_trim.elevator_rad
+    assert math.degrees(reference_trim.elevator_rad) == pytest.approx(-1.3822, abs=1e-4)  # README's Trim
 
 
 def test_thirty_seconds_at_trim_commands_hold_the_condition(trimmed_sim, reference_trim):
