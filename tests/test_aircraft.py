@@ -115,6 +115,15 @@ def test_manifest_keys_are_checked_with_one_line_naming_file_and_key(tmp_path, o
     assert "\n" not in text
 
 
+def test_a_manifest_fault_is_one_line_on_the_command_line(tmp_path):
+    folder = twin_copy(tmp_path, "flightval.toml", ('elevator_integrator = "normal_integrator"',
+                                                     'elevator_integrator = "pitch_integrator"'))
+    result = cli("trim", "--json", "--aircraft-dir", str(tmp_path))
+    assert_one_line_error(result, f"{folder.resolve() / 'flightval.toml'}: trim.elevator_integrator must be "
+                                  '"roll_integrator", "lateral_integrator" or "normal_integrator", '
+                                  'got a string ("pitch_integrator")')
+
+
 def test_shipped_manifest_reads_as_documented(spec):
     assert (spec.roles.roll_angle, spec.roles.lateral_load_factor, spec.roles.normal_load_factor) == (
         "roll_angle", "lateral_load_factor", "normal_load_factor")
