@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from flightval import runfolder
-from flightval.aircraft import Simulation, load_spec
+from flightval.aircraft import AircraftSpec, Simulation, load_spec, position_state, rate_state
 from flightval.errors import FlightvalError
+from flightval.pipeline import held_commands
 from flightval.runfolder import RunFolder, TimeHistory
 from flightval.scenario import Scenario
 from flightval.trim import TrimPoint, apply_trim
@@ -209,7 +210,7 @@ def command_profile(history: TimeHistory, scenario: Scenario, source: Path) -> n
 
 # --- flying ------------------------------------------------------------------
 
-def replay_start(trim: TrimPoint, scenario: Scenario) -> TrimPoint:
+def replay_start(trim: TrimPoint, scenario: Scenario, spec: AircraftSpec) -> TrimPoint:
     """The trim with the scenario's fixed commands: where every replay starts.
 
     Raises
@@ -223,19 +224,13 @@ def replay_start(trim: TrimPoint, scenario: Scenario) -> TrimPoint:
         if p0 is not None and not lim.position_min_rad <= p0 <= lim.position_max_rad:
             raise FlightvalError(f"scenario actuators.{name}: the trim deflection {math.degrees(p0):.2f} deg is "
                                  "outside its position limits; the replay starts from the trim")
-    commands = dict(trim.commands)
-    commands["lateral_load_factor"] = scenario.fixed_commands.lateral_load_factor_g
-    if scenario.fixed_commands.normal_load_factor_g is not None:
-        commands["normal_load_factor"] = scenario.fixed_commands.normal_load_factor_g
-    return replace(trim, commands=commands)
+    return replace(trim, commands={**trim.commands, **held_commands(scenario, spec, trim)})
 
 
 def impose_limits(sim: Simulation, scenario: Scenario) -> None:
     """Impose the scenario's position and rate limits on every actuator of ``sim``."""
+    scenario.check_aircraft(sim.spec)
     for name, lim in scenario.actuators.items():
-        if name not in sim.spec.surfaces:
-            raise FlightvalError(f"scenario actuators.{name}: aircraft '{sim.spec.name}' has no such surface "
-                                 f"(its surfaces: {', '.join(sim.spec.surfaces)})")
         sim.set_surface_limits(name, position_min_rad=lim.position_min_rad, position_max_rad=lim.position_max_rad,
                                rate_min_rad_s=lim.rate_min_rad_s, rate_max_rad_s=lim.rate_max_rad_s)
 
@@ -270,8 +265,8 @@ def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
               "altitude": body.altitude_m, "airspeed": sim.airspeed_mps(), "ny": ny, "nz": nz}
     fcs = sim.fcs_states()
     for name, surface in sim.spec.surfaces.items():
-        values[f"{name}_position"] = fcs[f"{name}_position"]
-        values[f"{name}_rate"] = fcs[f"{name}_rate"]
+        values[f"{name}_position"] = fcs[position_state(name)]
+        values[f"{name}_rate"] = fcs[rate_state(name)]
         values[f"{name}_cmd"] = sim.get(surface.prop("cmd-rad"))
     return values
 
@@ -299,7 +294,7 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
         Every signal at samples 0..N, or up to the sample that left the
         envelope (then ``diverged`` says why).
     """
-    start = replay_start(trim, scenario)
+    start = replay_start(trim, scenario, sim.spec)
     impose_limits(sim, scenario)
     apply_trim(sim, start)
     frames = frames_per_sample(scenario, sim)
@@ -383,7 +378,7 @@ def validate_run(run_dir: str | Path, aircraft_dir: str | Path | None = None,
     runfolder.start_validation(run.path)
     spec = load_spec(run.scenario.aircraft, aircraft_dir)
     sim = Simulation(spec)
-    start = replay_start(run.trim, run.scenario)
+    start = replay_start(run.trim, run.scenario, spec)
     impose_limits(sim, run.scenario)
     apply_trim(sim, start)
     jsbsim_script.write_jsbsim_root(runfolder.jsbsim_root(run.path), sim, start)
