@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightval.budget import Budget
 from flightval.console import c_stdout_to
 from flightval.errors import FlightvalError
 from flightval.options import BACKENDS, SolverOptions
@@ -25,9 +26,11 @@ from flightval.problem import Transcription
 #: Primal and integrality feasibility tolerance given to HiGHS (its defaults are
 #: 1e-7 and 1e-6). A near-integral binary times a big M of 30 still moves a
 #: row by 3e-6, more than the exact logic's EPSILON, which is why every MIP
-#: solution is polished (see _polished). Tighter (1e-8) made HiGHS 1.16's MIP
+#: solution is polished (see polish). Tighter (1e-8) made HiGHS 1.16's MIP
 #: presolve declare feasible fixed-command instances infeasible.
 FEASIBILITY_TOLERANCE = 1e-7
+#: Share of a MILP solve's time kept for its polish (an LP of the same size, solved cold).
+POLISH_SHARE = 0.1
 
 
 @dataclass
@@ -63,8 +66,8 @@ def _finite_or_none(value) -> float | None:
     return float(value) if value is not None and math.isfinite(value) else None
 
 
-def _relative_gap(primal: float | None, dual: float | None) -> float | None:
-    """HiGHS's definition: |primal - dual| / |primal| (inf where primal is 0)."""
+def relative_gap(primal: float | None, dual: float | None) -> float | None:
+    """HiGHS's relative gap |primal - dual| / |primal| (a fraction; None without both values)."""
     if primal is None or dual is None:
         return None
     return abs(primal - dual) / max(abs(primal), 1e-12)
@@ -84,43 +87,75 @@ class ProgressPrinter:
         self.last = elapsed_s
         inc = f"{incumbent:9.3f}" if incumbent is not None else "     none"
         bnd = f"{bound:9.3f}" if bound is not None else "     none"
-        gap = _relative_gap(incumbent, bound)
+        gap = relative_gap(incumbent, bound)
         gap_text = f"{100 * gap:7.2f} %" if gap is not None else "      - "
         print(f"  [{self.label}] {elapsed_s:7.1f} s  incumbent {inc}  bound {bnd}  gap {gap_text}",
               file=self.stream, flush=True)
 
 
 def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: ProgressPrinter | None = None,
-          mip_start: np.ndarray | None = None) -> SolveResult:
-    """Solve ``tr`` with ``backend`` ("highspy" or "casadi").
+          mip_start: np.ndarray | None = None, budget: Budget | None = None) -> SolveResult:
+    """Solve ``tr`` with ``backend`` ("highspy" or "casadi"); a MILP's solution is then polished.
+
+    The whole call, polish included, stays within its time: HiGHS gets
+    1 - :data:`POLISH_SHARE` of it for a MILP, the polish what is left.
 
     Parameters
     ----------
     options : SolverOptions
-        Time limit (s), relative MIP gap, threads.
+        Time limit (s, unless ``budget`` is given), relative MIP gap, threads.
     progress : ProgressPrinter, optional
         Called during a MIP with elapsed time, incumbent and dual bound.
     mip_start : array, optional
         A feasible z to start from (highspy only; CasADi passes none).
+    budget : Budget, optional
+        The time this call may spend, drawn as "branch and bound" and
+        "polish" (by default, ``options.time_limit_s`` from now).
     """
-    if backend == "highspy":
-        result = _solve_highspy(tr, options, progress, mip_start)
-    elif backend == "casadi":
-        result = _solve_casadi(tr, options, progress)
-    else:
+    if backend not in BACKENDS:
         raise FlightvalError(f"unknown solver backend '{backend}' (known: {', '.join(BACKENDS)})")
-    return _polished(tr, backend, options, result) if tr.integer.any() and result.has_solution else result
+    budget = budget if budget is not None else Budget(options.time_limit_s)
+    is_mip = bool(tr.integer.any())
+    limit_s = budget.grant("branch and bound" if is_mip else "lp", share=1.0 - POLISH_SHARE if is_mip else 1.0)
+    run_options = dataclasses.replace(options, time_limit_s=limit_s)
+    if backend == "highspy":
+        result = _solve_highspy(tr, run_options, progress, mip_start)
+    else:
+        result = _solve_casadi(tr, run_options, progress)
+    if not (is_mip and result.has_solution):
+        return result
+    return polish(tr, backend, dataclasses.replace(options, time_limit_s=budget.grant("polish")), result)
 
 
-def _polished(tr: Transcription, backend: str, options: SolverOptions, result: SolveResult) -> SolveResult:
-    """The MIP solution re-solved as an LP with its binaries fixed to their rounded values.
+def polish(tr: Transcription, backend: str, options: SolverOptions, result: SolveResult) -> SolveResult:
+    """The MIP solution ``result`` re-solved as an LP with its binaries fixed to their rounded values.
 
     A MIP solver accepts binaries within its integrality tolerance of 0 or 1,
     and a big-M row then moves by M times that: enough to cross the exact
     logic's separation. With the binaries exactly integral the active
-    disjuncts hold to the LP's feasibility tolerance.
+    disjuncts hold to the LP's feasibility tolerance, so a point whose
+    binaries already are (a MIP start HiGHS kept) comes back as it is.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The MILP ``result`` solved.
+    backend : str
+        Which backend solves the LP.
+    options : SolverOptions
+        Its time limit (s) bounds the LP; a polish that does not finish keeps the MIP point.
+
+    Returns
+    -------
+    SolveResult
+        ``result`` with the LP's point and objective (and the gap to its
+        dual bound), or ``result`` itself where rounding gave a worse
+        pattern, the LP did not finish, or there was nothing to polish.
     """
-    rounded = np.round(result.z[tr.integer])
+    binaries = result.z[tr.integer]
+    rounded = np.round(binaries)
+    if np.array_equal(binaries, rounded):
+        return result
     lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
     lower[tr.integer] = upper[tr.integer] = rounded
     fixed = dataclasses.replace(tr, col_lower=lower, col_upper=upper, integer=np.zeros_like(tr.integer))
@@ -128,7 +163,7 @@ def _polished(tr: Transcription, backend: str, options: SolverOptions, result: S
     if lp.status != "optimal" or lp.objective > result.objective + 1e-3 * max(1.0, abs(result.objective)):
         # rounding moved it to another, worse pattern (not a tolerance-sized difference): keep the MIP point
         return result
-    gap = _relative_gap(lp.objective, result.dual_bound) if result.gap is not None else None
+    gap = relative_gap(lp.objective, result.dual_bound) if result.gap is not None else None
     return dataclasses.replace(result, z=lp.z, objective=lp.objective, gap=gap,
                                solve_time_s=result.solve_time_s + lp.solve_time_s,
                                message=result.message + "; polished with the binaries fixed")
@@ -141,20 +176,28 @@ _HIGHS_STATUS = {
 }
 
 
-#: Thread count HiGHS's global scheduler was started with in this process (None: not yet).
-_scheduler_threads: int | None = None
+def run_highs(h) -> None:
+    """``h.run()`` on a freshly started HiGHS scheduler.
+
+    HiGHS starts one task scheduler per process, at the first run, with that
+    run's thread count, and refuses any other count later (``run()`` returns
+    an error, status "Not Set"). Restarting it before every run costs about
+    0.1 ms (measured on the faulted toy, 1 and 2 threads) and leaves no state
+    to keep here; a model's warm basis lives in ``h``, not in the scheduler.
+    """
+    import highspy
+
+    highspy.Highs.resetGlobalScheduler(True)
+    h.run()
 
 
 def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
-    """A highspy.Highs holding ``tr`` (as an LP when ``integer`` is False), quiet, with our tolerances."""
+    """A highspy.Highs holding ``tr`` (as an LP when ``integer`` is False), quiet, with our tolerances.
+
+    Run it with :func:`run_highs`, which lets each run have its own thread count.
+    """
     import highspy
 
-    global _scheduler_threads
-    if _scheduler_threads is not None and _scheduler_threads != int(options.threads):
-        # HiGHS fixes its thread count at the first run in a process and refuses any other
-        # later (run() returns an error, status "Not Set"); restart the scheduler instead
-        highspy.Highs.resetGlobalScheduler(True)
-    _scheduler_threads = int(options.threads)
     with c_stdout_to("stderr"):  # the constructor prints HiGHS's banner on stdout
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)
@@ -194,11 +237,12 @@ class FixedBinaryLP:
     def solve(self, binaries: np.ndarray, time_limit_s: float) -> SolveResult:
         """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``."""
         h = self.highs
-        h.setOptionValue("time_limit", float(time_limit_s))
+        # HiGHS holds its time limit against the run time summed over every run of this model
+        h.setOptionValue("time_limit", h.getRunTime() + float(time_limit_s))
         values = np.asarray(binaries, dtype=float)
         h.changeColsBounds(len(self.columns), self.columns, values, values)
         started = time.perf_counter()
-        h.run()
+        run_highs(h)
         elapsed = time.perf_counter() - started
         status_text = h.modelStatusToString(h.getModelStatus())
         status = _HIGHS_STATUS.get(status_text, "error")
@@ -235,7 +279,7 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
         h.setCallback(report, None)
         h.startCallback(highspy.cb.HighsCallbackType.kCallbackMipInterrupt)
     start_time = time.perf_counter()
-    h.run()
+    run_highs(h)
     elapsed = time.perf_counter() - start_time
     status_text = h.modelStatusToString(h.getModelStatus())
     status = _HIGHS_STATUS.get(status_text, "error")
