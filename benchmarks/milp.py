@@ -62,12 +62,16 @@ def main():
         scenario = load_scenario(name)
         problem = build_problem(scenario).problem
         options = dataclasses.replace(scenario.solver, time_limit_s=args.time_limit)
-        lp = solve_formulation(problem, "constraints", "highspy", options, progress=False)
+        lp = solve_formulation(problem, "constraints", dataclasses.replace(options, backend="highspy"),
+                               progress=False)
         for config in args.configs:
             formulation, switches = CONFIGS[config]
+            switches = dict(switches)
+            encoding = switches.pop("encoding", "big-m")
             for backend in args.backends:
-                r = solve_formulation(problem, formulation, backend, options, lp_result=lp, progress=False,
-                                      transcription_options=switches)
+                r = solve_formulation(problem, formulation,
+                                      dataclasses.replace(options, backend=backend, encoding=encoding),
+                                      lp_result=lp, progress=False, transcription_options=switches)
                 better = [t for t, obj in r.timeline if obj < lp.solve.objective - 1e-6]
                 rows.append([name, config, formulation, backend, r.transcription.stats["binaries"],
                              r.transcription.stats["rows"], lp.psi_tf_deg, min(better) if better else None,

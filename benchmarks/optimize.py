@@ -39,7 +39,8 @@ def main():
             start = time.perf_counter()
             tr = transcribe(problem, name)
             build = time.perf_counter() - start
-            result = solve_formulation(problem, name, backend, options, lp_result=lp, progress=False)
+            result = solve_formulation(problem, name, dataclasses.replace(options, backend=backend), lp_result=lp,
+                                       progress=False)
             if name == "constraints":
                 lp = result
             s = result.solve

@@ -18,14 +18,14 @@ The result is a feasible point of the MILP (a MIP start), not a bound.
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from flightval.actuator_logic import simulate
-from flightval.problem import Transcription
+from flightval.budget import Budget
 from flightval.options import SolverOptions
+from flightval.problem import Transcription
 from flightval.solve import FixedBinaryLP, SolveResult, solve
 
 #: Amplifications of the LP's command tried as starting points.
@@ -42,7 +42,7 @@ class HeuristicResult:
     block_modes: dict[str, list[str]] | None
     tried: list[dict]
     time_s: float
-    improvements: list = dataclasses.field(default_factory=list)  # (elapsed s, objective)
+    improvements: list = dataclasses.field(default_factory=list)  # (s since the budget began, objective)
     commands: list = dataclasses.field(default_factory=list)      # the improving commands, best last
 
 
@@ -126,7 +126,63 @@ def solution_block_modes(tr: Transcription, z: np.ndarray) -> dict[str, dict[str
     return {name: {group: per_sample[::L] for group, per_sample in groups.items()} for name, groups in modes.items()}
 
 
-def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: float = 30.0,
+class _PatternSearch:
+    """One search's state: the best point and its modes, every pattern tried, the improving commands."""
+
+    def __init__(self, tr: Transcription, budget: Budget, options: SolverOptions, log):
+        self.tr, self.budget, self.options, self.log = tr, budget, options, log
+        self.fixed_lp = FixedBinaryLP(tr, options)
+        self.best: SolveResult | None = None
+        self.best_modes = None
+        self.tried, self.seen, self.improvements, self.commands = [], set(), [], []
+
+    def evaluate(self, pattern) -> tuple[SolveResult, bool]:
+        """The pattern's sub-problem, and whether it improved on the best."""
+        tr = self.tr
+        self.seen.add(_key(pattern))
+        fixed = tr.fixed_modes(pattern)
+        free_blocks = sum(m is None for groups in pattern.values() for modes in groups.values() for m in modes)
+        # one sub-problem may not eat the budget: the next pattern may be better
+        if free_blocks:
+            result = solve(fixed, "highspy", self.options,
+                           budget=self.budget.phase("pattern", at_most_s=PATTERN_TIME_LIMIT_S))
+        else:
+            result = self.fixed_lp.solve(fixed.col_lower[tr.integer],
+                                         self.budget.grant("pattern", at_most_s=PATTERN_TIME_LIMIT_S))
+        self.tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s,
+                           "free_blocks": free_blocks})
+        if not result.has_solution or (self.best is not None and result.objective >= self.best.objective - 1e-9):
+            return result, False
+        # the modes the sub-problem chose for blocks it was left free are the ones to move from
+        self.best, self.best_modes = result, solution_block_modes(tr, result.z) if free_blocks else pattern
+        self.improvements.append((self.budget.elapsed_s(), result.objective))
+        self.commands.append(tr.unpack(result.z)[1])
+        if self.log:
+            self.log(f"pattern {len(self.tried)}: {result.objective:.3f} (after {self.budget.elapsed_s():.1f} s)")
+        return result, True
+
+    def simulated(self, control: np.ndarray) -> bool:
+        """Try the pattern ``control`` takes, mixed blocks in their complement mode, else left free."""
+        for mixed in ("complement", "free"):
+            pattern = simulated_block_modes(self.tr, control, mixed)
+            if _key(pattern) in self.seen:
+                continue
+            result, improved = self.evaluate(pattern)
+            if result.has_solution:  # else the complement is refuted: leave the mixed blocks to the solver
+                return improved
+        return False
+
+    def neighbourhood(self) -> bool:
+        """Try the best pattern's neighbours in order until one improves on it."""
+        for pattern in neighbours(self.best_modes, dict(self.tr.logic.groups)):
+            if self.budget.exhausted:
+                return False
+            if _key(pattern) not in self.seen and self.evaluate(pattern)[1]:
+                return True
+        return False
+
+
+def pattern_search(tr: Transcription, lp_control: np.ndarray, budget: Budget, *,
                    options: SolverOptions | None = None, log=None,
                    amplifications: tuple[float, ...] = AMPLIFICATIONS) -> HeuristicResult:
     """Search mode patterns from simulations of amplified LP commands; see module docstring.
@@ -142,97 +198,63 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, *, time_budget_s: 
         An MLD transcription (with binaries).
     lp_control : array
         The free control of the ``constraints`` optimum, one value per sample
-        (or any command to start from).
-    time_budget_s : float
-        Stop starting new sub-problems after this many seconds.
+        (or any command to start from), rad.
+    budget : Budget
+        Every sub-problem's time limit is drawn from it (at most
+        :data:`PATTERN_TIME_LIMIT_S` each); no sub-problem starts once it is exhausted.
+    options : SolverOptions, optional
+        Threads and MIP gap of the sub-problems.
     amplifications : tuple of float
         Scalings of ``lp_control`` whose simulated patterns start the search.
     log : callable, optional
         Called with a one-line message per improvement.
+
+    Returns
+    -------
+    HeuristicResult
+        The best point (None if no pattern was feasible); improvement times
+        are seconds since ``budget`` began.
     """
-    options = options or SolverOptions(time_limit_s=max(time_budget_s, 1.0))
+    started = budget.elapsed_s()
+    search = _PatternSearch(tr, budget, options or SolverOptions(), log)
     lo, hi = tr.problem.control_bounds
-    start = time.perf_counter()
-    fixed_lp = FixedBinaryLP(tr, options)
-    best: SolveResult | None = None
-    best_modes = None
-    tried, seen, improvements, commands = [], set(), [], []
     queue = [np.clip(s * lp_control, lo, hi) for s in amplifications]
-
-    def left() -> float:
-        return time_budget_s - (time.perf_counter() - start)
-
-    def evaluate(pattern) -> tuple[SolveResult, bool]:
-        """The pattern's sub-problem, and whether it improved on the best."""
-        nonlocal best, best_modes
-        seen.add(_key(pattern))
-        # one sub-problem may not eat the budget: the next pattern may be better
-        limit = max(min(left(), PATTERN_TIME_LIMIT_S), 1.0)
-        fixed = tr.fixed_modes(pattern)
-        free_blocks = sum(m is None for groups in pattern.values() for modes in groups.values() for m in modes)
-        if free_blocks:
-            result = solve(fixed, "highspy", dataclasses.replace(options, time_limit_s=limit))
-        else:
-            result = fixed_lp.solve(fixed.col_lower[tr.integer], limit)
-        tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s,
-                      "free_blocks": free_blocks})
-        if not result.has_solution or (best is not None and result.objective >= best.objective - 1e-9):
-            return result, False
-        # the modes the sub-problem chose for blocks it was left free are the ones to move from
-        best, best_modes = result, solution_block_modes(tr, result.z) if free_blocks else pattern
-        improvements.append((time.perf_counter() - start, result.objective))
-        commands.append(tr.unpack(result.z)[1])
-        if log:
-            log(f"pattern {len(tried)}: {result.objective:.3f} (after {time.perf_counter() - start:.1f} s)")
-        return result, True
-
-    while left() > 0:
+    while not budget.exhausted:
         if queue:
-            control = queue.pop(0)
-            for mixed in ("complement", "free"):
-                pattern = simulated_block_modes(tr, control, mixed)
-                if _key(pattern) in seen:
-                    continue
-                result, improved = evaluate(pattern)
-                if not result.has_solution:
-                    continue  # the complement refuted: leave the mixed blocks to the solver
-                if improved:
-                    # the improved command's own modes are the next pattern to try
-                    queue.insert(0, tr.unpack(result.z)[1])
-                break
-            continue
-        if best_modes is None:
-            break
-        improved = False
-        for pattern in neighbours(best_modes, dict(tr.logic.groups)):
-            if left() <= 0:
-                break
-            if _key(pattern) in seen:
-                continue
-            result, improved = evaluate(pattern)
-            if improved:
-                queue.insert(0, tr.unpack(result.z)[1])
-                break
-        if not improved:
-            break  # a local optimum of both neighbourhoods
-    return HeuristicResult(best, best_modes, tried, time.perf_counter() - start, improvements, commands)
+            improved = search.simulated(queue.pop(0))
+        elif search.best_modes is None or not search.neighbourhood():
+            break  # nothing feasible to move from, or a local optimum of both neighbourhoods
+        else:
+            improved = True
+        if improved:
+            # the improved command's own modes are the next pattern to try
+            queue.insert(0, search.commands[-1])
+    return HeuristicResult(search.best, search.best_modes, search.tried, budget.elapsed_s() - started,
+                           search.improvements, search.commands)
 
 
-def project_to(tr: Transcription, control: np.ndarray, options: SolverOptions,
-               time_limit_s: float = PATTERN_TIME_LIMIT_S) -> SolveResult:
+def project_to(tr: Transcription, control: np.ndarray, budget: Budget,
+               options: SolverOptions | None = None) -> SolveResult | None:
     """Best point of ``tr`` whose modes are those ``control`` takes under the exact rule, block by block.
 
     Used to carry a command found on another logic (Algorithm 1's, whose
     ``free`` mode has no condition and makes patterns easy to complete) over
     to the exact logic. Blocks with no common mode take the complement mode
-    first (an LP, quick to refute), then are left to the solver.
+    first (an LP, quick to refute), then are left to the solver; each
+    solve draws from ``budget``.
+
+    Returns
+    -------
+    SolveResult or None
+        The last solve's result (``has_solution`` says whether it carried
+        over); None when ``budget`` was exhausted before the first.
     """
-    started = time.perf_counter()
     result = None
     for mixed in ("complement", "free"):
-        remaining = max(time_limit_s - (time.perf_counter() - started), 1.0)
+        if budget.exhausted:
+            break
         result = solve(tr.fixed_modes(simulated_block_modes(tr, control, mixed)), "highspy",
-                       dataclasses.replace(options, time_limit_s=remaining))
+                       options or SolverOptions(), budget=budget.phase(f"carry-over, {mixed}"))
         if result.has_solution:
             break
     return result

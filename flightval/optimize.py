@@ -12,30 +12,25 @@ import csv
 import dataclasses
 import math
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from flightval.actuator_logic import exact_successor, simulate
+from flightval.budget import Budget
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
-from flightval.heuristic import PATTERN_TIME_LIMIT_S, pattern_search, project_to, solution_block_modes
 from flightval.linearize import LinearModel
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
-from flightval.problem import OptimalControlProblem, Transcription, transcribe
+from flightval.problem import OptimalControlProblem, Transcription
 from flightval.results import new_run_dir, save_model, versions, write_json
 from flightval.scenario import Scenario
-from flightval.solve import ProgressPrinter, SolveResult, solve
+from flightval.search import search
+from flightval.solve import SolveResult
 from flightval.trim import TrimPoint
 from flightval.units import FILE_UNITS
-
-#: Share of the MILP's time limit given to the pattern heuristic before HiGHS starts.
-HEURISTIC_SHARE = 0.5
-#: The exact logic's fallback MIP start: the LP optimum scaled by 1 minus this.
-LP_START_MARGIN = 1e-3
 
 
 @dataclass
@@ -101,14 +96,19 @@ def _log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> dict:
-    """Replay the command through the discrete model: with the optimizer's modes and with the exact rule."""
+def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> tuple[np.ndarray, dict]:
+    """The command of ``result`` replayed through the discrete model, with the exact rule and with its modes.
+
+    Returns the states by the exact rule (N+1 x n, deviations, SI) and the
+    checks: Ψ(tf) by the exact rule, how far the optimizer's own modes
+    replayed stray from its trajectory, the samples where its successor is
+    not the exact rule's, every actuator's ranges and the terminal errors.
+    """
     model = problem.model
     U = problem.input_sequence(result.control)
     x0 = problem.initial_vector()
     actuators = problem.simulated_actuators()
-    exact, exact_modes = simulate(model.A, model.B, x0, U, actuators)
-    result.simulated_states = exact
+    exact, _ = simulate(model.A, model.B, x0, U, actuators)
     checks = {"psi_tf_simulated_deg": math.degrees(exact[-1, model.state_index("psi")])}
     if result.modes is not None:
         logic = [a for a in actuators if a.name in result.modes]
@@ -133,104 +133,44 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
         checks[f"{a.name}_rate_range_deg_s"] = [math.degrees(rate.min()), math.degrees(rate.max())]
     terminal = {s: float(result.states[-1, model.state_index(s)] - v) for s, v in problem.terminal.items()}
     checks["terminal_error"] = terminal
-    return checks
+    return exact, checks
 
 
-def solve_formulation(problem: OptimalControlProblem, name: str, backend: str, options: SolverOptions,
+def solve_formulation(problem: OptimalControlProblem, name: str, options: SolverOptions, *,
                       lp_result: FormulationResult | None = None, progress: bool = True,
-                      transcription_options: dict | None = None) -> FormulationResult:
-    """Transcribe, solve and check one formulation. MILPs start from the heuristic's incumbent (highspy).
+                      transcription_options: dict | None = None, budget: Budget | None = None) -> FormulationResult:
+    """Transcribe, solve and check one formulation within its time limit (:func:`flightval.search.search`).
 
-    ``transcription_options`` go to :func:`flightval.problem.transcribe`
-    (tightening switches); ``timeline`` of the result lists (seconds since
-    the start of this call, incumbent) as better commands were found.
+    Parameters
+    ----------
+    options : SolverOptions
+        Backend, encoding, MIP gap, threads, and the time limit (s) that
+        counts from the transcription to the polished answer.
+    lp_result : FormulationResult, optional
+        The ``constraints`` optimum, which starts a MILP's heuristic (highspy).
+    progress : bool
+        Progress lines on stderr.
+    transcription_options : dict, optional
+        Tightening switches of :func:`flightval.problem.transcribe` (the encoding is ``options``').
+    budget : Budget, optional
+        The time to draw from instead of ``options.time_limit_s`` from now.
+
+    Returns
+    -------
+    FormulationResult
+        ``timeline`` lists (seconds since the start, incumbent in deg) as better commands were found.
     """
-    started = time.perf_counter()
-    tr = transcribe(problem, name, **(transcription_options or {}))
-    if progress:
-        _log(f"{name}: {tr.stats['variables']} variables ({tr.stats['binaries']} binary), "
-             f"{tr.stats['rows']} rows, built in {time.perf_counter() - started:.1f} s")
+    budget = budget if budget is not None else Budget(options.time_limit_s)
+    lp = None if lp_result is None or lp_result.control is None else (lp_result.states, lp_result.control)
+    found = search(problem, name, options, budget, lp_optimum=lp, transcription_options=transcription_options,
+                   log=_log if progress else None)
     time_s = np.arange(problem.samples + 1) * problem.dt_s
-    mip_start, heuristic, timeline, best = None, None, [], None
-    remaining = options.time_limit_s
-    if tr.integer.any() and backend == "highspy" and lp_result is not None and lp_result.control is not None:
-        budget = HEURISTIC_SHARE * options.time_limit_s
-        heuristic_started = time.perf_counter()
-        log = (lambda m: _log(f"  [{name}] heuristic {m}")) if progress else None
-        # Algorithm 1's patterns are the easy ones to complete, and its big-M LP the quickest to
-        # re-solve: the guide of every encoding; the exact logic takes its commands over
-        algorithm1 = tr.logic.name == "algorithm1"
-        plain = algorithm1 and tr.stats["encoding"] == "big-m"
-        guide = tr if plain else transcribe(problem, "mld-paper")
-        # the exact logic keeps half the budget (at least 20 s) to carry the guide's command over
-        guide_budget = budget if algorithm1 else budget / 2
-        found = pattern_search(guide, lp_result.control, time_budget_s=guide_budget, options=options, log=log)
-        best = found.best
-        if best is not None and algorithm1 and not plain:
-            # the same logic, another encoding: the point maps over with its modes
-            X, U, _ = guide.unpack(best.z)
-            best = dataclasses.replace(best, z=tr.mip_start(X, U, solution_block_modes(guide, best.z)))
-        if best is not None and not algorithm1:
-            # carry the guide's commands over, best first, until one has an exact counterpart
-            best = None
-            carry_until = heuristic_started + max(budget, guide_budget + 20.0)
-            for control in reversed(found.commands):
-                left = carry_until - time.perf_counter()
-                if left <= 1.0:
-                    break
-                carried = project_to(tr, control, options, time_limit_s=min(left, 2 * PATTERN_TIME_LIMIT_S))
-                if carried.has_solution:
-                    best = carried
-                    break
-            if log:
-                log(f"carried over to {name}: {best.objective:.3f}" if best else f"could not be carried over to {name}")
-            left = carry_until - time.perf_counter()
-            if best is not None and left > 1.0:
-                # improve the carried point in the exact logic's own modes
-                native = pattern_search(tr, tr.unpack(best.z)[1], time_budget_s=left, options=options, log=log,
-                                        amplifications=(1.0,))
-                if native.best is not None and native.best.objective < best.objective - 1e-9:
-                    best = native.best
-        # the guide's improvements are points of this problem only when the guide is this problem
-        timeline = [(heuristic_started - started + t, obj) for t, obj in found.improvements] if algorithm1 else []
-        if best is not None:
-            timeline.append((time.perf_counter() - started, best.objective))
-        heuristic = {"time_s": time.perf_counter() - heuristic_started, "patterns_tried": len(found.tried),
-                     "best_deg": best.objective if best else None,
-                     "guide": guide.formulation, "guide_best_deg": found.best.objective if found.best else None}
-        if best is not None:
-            mip_start = best.z
-        elif tr.logic.name == "algorithm1":
-            # the LP's own trajectory with every binary zero ("free") is feasible for Algorithm 1
-            mip_start = tr.mip_start(lp_result.states, lp_result.control)
-        else:
-            # the exact logic puts a surface that touches its limit in a stop, which blocking may not
-            # allow there; the LP's command scaled by 1 - 1e-3 keeps every surface strictly inside
-            # its limits (the model is linear from a zero deviation), so every block is "core"
-            scale = 1.0 - LP_START_MARGIN
-            mip_start = tr.mip_start(scale * lp_result.states, scale * lp_result.control)
-        remaining = max(options.time_limit_s - (time.perf_counter() - started), 1.0)
-    run_options = dataclasses.replace(options, time_limit_s=remaining)
-    printer = ProgressPrinter(name) if progress and tr.integer.any() else None
-    solver_started = time.perf_counter() - started
-    result_solve = solve(tr, backend, run_options, progress=printer,
-                         mip_start=mip_start if backend == "highspy" else None)
-    if heuristic is not None and best is not None and (
-            not result_solve.has_solution or best.objective < result_solve.objective - 1e-9):
-        # HiGHS may drop a MIP start it finds a hair infeasible, or end on a worse incumbent:
-        # the heuristic's point is a solution of this same problem, with its binaries fixed
-        gap = abs(best.objective - result_solve.dual_bound) / max(abs(best.objective), 1e-12) \
-            if result_solve.dual_bound is not None else None
-        result_solve = dataclasses.replace(result_solve, has_solution=True, z=best.z, objective=best.objective,
-                                           gap=gap, message=result_solve.message + "; heuristic's incumbent")
-    timeline += [(solver_started + t, inc) for t, inc, _ in (result_solve.history or []) if inc is not None]
-    if result_solve.has_solution:
-        timeline.append((time.perf_counter() - started, result_solve.objective))
-    result = FormulationResult(name, tr, result_solve, time_s, heuristic=heuristic, timeline=timeline)
-    if result_solve.has_solution:
-        result.states, result.control, result.modes = tr.unpack(result_solve.z)
-        result.checks = _replay_checks(problem, result)
-    result.total_time_s = time.perf_counter() - started
+    result = FormulationResult(name, found.transcription, found.solve, time_s, heuristic=found.heuristic,
+                               timeline=found.timeline)
+    if found.solve.has_solution:
+        result.states, result.control, result.modes = found.transcription.unpack(found.solve.z)
+        result.simulated_states, result.checks = _replay_checks(problem, result)
+    result.total_time_s = budget.elapsed_s()
     return result
 
 
@@ -303,11 +243,10 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
     lp = None
     if "constraints" not in order:
         # the MILP starts from the LP's optimum, so it is solved even when not asked for
-        lp = solve_formulation(problem, "constraints", "highspy", options, progress=False)
+        lp = solve_formulation(problem, "constraints", dataclasses.replace(options, backend="highspy"),
+                               progress=False)
     for name in order:
-        result = solve_formulation(problem, name, scenario.solver.backend, options, lp_result=lp,
-                                   progress=progress,
-                                   transcription_options={"encoding": scenario.solver.encoding})
+        result = solve_formulation(problem, name, options, lp_result=lp, progress=progress)
         if name == "constraints":
             lp = result
         run.results[name] = result

@@ -11,39 +11,19 @@ import pytest
 
 from flightval.actuator_logic import (ALGORITHM1, Limits, exact_successor, mode_condition_violation,
                                       mode_successor, simulate)
-from flightval.linearize import LinearModel, Signal
 from flightval.pipeline import build_problem
-from flightval.problem import ActuatorSpec, OptimalControlProblem, transcribe
+from flightval.problem import transcribe
 from flightval.scenario import load_scenario
 from flightval.options import SolverOptions
 from flightval.solve import solve
 
-DEG = math.radians(1.0)
-WN, ZETA = 40.0, 0.707
-
-
-def toy_problem(surfaces, samples=20, block=2, terminal=None):
-    """Servos (wn = 40 rad/s, zeta = 0.707) sharing one command u, driving y' = sum of positions; max y(tf)."""
-    names = [s[0] for s in surfaces]
-    n = 2 * len(names) + 1
-    A, B = np.zeros((n, n)), np.zeros((n, 1))
-    for i in range(len(names)):
-        p, v = 2 * i, 2 * i + 1
-        A[p, v] = 1.0
-        A[v, p], A[v, v], B[v, 0] = -WN**2, -2 * ZETA * WN, WN**2
-        A[n - 1, p] = 1.0
-    states = tuple(Signal(f"{name}_{q}", unit) for name in names for q, unit in (("position", "rad"), ("rate", "rad/s")))
-    model = LinearModel(A, B, np.eye(n), np.zeros((n, 1)), states + (Signal("y", "rad s"),),
-                        (Signal("u", "rad"),), tuple(Signal(s.name, s.unit) for s in states) + (Signal("y", "rad s"),))
-    actuators = tuple(ActuatorSpec(name, f"{name}_position", f"{name}_rate",
-                                   Limits(-limit, limit, -40 * DEG, 40 * DEG), "mld") for name, limit in surfaces)
-    return OptimalControlProblem(model.discretize(0.02, "euler"), samples, block, "u", (-1.0, 1.0), {},
-                                 terminal or {}, "y", "maximize", actuators)
+import toy_problems
+from toy_problems import DEG, WN, ZETA, toy_problem
 
 
 @pytest.fixture(scope="module")
 def faulted_toy():
-    return toy_problem([("faulted", 2 * DEG), ("healthy", 20 * DEG)], samples=20, block=5)
+    return toy_problems.faulted_toy()
 
 
 def _solve(problem, formulation, **kwargs):
@@ -160,14 +140,18 @@ def _cli(*args, cwd=None):
 
 @pytest.mark.slow
 def test_optimize_reference_end_to_end(tmp_path):
-    result = _cli("optimize", "--time-limit", "60", "--out", str(tmp_path), "--json", "--quiet")
+    result = _cli("optimize", "--time-limit", "90", "--out", str(tmp_path), "--json", "--quiet")
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
     lp, mld = data["constraints"], data["mld-paper"]
     assert lp["status"] == "optimal" and lp["gap"] is None
     assert mld["psi_tf_deg"] < lp["psi_tf_deg"] - 1.0  # strictly better, by more than noise
-    # Algorithm 1's relaxation is weak: HiGHS may not even finish its root LP (no bound, no gap)
-    assert mld["gap"] is None if mld["dual_bound_deg"] is None else mld["gap"] > 0.0
+    assert mld["solve_time_s"] <= 90.0 + 3.0
+    # Algorithm 1's relaxation is weak: its root LP (done about 15 s into HiGHS's share of the 90 s) bounds
+    # psi(tf) far below the incumbent, and the gap is HiGHS's |incumbent - bound| / |incumbent|
+    assert mld["status"] == "time_limit"
+    assert mld["dual_bound_deg"] < mld["psi_tf_deg"] - 10.0
+    assert mld["gap"] == pytest.approx((mld["psi_tf_deg"] - mld["dual_bound_deg"]) / abs(mld["psi_tf_deg"]), rel=1e-6)
     run = tmp_path / next(p.name for p in tmp_path.iterdir())
     for name in ("scenario.toml", "trim.json", "linear_model.npz", "summary.json", "constraints.csv",
                  "mld-paper.csv", "optimal_attitude.png", "optimal_actuators.pdf"):
@@ -242,11 +226,16 @@ def test_infeasible_scenario_says_so(tmp_path, earlier_run):
 
 
 def test_time_limit_without_incumbent_says_so(earlier_run):
+    """A limit the transcription alone uses up: HiGHS starts with no time left and without a MIP start."""
     runs, earlier = earlier_run
-    result = _cli("optimize", "--formulation", "mld", "--solver", "casadi", "--time-limit", "1",
+    result = _cli("optimize", "--formulation", "mld", "--solver", "casadi", "--time-limit", "0.001",
                   "--out", str(runs), "--quiet")
-    assert result.returncode != 0
-    assert "no feasible command found within the time limit" in result.stderr
+    assert result.returncode == 1
+    errors = [line for line in result.stderr.splitlines() if line.startswith("flightval optimize: error:")]
+    assert errors == ["flightval optimize: error: mld-paper: no feasible command found within the time limit of "
+                      "0.001 s; raise --time-limit, or use --solver highspy, which starts the MILP from the "
+                      "heuristic's incumbent"]
+    assert "Traceback" not in result.stderr
     _assert_untouched(runs, earlier)
 
 

@@ -1,0 +1,168 @@
+"""The search strategy: one budget every phase draws from, the MIP starts, the repair of the incumbent."""
+
+import numpy as np
+import pytest
+
+import flightval.solve
+from flightval.budget import Budget, Grant
+from flightval.errors import FlightvalError
+from flightval.optimize import solve_formulation
+from flightval.options import SolverOptions
+from flightval.pipeline import build_problem
+from flightval.problem import transcribe
+from flightval.scenario import load_scenario
+from flightval.search import (GUIDE_SHARE, HEURISTIC_SHARE, LP_START_MARGIN, keep_heuristic_incumbent, mip_start,
+                              search)
+from flightval.solve import POLISH_SHARE, SolveResult, solve
+
+from toy_problems import faulted_toy
+
+
+class ManualClock:
+    """A clock that moves only when told to."""
+
+    def __init__(self):
+        self.now_s = 100.0
+
+    def __call__(self):
+        return self.now_s
+
+
+def test_a_grant_is_a_share_of_what_is_left_and_never_more():
+    clock = ManualClock()
+    budget = Budget(10.0, clock)
+    clock.now_s += 4.0
+    assert budget.grant("half", share=0.5) == 3.0
+    assert budget.grant("capped", at_most_s=1.0) == 1.0
+    assert budget.left_s() == 6.0 and not budget.exhausted
+    clock.now_s += 7.0
+    assert budget.grant("late") == 0.0 and budget.left_s() == 0.0 and budget.exhausted
+    assert budget.grants == [Grant("half", 3.0, 4.0, 6.0), Grant("capped", 1.0, 4.0, 6.0), Grant("late", 0.0, 11.0, 0.0)]
+
+
+def test_a_phase_ends_no_later_than_its_budget_and_records_into_it():
+    clock = ManualClock()
+    budget = Budget(10.0, clock)
+    clock.now_s += 2.0
+    part = budget.phase("heuristic", share=0.5)
+    clock.now_s += 1.0
+    inner = part.phase("guide", at_most_s=100.0)  # asks for more than the part has: gets what it has
+    assert inner.left_s() == part.left_s() == 3.0 and budget.left_s() == 7.0
+    assert part.elapsed_s() == 3.0 and part.spent_s() == 1.0 and inner.spent_s() == 0.0
+    clock.now_s += 3.0
+    assert inner.exhausted and part.exhausted and budget.left_s() == 4.0
+    assert [g.phase for g in budget.grants] == ["heuristic", "guide"]
+    assert budget.grants[1] == Grant("guide", 3.0, 3.0, 3.0)
+
+
+@pytest.mark.parametrize("limit_s, share, says", [(-1.0, 0.5, "seconds >= 0"), (float("nan"), 0.5, "seconds >= 0"),
+                                                  (1.0, 1.5, "share must be in [0, 1]")])
+def test_a_bad_budget_or_share_is_refused(limit_s, share, says):
+    with pytest.raises(FlightvalError, match=says.replace("[", r"\[").replace("]", r"\]")):
+        Budget(limit_s).grant("phase", share=share)
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return faulted_toy()
+
+
+@pytest.fixture(scope="module")
+def lp_optimum(toy):
+    tr = transcribe(toy, "constraints")
+    X, U, _ = tr.unpack(solve(tr, "highspy", SolverOptions(time_limit_s=60)).z)
+    return X, U
+
+
+@pytest.fixture
+def solves_use_their_whole_limit(monkeypatch):
+    """A manual clock that every HiGHS run moves by its full time limit: the slowest solves possible."""
+    clock = ManualClock()
+    run = flightval.solve.run_highs
+
+    def slow_run(h):
+        limit_s = h.getOptions().time_limit - h.getRunTime()  # HiGHS's limit counts over all runs of h
+        run(h)
+        clock.now_s += limit_s
+
+    monkeypatch.setattr(flightval.solve, "run_highs", slow_run)
+    return clock
+
+
+def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_takes(
+        toy, lp_optimum, solves_use_their_whole_limit):
+    budget = Budget(50.0, solves_use_their_whole_limit)
+    found = search(toy, "mld-exact", SolverOptions(), budget, lp_optimum=lp_optimum)
+    grants = budget.grants
+    phases = [g.phase for g in grants]
+    assert phases[:3] == ["heuristic", "guide", "pattern"] and phases[-2:] == ["branch and bound", "polish"]
+    assert "carry-over" in phases and "native search" in phases
+    for g in grants:
+        assert g.seconds <= g.left_s and g.elapsed_s + g.seconds <= budget.limit_s, g
+    by_phase = {g.phase: g for g in grants}  # the last grant of each
+    assert grants[0].seconds == HEURISTIC_SHARE * grants[0].left_s
+    assert grants[1].seconds == GUIDE_SHARE * grants[0].seconds
+    assert by_phase["branch and bound"].seconds == pytest.approx((1.0 - POLISH_SHARE) * by_phase["branch and bound"].left_s)
+    # every solve took its whole limit, and the limit still holds
+    assert budget.elapsed_s() <= budget.limit_s
+    assert found.heuristic["time_s"] <= grants[0].seconds
+    assert found.solve.has_solution
+
+
+def test_with_no_time_left_the_answer_is_the_fallback_start(toy, lp_optimum):
+    budget = Budget(0.0)
+    found = search(toy, "mld-paper", SolverOptions(), budget, lp_optimum=lp_optimum)
+    assert found.heuristic["patterns_tried"] == 0 and found.heuristic["best_deg"] is None
+    assert all(g.seconds == 0.0 for g in budget.grants)
+    assert [g.phase for g in budget.grants] == ["heuristic", "guide", "branch and bound", "polish"]
+    # HiGHS checks the MIP start it was given, and stops: the LP's own trajectory, all binaries "free"
+    assert found.solve.status == "time_limit" and found.solve.has_solution
+    assert np.array_equal(found.transcription.unpack(found.solve.z)[1], lp_optimum[1])
+    lp_objective = -np.degrees(lp_optimum[0][-1, toy.model.state_index("y")])  # maximizing y
+    assert found.solve.objective == pytest.approx(lp_objective, rel=1e-9)
+
+
+@pytest.mark.parametrize("formulation, scale", [("mld-paper", 1.0), ("mld-exact", 1.0 - LP_START_MARGIN)])
+def test_the_fallback_mip_start_from_the_lp_optimum_is_feasible(toy, lp_optimum, formulation, scale):
+    tr = transcribe(toy, formulation)
+    z = mip_start(tr, None, lp_optimum)
+    rows = tr.A @ z
+    assert np.all(rows >= tr.row_lower - 1e-9) and np.all(rows <= tr.row_upper + 1e-9)
+    assert np.all(z >= tr.col_lower - 1e-12) and np.all(z <= tr.col_upper + 1e-12)
+    assert np.array_equal(tr.unpack(z)[1], scale * lp_optimum[1])
+    heuristic_point = _result(-1.0)
+    assert mip_start(tr, heuristic_point, lp_optimum) is heuristic_point.z
+
+
+def _result(objective, has_solution=True, dual_bound=-10.0):
+    z = np.full(3, objective) if has_solution else None
+    return SolveResult("highspy", "time_limit", has_solution, z, objective if has_solution else None, dual_bound,
+                       0.5 if has_solution else None, 1.0, 7, "Time limit reached", "HiGHS")
+
+
+def test_the_heuristics_point_replaces_a_lost_or_worse_incumbent_and_only_that():
+    heuristic = _result(-4.0)
+    better = _result(-5.0)
+    assert keep_heuristic_incumbent(better, heuristic) is better
+    assert keep_heuristic_incumbent(better, None) is better
+    for lost in (_result(None, has_solution=False), _result(-3.0)):
+        kept = keep_heuristic_incumbent(lost, heuristic)
+        assert kept.has_solution and kept.objective == -4.0 and np.array_equal(kept.z, heuristic.z)
+        assert kept.status == "time_limit" and kept.dual_bound == -10.0 and kept.nodes == 7
+        assert kept.gap == pytest.approx(6.0 / 4.0)
+        assert kept.message == "Time limit reached; heuristic's incumbent"
+
+
+def test_the_time_limit_holds_from_the_transcription_to_the_polished_answer():
+    """The reference on a 2 s horizon: mld-exact took 23 s of a 5 s limit (24 s of 8 s) before its phases shared one budget."""
+    scenario = load_scenario().with_overrides(final_time_s=2.0, samples=100, time_limit_s=8.0)
+    problem = build_problem(scenario).problem
+    lp = solve_formulation(problem, "constraints", scenario.solver, progress=False)
+    result = solve_formulation(problem, "mld-exact", scenario.solver, lp_result=lp, progress=False)
+    assert result.total_time_s <= scenario.solver.time_limit_s + 3.0
+    assert result.heuristic["time_s"] <= HEURISTIC_SHARE * scenario.solver.time_limit_s
+    # at least the fallback start's heading (the LP's command scaled by 1 - LP_START_MARGIN)
+    assert result.psi_tf_deg <= (1.0 - LP_START_MARGIN) * lp.psi_tf_deg + 1e-9
+    times = [t for t, _ in result.timeline]
+    assert times == sorted(times) and times[-1] <= result.total_time_s
+    assert result.timeline[-1][1] == pytest.approx(result.solve.objective, rel=1e-12)
