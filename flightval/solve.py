@@ -132,9 +132,9 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
 
     A MIP solver accepts binaries within its integrality tolerance of 0 or 1,
     and a big-M row then moves by M times that: enough to cross the exact
-    logic's separation. With the binaries exactly integral the active
-    disjuncts hold to the LP's feasibility tolerance, so a point whose
-    binaries already are (a MIP start HiGHS kept) comes back as it is.
+    logic's separation (HiGHS returns the binaries rounded, the continuous
+    values as they were). With the binaries exactly integral the active
+    disjuncts hold to the LP's feasibility tolerance.
 
     Parameters
     ----------
@@ -150,12 +150,9 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
     SolveResult
         ``result`` with the LP's point and objective (and the gap to its
         dual bound), or ``result`` itself where rounding gave a worse
-        pattern, the LP did not finish, or there was nothing to polish.
+        pattern or the LP did not finish.
     """
-    binaries = result.z[tr.integer]
-    rounded = np.round(binaries)
-    if np.array_equal(binaries, rounded):
-        return result
+    rounded = np.round(result.z[tr.integer])
     lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
     lower[tr.integer] = upper[tr.integer] = rounded
     fixed = dataclasses.replace(tr, col_lower=lower, col_upper=upper, integer=np.zeros_like(tr.integer))

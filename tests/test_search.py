@@ -91,7 +91,7 @@ def solves_use_their_whole_limit(monkeypatch):
 
 def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_takes(
         toy, lp_optimum, solves_use_their_whole_limit):
-    budget = Budget(50.0, solves_use_their_whole_limit)
+    budget = Budget(100.0, solves_use_their_whole_limit)
     found = search(toy, "mld-exact", SolverOptions(), budget, lp_optimum=lp_optimum)
     grants = budget.grants
     phases = [g.phase for g in grants]

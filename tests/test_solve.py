@@ -88,9 +88,8 @@ def test_polish_gives_integral_binaries_and_a_point_that_holds_every_row(exact_o
     assert polished.message.endswith("polished with the binaries fixed")
 
 
-def test_polish_leaves_an_integral_point_and_keeps_the_mip_point_without_time(exact_optimum):
+def test_a_polish_without_time_keeps_the_mip_point(exact_optimum):
     tr, optimum = exact_optimum
-    assert polish(tr, "highspy", OPTIONS, optimum) is optimum  # its binaries are exactly integral already
     nudged = _nudged(tr, optimum)
     assert polish(tr, "highspy", dataclasses.replace(OPTIONS, time_limit_s=0.0), nudged) is nudged
 
