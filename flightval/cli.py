@@ -14,7 +14,7 @@ import os
 import sys
 
 from flightval import __version__
-from flightval.actuator_logic import ENCODINGS
+from flightval.transcription.encoders import ENCODINGS
 from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flightval.actuator_logic import ALGORITHM1, EXACT, Logic
+from flightval.actuator_logic import Logic
+from flightval.logics import ALGORITHM1, EXACT
 from flightval.errors import FlightvalError
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from flightval import __version__
-from flightval.actuator_logic import ENCODINGS
+from flightval.transcription.encoders import ENCODINGS
 from flightval.errors import FlightvalError
 from flightval.options import BACKENDS, SolverOptions
 
