@@ -1,11 +1,12 @@
 """The exact discrete actuator rule: the hybrid simulator and the mld-exact formulation that matches it."""
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from flightval.actuator_logic import EXACT, Limits, simulate
@@ -57,6 +58,11 @@ def simulator(problem, command):
     return X
 
 
+def simulate_modes(problem, command):
+    """The exact rule's mode of every actuator at every sample under ``command``."""
+    return problem.simulate(command)[1]
+
+
 def _passes_through_dead_end(problem, X, command):
     """True if at some sample some actuator's prediction lies in no region of the exact logic."""
     model, inputs = problem.model, problem.input_sequence(command)
@@ -70,12 +76,22 @@ def _passes_through_dead_end(problem, X, command):
 
 
 def random_initial_state(problem, draw_fraction):
-    """Admissible actuator states: positions and rates anywhere within their limits."""
+    """Reachable actuator states: positions and rates anywhere within their limits, except that a surface
+    on a stop does not move further into it (the rule leaves a stop only moving away from it).
+
+    Unreachable states trip HiGHS 1.16's MIP presolve: with every surface on its lower stop at
+    the lower rate limit it declared a feasible fixed-command instance infeasible.
+    """
     state, fractions = {}, iter(draw_fraction)
     for a in problem.actuators:
         lim = a.limits
-        state[a.position_state] = lim.position_min + next(fractions) * (lim.position_max - lim.position_min)
-        state[a.rate_state] = lim.rate_min + next(fractions) * (lim.rate_max - lim.rate_min)
+        position = lim.position_min + next(fractions) * (lim.position_max - lim.position_min)
+        rate = lim.rate_min + next(fractions) * (lim.rate_max - lim.rate_min)
+        if position <= lim.position_min:
+            rate = max(rate, 0.0)
+        elif position >= lim.position_max:
+            rate = min(rate, 0.0)
+        state[a.position_state], state[a.rate_state] = position, rate
     return state
 
 
@@ -86,32 +102,95 @@ fractions = st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6)
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(command_deg=commands, fraction=fractions)
 def test_mld_exact_has_exactly_one_trajectory_the_simulators(lateral_model, reference_trim, command_deg, fraction):
+    """Without blocks every command has a trajectory, unique and the simulator's, unless it passes within
+    EPSILON of a strict boundary (a dead end, left out by ``assume``: hypothesis still runs 60 draws)."""
     base = short_problem(lateral_model, reference_trim, SAMPLES, 1, {})
     problem = dataclasses.replace(base, initial_state=random_initial_state(base, fraction))
     command = np.radians(command_deg)
-    (status_min, low), (status_max, high) = trajectories_for_fixed_command(problem, "mld-exact", command)
     expected = simulator(problem, command)
-    if status_min == "infeasible":
-        # allowed only where the simulator's trajectory passes within EPSILON of a strict boundary
-        assert _passes_through_dead_end(problem, expected, command)
-        return
+    assume(not _passes_through_dead_end(problem, expected, command))
+    (status_min, low), (status_max, high) = trajectories_for_fixed_command(problem, "mld-exact", command)
     assert status_min == status_max == "optimal"
     assert np.abs(low - high).max() < 1e-6  # unique
     assert np.abs(low - expected).max() < 1e-6  # and the simulator's
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(command_deg=st.lists(st.floats(-45.0, 45.0), min_size=20, max_size=20))
-def test_with_blocks_a_trajectory_is_the_simulators_or_none(lateral_model, reference_trim, command_deg):
-    problem = short_problem(lateral_model, reference_trim, 20, 10, {})
-    command = np.radians(command_deg)
-    (status_min, low), (status_max, high) = trajectories_for_fixed_command(problem, "mld-exact", command)
-    assert status_min == status_max
-    if status_min == "infeasible":
-        # the simulator's modes change inside a block: what blocking costs
-        return
-    assert np.abs(low - high).max() < 1e-6
-    assert np.abs(low - simulator(problem, command)).max() < 1e-6
+def _one_mode_per_block(problem, command, blocks=None) -> bool:
+    """True if, in each of the first ``blocks`` blocks (all by default), each actuator has one mode per group
+    valid at every sample of the block (with the logic's links between groups): what blocking requires of
+    the simulator's trajectory."""
+    model, L = problem.model, problem.block_samples
+    X = simulator(problem, command)
+    pred = X[:-1] @ model.A.T + problem.input_sequence(command) @ model.B.T
+    names = [group for group, _ in EXACT.groups]
+    for a in problem.simulated_actuators():
+        valid = [EXACT.valid_modes(pred[k, a.position_index], pred[k, a.rate_index], a.limits)
+                 for k in range(problem.samples)]
+        for b in range(problem.blocks if blocks is None else blocks):
+            common = [[m for m in modes if all(m in v[group] for v in valid[b * L:(b + 1) * L])]
+                      for group, modes in EXACT.groups]
+            linked = [choice for choice in itertools.product(*common)
+                      if all(choice[names.index(g)] != m or choice[names.index(o)] in allowed
+                             for (g, m), (o, allowed) in EXACT.only_with)]
+            if not linked:
+                return False
+    return True
+
+
+LEVELS_DEG = (-45, -30, -10, -3, 0, 3, 10, 30, 45)
+
+
+def _one_mode_command(problem, rng):
+    """A command of one level per block under which the simulator keeps one mode per block, by construction:
+    block after block, the first level (in random order) that keeps this block's modes; None if none does."""
+    L, command = problem.block_samples, np.zeros(problem.samples)
+    for b in range(problem.blocks):
+        for level in rng.permutation(LEVELS_DEG):
+            command[b * L:(b + 1) * L] = level * DEG
+            if _one_mode_per_block(problem, command, blocks=b + 1):
+                break
+        else:
+            return None
+    return command
+
+
+def _reachable_state(problem, rng):
+    """Each surface at rest on its lower stop, its upper stop or inside its range."""
+    state = {}
+    for a in problem.actuators:
+        lim = a.limits
+        state[a.position_state] = rng.choice([lim.position_min, lim.position_max,
+                                              0.5 * rng.uniform(lim.position_min, lim.position_max)])
+        state[a.rate_state] = 0.0
+    return state
+
+
+def test_with_blocks_a_trajectory_is_the_simulators_or_none(lateral_model, reference_trim):
+    """Blocked binaries: the simulator's trajectory when it keeps one mode per block, no trajectory otherwise.
+
+    From surfaces at rest on a stop or inside, a command built to keep one mode per block (saturating:
+    stops and rate limits) has the simulator's trajectory, unique; a random command per sample changes
+    modes inside a block and has none.
+    """
+    base = short_problem(lateral_model, reference_trim, 20, 10, {})
+    rng = np.random.default_rng(2)
+    built, saturating = 0, set()
+    for _ in range(25):
+        problem = dataclasses.replace(base, initial_state=_reachable_state(base, rng))
+        command = _one_mode_command(problem, rng)
+        if command is not None:
+            built += 1
+            (status_min, low), (status_max, high) = trajectories_for_fixed_command(problem, "mld-exact", command)
+            assert status_min == status_max == "optimal"
+            expected = simulator(problem, command)
+            assert np.abs(low - high).max() < 1e-6 and np.abs(low - expected).max() < 1e-6
+            saturating |= {m for modes in simulate_modes(problem, command).values() for m in modes} - {"free"}
+        mixed = rng.uniform(-45, 45, problem.samples) * DEG
+        assert not _one_mode_per_block(problem, mixed)
+        assert [status for status, _ in trajectories_for_fixed_command(problem, "mld-exact", mixed)] == [
+            "infeasible", "infeasible"]
+    assert built >= 15, built  # 18 of the 25 draws here
+    assert saturating == {"lower_rate", "upper_rate", "lower_position", "upper_position"}
 
 
 def test_blocked_constant_command_is_feasible(lateral_model, reference_trim):
@@ -123,7 +202,7 @@ def test_blocked_constant_command_is_feasible(lateral_model, reference_trim):
 
 
 def test_algorithm_1_has_several_successors_and_dead_ends(lateral_model, reference_trim):
-    """The same fixed-command test on mld-paper: documents what DESIGN.md says of Algorithm 1."""
+    """The same fixed-command test on mld-paper: what docs/design.md ("Why Algorithm 1 is ill posed") says."""
     rng = np.random.default_rng(7)
     base = short_problem(lateral_model, reference_trim, SAMPLES, 1, {})
     non_unique = dead_end = 0
@@ -145,17 +224,18 @@ def test_dead_end_of_algorithm_1_has_a_successor_in_the_exact_rule(lateral_model
     base = short_problem(lateral_model, reference_trim, 1, 1, {})
     a = base.actuators[2]  # rudder
     lim = a.limits
-    # moving fast towards the lower stop while the command pulls back hard
+    # 2 mrad above the stop at the rate limit: p~ = p + dt v_lb falls 12 mrad below the stop, while the
+    # servo's spring, -dt wn^2 p with p near the stop, makes the predicted rate positive whatever the command
     problem = dataclasses.replace(base, initial_state={a.position_state: lim.position_min + 0.002,
                                                       a.rate_state: lim.rate_min})
     command = np.array([45 * DEG])
+    pred = problem.model.A @ problem.initial_vector() + problem.model.B @ problem.input_sequence(command)[0]
+    assert pred[problem.model.state_index(a.position_state)] < lim.position_min - 0.01
+    assert pred[problem.model.state_index(a.rate_state)] > 0.0
     expected = simulator(problem, command)
     paper = trajectories_for_fixed_command(problem, "mld-paper", command)
     exact = trajectories_for_fixed_command(problem, "mld-exact", command)
-    pred = problem.model.A @ problem.initial_vector() + problem.model.B @ problem.input_sequence(command)[0]
-    ia = problem.model.state_index(a.position_state)
-    if pred[ia] < lim.position_min and pred[problem.model.state_index(a.rate_state)] > 0:
-        assert paper[0][0] == "infeasible"
+    assert paper[0][0] == "infeasible"
     assert exact[0][0] == "optimal" and np.abs(exact[0][1] - expected).max() < 1e-6
 
 

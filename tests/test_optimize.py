@@ -11,6 +11,7 @@ import pytest
 
 from flightval.actuator_logic import (ALGORITHM1, Limits, exact_successor, mode_condition_violation,
                                       mode_successor, simulate)
+from flightval.errors import FlightvalError
 from flightval.linearize import LinearModel, Signal
 from flightval.pipeline import build_problem
 from flightval.problem import ActuatorSpec, OptimalControlProblem, transcribe
@@ -279,7 +280,7 @@ def test_hull_mip_start_from_a_solution_is_feasible(faulted_toy):
 
 
 def test_unknown_encoding_is_refused(faulted_toy):
-    with pytest.raises(Exception, match="unknown encoding 'sos1'"):
+    with pytest.raises(FlightvalError, match="unknown encoding 'sos1'"):
         transcribe(faulted_toy, "mld-paper", encoding="sos1")
 
 
