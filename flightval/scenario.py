@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from flightval import __version__
-from flightval.actuator_logic import ENCODINGS
+from flightval.transcription.encoders import ENCODINGS
 from flightval.errors import FlightvalError
 from flightval.options import BACKENDS, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
