@@ -439,6 +439,26 @@ class RigidBodyState:
     psi_rad: float = 0.0
 
 
+@dataclass(frozen=True)
+class SavedState:
+    """Everything a flight continues from at one instant, read by :meth:`Simulation.save_state`.
+
+    The airframe (SI, rad; ``psi_rad`` in (-pi, pi]), its geocentric
+    position (rad), every FCS state and command (their manifest units), the
+    throttle commands, every read-write engine property (JSBSim's units:
+    N1, N2, ...) and the fuel in each tank (kg).
+    """
+
+    rigid_body: RigidBodyState
+    latitude_rad: float
+    longitude_rad: float
+    fcs_states: dict[str, float]
+    commands: dict[str, float]
+    throttles: tuple[float, ...]
+    engines: dict[str, float]
+    tank_contents_kg: tuple[float, ...]
+
+
 class Simulation:
     """One loaded JSBSim instance of an aircraft, with SI accessors.
 
@@ -522,6 +542,11 @@ class Simulation:
         for prop, value in limits.items():
             self.set(prop, value)
 
+    def surface_limits(self, surface: str) -> dict[str, float]:
+        """The limit properties of ``surface`` now, with their values (rad, rad/s): what
+        :meth:`set_surface_limits` sets, as :meth:`Surface.limit_properties` names them."""
+        return {prop: self.get(prop) for prop in self.spec.surfaces[surface].limit_properties(0.0, 0.0, 0.0, 0.0)}
+
     def tank_contents_kg(self) -> tuple[float, ...]:
         """Fuel in each tank, kg (the engines burn it as time advances)."""
         count = self.fdm.query_property_catalog("propulsion/tank").count("/contents-lbs")
@@ -590,6 +615,41 @@ class Simulation:
             # JSBSim reports heading in [0, 2 pi); flightval uses (-pi, pi] around north
             psi_rad=math.remainder(self.get("attitude/psi-rad"), 2.0 * math.pi),
         )
+
+    def save_state(self) -> SavedState:
+        """The state a flight continues from (see :class:`SavedState`), read now; :meth:`restore_state` sets it back."""
+        return SavedState(
+            rigid_body=self.rigid_body(), latitude_rad=self.get("position/lat-gc-rad"),
+            longitude_rad=self.get("position/long-gc-rad"), fcs_states=self.fcs_states(),
+            commands={name: self.command(name) for name in self.spec.commands},
+            throttles=tuple(self.get(prop) for prop in self.spec.throttles),
+            engines={name: self.get(name) for name in self._engine_property_names},
+            tank_contents_kg=self.tank_contents_kg())
+
+    def restore_state(self, state: SavedState) -> None:
+        """Put JSBSim back at ``state`` without advancing time, every derivative recomputed there.
+
+        Position before the airframe, since JSBSim keeps the altitude when the
+        latitude changes; the engines are set on both sides of the zero-step
+        passes, which must not settle them elsewhere. Stepping on from here
+        flies what the saved flight flew, up to the restart of JSBSim's
+        multistep integrators (measured 1e-8 rad/s over one 0.02 s sample of
+        the reference).
+        """
+        self.set_tank_contents_kg(state.tank_contents_kg)
+        for prop, value in zip(self.spec.throttles, state.throttles):
+            self.set(prop, value)
+        for name, value in state.commands.items():
+            self.set_command(name, value)
+        self.set("ic/lat-gc-rad", state.latitude_rad)
+        self.set("ic/long-gc-rad", state.longitude_rad)
+        self.set_rigid_body(state.rigid_body)
+        self.set_fcs_states(state.fcs_states)
+        for name, value in state.engines.items():
+            self.set(name, value)
+        self.evaluate()
+        for name, value in state.engines.items():
+            self.set(name, value)
 
     def rigid_body_derivatives(self) -> dict[str, float]:
         """JSBSim's derivatives of the rigid-body state (SI), see RIGID_BODY_DERIVATIVES."""

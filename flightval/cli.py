@@ -21,7 +21,7 @@ from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.pipeline import linearize_at
 from flightval.runfolder import new_run_dir, newest_run_folder, read_run, save_model, write_json
-from flightval.scenario import load_scenario
+from flightval.scenario import DEFAULT_REFINE_ITERATIONS, load_scenario
 from flightval.trim import trim
 
 DEFAULT_AIRCRAFT = "twin_turboprop"
@@ -127,7 +127,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     from flightval.optimize import run_optimize
 
     scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver,
-                                                           encoding=args.encoding)
+                                                           encoding=args.encoding, refine_iterations=args.refine,
+                                                           refine_time_limit_s=args.refine_time_limit)
     run = run_optimize(scenario, [args.formulation], out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
     errors = list(run.errors)
@@ -140,29 +141,48 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
         nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
         errors += validation.errors
     table = {name: {**r.summary(), "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, r in run.results.items()}
+    refined = {name: refinement.summary() for name, refinement in run.refinements.items()}
     if args.json:
-        _print_json({"run_dir": str(run.run_dir), **{name: {k: row[k] for k in (
+        _print_json({"run_dir": str(run.run_dir), **{name: {**{k: row[k] for k in (
             "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
-            "dual_bound_deg")} for name, row in table.items()}, "errors": errors})
+            "dual_bound_deg")}, **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
+            for name, row in table.items()}, "errors": errors})
     else:
-        print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
-              f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
-              f"{scenario.horizon.discretization}, solver {scenario.solver.backend}, "
-              f"encoding {scenario.solver.encoding}")
-        print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'nonlinear':>11s}{'time s':>9s}  "
-              f"{'status':<11s}{'gap':>9s}")
-        for name, row in table.items():
-            gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
-            print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
-                  f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{row['solve_time_s']:9.1f}  "
-                  f"{row['status']:<11s}{gap:>9s}")
-        print("  simulated: the same command through the exact discrete actuator rule")
-        print("  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)"
-              if nonlinear else "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it")
+        _print_optimize_table(scenario, table, refined, bool(nonlinear))
         print(f"  wrote {run.run_dir}")
     for message in errors:
         print(f"flightval optimize: error: {message}", file=sys.stderr)
     return 1 if errors else 0
+
+
+#: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
+_REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "refine_iterations", "refine_converged",
+                "refine_message")
+
+
+def _print_optimize_table(scenario, table: dict, refined: dict, flown: bool) -> None:
+    """optimize's table: one row per formulation; the refined columns where refinement ran."""
+    print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
+          f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
+          f"{scenario.horizon.discretization}, solver {scenario.solver.backend}, "
+          f"encoding {scenario.solver.encoding}")
+    extra = f"{'refined':>10s}{'ref. flown':>11s}" if refined else ""
+    print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'nonlinear':>11s}{extra}{'time s':>9s}  "
+          f"{'status':<11s}{'gap':>9s}")
+    for name, row in table.items():
+        gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
+        columns = (f"{_num(refined[name]['psi_tf_refined_deg'], '10.3f')}"
+                   f"{_num(refined[name]['psi_tf_refined_nonlinear_deg'], '11.3f')}") if name in refined else ""
+        print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
+              f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{columns}{row['solve_time_s']:9.1f}  "
+              f"{row['status']:<11s}{gap:>9s}")
+    print("  simulated: the same command through the exact discrete actuator rule")
+    print("  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)"
+          if flown else "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it")
+    if refined:
+        print("  refined: the command refined on JSBSim (README, \"Refine\"), its prediction; ref. flown: its flight")
+        for name, summary in refined.items():
+            print(f"  {summary['refine_message'] or f'{name}: refinement converged after ' + str(summary['refine_iterations']) + ' iterations'}")
 
 
 def _num(value: float | None, fmt: str) -> str:
@@ -198,6 +218,17 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     for message in validation.errors:
         print(f"flightval validate: error: {message}", file=sys.stderr)
     return 1 if validation.errors else 0
+
+
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -251,6 +282,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--no-validate", action="store_true",
                    help="do not fly the optimal commands in JSBSim afterwards (see the validate command)")
+    p.add_argument("--refine", type=_positive_int, nargs="?", const=DEFAULT_REFINE_ITERATIONS, default=None,
+                   metavar="N",
+                   help="refine each optimal command on the nonlinear aircraft, at most N iterations (default "
+                        f"{DEFAULT_REFINE_ITERATIONS}; the scenario's [refine] otherwise)")
+    p.add_argument("--refine-time-limit", type=float, default=None, metavar="S",
+                   help="seconds the refinement of one formulation may take (default: the scenario's "
+                        "[refine] time_limit_s, else the MILP time limit)")
     p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
     p.set_defaults(handler=_cmd_optimize)
 

@@ -22,11 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightval.actuator_logic import simulate
 from flightval.budget import Budget
 from flightval.options import SolverOptions
 from flightval.problem import Transcription
 from flightval.solve import FixedBinaryLP, SolveResult, solve
+from flightval.transcription.dynamics import numeric_predictions
 
 #: Amplifications of the LP's command tried as starting points.
 AMPLIFICATIONS = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0)
@@ -58,9 +58,8 @@ def simulated_block_modes(tr: Transcription, control: np.ndarray,
     condition at all), ``"free"`` leaves the block's binaries to the solver.
     """
     p, L = tr.problem, tr.problem.block_samples
-    model = p.model
-    X, _ = _exact_trajectory(tr, control)
-    pred = X[:-1] @ model.A.T + p.input_sequence(control) @ model.B.T
+    X, _ = p.simulate(control)  # the problem's own model, LTI or one per sample
+    pred = numeric_predictions(p, X, p.input_sequence(control))
     result = {}
     for a in p.simulated_actuators():
         if a.name not in tr.d_index:
@@ -76,11 +75,6 @@ def simulated_block_modes(tr: Transcription, control: np.ndarray,
                 blocks.append(common[0] if common else mode_names[0] if mixed == "complement" else None)
             result[a.name][group] = blocks
     return result
-
-
-def _exact_trajectory(tr: Transcription, control: np.ndarray):
-    p = tr.problem
-    return simulate(p.model.A, p.model.B, p.initial_vector(), p.input_sequence(control), p.simulated_actuators())
 
 
 def neighbours(pattern: dict[str, dict[str, list[str | None]]],

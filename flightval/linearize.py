@@ -17,13 +17,15 @@ state. The lateral subsystem's FCS states are the manifest's ``[lateral]``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.linalg
 
-from flightval.aircraft import (AircraftSpec, RigidBodyState, Simulation, command_signal, position_state,
-                                rate_state, surface_of_state)
+from flightval.aircraft import (AircraftSpec, RigidBodyState, SavedState, Simulation, command_signal,
+                                position_state, rate_state, surface_of_state)
 from flightval.errors import FlightvalError
 from flightval.trim import TrimPoint, apply_trim
 
@@ -47,6 +49,25 @@ class Signal:
 
     name: str
     unit: str
+
+
+def discrete_matrices(A: np.ndarray, B: np.ndarray, dt_s: float, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """(A_d, B_d) of x' = A x + B u sampled at ``dt_s`` seconds, the input held over each sample.
+
+    ``method`` is ``"euler"`` (A_d = I + dt A, B_d = dt B, the paper's) or
+    ``"zoh"`` (zero-order hold, exact for the linear dynamics: the matrix exponential).
+    """
+    if not (dt_s > 0 and math.isfinite(dt_s)):
+        raise FlightvalError(f"sample time must be positive, got {dt_s} s")
+    n, m = B.shape
+    if method == "euler":
+        return np.eye(n) + dt_s * A, dt_s * B
+    if method == "zoh":
+        block = np.zeros((n + m, n + m))
+        block[:n, :n], block[:n, n:] = A, B
+        phi = scipy.linalg.expm(block * dt_s)
+        return phi[:n, :n], phi[:n, n:]
+    raise FlightvalError(f"unknown discretization '{method}' (use 'euler' or 'zoh')")
 
 
 @dataclass(frozen=True)
@@ -136,18 +157,7 @@ class LinearModel:
         """
         if self.dt_s is not None:
             raise FlightvalError("the model is already discrete")
-        if not (dt_s > 0 and math.isfinite(dt_s)):
-            raise FlightvalError(f"sample time must be positive, got {dt_s} s")
-        n, m = self.B.shape
-        if method == "euler":
-            Ad, Bd = np.eye(n) + dt_s * self.A, dt_s * self.B
-        elif method == "zoh":
-            block = np.zeros((n + m, n + m))
-            block[:n, :n], block[:n, n:] = self.A, self.B
-            phi = scipy.linalg.expm(block * dt_s)
-            Ad, Bd = phi[:n, :n], phi[:n, n:]
-        else:
-            raise FlightvalError(f"unknown discretization '{method}' (use 'euler' or 'zoh')")
+        Ad, Bd = discrete_matrices(self.A, self.B, dt_s, method)
         return replace(self, A=Ad, B=Bd, dt_s=float(dt_s), discretization=method)
 
     def eigenvalues(self) -> np.ndarray:
@@ -221,6 +231,44 @@ def trim_vectors(trim: TrimPoint, closed_loop: _ClosedLoop) -> tuple[np.ndarray,
     return x0, u0
 
 
+def _steps(signals: tuple[Signal, ...], step_scale: float) -> np.ndarray:
+    return np.array([PERTURBATION[s.unit] * step_scale for s in signals])
+
+
+def _central_differences(loop: _ClosedLoop, x0: np.ndarray, u0: np.ndarray, step_scale: float):
+    """f(x0, u0) and the Jacobians A, B, C, D there by central differences; with the steps used (x, u)."""
+    f0, y0 = loop.evaluate(x0, u0)
+    n, m, p = len(x0), len(u0), len(y0)
+    A, C = np.empty((n, n)), np.empty((p, n))
+    B, D = np.empty((n, m)), np.empty((p, m))
+    x_steps, u_steps = _steps(loop.states, step_scale), _steps(loop.inputs, step_scale)
+    for j, h in enumerate(x_steps):
+        e = np.zeros(n)
+        e[j] = h
+        (fp, yp), (fm, ym) = loop.evaluate(x0 + e, u0), loop.evaluate(x0 - e, u0)
+        A[:, j], C[:, j] = (fp - fm) / (2 * h), (yp - ym) / (2 * h)
+    for j, h in enumerate(u_steps):
+        e = np.zeros(m)
+        e[j] = h
+        (fp, yp), (fm, ym) = loop.evaluate(x0, u0 + e), loop.evaluate(x0, u0 - e)
+        B[:, j], D[:, j] = (fp - fm) / (2 * h), (yp - ym) / (2 * h)
+    return f0, A, B, C, D, (x_steps, u_steps)
+
+
+def _zero_noise(matrices: dict[str, np.ndarray]) -> dict[str, float]:
+    """Set entries below NOISE_FLOOR times their matrix's largest to zero, in place; the floors used.
+
+    Entries that are structurally zero come out as rounding noise (about
+    1e-15 / step); left in, they reach the optimizer as 1e-25 coefficients.
+    """
+    floors = {}
+    for name, matrix in matrices.items():
+        floor = NOISE_FLOOR * np.abs(matrix).max()
+        matrix[np.abs(matrix) < floor] = 0.0
+        floors[name] = float(floor)
+    return floors
+
+
 def linearize(sim: Simulation, trim: TrimPoint, step_scale: float = 1.0) -> LinearModel:
     """Linearize the closed loop of ``sim``'s aircraft around ``trim``.
 
@@ -242,30 +290,9 @@ def linearize(sim: Simulation, trim: TrimPoint, step_scale: float = 1.0) -> Line
     apply_trim(sim, trim)
     loop = _ClosedLoop(sim)
     x0, u0 = trim_vectors(trim, loop)
-    f0, y0 = loop.evaluate(x0, u0)
-    n, m, p = len(x0), len(u0), len(y0)
-    A, C = np.empty((n, n)), np.empty((p, n))
-    B, D = np.empty((n, m)), np.empty((p, m))
-    x_steps = np.array([PERTURBATION[s.unit] * step_scale for s in loop.states])
-    u_steps = np.array([PERTURBATION[s.unit] * step_scale for s in loop.inputs])
-    for j, h in enumerate(x_steps):
-        e = np.zeros(n)
-        e[j] = h
-        (fp, yp), (fm, ym) = loop.evaluate(x0 + e, u0), loop.evaluate(x0 - e, u0)
-        A[:, j], C[:, j] = (fp - fm) / (2 * h), (yp - ym) / (2 * h)
-    for j, h in enumerate(u_steps):
-        e = np.zeros(m)
-        e[j] = h
-        (fp, yp), (fm, ym) = loop.evaluate(x0, u0 + e), loop.evaluate(x0, u0 - e)
-        B[:, j], D[:, j] = (fp - fm) / (2 * h), (yp - ym) / (2 * h)
+    f0, A, B, C, D, (x_steps, u_steps) = _central_differences(loop, x0, u0, step_scale)
     apply_trim(sim, trim)
-    # Entries that are structurally zero come out as rounding noise (about
-    # 1e-15 / step); left in, they reach the optimizer as 1e-25 coefficients.
-    noise_floor = {}
-    for name, matrix in (("A", A), ("B", B), ("C", C), ("D", D)):
-        floor = NOISE_FLOOR * np.abs(matrix).max()
-        matrix[np.abs(matrix) < floor] = 0.0
-        noise_floor[name] = float(floor)
+    noise_floor = _zero_noise({"A": A, "B": B, "C": C, "D": D})
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise FlightvalError("linearization produced non-finite derivatives; check the trim and the FCS")
     notes = {"state_steps": dict(zip((s.name for s in loop.states), x_steps.tolist())),
@@ -273,6 +300,102 @@ def linearize(sim: Simulation, trim: TrimPoint, step_scale: float = 1.0) -> Line
              "trim_derivative_residual": float(np.max(np.abs(f0))), "zeroed_below": noise_floor}
     return LinearModel(A=A, B=B, C=C, D=D, states=loop.states, inputs=loop.inputs, outputs=loop.outputs,
                        trim=trim, notes=notes)
+
+
+#: Actuator limits while differencing along a trajectory (rad, rad/s): far beyond any state, so
+#: the derivatives are the unsaturated servo's and a surface resting on its stop can be perturbed.
+UNLIMITED = 1e6
+
+
+@contextmanager
+def unlimited_surfaces(sim: Simulation):
+    """Every surface of ``sim`` without position and rate limits inside the block; its limits back after it."""
+    saved = {name: sim.surface_limits(name) for name in sim.spec.surfaces}
+    try:
+        for name in saved:
+            sim.set_surface_limits(name, position_min_rad=-UNLIMITED, position_max_rad=UNLIMITED,
+                                   rate_min_rad_s=-UNLIMITED, rate_max_rad_s=UNLIMITED)
+        yield
+    finally:
+        for limits in saved.values():
+            for prop, value in limits.items():
+                sim.set(prop, value)
+
+
+@dataclass(frozen=True)
+class TrajectoryLinearization:
+    """The closed loop linearized at every sample of a flown trajectory: continuous, absolute values (SI).
+
+    ``x`` (N+1 x n) holds the flown states (``psi`` unwrapped), ``u`` (N x m)
+    the inputs held over each sample; ``A`` (N x n x n) and ``B`` (N x n x m)
+    are the Jacobians at (x_k, u_k) with every actuator unlimited, ``f``
+    (N x n) the derivative there (the unsaturated servo's for the
+    actuators). States and inputs are those of :func:`linearize`.
+    """
+
+    states: tuple[Signal, ...]
+    inputs: tuple[Signal, ...]
+    x: np.ndarray
+    u: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    f: np.ndarray
+
+    @property
+    def state_names(self) -> list[str]:
+        return [s.name for s in self.states]
+
+
+def state_vector(loop_states: tuple[Signal, ...], saved: SavedState) -> np.ndarray:
+    """A saved JSBSim state as the model's state vector (absolute, SI; airspeed, alpha, beta from u, v, w)."""
+    body = saved.rigid_body
+    airspeed = math.sqrt(body.u_mps**2 + body.v_mps**2 + body.w_mps**2)
+    rigid = {"airspeed": airspeed, "alpha": math.atan2(body.w_mps, body.u_mps),
+             "beta": math.asin(body.v_mps / airspeed), "q": body.q_rad_s, "theta": body.theta_rad,
+             "altitude": body.altitude_m, "p": body.p_rad_s, "r": body.r_rad_s, "phi": body.phi_rad,
+             "psi": body.psi_rad}
+    return np.array([rigid[s.name] if s.name in rigid else saved.fcs_states[s.name] for s in loop_states])
+
+
+def linearize_along(sim: Simulation, flown: Sequence[SavedState], step_scale: float = 1.0) -> TrajectoryLinearization:
+    """Linearize the closed loop at every sample of a flight, each sample's JSBSim state restored.
+
+    Parameters
+    ----------
+    sim : Simulation
+        A loaded JSBSim instance of the aircraft flown; its actuator limits
+        are lifted while differencing (:func:`unlimited_surfaces`) and put
+        back afterwards, and it is left at the last sample.
+    flown : sequence of SavedState
+        The states at samples 0..N (:meth:`flightval.aircraft.Simulation.save_state`
+        after each sample); the commands saved at the end of a sample are
+        the ones held over it.
+    step_scale : float
+        Multiplies every finite-difference step (see ``PERTURBATION``).
+
+    Returns
+    -------
+    TrajectoryLinearization
+        A_k, B_k and f at (x_k, u_k), k = 0..N-1.
+    """
+    if len(flown) < 2:
+        raise FlightvalError("a trajectory to linearize along needs at least two samples")
+    loop = _ClosedLoop(sim)
+    x = np.array([state_vector(loop.states, saved) for saved in flown])
+    psi = [s.name for s in loop.states].index("psi")
+    x[:, psi] = np.unwrap(x[:, psi])
+    u = np.array([[saved.commands[signal.name] for signal in loop.inputs] for saved in flown[1:]])
+    N = len(u)
+    A, B, f = np.empty((N, len(loop.states), len(loop.states))), np.empty((N, len(loop.states), len(u[0]))), \
+        np.empty((N, len(loop.states)))
+    with unlimited_surfaces(sim):
+        for k in range(N):
+            sim.restore_state(flown[k])  # what differencing leaves alone: position, engines, fuel
+            f[k], A[k], B[k], *_ = _central_differences(loop, x[k], u[k], step_scale)
+            _zero_noise({"A": A[k], "B": B[k]})
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise FlightvalError("linearization along the trajectory produced non-finite derivatives")
+    return TrajectoryLinearization(loop.states, loop.inputs, x, u, A, B, f)
 
 
 def lateral_state_names(spec: AircraftSpec) -> list[str]:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightval.actuator_logic import exact_successor, simulate
+from flightval.actuator_logic import exact_successor
 from flightval.budget import Budget
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
@@ -27,6 +27,7 @@ from flightval.problem import OptimalControlProblem, Transcription
 from flightval.scenario import Scenario
 from flightval.search import search
 from flightval.solve import SolveResult
+from flightval.transcription.dynamics import numeric_predictions
 from flightval.trim import TrimPoint
 
 
@@ -87,13 +88,15 @@ class OptimizeRun:
     results: dict[str, FormulationResult]
     run_dir: Path
     errors: list[str] = field(default_factory=list)
+    #: formulation -> its refinement on the nonlinear aircraft (flightval.refine.Refinement), with [refine]
+    refinements: dict = field(default_factory=dict)
 
 
 def _log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> tuple[np.ndarray, dict]:
+def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> tuple[np.ndarray, dict]:
     """The command of ``result`` replayed through the discrete model, with the exact rule and with its modes.
 
     Returns the states by the exact rule (N+1 x n, deviations, SI) and the
@@ -103,18 +106,16 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
     """
     model = problem.model
     U = problem.input_sequence(result.control)
-    x0 = problem.initial_vector()
     actuators = problem.simulated_actuators()
-    exact, _ = simulate(model.A, model.B, x0, U, actuators)
+    exact, _ = problem.simulate(result.control)
     checks = {"psi_tf_simulated_deg": math.degrees(exact[-1, model.state_index("psi")])}
     if result.modes is not None:
         logic = [a for a in actuators if a.name in result.modes]
         # the optimizer's own modes, replayed: reproduces its trajectory if the encoding is right
-        replay, _ = simulate(model.A, model.B, x0, U, logic, modes=result.modes,
-                             logic=result.transcription.logic)
+        replay, _ = problem.simulate(result.control, modes=result.modes, logic=result.transcription.logic)
         checks["mode_replay_max_deviation"] = float(np.max(np.abs(replay - result.states)))
         per_actuator = {}
-        pred = result.states[:-1] @ model.A.T + U @ model.B.T
+        pred = numeric_predictions(problem, result.states, U)
         for a in logic:
             count = 0
             for k in range(problem.samples):
@@ -166,7 +167,7 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
                                timeline=found.timeline)
     if found.solve.has_solution:
         result.states, result.control, result.modes = found.transcription.unpack(found.solve.z)
-        result.simulated_states, result.checks = _replay_checks(problem, result)
+        result.simulated_states, result.checks = replay_checks(problem, result)
     result.total_time_s = budget.elapsed_s()
     return result
 
@@ -226,9 +227,16 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         histories[name] = runfolder.write_formulation(run_dir, name, problem, point, result)
     if histories:
         runfolder.write_figures(run_dir, "optimize", plots.optimize_figures(histories, scenario, point))
+    formulations = {n: r.summary() for n, r in run.results.items()}
+    if scenario.refine is not None and histories:
+        from flightval import refine
+
+        run.refinements = refine.refine_run(setup, {n: run.results[n] for n in histories}, run_dir,
+                                            _log if progress else None)
+        formulations, histories = refine.with_refined(formulations, list(histories), run.refinements)
     runfolder.write_summary(run_dir, {
         "run_dir": str(run_dir), "versions": runfolder.versions(), "scenario": scenario.to_dict(),
-        "trim": point.to_dict(), "formulations": {n: r.summary() for n, r in run.results.items()},
+        "trim": point.to_dict(), "formulations": formulations,
         "errors": run.errors,
         "notes": {"objective": f"{scenario.objective.sense} {scenario.objective.state}(tf); JSBSim heading "
                                "is clockwise positive, so minimizing psi is a turn to the left"}},

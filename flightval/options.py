@@ -25,3 +25,6 @@ class SolverOptions:
     threads: int = 1
     backend: str = "highspy"
     encoding: str = "big-m"
+    #: HiGHS's algorithm for an LP solved cold (highspy): "choose" (its default, the dual simplex here)
+    #: or "ipm"; warm re-solves (:class:`flightval.solve.FixedBinaryLP`) always take the simplex.
+    lp_solver: str = "choose"

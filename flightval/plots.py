@@ -11,9 +11,13 @@ values, SI units and radians; the heading is drawn as its change from the trim.
 
 from __future__ import annotations
 
+import math
+
+from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
 from flightval.formulations import formulation, label
+from flightval.runfolder import refined_from
 from flightval.scenario import Scenario
 from flightval.trim import TrimPoint
 from flightval.units import RAD_TO_DEG
@@ -22,8 +26,17 @@ _ATTITUDE = (("psi", "heading change Ψ (deg)"), ("phi", "roll angle Φ (deg)"),
 
 
 def style(name: str) -> dict:
-    """Line style of formulation ``name`` in every figure (its colour)."""
-    return {"color": formulation(name).color}
+    """Line style of formulation ``name`` in every figure: its colour, darker for its refined command."""
+    base = refined_from(name)
+    if base is None:
+        return {"color": formulation(name).color}
+    return {"color": tuple(0.55 * channel for channel in to_rgb(formulation(base).color))}
+
+
+def entry_label(name: str) -> str:
+    """How a figure names entry ``name``: the formulation's label, or it refined on JSBSim."""
+    base = refined_from(name)
+    return label(name) if base is None else f"{label(base)}, refined on JSBSim"
 
 
 def _attitude_figure(lines: list, commands: list, scenario: Scenario, trim: TrimPoint) -> Figure:
@@ -98,7 +111,7 @@ def optimize_figures(histories: dict, scenario: Scenario, trim: TrimPoint) -> di
     dict
         ``attitude`` and ``actuators`` figures.
     """
-    lines = [(history, label(name), style(name)) for name, history in histories.items()]
+    lines = [(history, entry_label(name), style(name)) for name, history in histories.items()]
     return {"attitude": _attitude_figure(lines, lines, scenario, trim), "actuators": _actuator_figure(lines, scenario)}
 
 
@@ -125,8 +138,60 @@ def validation_figures(linear: dict, nonlinear: dict, scenario: Scenario, trim: 
     """
     lines, commands = [], []
     for name, replay in nonlinear.items():
-        lines.append((linear[name], f"{label(name)}, linear", {**style(name), "ls": "--", "lw": 1.0}))
-        lines.append((replay, f"{label(name)}, JSBSim", {**style(name), "lw": 1.4}))
-        commands.append((replay, label(name), style(name)))
+        predicted = "linear" if refined_from(name) is None else "predicted"
+        lines.append((linear[name], f"{entry_label(name)}, {predicted}", {**style(name), "ls": "--", "lw": 1.0}))
+        lines.append((replay, f"{entry_label(name)}, JSBSim", {**style(name), "lw": 1.4}))
+        commands.append((replay, entry_label(name), style(name)))
     return {"attitude": _attitude_figure(lines, commands, scenario, trim),
             "actuators": _actuator_figure(lines, scenario)}
+
+
+def refine_figures(refinements: dict) -> dict[str, Figure]:
+    """The convergence of refinement on the nonlinear aircraft: per formulation and iteration, the predicted
+    and the flown heading change at tf, and how far apart they are.
+
+    Parameters
+    ----------
+    refinements : dict
+        Formulation name -> :class:`flightval.refine.Refinement` (``iterations``,
+        each with ``number``, ``predicted_psi_tf_rad``, ``flown_psi_tf_rad``,
+        ``accepted``, ``disagreement_rad``; ``kept``; ``tolerance_rad``).
+
+    Returns
+    -------
+    dict
+        ``convergence``: heading change at tf against iteration (predicted
+        dashed, flown solid; a filled marker where an iteration was
+        accepted, a ring around the kept one), and below it |flown -
+        predicted| on a log scale with the tolerance.
+    """
+    fig = Figure(figsize=(7, 6), layout="tight")
+    heading, difference = fig.subplots(2, 1, sharex=True)
+    tolerance_deg = None
+    for name, refinement in refinements.items():
+        line, tolerance_deg = style(name), math.degrees(refinement.tolerance_rad)
+        flown = [(i.number, math.degrees(i.flown_psi_tf_rad), i.accepted) for i in refinement.iterations
+                 if i.flown_psi_tf_rad is not None]
+        predicted = [(i.number, math.degrees(i.predicted_psi_tf_rad)) for i in refinement.iterations
+                     if i.predicted_psi_tf_rad is not None]
+        heading.plot(*zip(*predicted), ls="--", marker="o", mfc="none", label=f"{label(name)}, predicted", **line)
+        heading.plot([k for k, _, _ in flown], [v for _, v, _ in flown], marker="s", mfc="none",
+                     label=f"{label(name)}, JSBSim", **line)
+        accepted = [(k, v) for k, v, ok in flown if ok]
+        heading.plot(*zip(*accepted), ls="none", marker="s", **line)
+        kept = refinement.iterations[refinement.kept]
+        heading.plot([kept.number], [math.degrees(kept.flown_psi_tf_rad)], ls="none", marker="o", ms=14, mfc="none",
+                     mew=1.5, **line)
+        apart = [(i.number, max(math.degrees(i.disagreement_rad), 1e-6)) for i in refinement.iterations
+                 if i.disagreement_rad is not None]
+        difference.semilogy(*zip(*apart), marker="o", label=label(name), **line)
+    if tolerance_deg is not None:
+        difference.axhline(tolerance_deg, color="k", lw=0.8, ls="--", label="tolerance")
+    heading.set_ylabel("heading change Ψ(tf) (deg)")
+    difference.set_ylabel("|JSBSim − predicted| (deg)")
+    difference.set_xlabel("iteration (0: the linear optimum, open loop)")
+    for ax in (heading, difference):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+    heading.xaxis.get_major_locator().set_params(integer=True)
+    return {"convergence": fig}

@@ -12,6 +12,11 @@ file                               written by  content
 ``problem_model.npz`` / ``.json``  optimize    the discrete lateral model and the problem statement solved on it
 ``<formulation>.csv``              optimize    time history of each solved formulation (columns below)
 ``optimal_*.png`` / ``.pdf``       optimize    figures (:data:`FIGURES`)
+``<formulation>_refine.csv``       optimize    with refinement: one row per iteration (:func:`write_refinement`)
+``<formulation>_refine_commands``  optimize    with refinement: every iteration's command, one column each
+``<formulation>-refined.csv``      optimize    with refinement: the kept refined command's time history, an entry
+                                               of its own (:func:`refined_name`) that validate replays too
+``refine_convergence.png`` / .pdf  optimize    with refinement: predicted and flown heading per iteration
 ``summary.json``                   optimize    solver results; written last, with ``"complete": true``
 ``<formulation>_nonlinear.csv``    validate    the same command flown in JSBSim (columns below)
 ``validation_*.png`` / ``.pdf``    validate    figures (:data:`FIGURES`)
@@ -91,6 +96,7 @@ JSBSIM_ROOT = "jsbsim"
 FIGURES = {
     "optimize": {"attitude": "optimal_attitude", "actuators": "optimal_actuators"},
     "validate": {"attitude": "validation_attitude", "actuators": "validation_actuators"},
+    "refine": {"convergence": "refine_convergence"},
     "notebook": {"heading": "linear_vs_nonlinear_heading"},
 }
 _FIGURE_FORMATS = (("png", 200), ("pdf", None))
@@ -112,6 +118,15 @@ OPTIMIZE_FILES = {
                          "the same command through the exact discrete actuator rule; <actuator>[_<group>]_mode: "
                          "the optimizer's mode of each actuator",
     "figures": ", ".join(f"{stem}.png/.pdf" for stem in FIGURES["optimize"].values()),
+    "<formulation>_refine.csv": "with refinement on the nonlinear aircraft: one row per iteration (0: the "
+                                "open-loop command), trust radius, predicted and flown heading change at tf, "
+                                "whether it was accepted and kept, terminal errors predicted and flown",
+    "<formulation>_refine_commands.csv": f"with refinement: every iteration's command, one column each "
+                                         f"(<control>_cmd_iteration_<k>_deg); {_CSV_COLUMNS}",
+    "<formulation>-refined.csv": "with refinement: the kept refined command's time history on the model "
+                                 "linearized along the flight it was refined around (every state); an entry of "
+                                 "its own in \"formulations\", replayed by validate",
+    f"{FIGURES['refine']['convergence']}.png/.pdf": "with refinement: predicted and flown heading per iteration",
     SUMMARY_FILE: "written last: \"complete\": true marks a finished run; per formulation \"solved\" says whether "
                   "it has a solution (then \"time_history\" names its CSV)",
 }
@@ -446,9 +461,97 @@ def history_file(formulation: str) -> str:
     return f"{formulation}.csv"
 
 
+#: A formulation's command refined on the nonlinear aircraft is an entry of its own, ``<formulation>-refined``.
+REFINED_SUFFIX = "-refined"
+
+
+def refined_name(formulation: str) -> str:
+    """The entry of ``formulation``'s refined command (its CSVs, its JSBSim script, its lines in the figures)."""
+    return formulation + REFINED_SUFFIX
+
+
+def refined_from(name: str) -> str | None:
+    """The formulation entry ``name`` is the refined command of, or None for a formulation's own entry."""
+    return name[: -len(REFINED_SUFFIX)] if name.endswith(REFINED_SUFFIX) else None
+
+
 def nonlinear_file(formulation: str) -> str:
     """The file name of ``formulation``'s JSBSim replay."""
     return f"{formulation}_nonlinear.csv"
+
+
+def refine_file(formulation: str) -> str:
+    """The file name of ``formulation``'s refinement table, one row per iteration."""
+    return f"{formulation}_refine.csv"
+
+
+def refine_commands_file(formulation: str) -> str:
+    """The file name of every refinement iteration's command of ``formulation``."""
+    return f"{formulation}_refine_commands.csv"
+
+
+def write_refinement(run_dir: Path, formulation: str, refinement, control: str, time_s: np.ndarray,
+                     state_units: dict[str, str]) -> tuple[Path, Path]:
+    """Write ``<formulation>_refine.csv`` and ``<formulation>_refine_commands.csv``; returns their paths.
+
+    Parameters
+    ----------
+    refinement : flightval.refine.Refinement
+        ``iterations`` (each with number, status, radius_rad, predicted and
+        flown psi_tf_rad, accepted, step_rad, terminal errors in SI, time_s,
+        diverged, command_rad) and ``kept``.
+    control : str
+        The command's name (its column ``<control>_cmd_iteration_<k>_deg``).
+    time_s : ndarray
+        The samples' times (N+1), s.
+    state_units : dict
+        SI unit of each terminal state (its error columns' unit).
+    """
+    terminal = list(state_units)
+    suffix = {state: file_unit(unit) for state, unit in state_units.items()}
+    header = (["iteration", "status", "radius_deg", "psi_tf_predicted_deg", "psi_tf_flown_deg", "difference_deg",
+               "step_deg", "accepted", "rejected", "kept", "time_s", "diverged"]
+              + [f"{state}_tf_{what}_error_{suffix[state][0]}" for what in ("predicted", "flown") for state in terminal])
+
+    def cell(value, factor=FILE_UNITS["rad"][1]):
+        return "" if value is None else _number(value * factor)
+
+    rows = []
+    for it in refinement.iterations:
+        rows.append([it.number, it.status, cell(it.radius_rad), cell(it.predicted_psi_tf_rad),
+                     cell(it.flown_psi_tf_rad), cell(it.disagreement_rad), cell(it.step_rad), it.accepted,
+                     it.rejected or "", it.number == refinement.kept, _number(it.time_s), it.diverged or ""]
+                    + [cell(errors.get(state), suffix[state][1])
+                       for errors in (it.predicted_terminal_error, it.flown_terminal_error) for state in terminal])
+    table = write_table(Path(run_dir) / refine_file(formulation), header, rows)
+    held = np.minimum(np.arange(len(time_s)), len(time_s) - 2)
+    signals, units = {"time": np.asarray(time_s, dtype=float)}, {"time": "s"}
+    for it in refinement.iterations:
+        if it.command_rad is not None:
+            signals[f"{control}_cmd_iteration_{it.number}"] = np.asarray(it.command_rad)[held]
+            units[f"{control}_cmd_iteration_{it.number}"] = "rad"
+    commands = write_time_history(Path(run_dir) / refine_commands_file(formulation), TimeHistory(signals, units))
+    return table, commands
+
+
+def read_refinement(run_dir: str | Path, formulation: str) -> list[dict]:
+    """The rows of ``<formulation>_refine.csv`` as dicts (numbers as floats, degrees as written; '' as None)."""
+    path = Path(run_dir) / refine_file(formulation)
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as error:
+        raise FlightvalError(f"{path}: cannot read the refinement table ({error.strerror})") from None
+    text = {"status", "rejected", "diverged"}
+
+    def value(key, raw):
+        if key in text:
+            return raw or None
+        if raw in ("True", "False"):
+            return raw == "True"
+        return None if raw == "" else float(raw)
+
+    return [{key: value(key, raw) for key, raw in row.items()} for row in rows]
 
 
 def write_optimize_inputs(run_dir: Path, scenario: Scenario, trim: TrimPoint, model: LinearModel,

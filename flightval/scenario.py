@@ -92,6 +92,10 @@ _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
 _SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
+#: The optional [refine] table: ``iterations`` required, ``time_limit_s`` optional.
+_REFINE_KEYS = ("iterations", "time_limit_s")
+#: Iterations of refinement when ``--refine`` is given without a number.
+DEFAULT_REFINE_ITERATIONS = 5
 
 #: An aircraft is a folder name (see flightval.aircraft), never a path.
 _FOLDER_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
@@ -173,11 +177,22 @@ class ActuatorLimits:
 
 
 @dataclass(frozen=True)
+class RefineSettings:
+    """Refinement of each formulation's command on the nonlinear aircraft (docs/design.md, "Refining on the
+    nonlinear aircraft"): at most ``iterations`` iterations, all of them within ``time_limit_s`` seconds
+    per formulation (None: the solver's time limit)."""
+
+    iterations: int
+    time_limit_s: float | None = None
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One optimal-control problem, in SI units and radians.
 
     ``terminal`` maps a state name (see :data:`STATE_UNITS`) to its required
     final value in SI; ``controls`` and ``actuators`` map names to limits.
+    ``refine`` is the optional ``[refine]`` table (None without one).
     ``source`` is the file it was read from (not part of equality).
     Build one with :func:`load_scenario`, :meth:`from_dict` or
     :meth:`with_overrides`, which validate it; not by hand.
@@ -194,12 +209,23 @@ class Scenario:
     objective: Objective
     actuators: dict[str, ActuatorLimits]
     solver: SolverOptions
+    refine: RefineSettings | None = None  # the [refine] table; None: no refinement
     source: str | None = field(default=None, compare=False, repr=False)
 
     @property
     def dt_s(self) -> float:
         """Sample time of the horizon, s."""
         return self.horizon.dt_s
+
+    @property
+    def refine_time_limit_s(self) -> float | None:
+        """Seconds the refinement of one formulation may take: ``[refine] time_limit_s``, else the solver's.
+
+        None without refinement.
+        """
+        if self.refine is None:
+            return None
+        return self.refine.time_limit_s if self.refine.time_limit_s is not None else self.solver.time_limit_s
 
     def to_dict(self) -> dict:
         """The scenario in its file's layout and units (degrees, g, the unit in every key), for JSON.
@@ -231,6 +257,9 @@ class Scenario:
             "solver": {"time_limit_s": self.solver.time_limit_s, "mip_gap": self.solver.mip_gap,
                        "threads": self.solver.threads, "backend": self.solver.backend,
                        "encoding": self.solver.encoding},
+            **({} if self.refine is None else {"refine": {
+                "iterations": self.refine.iterations,
+                **({} if self.refine.time_limit_s is None else {"time_limit_s": self.refine.time_limit_s})}}),
         }
 
     @classmethod
@@ -266,7 +295,8 @@ class Scenario:
                        binary_block_samples: int | None = None, discretization: str | None = None,
                        time_limit_s: float | None = None, mip_gap: float | None = None,
                        threads: int | None = None, backend: str | None = None,
-                       encoding: str | None = None) -> Scenario:
+                       encoding: str | None = None, refine_iterations: int | None = None,
+                       refine_time_limit_s: float | None = None) -> Scenario:
         """A copy with some values replaced, validated as a file would be.
 
         Parameters
@@ -281,6 +311,8 @@ class Scenario:
             ``"euler"`` or ``"zoh"``.
         time_limit_s, mip_gap, threads, backend, encoding : optional
             Solver options, as in :class:`SolverOptions`.
+        refine_iterations, refine_time_limit_s : optional
+            The ``[refine]`` table's keys (either creates the table; see :class:`RefineSettings`).
 
         Returns
         -------
@@ -301,6 +333,10 @@ class Scenario:
                        "backend": backend, "encoding": encoding},
         }
         data = self.to_dict()
+        refine = {"iterations": refine_iterations, "time_limit_s": refine_time_limit_s}
+        if any(value is not None for value in refine.values()):
+            overrides["refine"] = refine
+            data.setdefault("refine", {"iterations": DEFAULT_REFINE_ITERATIONS})
         for table, values in overrides.items():
             data[table].update({key: value for key, value in values.items() if value is not None})
         # through the file layout, so an override passes exactly the checks a file does
@@ -387,9 +423,28 @@ def load_scenario(path: str | os.PathLike | None = None) -> Scenario:
 def _parse(data: dict, label: str) -> Scenario:
     """Validate the parsed layout of a scenario file and build the Scenario."""
     try:
-        return _build(Table(data, "", _TOP_KEYS))
+        if not isinstance(data, dict):
+            raise Invalid(f"a scenario must be a table, got {describe(data)}")
+        required = {key: value for key, value in data.items() if key != "refine"}
+        return replace(_build(Table(required, "", _TOP_KEYS)), refine=_refine(data.get("refine")))
     except Invalid as issue:
         raise FlightvalError(f"scenario {label}: {issue}") from None
+
+
+def _refine(data) -> RefineSettings | None:
+    """The optional [refine] table: ``iterations`` (at least 1), optionally ``time_limit_s`` (positive)."""
+    if data is None:
+        return None
+    present = tuple(key for key in _REFINE_KEYS if key == "iterations" or (isinstance(data, dict) and key in data))
+    unknown = [key for key in (data if isinstance(data, dict) else ()) if key not in _REFINE_KEYS]
+    if unknown:
+        raise Invalid(f"unknown key 'refine.{unknown[0]}' (known: {', '.join(_REFINE_KEYS)}; "
+                      "time_limit_s is optional)")
+    if isinstance(data, dict) and "iterations" not in data:
+        raise Invalid("missing key 'refine.iterations' (a [refine] table needs it; time_limit_s is optional)")
+    r = Table(data, "refine", present)
+    return RefineSettings(iterations=r.integer("iterations"),
+                          time_limit_s=r.positive("time_limit_s") if "time_limit_s" in present else None)
 
 
 def _build(top: Table) -> Scenario:
@@ -496,6 +551,7 @@ _KEY_COMMENTS = {
     "mip_gap": "relative",
     "backend": one_of(BACKENDS),
     "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
+    "iterations": "refinement on the nonlinear aircraft, at most this many iterations",
 }
 
 

@@ -215,6 +215,8 @@ def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
     if integer:
         lp.integrality_ = [highspy.HighsVarType.kInteger if i else highspy.HighsVarType.kContinuous
                            for i in tr.integer]
+    else:
+        h.setOptionValue("solver", options.lp_solver)
     h.passModel(lp)
     return h
 
@@ -240,6 +242,7 @@ class FixedBinaryLP:
         h.changeColsBounds(len(self.columns), self.columns, values, values)
         started = time.perf_counter()
         run_highs(h)
+        h.setOptionValue("solver", "simplex")  # the next assignment starts from this basis
         elapsed = time.perf_counter() - started
         status_text = h.modelStatusToString(h.getModelStatus())
         status = _HIGHS_STATUS.get(status_text, "error")

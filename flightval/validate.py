@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from flightval import runfolder
-from flightval.aircraft import AircraftSpec, Simulation, load_spec, position_state, rate_state
+from flightval.aircraft import AircraftSpec, SavedState, Simulation, load_spec, position_state, rate_state
 from flightval.errors import FlightvalError
 from flightval.pipeline import held_commands
 from flightval.runfolder import RunFolder, TimeHistory
@@ -100,6 +100,8 @@ class Replay:
     units: dict[str, str]
     start: TrimPoint
     diverged: str | None = None
+    #: JSBSim's full state at every sample flown, when :func:`fly` was asked to save it
+    saved_states: tuple[SavedState, ...] = ()
 
     @property
     def time_s(self) -> np.ndarray:
@@ -272,7 +274,7 @@ def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
 
 
 def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.ndarray,
-        envelope: Envelope = DEFAULT_ENVELOPE) -> Replay:
+        envelope: Envelope = DEFAULT_ENVELOPE, save_states: bool = False) -> Replay:
     """Fly a command profile open loop in JSBSim from the trim, zero-order hold at the scenario's dt.
 
     Parameters
@@ -287,6 +289,9 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
         The absolute command of each sample, rad (N values).
     envelope : Envelope
         Where the replay stops.
+    save_states : bool
+        Also keep JSBSim's full state at every sample (``Replay.saved_states``),
+        what :func:`flightval.linearize.linearize_along` restores.
 
     Returns
     -------
@@ -300,11 +305,13 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     frames = frames_per_sample(scenario, sim)
     (control,) = scenario.controls
     rows = [_sample(sim, None)]
+    saved = [sim.save_state()] if save_states else []
     diverged = None
     for k, command in enumerate(command_rad):
         sim.set_command(control, float(command))
         sim.step(frames)
         rows.append(_sample(sim, rows[-1]["psi"]))
+        saved += [sim.save_state()] if save_states else []
         why = envelope.violation(rows[-1], start)
         if why is not None:
             diverged = f"at t = {(k + 1) * scenario.dt_s:.2f} s: {why}"
@@ -315,7 +322,7 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
                f"{control}_cmd": np.asarray(command_rad, dtype=float)[np.minimum(np.arange(len(rows)),
                                                                                  len(command_rad) - 1)]}
     signals.update({name: np.array([row[name] for row in rows]) for name in units if name not in signals})
-    return Replay(signals, units, start, diverged)
+    return Replay(signals, units, start, diverged, tuple(saved))
 
 
 # --- the stage ---------------------------------------------------------------
