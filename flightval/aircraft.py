@@ -616,6 +616,16 @@ class Simulation:
             psi_rad=math.remainder(self.get("attitude/psi-rad"), 2.0 * math.pi),
         )
 
+    def initial_position(self) -> tuple[float, float]:
+        """Geocentric latitude and longitude (rad) the next :meth:`initialize` or :meth:`evaluate` starts from."""
+        return self.get("ic/lat-gc-rad"), self.get("ic/long-gc-rad")
+
+    def set_initial_position(self, latitude_rad: float, longitude_rad: float) -> None:
+        """Set where the next :meth:`initialize` or :meth:`evaluate` starts (geocentric, rad); the trim leaves it
+        alone, so whoever moves it for one state puts it back (gravity depends on the latitude)."""
+        self.set("ic/lat-gc-rad", latitude_rad)
+        self.set("ic/long-gc-rad", longitude_rad)
+
     def save_state(self) -> SavedState:
         """The state a flight continues from (see :class:`SavedState`), read now; :meth:`restore_state` sets it back."""
         return SavedState(
@@ -641,8 +651,7 @@ class Simulation:
             self.set(prop, value)
         for name, value in state.commands.items():
             self.set_command(name, value)
-        self.set("ic/lat-gc-rad", state.latitude_rad)
-        self.set("ic/long-gc-rad", state.longitude_rad)
+        self.set_initial_position(state.latitude_rad, state.longitude_rad)
         self.set_rigid_body(state.rigid_body)
         self.set_fcs_states(state.fcs_states)
         for name, value in state.engines.items():

@@ -20,7 +20,7 @@ from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.pipeline import linearize_at
-from flightval.runfolder import new_run_dir, newest_run_folder, read_run, save_model, write_json
+from flightval.runfolder import new_run_dir, newest_run_folder, read_run, refined_from, save_model, write_json
 from flightval.scenario import DEFAULT_REFINE_ITERATIONS, load_scenario
 from flightval.trim import trim
 
@@ -182,7 +182,17 @@ def _print_optimize_table(scenario, table: dict, refined: dict, flown: bool) -> 
     if refined:
         print("  refined: the command refined on JSBSim (README, \"Refine\"), its prediction; ref. flown: its flight")
         for name, summary in refined.items():
-            print(f"  {summary['refine_message'] or f'{name}: refinement converged after ' + str(summary['refine_iterations']) + ' iterations'}")
+            print(f"  {_refine_line(name, summary)}")
+
+
+def _refine_line(name: str, summary: dict) -> str:
+    """How a formulation's refinement ended, in one line."""
+    if summary["refine_message"]:
+        return summary["refine_message"]
+    if summary["refine_iterations"] == 0:
+        return f"{name}: the linear optimum flies within {summary['tolerance_deg']:g} deg of its prediction; nothing refined"
+    return (f"{name}: refinement converged after {summary['refine_iterations']} iterations (JSBSim within "
+            f"{summary['tolerance_deg']:g} deg of the prediction)")
 
 
 def _num(value: float | None, fmt: str) -> str:
@@ -203,15 +213,18 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     else:
         print(f"Replay in JSBSim of {validation.run.path}: {scenario.aircraft}, full 6-DoF, from the trim, "
               "the scenario's actuator limits")
-        print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
+        width = max(13, *(len(name) + 1 for name in table))  # a refined entry's name is longer
+        print(f"  {'formulation':<{width}s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
               f"{'altitude m':>12s}{'airspeed m/s':>15s}  status")
         for name, row in table.items():
             ok = row["status"] == "ok"
             airspeed = "{:.1f} to {:.1f}".format(*row["airspeed_range_mps"]) if ok else "-"
-            print(f"  {name:<13s}{_num(row['psi_tf_linear_deg'], '12.3f')}{_num(row['psi_tf_nonlinear_deg'], '11.3f')}"
+            print(f"  {name:<{width}s}{_num(row['psi_tf_linear_deg'], '12.3f')}{_num(row['psi_tf_nonlinear_deg'], '11.3f')}"
                   f"{_num(row.get('psi_tf_difference_deg'), '+12.3f')}{_num(row.get('altitude_change_tf_m'), '+12.1f')}"
                   f"{airspeed:>15s}  {row['status']}")
         print("  psi(tf): the optimizer's (linear) heading change; nonlinear: the same command in JSBSim;")
+        if any(refined_from(name) for name in table):
+            print("  <formulation>-refined: the command refined on JSBSim; its psi(tf) is the refined model's prediction")
         print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
         print(f"  wrote {', '.join(r.files['nonlinear_csv'] for r in validation.results.values())}, "
               f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ of {validation.run.path}")

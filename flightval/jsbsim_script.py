@@ -41,7 +41,7 @@ import numpy as np
 from flightval import __version__, runfolder
 from flightval.aircraft import M_TO_FT, AircraftSpec, Simulation, jsbsim_engine_dir, tank_properties
 from flightval.errors import FlightvalError
-from flightval.runfolder import TimeHistory
+from flightval.runfolder import TimeHistory, refined_from
 from flightval.scenario import Scenario
 from flightval.trim import TrimPoint
 
@@ -163,8 +163,10 @@ def _description(name: str, control: str, scenario: Scenario, dt_s: float, profi
     """The script's description: what it flies, how to fly it, what flightval's replay gave."""
     expected = (f"flightval's replay of this profile ends at a heading change of {psi_tf_deg:.6f} deg"
                 if psi_tf_deg is not None else "flightval's replay of this profile left its envelope")
+    base = refined_from(name)
+    what = f"formulation '{name}'" if base is None else f"formulation '{base}' refined on the nonlinear aircraft"
     return escape(f'''
-    Written by flightval {__version__}: the {control.replace("_", "-")} command of formulation '{name}' of
+    Written by flightval {__version__}: the {control.replace("_", "-")} command of {what} of
     scenario '{scenario.name}', flown open loop from the trim, held over each {scenario.dt_s:g} s sample.
     Fly it with JSBSim alone, from any folder:
       jsbsim --root=ROOT --simulation-rate={1.0 / dt_s:g} ROOT/scripts/{name}.xml

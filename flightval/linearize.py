@@ -309,8 +309,10 @@ UNLIMITED = 1e6
 
 @contextmanager
 def unlimited_surfaces(sim: Simulation):
-    """Every surface of ``sim`` without position and rate limits inside the block; its limits back after it."""
+    """Every surface of ``sim`` without position and rate limits inside the block; after it, its limits back,
+    and the initial position it had (restoring a state moves it, and the next trim would start there)."""
     saved = {name: sim.surface_limits(name) for name in sim.spec.surfaces}
+    position = sim.initial_position()
     try:
         for name in saved:
             sim.set_surface_limits(name, position_min_rad=-UNLIMITED, position_max_rad=UNLIMITED,
@@ -320,6 +322,7 @@ def unlimited_surfaces(sim: Simulation):
         for limits in saved.values():
             for prop, value in limits.items():
                 sim.set(prop, value)
+        sim.set_initial_position(*position)
 
 
 @dataclass(frozen=True)

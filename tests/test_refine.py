@@ -1,0 +1,283 @@
+"""Refinement on the nonlinear aircraft: JSBSim's state saved and restored, the closed loop linearized along a
+flight, the time-varying model at zero deviation, and the refinement loop on a short horizon (docs/design.md,
+"Refining on the nonlinear aircraft").
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flightval.actuator_logic import Limits, exact_successor
+from flightval.aircraft import rate_state
+from flightval.errors import FlightvalError
+from flightval.heuristic import simulated_block_modes
+from flightval.linearize import linearize_along, state_vector
+from flightval.optimize import solve_formulation
+from flightval.pipeline import build_problem
+from flightval.problem import transcribe
+from flightval.refine import (INITIAL_RADIUS_RAD, SATURATION_MARGIN, SHRINK, TOLERANCE_RAD, Iteration,
+                              logic_actuators, next_radius, refine_formulation, refine_template, saturated_predictions,
+                              terminal_within, time_varying_problem, trust_region)
+from flightval.runfolder import read_refinement, read_run, read_time_history
+from flightval.scenario import Scenario, load_scenario
+from flightval.validate import fly, frames_per_sample
+
+SHORT = Path(__file__).parent / "scenarios" / "refine_short.toml"
+DEG = math.radians(1.0)
+
+
+@pytest.fixture(scope="module")
+def saturating():
+    """The reference (left aileron jammed to +-2 deg) over 2 s, and a +-45 deg square wave flown in JSBSim that
+    drives the left aileron onto its stops and the right one into its rate limit; the flight's states saved."""
+    scenario = load_scenario().with_overrides(final_time_s=2.0, samples=100)
+    setup = build_problem(scenario)
+    command = np.where((np.arange(100) // 20) % 2 == 0, -1.0, 1.0) * math.radians(45.0)
+    replay = fly(setup.linearization.sim, setup.trim, scenario, command, save_states=True)
+    return setup, command, replay
+
+
+@pytest.fixture(scope="module")
+def along(saturating):
+    """The square wave's flight linearized at every sample, and the refinement's problem template."""
+    setup, _, replay = saturating
+    return linearize_along(setup.linearization.sim, replay.saved_states), refine_template(setup)
+
+
+def test_a_restored_state_flies_on_as_the_saved_flight(saturating):
+    setup, command, replay = saturating
+    sim, scenario = setup.linearization.sim, setup.scenario
+    frames = frames_per_sample(scenario, sim)
+    states = setup.model.states  # the closed loop's, all 21
+    names = [s.name for s in states]
+    saved = replay.saved_states
+    for k in (0, 37, 81):
+        sim.restore_state(saved[k])
+        sim.set_command(next(iter(scenario.controls)), float(command[k]))
+        sim.step(frames)
+        after, expected, before = (state_vector(states, s) for s in (sim.save_state(), saved[k + 1], saved[k]))
+        # the flight moves each sample by far more than the restore misses by
+        assert np.max(np.abs(expected - before)) > 1e-3
+        # the airframe to 1e-6 (measured 3e-8: JSBSim's multistep integrators restart); the FCS to 1e-4 (measured
+        # 5e-5 rad/s on the rudder: its loop reads ny, which the restore computes at the state while the flight
+        # read the previous frame's, and accelerations/Ny is read-only)
+        miss = np.abs(after - expected)
+        assert np.max(miss[:10]) < 1e-6 and np.max(miss[10:]) < 1e-4, dict(zip(names, miss))
+        assert sim.save_state().engines == pytest.approx(saved[k + 1].engines, abs=1e-9)
+
+
+def test_the_flight_saturates_the_ailerons_both_ways(saturating, along):
+    """What the zero-deviation tests below rely on: stops and rate limits in the flight."""
+    _, template = along
+    _, x = time_varying_problem(template, along[0], saturating[0].trim, set())
+    limits = {a.name: (a, a.limits) for a in template.simulated_actuators()}
+    left, lim = limits["aileron_left"]
+    resting = (np.abs(x[1:, left.rate_index]) < 1e-12) & (np.abs(np.abs(x[1:, left.position_index])
+                                                                  - lim.position_max) < 1e-12)
+    right, lim = limits["aileron_right"]
+    slewing = np.abs(np.abs(x[1:, right.rate_index]) - lim.rate_max) < 1e-12
+    assert resting.sum() > 20 and slewing.sum() > 20
+
+
+@pytest.mark.parametrize("formulation", ["constraints", "mld-paper", "mld-exact"])
+def test_zero_deviation_reproduces_the_flight_and_is_a_point_of_the_milp(saturating, along, formulation):
+    setup, command, _ = saturating
+    flight, template = along
+    problem, x = time_varying_problem(template, flight, setup.trim, logic_actuators(template, formulation))
+    simulated, _ = problem.simulate(command)
+    assert len(problem.model.states) == 21
+    assert np.max(np.abs(simulated - x)) < 1e-9
+    # the MILP at zero deviation: every row and bound holds, the command fixed by a trust region of zero
+    allowed = {s: abs(x[-1, problem.model.state_index(s)] - v) for s, v in problem.terminal.items()}
+    tr = trust_region(terminal_within(transcribe(problem, formulation), allowed), command, 0.0)
+    z = tr.mip_start(x, command, simulated_block_modes(tr, command, "complement") if tr.d_index else None)
+    rows = tr.A @ z
+    assert np.max(np.maximum(tr.row_lower - rows, rows - tr.row_upper)) < 1e-9
+    assert np.max(np.maximum(tr.col_lower - z, z - tr.col_upper)) <= 0.0
+
+
+def test_a_surface_on_its_stop_stays_there_for_a_small_change_as_in_jsbsim(saturating, along):
+    """The affine term of a logic actuator keeps the push of the command: the naive one (the flown successor,
+    v~ = 0 at the stop) lets the smallest pull release the stop, which JSBSim's servo does not do."""
+    setup, command, replay = saturating
+    flight, template = along
+    logic, _ = time_varying_problem(template, flight, setup.trim, {"aileron_left"})
+    naive, x = time_varying_problem(template, flight, setup.trim, set())
+    left = next(a for a in template.simulated_actuators() if a.name == "aileron_left")
+    pushing = [k for k in range(1, 99) if abs(x[k + 1, left.rate_index]) < 1e-12
+               and abs(x[k, left.rate_index]) < 1e-12 and abs(x[k, left.position_index]) == left.limits.position_max]
+    k = pushing[len(pushing) // 2]
+    A, B, c = logic.sample_model(k)
+    side = np.sign(x[k + 1, left.position_index])
+    control = template.model.input_index(template.control)
+    pull = -side * np.sign(B[left.rate_index, control]) * 0.1 * DEG  # drives v~ away from the stop
+    u = template.input_sequence(command)[k]
+    u[control] += pull
+    sim, scenario = setup.linearization.sim, setup.scenario
+    sim.restore_state(replay.saved_states[k])
+    sim.set_command(template.control, float(command[k] + pull))
+    sim.step(frames_per_sample(scenario, sim))
+    assert sim.fcs_states()[rate_state(left.name)] == 0.0  # JSBSim: still on the stop
+
+    def successor(problem):
+        A, B, c = problem.sample_model(k)
+        predicted = A @ x[k] + B @ u + c
+        return exact_successor(predicted[left.position_index], predicted[left.rate_index], left.limits)
+
+    assert successor(logic)[2] == ("upper_position" if side > 0 else "lower_position")
+    assert successor(naive)[1] != 0.0  # released
+
+
+def test_saturated_predictions_map_onto_the_flown_successor_and_keep_the_push():
+    limits = Limits(-0.1, 0.1, -0.7, 0.7)
+    # (Taylor p~, v~) and the flown successor (p+, v+): resting on either stop, slewing, free, touching and leaving
+    taylor = np.array([[0.1, 3.0], [-0.1, -2.0], [0.05, 0.9], [0.02, 0.3], [0.11, -0.2], [0.099, 0.01]])
+    flown = np.array([[0.1, 0.0], [-0.1, 0.0], [0.049, 0.7], [0.021, 0.31], [0.1, -0.2], [0.1, 0.0]])
+    predicted = saturated_predictions(taylor, flown, limits)
+    for (p, v), (p_next, v_next) in zip(predicted, flown):
+        assert exact_successor(p, v, limits)[:2] == (p_next, v_next)
+    assert predicted[0].tolist() == [0.1 + SATURATION_MARGIN, 3.0]      # the push into the stop is kept
+    assert predicted[1].tolist() == [-0.1 - SATURATION_MARGIN, -2.0]
+    assert predicted[2].tolist() == [0.049, 0.9]                         # beyond the rate limit by the Taylor rate
+    assert predicted[3].tolist() == [0.021, 0.31]                        # free: the flown successor itself
+    assert predicted[5].tolist() == [0.1 + SATURATION_MARGIN, 0.01]      # arrived on the stop: pushed by the margin
+
+
+def test_the_time_varying_model_predicts_a_perturbed_flight_better_than_the_trim_model():
+    scenario = load_scenario(SHORT)
+    setup = build_problem(scenario)
+    optimum = solve_formulation(setup.problem, "constraints", scenario.solver, progress=False)
+    sim, N = setup.linearization.sim, scenario.horizon.samples
+    replay = fly(sim, setup.trim, scenario, optimum.control, save_states=True)
+    template = refine_template(setup)
+    problem, _ = time_varying_problem(template, linearize_along(sim, replay.saved_states), setup.trim, set())
+    doublet = np.zeros(N)
+    doublet[30:60], doublet[60:90] = 0.5 * DEG, -0.5 * DEG
+    command = optimum.control + doublet
+    flown = fly(sim, setup.trim, scenario, command).signals
+    lateral = setup.problem
+    errors = {}
+    for state in ("psi", "phi", "p", "beta"):
+        truth = flown[state] - setup.trim.value(state)
+        errors[state] = (np.max(np.abs(problem.simulate(command)[0][:, problem.model.state_index(state)] - truth)),
+                         np.max(np.abs(lateral.simulate(command)[0][:, lateral.model.state_index(state)] - truth)))
+    # measured: psi 0.025 deg against 0.92 deg, phi 0.12 against 0.75, p 0.36 against 0.92 deg/s
+    assert errors["psi"][0] < 0.1 * errors["psi"][1], errors
+    assert all(along < trim for along, trim in errors.values()), errors
+
+
+def _iteration(number, predicted_deg, flown_deg, accepted=True, step_deg=5.0, radius_deg=5.0):
+    return Iteration(number, math.radians(radius_deg), "optimal", np.zeros(3), math.radians(predicted_deg),
+                     math.radians(flown_deg), accepted, math.radians(step_deg))
+
+
+def test_the_trust_region_shrinks_where_flight_and_prediction_disagree():
+    best, widest, radius = _iteration(0, -43.9, -37.5), math.radians(90.0), INITIAL_RADIUS_RAD
+    # predicted 2 deg better, flew 0.5 deg better: the model is not to be trusted that far
+    assert next_radius(radius, _iteration(1, -39.5, -38.0), best, widest) == radius * SHRINK
+    assert next_radius(radius, _iteration(1, -39.5, -37.0, accepted=False), best, widest) == radius * SHRINK
+    # flew as predicted with the whole region used: it grows; within it: it stays
+    assert next_radius(radius, _iteration(1, -39.5, -39.45), best, widest) > radius
+    assert next_radius(radius, _iteration(1, -39.5, -39.45, step_deg=2.0), best, widest) == radius
+    # within the tolerance it never shrinks, however small the predicted gain
+    assert next_radius(radius, _iteration(1, -37.51, -37.51 - 0.8 * math.degrees(TOLERANCE_RAD), step_deg=1.0),
+                       best, widest) == radius
+
+
+def test_the_refine_key_is_read_checked_and_written():
+    scenario = load_scenario(SHORT)
+    assert (scenario.refine.iterations, scenario.refine.time_limit_s) == (5, 60.0)
+    assert load_scenario().refine is None
+    written = scenario.to_toml()
+    assert "[refine]" in written and Scenario.from_dict(scenario.to_dict()) == scenario
+    # without its own time limit, the refinement takes the solver's
+    plain = load_scenario().with_overrides(refine_iterations=3, time_limit_s=7.0)
+    assert (plain.refine.iterations, plain.refine_time_limit_s) == (3, 7.0)
+    data = scenario.to_dict()
+    for bad, message in (({"iterations": 0}, "refine.iterations must be at least 1"),
+                         ({"iterations": 2, "time_limit_s": -1.0}, "refine.time_limit_s must be positive"),
+                         ({"time_limit_s": 3.0}, "missing key 'refine.iterations'"),
+                         ({"iterations": 2, "radius": 1.0}, "unknown key 'refine.radius'"),
+                         (5, "refine must be a table")):
+        with pytest.raises(FlightvalError, match=message):
+            Scenario.from_dict({**data, "refine": bad})
+
+
+def test_refine_on_the_command_line_must_be_a_positive_number(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "flightval", "optimize", "--refine", "0", "--out", str(tmp_path)],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and "--refine: must be at least 1" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_a_refinement_that_does_not_converge_says_so_and_keeps_the_open_loop():
+    """One iteration of the short scenario's LP: the refined command turns further but ends 1 deg banked, beyond
+    the open loop's 0.1 deg and the tolerance, so it is rejected and the open-loop command is kept."""
+    scenario = load_scenario(SHORT).with_overrides(refine_iterations=1)
+    setup = build_problem(scenario)
+    optimum = solve_formulation(setup.problem, "constraints", scenario.solver, progress=False)
+    refinement = refine_formulation(setup, optimum)
+    assert not refinement.converged and refinement.kept == 0 and refinement.result is None
+    first = refinement.iterations[1]
+    assert not first.accepted and "terminal phi" in first.rejected
+    assert "did not converge" in refinement.message and "keeping iteration 0's command" in refinement.message
+    assert f"predicted {math.degrees(first.predicted_psi_tf_rad):.3f}" in refinement.message
+    assert refinement.summary()["psi_tf_refined_nonlinear_deg"] == math.degrees(refinement.iterations[0].flown_psi_tf_rad)
+
+
+@pytest.fixture(scope="module")
+def refined_run(tmp_path_factory):
+    """``optimize --refine`` on the short scenario, LP and Algorithm 1, flown and validated."""
+    out = tmp_path_factory.mktemp("runs")
+    done = subprocess.run([sys.executable, "-m", "flightval", "optimize", "--scenario", str(SHORT), "--refine", "5",
+                           "--json", "--quiet", "--out", str(out)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+@pytest.mark.parametrize("formulation", ["constraints", "mld-paper"])
+def test_refinement_converges_and_flies_the_prediction(refined_run, formulation):
+    result = refined_run[formulation]
+    before = abs(result["psi_tf_deg"] - result["psi_tf_nonlinear_deg"])
+    after = abs(result["psi_tf_refined_deg"] - result["psi_tf_refined_nonlinear_deg"])
+    assert result["refine_converged"] and result["refine_iterations"] >= 1
+    assert after <= math.degrees(TOLERANCE_RAD) and after < before
+    assert result["psi_tf_refined_nonlinear_deg"] <= result["psi_tf_nonlinear_deg"]  # turns at least as far left
+    rows = read_refinement(refined_run["run_dir"], formulation)
+    kept = next(row for row in rows if row["kept"])
+    assert kept["accepted"] and kept["psi_tf_flown_deg"] == pytest.approx(result["psi_tf_refined_nonlinear_deg"])
+    best = rows[0]["psi_tf_flown_deg"]
+    for row in rows[1:]:
+        if row["psi_tf_flown_deg"] is None:  # no command within the iteration's time, or it left the envelope
+            assert not row["accepted"]
+            continue
+        assert row["step_deg"] <= row["radius_deg"] * (1 + 1e-9)
+        assert row["accepted"] == (row["rejected"] is None)
+        if row["accepted"]:
+            assert row["psi_tf_flown_deg"] <= best  # accepted only when it flew at least as far
+            best = row["psi_tf_flown_deg"]
+
+
+def test_validate_flies_the_refined_command_as_refinement_did(refined_run):
+    run = read_run(refined_run["run_dir"])
+    validation = run.validation()["formulations"]
+    assert {"constraints-refined", "mld-paper-refined"} <= set(run.solved)
+    for name in ("constraints", "mld-paper"):
+        entry = validation[f"{name}-refined"]
+        assert entry["status"] == "ok"
+        assert entry["psi_tf_nonlinear_deg"] == pytest.approx(refined_run[name]["psi_tf_refined_nonlinear_deg"],
+                                                               abs=1e-9)
+        assert entry["psi_tf_linear_deg"] == pytest.approx(refined_run[name]["psi_tf_refined_deg"], abs=1e-9)
+        history = read_time_history(run.path / f"{name}-refined.csv")
+        assert "altitude" in history and "airspeed" in history  # the refined model has every state
+        assert (run.path / "jsbsim" / "scripts" / f"{name}-refined.xml").is_file()
+        commands = read_time_history(run.path / f"{name}_refine_commands.csv")
+        kept = next(row for row in read_refinement(run.path, name) if row["kept"])
+        assert np.array_equal(commands[f"roll_angle_cmd_iteration_{int(kept['iteration'])}"],
+                              history["roll_angle_cmd"])
+    assert (run.path / "refine_convergence.png").is_file() and (run.path / "refine_convergence.pdf").is_file()
