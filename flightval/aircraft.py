@@ -475,6 +475,9 @@ class Simulation:
             raise FlightvalError(f"JSBSim could not load aircraft '{spec.name}' from {spec.directory}")
         self.fdm = fdm
         _check_properties(spec, fdm)
+        # JSBSim names a landing gear's contact points gear/unit[i]/, other contact points contact/unit[i]/
+        self._contact_heights = [line.split(" ")[0] for line in fdm.query_property_catalog("/AGL-ft").splitlines()
+                                 if line.startswith(("gear/", "contact/"))]
         catalog = fdm.query_property_catalog("propulsion/engine").splitlines()
         self._engine_property_names = [line.split(" ")[0] for line in catalog if line.endswith("(RW)")
                                        and not line.split(" ")[0].endswith("/set-running")]
@@ -556,6 +559,28 @@ class Simulation:
         """Set every engine's throttle command (0 to 1)."""
         for prop in self.spec.throttles:
             self.set(prop, throttle)
+
+    # --- ground -----------------------------------------------------------
+    def terrain_elevation_m(self) -> float:
+        """Elevation of the terrain below the aircraft above sea level, m."""
+        return self.get("position/terrain-elevation-asl-ft") * FT_TO_M
+
+    def set_terrain_elevation_m(self, elevation_m: float) -> None:
+        """Move the terrain to ``elevation_m`` above sea level, m (the atmosphere stays where it is)."""
+        self.set("ic/terrain-elevation-ft", elevation_m * M_TO_FT)
+        self.set("position/terrain-elevation-asl-ft", elevation_m * M_TO_FT)
+
+    def gear_clearance_m(self) -> float | None:
+        """Height above the terrain of the lowest contact point (landing gear or structure), m.
+
+        As JSBSim computed it at the last evaluation, from the contact
+        points' locations and the attitude; zero (JSBSim reads no depth) once
+        a contact point touches the ground, and JSBSim applies ground
+        reactions. None for an aircraft without contact points.
+        """
+        if not self._contact_heights:
+            return None
+        return min(self.get(prop) for prop in self._contact_heights) * FT_TO_M
 
     # --- rigid body -------------------------------------------------------
     def set_rigid_body(self, state: RigidBodyState) -> None:

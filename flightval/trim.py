@@ -29,6 +29,11 @@ ANGULAR_ACCEL_TOLERANCE_RAD_S2 = 1e-4
 FCS_TOLERANCE = 1e-6
 
 ALPHA_BOUNDS_RAD = (math.radians(-10.0), math.radians(20.0))
+#: Altitudes above sea level (m) a trim is tried at: JSBSim's standard atmosphere is the ICAO one to 15 km,
+#: well above where a propeller aircraft flies.
+ALTITUDE_RANGE_M = (0.0, 15000.0)
+#: True airspeeds (m/s) a trim is tried at: above 0 and up to about Mach 3, beyond any aircraft flying level.
+AIRSPEED_RANGE_MPS = (0.0, 1000.0)
 
 
 @dataclass(frozen=True)
@@ -164,40 +169,26 @@ def _why_not_trimmed(spec: AircraftSpec, unknowns: tuple[float, float, float],
             f"q_dot {residuals['q_dot']:.2g} rad/s2")
 
 
-def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
-         sim: Simulation | None = None) -> TrimPoint:
-    """Trim straight and level flight.
+@dataclass(frozen=True)
+class _Candidate:
+    """The root finder's answer at one condition and the derivatives there."""
 
-    Parameters
-    ----------
-    spec : AircraftSpec
-        The aircraft.
-    altitude_m : float
-        Altitude above sea level, m (0 to 15000).
-    airspeed_mps : float
-        True airspeed, m/s (positive).
-    sim : Simulation, optional
-        A loaded instance to use; a new one is made otherwise. It is left at the trim.
+    unknowns: tuple[float, float, float]  # alpha (rad), throttle, elevator (rad)
+    residuals: dict[str, float]
+    worst_fcs: float
 
-    Returns
-    -------
-    TrimPoint
+    @property
+    def converged(self) -> bool:
+        """Every derivative within the acceptance tolerances."""
+        r = self.residuals
+        return (max(abs(r[k]) for k in ("u_dot", "v_dot", "w_dot")) < ACCEL_TOLERANCE_MPS2
+                and max(abs(r[k]) for k in ("p_dot", "q_dot", "r_dot")) < ANGULAR_ACCEL_TOLERANCE_RAD_S2
+                and abs(self.worst_fcs) < FCS_TOLERANCE)
 
-    Raises
-    ------
-    FlightvalError
-        Invalid condition, or no trim within the tolerances (outside the
-        aircraft's envelope).
-    """
-    if not (math.isfinite(altitude_m) and 0.0 <= altitude_m <= 15000.0):
-        raise FlightvalError(f"altitude must be between 0 and 15000 m, got {altitude_m} m")
-    if not (math.isfinite(airspeed_mps) and airspeed_mps > 0.0):
-        raise FlightvalError(f"airspeed must be positive, got {airspeed_mps} m/s")
-    if sim is None:
-        sim = Simulation(spec)
-    elevator = spec.surfaces[spec.trim_elevator_surface]
-    elevator_bounds = (sim.get(elevator.prop("position-min-rad")),
-                       sim.get(elevator.prop("position-max-rad")))
+
+def _solve(sim: Simulation, altitude_m: float, airspeed_mps: float,
+           elevator_bounds: tuple[float, float]) -> _Candidate:
+    """Drive u_dot, w_dot and q_dot to zero over alpha, throttle and elevator; ``sim`` is left at the answer."""
 
     def residual(x: np.ndarray) -> np.ndarray:
         rigid, _ = _evaluate(sim, altitude_m, airspeed_mps, *x)
@@ -212,25 +203,100 @@ def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
     solution = least_squares(residual, x0, bounds=(lower, upper), method="trf",
                              x_scale=[0.01, 0.05, 0.01], diff_step=1e-7,
                              xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
-    alpha, throttle, elevator_rad = (float(v) for v in solution.x)
-    rigid, fcs = _evaluate(sim, altitude_m, airspeed_mps, alpha, throttle, elevator_rad)
-    residuals = {k: rigid[k] for k in ("u_dot", "v_dot", "w_dot", "p_dot", "q_dot", "r_dot")}
-    worst_fcs = max(fcs.items(), key=lambda kv: abs(kv[1]))
-    converged = (max(abs(residuals[k]) for k in ("u_dot", "v_dot", "w_dot")) < ACCEL_TOLERANCE_MPS2
-                 and max(abs(residuals[k]) for k in ("p_dot", "q_dot", "r_dot"))
-                 < ANGULAR_ACCEL_TOLERANCE_RAD_S2
-                 and abs(worst_fcs[1]) < FCS_TOLERANCE)
-    if not converged:
-        why = _why_not_trimmed(spec, (alpha, throttle, elevator_rad), elevator_bounds, residuals)
-        raise FlightvalError(
-            f"cannot trim {spec.name} in level flight at {altitude_m:g} m, {airspeed_mps:g} m/s ({why}); "
-            "the condition is outside its envelope, try another airspeed or altitude")
+    unknowns = tuple(float(v) for v in solution.x)
+    rigid, fcs = _evaluate(sim, altitude_m, airspeed_mps, *unknowns)
+    return _Candidate(unknowns, {k: rigid[k] for k in ("u_dot", "v_dot", "w_dot", "p_dot", "q_dot", "r_dot")},
+                      max(fcs.values(), key=abs))
+
+
+#: How far below the trim altitude the terrain is moved to trim in the air (see :func:`_on_the_ground`), m.
+_TERRAIN_OUT_OF_THE_WAY_M = 1000.0
+
+
+def _on_the_ground(sim: Simulation, altitude_m: float, airspeed_mps: float,
+                   elevator_bounds: tuple[float, float]) -> str:
+    """Why a trim with a contact point in the ground is refused, with the lowest altitude where it is clear.
+
+    The trim is solved once more with the terrain moved out of the way, so
+    that no ground reaction acts: the attitude of level flight in the air.
+    At that attitude the lowest contact point is ``depth`` below the centre
+    of gravity (JSBSim computes its height from the contact locations of the
+    model), so the gear is clear above the terrain plus ``depth``.
+    """
+    terrain_m = sim.terrain_elevation_m()
+    moved_m = altitude_m - _TERRAIN_OUT_OF_THE_WAY_M
+    sim.set_terrain_elevation_m(moved_m)
+    try:
+        in_the_air = _solve(sim, altitude_m, airspeed_mps, elevator_bounds)
+        depth_m = altitude_m - moved_m - sim.gear_clearance_m()
+    finally:
+        sim.set_terrain_elevation_m(terrain_m)
+    where = f"the landing gear is on the ground there (terrain at {terrain_m:g} m above sea level)"
+    if not in_the_air.converged:
+        why = _why_not_trimmed(sim.spec, in_the_air.unknowns, elevator_bounds, in_the_air.residuals)
+        return f"{where}, and the condition does not trim in the air either ({why})"
+    # rounded up to the centimetre, so that the altitude printed does trim
+    lowest_cm = math.ceil(100.0 * (terrain_m + depth_m))
+    return (f"{where}: in level flight at {airspeed_mps:g} m/s (alpha {math.degrees(in_the_air.unknowns[0]):.2f} "
+            f"deg) its lowest contact point is {depth_m:.3f} m below the centre of gravity, so the gear is clear "
+            f"from {lowest_cm / 100:.2f} m up")
+
+
+def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
+         sim: Simulation | None = None) -> TrimPoint:
+    """Trim straight and level flight.
+
+    Parameters
+    ----------
+    spec : AircraftSpec
+        The aircraft.
+    altitude_m : float
+        Altitude above sea level, m (within :data:`ALTITUDE_RANGE_M`, and
+        high enough for the landing gear to be clear of the terrain).
+    airspeed_mps : float
+        True airspeed, m/s (within :data:`AIRSPEED_RANGE_MPS`).
+    sim : Simulation, optional
+        A loaded instance to use; a new one is made otherwise. It is left at the trim.
+
+    Returns
+    -------
+    TrimPoint
+
+    Raises
+    ------
+    FlightvalError
+        Invalid condition, a landing gear in the ground (with the lowest
+        altitude where it is clear), or no trim within the tolerances
+        (outside the aircraft's envelope).
+    """
+    low, high = ALTITUDE_RANGE_M
+    if not (math.isfinite(altitude_m) and low <= altitude_m <= high):
+        raise FlightvalError(f"altitude must be between {low:g} and {high:g} m, got {altitude_m} m")
+    if not (math.isfinite(airspeed_mps) and 0.0 < airspeed_mps <= AIRSPEED_RANGE_MPS[1]):
+        raise FlightvalError(f"airspeed must be positive and at most {AIRSPEED_RANGE_MPS[1]:g} m/s "
+                             f"(about Mach 3), got {airspeed_mps} m/s")
+    if sim is None:
+        sim = Simulation(spec)
+    elevator = spec.surfaces[spec.trim_elevator_surface]
+    elevator_bounds = (sim.get(elevator.prop("position-min-rad")),
+                       sim.get(elevator.prop("position-max-rad")))
+    found = _solve(sim, altitude_m, airspeed_mps, elevator_bounds)
+    failure = f"cannot trim {spec.name} in level flight at {altitude_m:g} m, {airspeed_mps:g} m/s"
+    clearance_m = sim.gear_clearance_m()
+    if clearance_m is not None and clearance_m <= 0.0:
+        # ground reactions hold the aircraft up: whatever the root finder found is not flight
+        raise FlightvalError(f"{failure}: {_on_the_ground(sim, altitude_m, airspeed_mps, elevator_bounds)}")
+    if not found.converged:
+        why = _why_not_trimmed(spec, found.unknowns, elevator_bounds, found.residuals)
+        raise FlightvalError(f"{failure} ({why}); the condition is outside its envelope, try another airspeed "
+                             "or altitude")
+    alpha, throttle, elevator_rad = found.unknowns
     commands = {name: sim.command(name) for name in spec.commands}
     states = sim.fcs_states()
     return TrimPoint(
         aircraft=spec.name, altitude_m=altitude_m, airspeed_mps=airspeed_mps,
         alpha_rad=alpha, theta_rad=alpha, throttle=throttle, elevator_rad=elevator_rad,
         rigid_body=_level_state(altitude_m, airspeed_mps, alpha),
-        fcs_states=states, commands=commands, residuals=residuals,
+        fcs_states=states, commands=commands, residuals=found.residuals,
         mass_kg=sim.mass_kg(), jsbsim_dt_s=sim.dt_s, tank_contents_kg=sim.tank_contents_kg(),
         surfaces_rad={name: states[position_state(name)] for name in spec.surfaces})

@@ -1,6 +1,8 @@
 """Trim of the reference condition, in JSBSim, and the flight that follows it."""
 
 import math
+import re
+import xml.etree.ElementTree as ElementTree
 
 import numpy as np
 import pytest
@@ -75,3 +77,40 @@ def test_trim_follows_the_condition(spec):
 def test_untrimmable_conditions_raise_a_clear_error(spec, altitude_m, airspeed_mps, message):
     with pytest.raises(FlightvalError, match=message):
         trim(spec, altitude_m, airspeed_mps)
+
+
+def _contact_points_in(spec) -> list[tuple[float, float]]:
+    """(x, z) of every contact point in the model XML, inches in JSBSim's structural frame (x aft, z up)."""
+    root = ElementTree.parse(spec.model_file).getroot()
+    return [(float(c.find("location/x").text), float(c.find("location/z").text))
+            for c in root.iter("contact")]
+
+
+@pytest.mark.parametrize("altitude_m", [0.0, 1.0, 2.0])
+def test_where_the_landing_gear_is_on_the_ground_the_trim_says_so(spec, altitude_m):
+    # these altitudes failed with "alpha -10 deg, throttle at its limit ... outside its envelope"
+    with pytest.raises(FlightvalError) as error:
+        trim(spec, altitude_m, 67.0)
+    assert (f"cannot trim twin_turboprop in level flight at {altitude_m:g} m, 67 m/s: the landing gear is on the "
+            "ground there (terrain at 0 m above sea level): in level flight at 67 m/s (alpha 2.7") in str(error.value)
+    assert "envelope" not in str(error.value)
+
+
+def test_the_lowest_altitude_with_the_gear_clear_follows_from_the_gear_and_the_attitude(spec):
+    with pytest.raises(FlightvalError) as error:
+        trim(spec, 0.0, 67.0)
+    found = re.search(r"its lowest contact point is ([\d.]+) m below the centre of gravity, so the gear is clear "
+                      r"from ([\d.]+) m up$", str(error.value))
+    depth_m, lowest_m = float(found[1]), float(found[2])
+    sim = Simulation(spec)
+    point = trim(spec, lowest_m, 67.0, sim)  # the altitude it gives does trim, in the air
+    assert 0.0 < sim.gear_clearance_m() < 0.01
+    assert all(sim.get(f"gear/unit[{i}]/WOW") == 0.0 for i in range(int(sim.get("gear/num-units"))))
+    # the depth from the model's contact locations and the centre of gravity, at the trim's pitch attitude
+    x_cg, z_cg = sim.get("inertia/cg-x-in"), sim.get("inertia/cg-z-in")
+    theta = point.theta_rad
+    depths_in = [(x - x_cg) * math.sin(theta) + (z_cg - z) * math.cos(theta) for x, z in _contact_points_in(spec)]
+    assert max(depths_in) * 0.0254 == pytest.approx(depth_m, abs=1e-3)
+    assert lowest_m == pytest.approx(max(depths_in) * 0.0254, abs=0.01)
+    with pytest.raises(FlightvalError, match="the landing gear is on the ground there"):
+        trim(spec, lowest_m - 0.02, 67.0)
