@@ -32,6 +32,7 @@ from flightval.actuator_logic import ENCODINGS
 from flightval.errors import FlightvalError
 from flightval.options import BACKENDS, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
+from flightval.trim import AIRSPEED_RANGE_MPS, ALTITUDE_RANGE_M
 
 if TYPE_CHECKING:
     from flightval.aircraft import AircraftSpec
@@ -92,6 +93,20 @@ _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
 _SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
+
+#: Ranges beyond which a value never makes sense, whatever the aircraft (README, "When something goes wrong").
+#: Limit load factors: transport category -1 to 2.5 g, aerobatic -3 to 6 g, fighters up to 9 g.
+NORMAL_LOAD_FACTOR_RANGE_G = (-3.0, 9.0)
+#: Sideslip gives no aircraft more than about 1 g sideways.
+LATERAL_LOAD_FACTOR_RANGE_G = (-2.0, 2.0)
+#: The linear model holds around one trim; its slow modes have left it long before an hour.
+MAX_FINAL_TIME_S = 3600.0
+#: An angle beyond half a turn is the same angle again.
+MAX_ANGLE_DEG = 180.0
+#: A week; a solve that long is a cluster job's, not flightval's.
+MAX_TIME_LIMIT_S = 7 * 86400.0
+#: HiGHS threads a file may ask for; optimize uses at most the machine's processors (and says so).
+MAX_THREADS = 256
 
 #: An aircraft is a folder name (see flightval.aircraft), never a path.
 _FOLDER_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
@@ -261,7 +276,8 @@ class Scenario:
         lines += _toml_lines(self.to_dict(), ())
         return "\n".join(lines).rstrip("\n") + "\n"
 
-    def with_overrides(self, *, altitude_m: float | None = None, airspeed_mps: float | None = None,
+    def with_overrides(self, *, aircraft: str | None = None, altitude_m: float | None = None,
+                       airspeed_mps: float | None = None,
                        final_time_s: float | None = None, samples: int | None = None,
                        binary_block_samples: int | None = None, discretization: str | None = None,
                        time_limit_s: float | None = None, mip_gap: float | None = None,
@@ -271,6 +287,8 @@ class Scenario:
 
         Parameters
         ----------
+        aircraft : str, optional
+            The aircraft's folder name (see :mod:`flightval.aircraft`).
         altitude_m, airspeed_mps : float, optional
             Flight condition, m and m/s.
         final_time_s : float, optional
@@ -301,6 +319,8 @@ class Scenario:
                        "backend": backend, "encoding": encoding},
         }
         data = self.to_dict()
+        if aircraft is not None:
+            data["aircraft"] = aircraft
         for table, values in overrides.items():
             data[table].update({key: value for key, value in values.items() if value is not None})
         # through the file layout, so an override passes exactly the checks a file does
@@ -392,6 +412,24 @@ def _parse(data: dict, label: str) -> Scenario:
         raise FlightvalError(f"scenario {label}: {issue}") from None
 
 
+def _within(table: Table, key: str, value: float, bounds: tuple[float, float], why: str, unit: str = "") -> float:
+    """``value`` of ``key``, or :class:`Invalid` naming the range that makes sense and why."""
+    lower, upper = bounds
+    if not lower <= value <= upper:
+        raise Invalid(f"{table.where(key)} must be within {lower:g} to {upper:g}{unit} ({why}), "
+                      f"got {describe(table.data[key])}")
+    return value
+
+
+def _angle_range_rad(table: Table, key: str) -> tuple[float, float]:
+    """A position range [lower, upper] in deg, as :meth:`Table.limits_rad`, within +-:data:`MAX_ANGLE_DEG`."""
+    lower, upper = table.limits_rad(key)
+    if max(abs(lower), abs(upper)) > math.radians(MAX_ANGLE_DEG):
+        raise Invalid(f"{table.where(key)} must lie within -{MAX_ANGLE_DEG:g} to {MAX_ANGLE_DEG:g} deg (an angle "
+                      f"beyond half a turn is the same angle again), got {table.data[key]}")
+    return lower, upper
+
+
 def _build(top: Table) -> Scenario:
     # checked in the order of the file, so the first problem in it is the one reported
     name = top.string("name")
@@ -402,12 +440,17 @@ def _build(top: Table) -> Scenario:
                        f'got "{aircraft}"')
 
     fc = top.table("flight_condition", _FLIGHT_CONDITION_KEYS)
-    # the envelope is the trim's to judge; here only what is never a flight condition
-    flight_condition = FlightCondition(altitude_m=fc.number("altitude_m"),
-                                       airspeed_mps=fc.positive("airspeed_mps"))
+    # the envelope is the trim's to judge (and the landing gear's); here only the ranges the trim tries
+    flight_condition = FlightCondition(
+        altitude_m=_within(fc, "altitude_m", fc.number("altitude_m"), ALTITUDE_RANGE_M,
+                           "above sea level, where flightval trims", " m"),
+        airspeed_mps=_within(fc, "airspeed_mps", fc.positive("airspeed_mps"), AIRSPEED_RANGE_MPS,
+                             "true airspeed up to about Mach 3", " m/s"))
 
     h = top.table("horizon", _HORIZON_KEYS)
-    horizon = Horizon(final_time_s=h.positive("final_time_s"), samples=h.integer("samples"),
+    final_time_s = _within(h, "final_time_s", h.positive("final_time_s"), (0.0, MAX_FINAL_TIME_S),
+                           "the linear model holds around one trim, not for hours", " s")
+    horizon = Horizon(final_time_s=final_time_s, samples=h.integer("samples"),
                       binary_block_samples=h.integer("binary_block_samples"),
                       discretization=h.choice("discretization", DISCRETIZATIONS))
     if horizon.samples % horizon.binary_block_samples:
@@ -419,16 +462,10 @@ def _build(top: Table) -> Scenario:
     if len(c.data) != 1:
         raise Invalid(f"controls must hold exactly one table, the command to optimize (as [controls.<command>]), "
                       f"got {len(c.data)}")
-    controls = {control: ControlLimits(*c.table(control, _CONTROL_KEYS).limits_rad("limit_deg"))
+    controls = {control: ControlLimits(*_angle_range_rad(c.table(control, _CONTROL_KEYS), "limit_deg"))
                 for control in c.data}
 
-    f = top.table("fixed_commands", _FIXED_COMMAND_KEYS)
-    normal = f.data["normal_load_factor_g"]
-    if not (normal == TRIM or is_number(normal)):
-        raise Invalid(f'{f.where("normal_load_factor_g")} must be "{TRIM}" or a number in g, '
-                       f"got {describe(normal)}")
-    fixed = FixedCommands(lateral_load_factor_g=f.number("lateral_load_factor_g"),
-                          normal_load_factor_g=None if normal == TRIM else f.number("normal_load_factor_g"))
+    fixed = _fixed_commands(top.table("fixed_commands", _FIXED_COMMAND_KEYS))
 
     terminal = _terminal(top.data["terminal"])
 
@@ -445,23 +482,43 @@ def _build(top: Table) -> Scenario:
     actuators = {}
     for actuator in a.data:
         t = a.table(actuator, _ACTUATOR_KEYS)
-        position = t.limits_rad("position_limit_deg")
+        position = _angle_range_rad(t, "position_limit_deg")
         rate = t.limits_rad("rate_limit_deg_s", contains_zero="a surface at rest has zero rate")
         actuators[actuator] = ActuatorLimits(*position, *rate, saturation=t.choice("saturation", SATURATIONS))
 
-    s = top.table("solver", _SOLVER_KEYS)
-    time_limit_s = s.positive("time_limit_s")
-    mip_gap = s.number("mip_gap")
-    if not 0.0 <= mip_gap < 1.0:
-        raise Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
-    solver = SolverOptions(time_limit_s=time_limit_s, mip_gap=mip_gap,
-                           threads=s.integer("threads"), backend=s.choice("backend", BACKENDS),
-                           encoding=s.choice("encoding", ENCODINGS))
+    solver = _solver(top.table("solver", _SOLVER_KEYS))
 
     return Scenario(name=name, description=description, aircraft=aircraft,
                     flight_condition=flight_condition, horizon=horizon, controls=controls,
                     fixed_commands=fixed, terminal=terminal, objective=objective,
                     actuators=actuators, solver=solver)
+
+
+def _fixed_commands(f: Table) -> FixedCommands:
+    """The [fixed_commands] table: load factors in g, the normal one a number or "trim"."""
+    normal = f.data["normal_load_factor_g"]
+    if not (normal == TRIM or is_number(normal)):
+        raise Invalid(f'{f.where("normal_load_factor_g")} must be "{TRIM}" or a number in g, '
+                      f"got {describe(normal)}")
+    return FixedCommands(
+        lateral_load_factor_g=_within(f, "lateral_load_factor_g", f.number("lateral_load_factor_g"),
+                                      LATERAL_LOAD_FACTOR_RANGE_G, "sideslip gives no aircraft more", " g"),
+        normal_load_factor_g=None if normal == TRIM else _within(
+            f, "normal_load_factor_g", f.number("normal_load_factor_g"), NORMAL_LOAD_FACTOR_RANGE_G,
+            "beyond every aircraft's limit load factors", " g"))
+
+
+def _solver(s: Table) -> SolverOptions:
+    """The [solver] table."""
+    time_limit_s = _within(s, "time_limit_s", s.positive("time_limit_s"), (0.0, MAX_TIME_LIMIT_S),
+                           "a week at most", " s")
+    mip_gap = s.number("mip_gap")
+    if not 0.0 <= mip_gap < 1.0:
+        raise Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
+    return SolverOptions(time_limit_s=time_limit_s, mip_gap=mip_gap,
+                         threads=_within(s, "threads", s.integer("threads"), (1, MAX_THREADS),
+                                         "optimize uses at most the processors of the machine it runs on"),
+                         backend=s.choice("backend", BACKENDS), encoding=s.choice("encoding", ENCODINGS))
 
 
 def _terminal(data) -> dict[str, float]:

@@ -122,6 +122,14 @@ def test_round_trip_through_json():
     assert Scenario.from_dict(data) == reference
 
 
+def test_with_overrides_replaces_the_aircraft_as_a_file_would():
+    reference = load_scenario()
+    assert reference.with_overrides(aircraft="single_aileron").aircraft == "single_aileron"
+    assert reference.with_overrides(aircraft="single_aileron").actuators == reference.actuators
+    with pytest.raises(FlightvalError, match=r"\(override\): aircraft must be an aircraft's folder name"):
+        reference.with_overrides(aircraft="../elsewhere")
+
+
 def test_with_overrides_replaces_only_what_is_given():
     reference = load_scenario()
     changed = reference.with_overrides(time_limit_s=5.0, threads=1, backend="casadi",
@@ -288,6 +296,43 @@ BAD_INPUTS = {
     "invalid TOML": (
         [("samples = 500", "samples = = 500")],
         "invalid TOML: Invalid value (at line"),
+    # absurd values that loaded before, each refused with the range that makes sense
+    "normal load factor of 50 g": (
+        [('normal_load_factor_g = "trim"', "normal_load_factor_g = 50")],
+        "fixed_commands.normal_load_factor_g must be within -3 to 9 g (beyond every aircraft's limit load "
+        "factors), got 50"),
+    "lateral load factor of 5 g": (
+        [("lateral_load_factor_g = 0.0", "lateral_load_factor_g = 5.0")],
+        "fixed_commands.lateral_load_factor_g must be within -2 to 2 g (sideslip gives no aircraft more), got 5.0"),
+    "threads beyond any machine": (
+        [("threads = 2", "threads = 512")],
+        "solver.threads must be within 1 to 256 (optimize uses at most the processors of the machine it runs on), "
+        "got 512"),
+    "time limit of 1e9 s": (
+        [("time_limit_s = 120.0", "time_limit_s = 1e9")],
+        "solver.time_limit_s must be within 0 to 604800 s (a week at most), got 1000000000.0"),
+    "airspeed of 1e6 m/s": (
+        [("airspeed_mps = 67.0", "airspeed_mps = 1e6")],
+        "flight_condition.airspeed_mps must be within 0 to 1000 m/s (true airspeed up to about Mach 3), "
+        "got 1000000.0"),
+    "altitude below sea level": (
+        [("altitude_m = 2500.0", "altitude_m = -100.0")],
+        "flight_condition.altitude_m must be within 0 to 15000 m (above sea level, where flightval trims), "
+        "got -100.0"),
+    "horizon of a day": (
+        [("final_time_s = 10.0", "final_time_s = 86400.0")],
+        "horizon.final_time_s must be within 0 to 3600 s (the linear model holds around one trim, not for hours), "
+        "got 86400.0"),
+    "command limit beyond half a turn": (
+        [("limit_deg = [-45.0, 45.0]", "limit_deg = [-500.0, 45.0]")],
+        "controls.roll_angle.limit_deg must lie within -180 to 180 deg (an angle beyond half a turn is the same "
+        "angle again), got [-500.0, 45.0]"),
+    "actuator travel beyond half a turn": (
+        [("position_limit_deg = [-2.0, 2.0]", "position_limit_deg = [-2.0, 200.0]")],
+        "actuators.aileron_left.position_limit_deg must lie within -180 to 180 deg"),
+    "binary block longer than the horizon": (
+        [("binary_block_samples = 10", "binary_block_samples = 1000")],
+        "horizon.samples (500) must be a multiple of horizon.binary_block_samples (1000)"),
 }
 
 
