@@ -12,6 +12,7 @@ import json
 import math
 import os
 import sys
+from pathlib import Path
 
 from flightval import __version__
 from flightval.actuator_logic import ENCODINGS
@@ -28,7 +29,15 @@ DEFAULT_AIRCRAFT = "twin_turboprop"
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, with its errors on one line."""
+    """argparse, with its errors on one line and no abbreviated options.
+
+    Prefix matching would take an option that does not exist for one that
+    does (``--aircraft`` for ``--aircraft-dir``, ``--time`` for ``--time-limit``).
+    """
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D102 - argparse's signature
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
@@ -39,11 +48,17 @@ def _add_condition_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--airspeed-mps", type=float, default=67.0, help="true airspeed, m/s (default 67)")
 
 
-def _add_aircraft_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--aircraft", default=DEFAULT_AIRCRAFT,
-                        help=f"aircraft folder name (default: {DEFAULT_AIRCRAFT})")
-    parser.add_argument("--aircraft-dir", default=None,
-                        help="folder that holds aircraft (default: $FLIGHTVAL_AIRCRAFT_DIR or the shipped aircraft/)")
+_AIRCRAFT_HELP = f"the aircraft, a folder NAME/ of --aircraft-dir (default: {DEFAULT_AIRCRAFT})"
+#: What --aircraft-dir says of its default, for every command that loads an aircraft.
+_AIRCRAFT_DIR_HELP = ("folder that holds the aircraft folders (default: $FLIGHTVAL_AIRCRAFT_DIR if set, else the "
+                      "shipped aircraft/)")
+
+
+def _add_aircraft_options(parser: argparse.ArgumentParser, default: str | None, aircraft_help: str,
+                          dir_help: str = "") -> None:
+    """The --aircraft NAME / --aircraft-dir DIR pair of every command that loads an aircraft."""
+    parser.add_argument("--aircraft", default=default, metavar="NAME", help=aircraft_help)
+    parser.add_argument("--aircraft-dir", default=None, metavar="DIR", help=_AIRCRAFT_DIR_HELP + dir_help)
 
 
 def _print_json(data: dict) -> None:
@@ -126,8 +141,9 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
 def _cmd_optimize(args: argparse.Namespace) -> int:
     from flightval.optimize import run_optimize
 
-    scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver,
-                                                           encoding=args.encoding)
+    scenario = load_scenario(args.scenario).with_overrides(
+        aircraft=args.aircraft, time_limit_s=args.time_limit, backend=args.solver, encoding=args.encoding)
+    scenario = _threads_of_this_machine(scenario)
     run = run_optimize(scenario, [args.formulation], out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
     errors = list(run.errors)
@@ -136,7 +152,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     if not args.no_validate and read_run(run.run_dir).solved:
         from flightval.validate import validate_run
 
-        validation = validate_run(run.run_dir, aircraft_dir=args.aircraft_dir)
+        validation = validate_run(run.run_dir, progress=not args.quiet)  # the run's own copy of the aircraft
         nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
         errors += validation.errors
     table = {name: {**r.summary(), "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, r in run.results.items()}
@@ -165,6 +181,21 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
+def _threads_of_this_machine(scenario):
+    """``scenario`` with at most as many HiGHS threads as this machine has processors, saying so if it lowers them.
+
+    A file written on a larger machine still runs here; more threads than
+    processors only slow HiGHS down, and the run folder records the threads used.
+    """
+    processors = os.cpu_count() or 1
+    if scenario.solver.threads <= processors:
+        return scenario
+    print(f"flightval optimize: note: scenario {scenario.source or scenario.name}: solver.threads = "
+          f"{scenario.solver.threads}, but this machine has {processors} processors; using {processors}",
+          file=sys.stderr)
+    return scenario.with_overrides(threads=processors)
+
+
 def _num(value: float | None, fmt: str) -> str:
     """``value`` formatted, or a right-aligned "-" of the same width for no value."""
     width = int(fmt.lstrip("+").split(".")[0])
@@ -175,13 +206,19 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from flightval.validate import validate_run
 
     run_dir = args.run_dir if args.run_dir is not None else newest_run_folder(args.runs_dir)
-    validation = validate_run(run_dir, aircraft_dir=args.aircraft_dir)
+    validation = validate_run(run_dir, aircraft=args.aircraft, aircraft_dir=args.aircraft_dir,
+                              progress=not args.quiet)
     scenario = validation.run.scenario
     table = {name: r.summary(scenario) for name, r in validation.results.items()}
     if args.json:
-        _print_json({"run_dir": str(validation.run.path), **table, "errors": validation.errors})
+        _print_json({"run_dir": str(validation.run.path), "validation_dir": str(validation.folder), **table,
+                     "aircraft_differs_from_run": validation.aircraft_differs, "errors": validation.errors})
     else:
-        print(f"Replay in JSBSim of {validation.run.path}: {scenario.aircraft}, full 6-DoF, from the trim, "
+        flown, differs = validation.aircraft, len(validation.aircraft_differs)
+        aircraft = (f"{flown.name}, the run's copy" if flown.is_relative_to(validation.run.path.resolve()) else
+                    f"{flown.name} of {flown.parent}, " + (f"differing from the run's copy in {differs} file(s)"
+                                                           if differs else "identical to the run's copy"))
+        print(f"Replay in JSBSim of {validation.run.path}: {aircraft}, full 6-DoF, from the trim, "
               "the scenario's actuator limits")
         print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
               f"{'altitude m':>12s}{'airspeed m/s':>15s}  status")
@@ -193,8 +230,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
                   f"{airspeed:>15s}  {row['status']}")
         print("  psi(tf): the optimizer's (linear) heading change; nonlinear: the same command in JSBSim;")
         print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
-        print(f"  wrote {', '.join(r.files['nonlinear_csv'] for r in validation.results.values())}, "
-              f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ of {validation.run.path}")
+        print(f"  wrote {', '.join(Path(r.files['nonlinear_csv']).name for r in validation.results.values())}, "
+              f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ into {validation.folder}")
     for message in validation.errors:
         print(f"flightval validate: error: {message}", file=sys.stderr)
     return 1 if validation.errors else 0
@@ -216,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
                                          "running and the flight control system in the loop."))
     _add_condition_options(p)
     p.add_argument("--json", action="store_true", help="print the trim as one JSON object")
-    _add_aircraft_options(p)
+    _add_aircraft_options(p, DEFAULT_AIRCRAFT, _AIRCRAFT_HELP)
     p.set_defaults(handler=_cmd_trim)
 
     p = commands.add_parser("linearize", help="linearize the closed loop at the trim and write the model",
@@ -227,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_condition_options(p)
     p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
     p.add_argument("--json", action="store_true", help="print states, inputs, outputs and eigenvalues as JSON")
-    _add_aircraft_options(p)
+    _add_aircraft_options(p, DEFAULT_AIRCRAFT, _AIRCRAFT_HELP)
     p.set_defaults(handler=_cmd_linearize)
 
     p = commands.add_parser("optimize", help="optimal commands: saturation as constraints (LP) against MLD (MILP)",
@@ -251,20 +288,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--no-validate", action="store_true",
                    help="do not fly the optimal commands in JSBSim afterwards (see the validate command)")
-    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the scenario's "
+                                   "aircraft key (checked against the scenario as a file would be)")
     p.set_defaults(handler=_cmd_optimize)
 
     p = commands.add_parser("validate", help="fly an optimize run's commands in JSBSim: linear against nonlinear",
                             description=("Replay each formulation's optimal command of an optimize run folder in "
                                          "JSBSim (full nonlinear 6-DoF from the trim, zero-order hold, the "
-                                         "scenario's actuator limits) and write beside it "
-                                         "<formulation>_nonlinear.csv, validation.json, validation_*.png/pdf and "
-                                         "a JSBSim root with one script per formulation that JSBSim flies alone."))
+                                         "scenario's actuator limits) on the copy of the aircraft the run "
+                                         "stored, and write beside it <formulation>_nonlinear.csv, "
+                                         "validation.json, validation_*.png/pdf and a JSBSim root with one "
+                                         "script per formulation that JSBSim flies alone. An earlier "
+                                         "validation is never written over: a later one goes into a new "
+                                         "validation-<n>/ of the run folder, the highest n the newest."))
     p.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
                    help="an optimize run folder (default: the newest in --runs-dir)")
     p.add_argument("--runs-dir", default=None, help="where to look for the newest run folder (default: runs/)")
     p.add_argument("--json", action="store_true", help="print the comparison as one JSON object")
-    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    _add_aircraft_options(p, None, "fly aircraft NAME (default: the run's) from --aircraft-dir instead of the "
+                                   "copy the run stored; a line on stderr says in which files they differ",
+                          "; without --aircraft and --aircraft-dir, validate flies the run's copy and reads "
+                          "neither")
     p.set_defaults(handler=_cmd_validate)
     return parser
 

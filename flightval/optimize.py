@@ -263,7 +263,7 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
     point, model, problem = setup.trim, setup.model, setup.problem
     options = scenario.solver
     run_dir = runfolder.new_run_dir(out, "optimize")
-    runfolder.write_optimize_inputs(run_dir, scenario, point, model, problem)
+    runfolder.write_optimize_inputs(run_dir, scenario, point, model, problem, setup.linearization.spec.directory)
     if progress:
         _log(f"run folder {run_dir}")
     run = OptimizeRun(scenario, point, model, problem, {}, run_dir)

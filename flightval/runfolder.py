@@ -10,14 +10,21 @@ file                               written by  content
 ``trim.json``                      optimize    the trim (SI, the unit in every key)
 ``linear_model.npz`` / ``.json``   optimize    the closed-loop model at the trim (matrices; names, units, trim)
 ``problem_model.npz`` / ``.json``  optimize    the discrete lateral model and the problem statement solved on it
+``aircraft/<name>/``               optimize    a copy of the aircraft trimmed (model, systems, manifest): what validate flies
 ``<formulation>.csv``              optimize    time history of each solved formulation (columns below)
 ``optimal_*.png`` / ``.pdf``       optimize    figures (:data:`FIGURES`)
-``summary.json``                   optimize    solver results; written last, with ``"complete": true``
+``summary.json``                   optimize    solver results, the aircraft copy's SHA-256; written last, ``"complete": true``
 ``<formulation>_nonlinear.csv``    validate    the same command flown in JSBSim (columns below)
 ``validation_*.png`` / ``.pdf``    validate    figures (:data:`FIGURES`)
 ``jsbsim/``                        validate    a JSBSim root that flies each replay alone (:mod:`flightval.jsbsim_script`)
-``validation.json``                validate    the comparison; removed when validate starts, written last
+``validation.json``                validate    the comparison; written last, with ``"complete": true``
+``validation-<n>/``                validate    each later validation (n = 2, 3, ...), the four lines above in it
 =================================  ==========  ===============================================================
+
+**Validations.** A validation never writes over an earlier one: the first
+goes into the run folder itself, every later one into a new
+``validation-<n>/`` (:func:`new_validation_dir`); the highest n is the
+newest, and :meth:`RunFolder.validation` reads the newest finished one.
 
 **Time-history CSVs.** One row per sample, one column per signal, named
 ``<signal>_<unit>`` with the unit suffix of :data:`flightval.units.FILE_UNITS`
@@ -40,7 +47,9 @@ divides by the factor, which can differ from the SI value by one unit in the
 last place.
 
 **Completeness.** Every file is written under a temporary name in its folder
-and renamed into place (:func:`write_bytes`), so a file is whole or absent.
+and renamed into place (:func:`write_bytes`), so a file is whole or absent;
+a write that fails (disk full, no permission) is one line naming the folder
+(:func:`unwritable`) and leaves nothing marked complete.
 ``summary.json`` is the last file optimize writes and carries ``"complete":
 true``; :func:`read_run` refuses a folder without it, in one line. It also
 says per formulation whether it was ``solved``: that, not the presence of a
@@ -50,9 +59,12 @@ is refused too.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import datetime as _dt
+import errno
+import hashlib
 import importlib.metadata
 import io
 import json
@@ -60,7 +72,7 @@ import os
 import platform
 import re
 import shutil
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -87,6 +99,7 @@ PROBLEM_MODEL = "problem_model"
 SUMMARY_FILE = "summary.json"
 VALIDATION_FILE = "validation.json"
 JSBSIM_ROOT = "jsbsim"
+AIRCRAFT_COPY = "aircraft"
 #: Figure file stems per stage and figure; each is written as PNG (200 dpi) and PDF.
 FIGURES = {
     "optimize": {"attitude": "optimal_attitude", "actuators": "optimal_actuators"},
@@ -112,8 +125,10 @@ OPTIMIZE_FILES = {
                          "the same command through the exact discrete actuator rule; <actuator>[_<group>]_mode: "
                          "the optimizer's mode of each actuator",
     "figures": ", ".join(f"{stem}.png/.pdf" for stem in FIGURES["optimize"].values()),
+    f"{AIRCRAFT_COPY}/<name>/": "a copy of the aircraft trimmed (model, systems, manifest); validate flies it",
     SUMMARY_FILE: "written last: \"complete\": true marks a finished run; per formulation \"solved\" says whether "
-                  "it has a solution (then \"time_history\" names its CSV)",
+                  "it has a solution (then \"time_history\" names its CSV); \"aircraft\" the SHA-256 of each file "
+                  "of the aircraft copy",
 }
 #: What validation.json says about the files validate adds.
 VALIDATION_FILES = {
@@ -121,7 +136,8 @@ VALIDATION_FILES = {
     "figures": ", ".join(f"{stem}.png/.pdf" for stem in FIGURES["validate"].values()),
     JSBSIM_ROOT: "a JSBSim root: each script in jsbsim/scripts flies its formulation's command with JSBSim alone "
                  "(see the comment at the top of the script)",
-    VALIDATION_FILE: "removed when validate starts and written last: \"complete\": true marks a finished validation",
+    VALIDATION_FILE: "written last: \"complete\": true marks a finished validation; the first validation of a run "
+                     "is in the run folder, each later one in a new validation-<n>/ (n = 2, 3, ...)",
 }
 _PACKAGES = ("jsbsim", "numpy", "scipy", "casadi", "highspy", "matplotlib")
 #: Folder names of runs (see :func:`new_run_dir`): time stamp, stage, a counter within one second.
@@ -150,21 +166,29 @@ def new_run_dir(parent: str | Path | None, command: str) -> Path:
         Folder that collects runs (:data:`DEFAULT_RUNS_DIR` when None); created if missing.
     command : str
         The stage that writes into it, e.g. ``"optimize"``.
+
+    Raises
+    ------
+    FlightvalError
+        ``parent`` cannot be written (see :func:`unwritable`).
     """
     root = Path(parent) if parent is not None else DEFAULT_RUNS_DIR
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
-    try:
+    with writing_into(root):
         root.mkdir(parents=True, exist_ok=True)
-        for attempt in range(1000):
-            candidate = root / (f"{stamp}-{command}" if attempt == 0 else f"{stamp}-{command}-{attempt}")
-            try:
-                candidate.mkdir()
-                return candidate
-            except FileExistsError:
-                continue
-    except OSError as error:
-        raise FlightvalError(f"cannot create a run folder in {root}: {error.strerror}") from None
-    raise FlightvalError(f"cannot create a new run folder in {root}: too many runs this second")
+        return _new_folder(root, f"{stamp}-{command}", first=0)
+
+
+def _new_folder(parent: Path, stem: str, first: int) -> Path:
+    """Create the first free of ``parent/stem-<n>``, n = ``first``, ``first`` + 1, ...; n = 0 is ``parent/stem``."""
+    for attempt in range(first, first + 1000):
+        candidate = parent / (stem if attempt == 0 else f"{stem}-{attempt}")
+        try:
+            candidate.mkdir()
+            return candidate
+        except FileExistsError:
+            continue
+    raise FlightvalError(f"cannot create a new folder {stem} in {parent}: a thousand of them exist already")
 
 
 def newest_run_folder(runs_dir: str | Path | None = None, command: str = "optimize") -> Path:
@@ -191,6 +215,41 @@ def newest_run_folder(runs_dir: str | Path | None = None, command: str = "optimi
 
 # --- writing: whole files only ---------------------------------------------------
 
+_FULL = "free some space, then run the command again (what it wrote is not marked complete)"
+_LOCKED = "make it writable, or write elsewhere (--out; for validate, into a copy of the run folder)"
+#: What an OSError of a write means to the user, and what to do, by errno.
+_CANNOT_WRITE = {errno.ENOSPC: ("no space left on the device", _FULL),
+                 errno.EDQUOT: ("disk quota exceeded", _FULL),
+                 errno.EACCES: ("permission denied", _LOCKED), errno.EPERM: ("permission denied", _LOCKED),
+                 errno.EROFS: ("read-only file system", _LOCKED)}
+
+
+def unwritable(folder: str | Path, error: OSError) -> FlightvalError:
+    """The one-line error for a write into ``folder`` that failed with ``error``: the folder, why, what to do.
+
+    Nothing written so far is marked complete (each stage writes its mark
+    last), so the folder reads as incomplete, never as finished.
+    """
+    reason, advice = _CANNOT_WRITE.get(error.errno, (error.strerror or str(error), "check the folder"))
+    return FlightvalError(f"cannot write into {folder} ({reason}); {advice}")
+
+
+@contextlib.contextmanager
+def writing_into(folder: str | Path) -> Iterator[None]:
+    """Turn an OSError of a write in the block into :func:`unwritable`, naming the folder written into.
+
+    That is the folder of the file or folder the failed call named, else
+    ``folder``. Errors that are not about writing (a file not found) pass.
+    """
+    try:
+        yield
+    except OSError as error:
+        if error.errno not in _CANNOT_WRITE:
+            raise
+        where = Path(error.filename).parent if error.filename else folder
+        raise unwritable(where, error) from None
+
+
 def write_bytes(path: Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically: a temporary name in the same folder, then :func:`os.replace`.
 
@@ -199,20 +258,21 @@ def write_bytes(path: Path, data: bytes) -> Path:
     Raises
     ------
     FlightvalError
-        The folder cannot be written.
+        The folder cannot be written (full, read-only, no permission: :func:`unwritable`).
     """
     path = Path(path)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.partial")
     try:
-        with temporary.open("wb") as f:
-            f.write(data)
-        os.replace(temporary, path)
-    except OSError as error:
-        temporary.unlink(missing_ok=True)
-        raise FlightvalError(f"{path}: cannot write ({error.strerror})") from None
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+        with writing_into(path.parent):
+            try:
+                with temporary.open("wb") as f:
+                    f.write(data)
+                os.replace(temporary, path)
+            finally:
+                if temporary.exists():
+                    temporary.unlink()
+    except FileNotFoundError:
+        raise FlightvalError(f"cannot write {path.name}: its folder {path.parent} does not exist") from None
     return path
 
 
@@ -228,8 +288,29 @@ def copy_file(source: str | Path, target: str | Path) -> Path:
 
 def copy_tree(source: Path, target: Path) -> Path:
     """Copy the folder ``source`` into ``target`` (merged with what is there), each file atomically."""
-    shutil.copytree(source, target, dirs_exist_ok=True, copy_function=copy_file)
+    with writing_into(target.parent):
+        shutil.copytree(source, target, dirs_exist_ok=True, copy_function=copy_file)
     return target
+
+
+def file_digests(folder: Path) -> dict[str, str]:
+    """SHA-256 of every file under ``folder``, by its path relative to ``folder`` (``/``-separated), sorted."""
+    folder = Path(folder)
+    return {path.relative_to(folder).as_posix(): hashlib.sha256(path.read_bytes()).hexdigest()
+            for path in sorted(folder.rglob("*")) if path.is_file()}
+
+
+def differing_files(recorded: dict[str, str], folder: Path, *, missing: str = "only in the run's copy",
+                    added: str = "only in the files flown") -> list[str]:
+    """The files in which ``folder`` differs from ``recorded`` (:func:`file_digests` of another folder).
+
+    Each entry is a relative path; one that is in ``recorded`` only is
+    followed by ``(missing)``, one in ``folder`` only by ``(added)``.
+    """
+    found = file_digests(folder)
+    changed = [name for name in sorted(set(recorded) | set(found)) if recorded.get(name) != found.get(name)]
+    return [name if name in recorded and name in found else
+            f"{name} ({added if name in found else missing})" for name in changed]
 
 
 def write_json(path: Path, data: dict) -> Path:
@@ -451,13 +532,24 @@ def nonlinear_file(formulation: str) -> str:
     return f"{formulation}_nonlinear.csv"
 
 
+def aircraft_copy(run_dir: Path, name: str) -> Path:
+    """The folder of the copy of aircraft ``name`` in a run folder: ``aircraft/<name>/``."""
+    return Path(run_dir) / AIRCRAFT_COPY / name
+
+
 def write_optimize_inputs(run_dir: Path, scenario: Scenario, trim: TrimPoint, model: LinearModel,
-                          problem: OptimalControlProblem) -> None:
-    """Write what an optimize run solves: scenario.toml, trim.json, linear_model.*, problem_model.*."""
+                          problem: OptimalControlProblem, aircraft: Path) -> None:
+    """Write what an optimize run solves: scenario.toml, trim.json, linear_model.*, problem_model.*, aircraft/.
+
+    ``aircraft`` is the folder of the aircraft trimmed (its model, systems
+    and manifest, as :func:`flightval.aircraft.load_spec` found it); it is
+    copied whole to ``aircraft/<its name>/``, which validate flies.
+    """
     write_text(run_dir / SCENARIO_FILE, scenario.to_toml())
     write_json(run_dir / TRIM_FILE, trim.to_dict())
     save_model(model, run_dir)
     save_problem(problem, run_dir)
+    copy_tree(Path(aircraft), aircraft_copy(run_dir, Path(aircraft).name))
 
 
 def formulation_history(problem: OptimalControlProblem, trim: TrimPoint, result) -> TimeHistory:
@@ -500,36 +592,74 @@ def write_summary(run_dir: Path, summary: dict, solved: Iterable[str]) -> Path:
     """Write summary.json, the last file of an optimize run: ``summary`` marked complete.
 
     Each entry of ``summary["formulations"]`` gets ``solved`` (its name is
-    in ``solved``: it has a solution) and ``time_history`` (its CSV, or None).
+    in ``solved``: it has a solution) and ``time_history`` (its CSV, or None);
+    ``aircraft`` records the copy of the aircraft (:func:`write_optimize_inputs`):
+    its name, folder and the SHA-256 of each of its files.
     """
     solved = set(solved)
     formulations = {name: {**entry, "solved": name in solved,
                            "time_history": history_file(name) if name in solved else None}
                     for name, entry in summary["formulations"].items()}
-    return write_json(run_dir / SUMMARY_FILE, {**summary, "formulations": formulations,
+    (copy,) = (Path(run_dir) / AIRCRAFT_COPY).iterdir()
+    aircraft = {"name": copy.name, "copy": copy.relative_to(run_dir).as_posix(), "sha256": file_digests(copy)}
+    return write_json(run_dir / SUMMARY_FILE, {**summary, "formulations": formulations, "aircraft": aircraft,
                                                "files": OPTIMIZE_FILES, "complete": True})
 
 
 # --- validate --------------------------------------------------------------------
 
-def jsbsim_root(run_dir: Path) -> Path:
-    """The folder of the standalone JSBSim root in a run folder."""
-    return Path(run_dir) / JSBSIM_ROOT
+#: Sub-folders of the validations after the first: ``validation-2/``, ``validation-3/``, ...
+_VALIDATION_FOLDER = re.compile(r"validation-(\d+)")
 
 
-def start_validation(run_dir: Path) -> None:
-    """Remove an earlier validation.json, so that until validate ends the folder says it is not validated."""
-    (Path(run_dir) / VALIDATION_FILE).unlink(missing_ok=True)
+def _validation_number(folder: Path, run_dir: Path) -> int:
+    """1 for the run folder itself, n for its ``validation-<n>/``."""
+    return 1 if folder == run_dir else int(_VALIDATION_FOLDER.fullmatch(folder.name)[1])
 
 
-def write_nonlinear(run_dir: Path, formulation: str, history: TimeHistory) -> Path:
-    """Write ``<formulation>_nonlinear.csv``, the JSBSim replay; returns its path."""
-    return write_time_history(Path(run_dir) / nonlinear_file(formulation), history)
+def _validation_folders(run_dir: Path) -> list[Path]:
+    """The run folder, when it holds a validation.json, and every ``validation-<n>/``, finished or not, by number."""
+    folders = [child for child in run_dir.iterdir() if child.is_dir() and _VALIDATION_FOLDER.fullmatch(child.name)]
+    if (run_dir / VALIDATION_FILE).exists():
+        folders.append(run_dir)
+    return sorted(folders, key=lambda folder: _validation_number(folder, run_dir))
 
 
-def write_validation(run_dir: Path, validation: dict) -> Path:
+def new_validation_dir(run_dir: Path) -> Path:
+    """Where a new validation of ``run_dir`` goes; an earlier validation is never written over.
+
+    The first validation (the one optimize makes, or the first validate)
+    goes into the run folder itself; every later one into a new
+    ``validation-<n>/`` sub-folder, n = 2, 3, ..., the next number after the
+    highest there: the highest number is the newest.
+
+    Raises
+    ------
+    FlightvalError
+        The run folder cannot be written.
+    """
+    run_dir = Path(run_dir)
+    earlier = _validation_folders(run_dir)
+    if not earlier:
+        return run_dir
+    with writing_into(run_dir):
+        return _new_folder(run_dir, "validation", first=max(2, _validation_number(earlier[-1], run_dir) + 1))
+
+
+def jsbsim_root(validation_dir: Path) -> Path:
+    """The folder of the standalone JSBSim root of a validation."""
+    return Path(validation_dir) / JSBSIM_ROOT
+
+
+def write_nonlinear(validation_dir: Path, formulation: str, history: TimeHistory) -> Path:
+    """Write ``<formulation>_nonlinear.csv``, the JSBSim replay, into a validation's folder; returns its path."""
+    return write_time_history(Path(validation_dir) / nonlinear_file(formulation), history)
+
+
+def write_validation(validation_dir: Path, validation: dict) -> Path:
     """Write validation.json, the last file of validate: ``validation`` marked complete, with the files' notes."""
-    return write_json(Path(run_dir) / VALIDATION_FILE, {**validation, "files": VALIDATION_FILES, "complete": True})
+    return write_json(Path(validation_dir) / VALIDATION_FILE, {**validation, "files": VALIDATION_FILES,
+                                                               "complete": True})
 
 
 # --- reading a run ---------------------------------------------------------------
@@ -553,8 +683,8 @@ class RunFolder:
         return read_time_history(self.path / history_file(formulation))
 
     def nonlinear_history(self, formulation: str) -> TimeHistory:
-        """The JSBSim replay of ``formulation`` written by validate (absolute, SI)."""
-        return read_time_history(self.path / nonlinear_file(formulation))
+        """The JSBSim replay of ``formulation`` in the newest finished validation (absolute, SI)."""
+        return read_time_history(self.validation_dir() / nonlinear_file(formulation))
 
     def heading_change_rad(self, history: TimeHistory) -> np.ndarray:
         """``psi`` of ``history`` minus the trim's heading: the heading change the optimizer minimizes, rad."""
@@ -564,16 +694,37 @@ class RunFolder:
         """The problem solved (see :func:`load_problem`)."""
         return load_problem(self.path)
 
-    def validation(self) -> dict:
-        """validation.json, refused unless validate finished.
+    def validation_dirs(self) -> list[Path]:
+        """The folders of every finished validation, oldest first (see :func:`new_validation_dir`)."""
+        return [folder for folder in _validation_folders(self.path) if _is_complete(folder / VALIDATION_FILE)]
+
+    def validation_dir(self) -> Path:
+        """The folder of the newest finished validation.
 
         Raises
         ------
         FlightvalError
-            No validation.json, or one without ``"complete": true``.
+            No finished validation: validate was not run, is running or was interrupted.
         """
-        return _completed(self.path, VALIDATION_FILE, "validate was not run, is running or was interrupted",
-                          "validate")
+        finished = self.validation_dirs()
+        if not finished:
+            raise FlightvalError(f"{self.path}: not validated (no {VALIDATION_FILE} marked \"complete\": true: "
+                                 "validate was not run, is running or was interrupted); run "
+                                 f"`python -m flightval validate {self.path}`")
+        return finished[-1]
+
+    def validation(self) -> dict:
+        """validation.json of the newest finished validation (see :meth:`validation_dir`)."""
+        return _read_json(self.validation_dir() / VALIDATION_FILE)
+
+
+def _is_complete(path: Path) -> bool:
+    """Whether the JSON file ``path`` exists and says ``"complete": true``."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("complete") is True
 
 
 def _completed(folder: Path, name: str, why_missing: str, stage: str) -> dict:

@@ -1,6 +1,8 @@
 """The validate stage: fly each formulation's optimal command in JSBSim and compare it with the linear prediction.
 
-The replay is open loop and starts at the trim of the optimize run. Each
+The replay flies the copy of the aircraft the optimize run stored
+(``aircraft/<name>/`` of its folder), unless the caller names other files,
+and starts at the run's trim. Each
 sample's roll-angle command is held for the scenario's dt (zero-order hold),
 the load-factor commands keep the scenario's fixed values (ny,c = 0, nz,c at
 trim), the throttle keeps its trim value, and the scenario's limits are
@@ -9,17 +11,23 @@ limit; the elevator's limits act here only). JSBSim flies its full nonlinear
 6-DoF model with the longitudinal motion, which the lateral model the
 optimizer used leaves out.
 
-A replay that leaves the :class:`Envelope` (or returns NaN) stops there: the
-time history up to that sample is still written, and the formulation is
-reported as diverged. Nothing of the optimize run is changed; validate adds
+Every command is checked against the scenario's bounds before anything is
+flown. A replay that leaves the :class:`Envelope` (or returns NaN, or touches
+the ground) stops there: the time history up to that sample is still written,
+and the formulation is reported as diverged. Nothing of the optimize run is
+changed, nor any earlier validation: validate writes
 ``<formulation>_nonlinear.csv``, ``validation_*.png/pdf``, ``jsbsim/`` (see
-:mod:`flightval.jsbsim_script`) and, last, ``validation.json`` to its folder,
-all through :mod:`flightval.runfolder`, which reads the run too.
+:mod:`flightval.jsbsim_script`) and, last, ``validation.json`` into the run
+folder the first time and into a new ``validation-<n>/`` after that
+(:func:`flightval.runfolder.new_validation_dir`), all through
+:mod:`flightval.runfolder`, which reads the run too.
 """
 
 from __future__ import annotations
 
 import math
+import sys
+import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -31,7 +39,7 @@ from flightval.errors import FlightvalError
 from flightval.pipeline import held_commands
 from flightval.runfolder import RunFolder, TimeHistory
 from flightval.scenario import Scenario
-from flightval.trim import TrimPoint, apply_trim
+from flightval.trim import ACCEL_TOLERANCE_MPS2, ANGULAR_ACCEL_TOLERANCE_RAD_S2, TrimPoint, apply_trim
 from flightval.units import RAD_TO_DEG
 
 #: What a replay records at each sample besides the command and the surfaces, with SI units.
@@ -49,7 +57,8 @@ class Envelope:
 
     Far outside these bounds the aircraft is no longer doing the manoeuvre
     the linear model describes, and JSBSim's aerodynamic tables are
-    extrapolated (or the state is already NaN).
+    extrapolated (or the state is already NaN). A contact point below the
+    terrain (``gear_clearance`` of a sample, m; JSBSim reads 0 in contact) ends a replay too.
     """
 
     max_roll_rad: float = math.radians(90.0)
@@ -74,16 +83,22 @@ class Envelope:
         change = sample["altitude"] - trim.altitude_m
         if abs(change) > self.max_altitude_change_m:
             return f"altitude changed by {change:.0f} m, more than {self.max_altitude_change_m:g} m"
+        if sample.get("gear_clearance", math.inf) <= 0.0:
+            return (f"the landing gear touched the ground at {sample['altitude']:.1f} m "
+                    "(JSBSim's ground reactions are no flight)")
         return None
 
     def to_dict(self) -> dict:
         """The bounds in degrees, for validation.json."""
         return {"max_roll_deg": math.degrees(self.max_roll_rad), "airspeed_ratio": list(self.airspeed_ratio),
                 "alpha_deg": [math.degrees(a) for a in self.alpha_rad],
-                "max_altitude_change_m": self.max_altitude_change_m}
+                "max_altitude_change_m": self.max_altitude_change_m, "stops_where_the_gear_touches_the_ground": True}
 
 
 DEFAULT_ENVELOPE = Envelope()
+#: A command may lie this many units in the last place (of the bound, in rad) outside the scenario's
+#: bounds: what writing radians as degrees and reading them back changes (runfolder, "Precision").
+COMMAND_BOUND_ULPS = 4
 
 
 @dataclass(frozen=True)
@@ -175,12 +190,20 @@ class FormulationValidation:
 
 @dataclass(frozen=True)
 class Validation:
-    """Every formulation of a run folder replayed; ``errors`` holds one line per diverged replay."""
+    """Every formulation of a run folder replayed; ``errors`` holds one line per diverged replay.
+
+    ``folder`` holds its files (the run folder or its ``validation-<n>/``);
+    ``aircraft`` is the folder of the aircraft flown, ``aircraft_differs``
+    the files in which it differs from the run's (empty for the run's copy).
+    """
 
     run: RunFolder
+    folder: Path
+    aircraft: Path
     results: dict[str, FormulationValidation]
     errors: list[str]
     figures: list[Path]
+    aircraft_differs: list[str] = field(default_factory=list)
 
 
 def command_profile(history: TimeHistory, scenario: Scenario, source: Path) -> np.ndarray:
@@ -205,6 +228,16 @@ def command_profile(history: TimeHistory, scenario: Scenario, source: Path) -> n
     bad = np.flatnonzero(~np.isfinite(command))
     if bad.size:
         raise FlightvalError(f"{source}: the command of row {bad[0] + 1} is not a finite number")
+    limits = scenario.controls[control]
+    # the CSV holds degrees; read back to radians a value on a bound may differ from it by an ulp or two
+    slack = COMMAND_BOUND_ULPS * np.spacing(max(abs(limits.min_rad), abs(limits.max_rad)))
+    outside = np.flatnonzero((command < limits.min_rad - slack) | (command > limits.max_rad + slack))
+    if outside.size:
+        k = outside[0]
+        raise FlightvalError(
+            f"{source}: the command of row {k + 1}, {command[k] * RAD_TO_DEG:g} deg, is outside the scenario's "
+            f"controls.{control}.limit_deg [{limits.min_rad * RAD_TO_DEG:g}, {limits.max_rad * RAD_TO_DEG:g}]; "
+            "the file was changed after the run; rerun `python -m flightval optimize`")
     return command
 
 
@@ -263,6 +296,9 @@ def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
     values = {"psi": psi, "phi": body.phi_rad, "theta": body.theta_rad, "beta": sim.beta_rad(),
               "alpha": sim.alpha_rad(), "p": body.p_rad_s, "q": body.q_rad_s, "r": body.r_rad_s,
               "altitude": body.altitude_m, "airspeed": sim.airspeed_mps(), "ny": ny, "nz": nz}
+    clearance = sim.gear_clearance_m()
+    if clearance is not None:  # not recorded: only the envelope looks at it
+        values["gear_clearance"] = clearance
     fcs = sim.fcs_states()
     for name, surface in sim.spec.surfaces.items():
         values[f"{name}_position"] = fcs[position_state(name)]
@@ -320,31 +356,109 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
 
 # --- the stage ---------------------------------------------------------------
 
-def _replay_formulation(run: RunFolder, name: str, sim: Simulation, properties: list,
+def _replay_formulation(run: RunFolder, folder: Path, name: str, linear: TimeHistory, command: np.ndarray,
+                        sim: Simulation, properties: list,
                         envelope: Envelope) -> tuple[FormulationValidation, str | None]:
-    """Fly one solved formulation, write its nonlinear CSV and JSBSim script; (result, error line or None)."""
+    """Fly one formulation's command, write its nonlinear CSV and JSBSim script into ``folder``; (result, error or None)."""
     from flightval import jsbsim_script
 
-    source = run.path / runfolder.history_file(name)
-    linear = run.time_history(name)
-    command = command_profile(linear, run.scenario, source)
     replay = fly(sim, run.trim, run.scenario, command, envelope)
-    csv_path = runfolder.write_nonlinear(run.path, name, replay.history)
+    csv_path = runfolder.write_nonlinear(folder, name, replay.history)
     result = FormulationValidation(name, linear, replay)
-    script, profile = jsbsim_script.write_replay_script(runfolder.jsbsim_root(run.path), name, sim, run.scenario,
+    script, profile = jsbsim_script.write_replay_script(runfolder.jsbsim_root(folder), name, sim, run.scenario,
                                                         properties, command, result.psi_tf_nonlinear_deg)
-    result = replace(result, files={"nonlinear_csv": csv_path.name,
+    result = replace(result, files={"nonlinear_csv": str(csv_path.relative_to(run.path)),
                                     "jsbsim_script": str(script.relative_to(run.path)),
                                     "jsbsim_profile_csv": str(profile.relative_to(run.path))})
     if not replay.diverged:
         return result, None
     return result, (f"{name}: the JSBSim replay left the envelope {replay.diverged}; it stopped there and its "
-                    f"time history up to then is in {csv_path}; the command in {source.name} is not flyable by "
-                    "the nonlinear aircraft")
+                    f"time history up to then is in {csv_path}; the command in {runfolder.history_file(name)} is "
+                    "not flyable by the nonlinear aircraft")
 
 
-def validate_run(run_dir: str | Path, aircraft_dir: str | Path | None = None,
-                 envelope: Envelope = DEFAULT_ENVELOPE) -> Validation:
+def _fly_all(run: RunFolder, folder: Path, sim: Simulation, start: TrimPoint, envelope: Envelope,
+             histories: dict[str, TimeHistory], commands: dict[str, np.ndarray],
+             progress: bool) -> tuple[dict[str, FormulationValidation], list[str], list[Path]]:
+    """Fly each formulation's command (rad, by name) into ``folder``: (results, error lines, figures)."""
+    from flightval import jsbsim_script, plots
+
+    results, errors = {}, []
+    with runfolder.writing_into(folder):
+        jsbsim_script.write_jsbsim_root(runfolder.jsbsim_root(folder), sim, start)
+        properties = jsbsim_script.start_properties(sim.spec, start, run.scenario, sim.engine_properties())
+        for name in run.solved:
+            began = time.perf_counter()
+            results[name], error = _replay_formulation(run, folder, name, histories[name], commands[name], sim,
+                                                       properties, envelope)
+            errors += [error] if error else []
+            if progress:
+                outcome = (f"left the envelope {results[name].replay.diverged}" if error else
+                           f"psi(tf) {results[name].psi_tf_nonlinear_deg:.3f} deg")
+                _note(f"validate {name}: flown in JSBSim in {time.perf_counter() - began:.1f} s, {outcome}")
+        flown = {name: r for name, r in results.items() if not r.replay.diverged}
+        figures = runfolder.write_figures(folder, "validate", plots.validation_figures(
+            {n: r.linear for n, r in flown.items()}, {n: r.replay.history for n, r in flown.items()},
+            run.scenario, run.trim)) if flown else []
+    return results, errors, figures
+
+
+def replay_aircraft(run: RunFolder, aircraft: str | None = None,
+                    aircraft_dir: str | Path | None = None) -> tuple[AircraftSpec, list[str]]:
+    """The aircraft a replay flies, and the files in which it differs from the one the run used.
+
+    Parameters
+    ----------
+    run : RunFolder
+        The optimize run (its ``aircraft/<name>/`` copy and the SHA-256 of
+        each file summary.json recorded).
+    aircraft, aircraft_dir : optional
+        Other files to fly: aircraft ``aircraft`` (the run's by default) in
+        ``aircraft_dir`` (see :func:`flightval.aircraft.aircraft_dir`). With
+        neither, the run's own copy.
+
+    Returns
+    -------
+    (AircraftSpec, list of str)
+        The aircraft, and the files (relative paths) where it differs from
+        the run's; empty for the run's copy.
+
+    Raises
+    ------
+    FlightvalError
+        The run has no aircraft copy (an earlier flightval wrote it) and no
+        other files are given, or its copy was changed after the run.
+    """
+    record = run.summary.get("aircraft")
+    if aircraft is None and aircraft_dir is None:
+        if not isinstance(record, dict):
+            raise FlightvalError(f"{run.path}: no copy of the aircraft flown ({runfolder.AIRCRAFT_COPY}/<name>/; an "
+                                 "earlier flightval wrote the run); rerun `python -m flightval optimize`, or fly "
+                                 "other files with --aircraft-dir")
+        copy = runfolder.aircraft_copy(run.path, record["name"])
+        changed = runfolder.differing_files(record["sha256"], copy, missing="missing", added="added")
+        if changed:
+            raise FlightvalError(f"{copy}: the run's copy of its aircraft was changed after the run "
+                                 f"({', '.join(changed)}); to fly other files, give them with --aircraft-dir")
+        return load_spec(record["name"], copy.parent), []
+    spec = load_spec(aircraft if aircraft is not None else run.scenario.aircraft, aircraft_dir)
+    if not isinstance(record, dict):
+        return spec, ["all (the run holds no copy of its aircraft to compare with)"]
+    return spec, runfolder.differing_files(record["sha256"], spec.directory)
+
+
+def _trim_residual(sim: Simulation) -> str | None:
+    """How far the state set is from a trim (the largest rigid-body acceleration), or None within tolerance."""
+    d = sim.rigid_body_derivatives()
+    linear = max(abs(d[k]) for k in ("u_dot", "v_dot", "w_dot"))
+    angular = max(abs(d[k]) for k in ("p_dot", "q_dot", "r_dot"))
+    if linear < ACCEL_TOLERANCE_MPS2 and angular < ANGULAR_ACCEL_TOLERANCE_RAD_S2:
+        return None
+    return f"accelerations up to {linear:.2g} m/s2 and {angular:.2g} rad/s2 there"
+
+
+def validate_run(run_dir: str | Path, aircraft: str | None = None, aircraft_dir: str | Path | None = None,
+                 envelope: Envelope = DEFAULT_ENVELOPE, progress: bool = False) -> Validation:
     """Replay every solved formulation of an optimize run in JSBSim and write the comparison beside it.
 
     Parameters
@@ -352,51 +466,61 @@ def validate_run(run_dir: str | Path, aircraft_dir: str | Path | None = None,
     run_dir : path
         A complete folder written by ``optimize`` (see
         :func:`flightval.runfolder.newest_run_folder`).
-    aircraft_dir : path, optional
-        Folder that holds the aircraft (see :func:`flightval.aircraft.aircraft_dir`).
+    aircraft, aircraft_dir : optional
+        Fly other files than the run's own copy of its aircraft (see
+        :func:`replay_aircraft`); one line on stderr says where they differ.
     envelope : Envelope
         Where a replay stops as diverged.
+    progress : bool
+        One line on stderr per formulation flown.
 
     Returns
     -------
     Validation
         Per formulation the linear and nonlinear results; one line in
         ``errors`` for each replay that diverged (its files are written too).
+        Its files are in ``folder``: the run folder for the first validation,
+        a new ``validation-<n>/`` for each later one (an earlier validation
+        is never written over; see :func:`flightval.runfolder.new_validation_dir`).
 
     Raises
     ------
     FlightvalError
         The folder is not a complete optimize run (:func:`flightval.runfolder.read_run`),
-        has no solved formulation, or the aircraft or a time history does not fit its scenario.
+        has no solved formulation, its aircraft copy is missing or changed, the aircraft
+        or a time history does not fit its scenario, or a command is outside its bounds.
     """
-    from flightval import jsbsim_script, plots
-
     run = runfolder.read_run(run_dir)
     if not run.solved:
         raise FlightvalError(f"{run.path}: no solved formulation to replay ({runfolder.SUMMARY_FILE}: none of "
                              f"{', '.join(run.summary['formulations']) or 'its formulations'} has a solution)")
-    runfolder.start_validation(run.path)
-    spec = load_spec(run.scenario.aircraft, aircraft_dir)
+    histories = {name: run.time_history(name) for name in run.solved}
+    # every command checked before anything is loaded, flown or written
+    commands = {name: command_profile(history, run.scenario, run.path / runfolder.history_file(name))
+                for name, history in histories.items()}
+    spec, differs = replay_aircraft(run, aircraft, aircraft_dir)
     sim = Simulation(spec)
     start = replay_start(run.trim, run.scenario, spec)
     impose_limits(sim, run.scenario)
     apply_trim(sim, start)
-    jsbsim_script.write_jsbsim_root(runfolder.jsbsim_root(run.path), sim, start)
-    properties = jsbsim_script.start_properties(spec, start, run.scenario, sim.engine_properties())
-    results, errors = {}, []
-    for name in run.solved:
-        results[name], error = _replay_formulation(run, name, sim, properties, envelope)
-        errors += [error] if error else []
-    flown = {name: r for name, r in results.items() if not r.replay.diverged}
-    figures = runfolder.write_figures(run.path, "validate", plots.validation_figures(
-        {n: r.linear for n, r in flown.items()}, {n: r.replay.history for n, r in flown.items()},
-        run.scenario, run.trim)) if flown else []
-    runfolder.write_validation(run.path, {
-        "run_dir": str(run.path), "versions": runfolder.versions(), "aircraft": spec.name,
+    if differs:
+        residual = _trim_residual(sim)
+        _note(f"validate: flying {spec.directory}, which differs from the run's copy of its aircraft in "
+              f"{', '.join(differs)}; the run's trim is "
+              + (f"no longer a trim of these files ({residual})" if residual else "still a trim of these files"))
+    folder = runfolder.new_validation_dir(run.path)
+    results, errors, figures = _fly_all(run, folder, sim, start, envelope, histories, commands, progress)
+    runfolder.write_validation(folder, {
+        "run_dir": str(run.path), "validation_dir": str(folder), "versions": runfolder.versions(),
+        "aircraft": {"name": spec.name, "flown": str(spec.directory), "differs_from_run": differs},
         "jsbsim_dt_s": sim.dt_s, "frames_per_sample": frames_per_sample(run.scenario, sim),
         "envelope": envelope.to_dict(),
         "formulations": {name: r.summary(run.scenario) for name, r in results.items()},
         "figures": [p.name for p in figures], "errors": errors,
         "notes": {"psi": "psi_tf_*_deg: heading change from the trim at tf; JSBSim heading is clockwise "
                          "positive, so a turn to the left is negative"}})
-    return Validation(run, results, errors, figures)
+    return Validation(run, folder, spec.directory, results, errors, figures, differs)
+
+
+def _note(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)

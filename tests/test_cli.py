@@ -44,6 +44,12 @@ def test_trim_table_names_its_rows():
     (("trim", "--airspeed-mps", "fast"), "invalid float value"),
     (("fly",), "invalid choice"),
     (("optimize", "--encoding", "sos1"), "invalid choice: 'sos1'"),
+    # no prefix matching: an option that does not exist is refused, not taken for one that does
+    (("trim", "--alt", "0"), "unrecognized arguments: --alt 0"),
+    (("linearize", "--aircraft-d", "elsewhere"), "unrecognized arguments: --aircraft-d elsewhere"),
+    (("optimize", "--time", "5"), "unrecognized arguments: --time 5"),
+    (("validate", "--runs", "elsewhere"), "unrecognized arguments: --runs (see --help)"),
+    (("trim", "--altitude-m", "0"), "the landing gear is on the ground there"),
 ])
 def test_bad_input_gives_one_clear_line_and_nonzero_exit(args, says):
     result = run(*args)
@@ -53,3 +59,15 @@ def test_bad_input_gives_one_clear_line_and_nonzero_exit(args, says):
     assert says in lines[0]
     assert "Traceback" not in result.stderr
     assert result.stdout == ""
+
+
+def test_every_command_that_loads_an_aircraft_takes_the_same_pair_and_says_what_it_reads():
+    from flightval.cli import build_parser
+
+    commands = build_parser()._subparsers._group_actions[0].choices
+    assert set(commands) == {"trim", "linearize", "optimize", "validate"}
+    for name, parser in commands.items():
+        assert parser.allow_abbrev is False, name
+        options = {option: action for action in parser._actions for option in action.option_strings}
+        assert options["--aircraft"].metavar == "NAME" and options["--aircraft-dir"].metavar == "DIR", name
+        assert "$FLIGHTVAL_AIRCRAFT_DIR" in options["--aircraft-dir"].help, name

@@ -166,11 +166,15 @@ def test_a_fault_in_the_run_folders_scenario_reaches_the_replay(validation, tmp_
     old = "[actuators.aileron_left]\nposition_limit_deg = [-2.0, 2.0]"
     assert old in text
     (copy / "scenario.toml").write_text(text.replace(old, "[actuators.aileron_left]\nposition_limit_deg = [-0.5, 0.5]"))
-    summary = json.loads((copy / "validation.json").read_text())
+    first = (copy / "validation.json").read_bytes()
+    summary = json.loads(first)
     assert max(map(abs, summary["formulations"]["constraints"]["surfaces"]["aileron_left"]["position_range_deg"])) \
         == pytest.approx(2.0)
-    validate_run(copy)
-    summary = json.loads((copy / "validation.json").read_text())
+    again = validate_run(copy)
+    # a second validation goes beside the first, which stays as it was
+    assert again.folder == copy / "validation-2" and (copy / "validation.json").read_bytes() == first
+    summary = json.loads((again.folder / "validation.json").read_text())
+    assert summary == read_run(copy).validation()  # the newest is the one a reader gets
     for entry in summary["formulations"].values():
         left = entry["surfaces"]["aileron_left"]
         assert left["position_limit_deg"] == [-0.5, 0.5]
@@ -183,6 +187,10 @@ def _digest(folder: Path) -> dict:
 
 def test_a_diverging_replay_stops_with_one_clear_line_and_leaves_readable_files(validation, tmp_path):
     copy = _copy_run(validation, tmp_path)
+    # a scenario that lets the command roll the aircraft over (the command is checked against its bounds)
+    scenario_text = (copy / "scenario.toml").read_text()
+    assert scenario_text.count("limit_deg = [-45.0, 45.0]") == 1
+    (copy / "scenario.toml").write_text(scenario_text.replace("limit_deg = [-45.0, 45.0]", "limit_deg = [-180.0, 180.0]"))
     source = copy / "constraints.csv"
     with source.open() as f:
         rows = list(csv.reader(f))
@@ -191,26 +199,26 @@ def test_a_diverging_replay_stops_with_one_clear_line_and_leaves_readable_files(
         row[column] = "170"  # far beyond anything the aircraft flies: it rolls over
     with source.open("w", newline="") as f:
         csv.writer(f).writerows(rows)
-    linear_files = {name: digest for name, digest in _digest(copy).items() if not name.startswith("validation")
-                    and "_nonlinear" not in name}
 
-    result = _cli("validate", str(copy))
+    before = _digest(copy)
+    result = _cli("validate", str(copy), "--quiet")
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
-    assert "constraints" in lines[0] and "left the envelope" in lines[0] and "constraints_nonlinear.csv" in lines[0]
+    folder = copy / "validation-2"  # the run's own validation is kept: this one goes beside it
+    assert "constraints" in lines[0] and "left the envelope" in lines[0]
+    assert str(folder / "constraints_nonlinear.csv") in lines[0]
     assert "diverged" in result.stdout
 
-    after = _digest(copy)
-    assert {name: after[name] for name in linear_files} == linear_files  # the optimize run is untouched
-    partial = read_time_history(copy / "constraints_nonlinear.csv")
+    assert _digest(copy) == before  # the optimize run and its first validation are untouched
+    partial = read_time_history(folder / "constraints_nonlinear.csv")
     assert 0.0 < partial["time"][-1] < 10.0 and len(partial["time"]) < 501
     assert np.all(np.isfinite(partial["psi"]))
-    summary = json.loads((copy / "validation.json").read_text())
+    summary = json.loads((folder / "validation.json").read_text())
     assert summary["formulations"]["constraints"]["status"] == "diverged"
     others = [name for name in summary["formulations"] if name != "constraints"]
     assert others and all(summary["formulations"][n]["status"] == "ok" for n in others)
-    assert (copy / "validation_attitude.png").is_file()  # drawn for the replays that did fly
+    assert (folder / "validation_attitude.png").is_file()  # drawn for the replays that did fly
 
 
 def test_a_non_finite_command_is_refused_before_flying(validation, tmp_path):
@@ -297,3 +305,10 @@ def test_optimize_ends_with_the_replay_unless_told_not_to(tmp_path):
     assert data["constraints"]["psi_tf_nonlinear_deg"] is None
     (run,) = (tmp_path / "b").iterdir()
     assert not (run / "constraints_nonlinear.csv").exists() and read_run(run).solved == ("constraints",)
+
+
+def test_an_optimal_command_on_its_bounds_passes_the_bound_check_and_flies(validation, mld):
+    # the MLD command rides on the scenario's +-45 deg: the check must let the bound itself through
+    bound = validation.run.scenario.controls["roll_angle"].max_rad
+    assert np.abs(mld.linear["roll_angle_cmd"]).max() == bound
+    assert mld.summary(validation.run.scenario)["status"] == "ok" and validation.errors == []
