@@ -200,6 +200,30 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 1 if validation.errors else 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from flightval.sweep import SweepInterrupted, errors_of, format_table, load_sweep, run_sweep, summary_for_json
+
+    if args.scheduler is not None and args.workers is not None:
+        raise FlightvalError("--workers sizes a local cluster; with --scheduler the workers are those started "
+                             "with `dask worker ADDRESS`: give one of the two")
+    spec = load_sweep(args.sweep)
+    try:
+        run = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                        aircraft_dir=args.aircraft_dir)
+    except (SweepInterrupted, KeyboardInterrupt) as stop:
+        print(f"flightval sweep: {stop or 'interrupted before any case finished; rerun the same command'}",
+              file=sys.stderr)
+        return 130
+    if args.json:
+        _print_json(summary_for_json(run))
+    else:
+        print("\n".join(format_table(run)))
+    errors = errors_of(run)
+    for message in errors:
+        print(f"flightval sweep: error: {message}", file=sys.stderr)
+    return 1 if errors else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``flightval`` argument parser with all subcommands."""
     parser = _Parser(
@@ -266,6 +290,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the comparison as one JSON object")
     p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
     p.set_defaults(handler=_cmd_validate)
+
+    p = commands.add_parser("sweep", help="many cases of a scenario (and Monte Carlo replays) on Dask",
+                            description=("Run every case of a sweep file (a base scenario, a grid of varied "
+                                         "scenario keys, solver overrides, an optional Monte Carlo table) as "
+                                         "tasks on Dask: a LocalCluster, or the scheduler at --scheduler. Writes "
+                                         "one run folder per case, cases.csv, draws.csv, figures and summary.json; "
+                                         "rerun the same command to resume."))
+    p.add_argument("sweep", metavar="SWEEP", help="sweep TOML file or shipped sweep name (flightval/sweeps/)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local Dask cluster (default: the CPU count)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://host:8786, instead of a local cluster")
+    p.add_argument("--out", default=None, help="the sweep folder (default: runs/sweep-<name>)")
+    p.add_argument("--json", action="store_true", help="print sweep_dir, engine and every case as one JSON object")
+    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    p.set_defaults(handler=_cmd_sweep)
     return parser
 
 

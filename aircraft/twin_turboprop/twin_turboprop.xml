@@ -57,6 +57,13 @@
     <ixz unit="SLUG*FT2"> -1370 </ixz>
     <emptywt unit="LBS"> 11000 </emptywt>
     <location name="CG" unit="IN"> <x> 211.8 </x> <y> 0 </y> <z> -14.9 </z> </location>
+    <!-- flightval's Monte Carlo payload (flightval/perturbations.py): zero weight, so the
+         aircraft is the one above; a draw sets its weight and location through
+         inertia/pointmass-weight-lbs[0] and inertia/pointmass-location-{X,Y,Z}-inches[0] -->
+    <pointmass name="payload">
+      <weight unit="LBS"> 0 </weight>
+      <location unit="IN"> <x> 211.8 </x> <y> 0 </y> <z> -14.9 </z> </location>
+    </pointmass>
   </mass_balance>
 
 

@@ -1,0 +1,236 @@
+"""Monte Carlo replay conditions: what one draw changes about the air and the aircraft before it flies.
+
+A draw flies a command open loop from its trim, as :func:`flightval.validate.fly`
+does, in perturbed conditions:
+
+- **Turbulence**: JSBSim's own Dryden model (``FGWinds``, MIL-F-8785C scale
+  lengths and intensities), ``atmosphere/turb-type`` 3 (``ttMilspec``, the
+  MIL-STD-1797A discretization). Its Tustin variant (type 4) divides by the
+  time step, and JSBSim's zero-step initialization (``run_ic``) turns its
+  state into NaN, so it is not offered. The intensity names are JSBSim's:
+  light, moderate and severe set ``windspeed_at_20ft_AGL-fps`` to 25, 50,
+  75 ft/s and the probability-of-exceedance curve (``severity``) to 3, 4, 6;
+  above 2000 ft only the curve matters. Its random numbers come from a
+  generator of its own, seeded through ``atmosphere/randomseed``.
+- **Steady wind**, horizontal (JSBSim's initial conditions hold a horizontal
+  wind only). The aircraft starts trimmed *relative to the air*: its ground
+  velocity is the trim's air velocity plus the wind. A uniform steady wind
+  then moves the ground track and nothing else: heading, bank and load
+  factors are those of still air (``tests/test_perturbations.py``).
+- **Payload**: a point mass named ``payload`` in the aircraft's
+  ``mass_balance`` (zero weight in the shipped XML), given a weight and a
+  location relative to the trim's centre of gravity. It moves mass, CG and
+  inertia together, as real payload does; the CG shift is m·d/(M + m).
+
+Every draw is reproducible: draw k of case c takes its values and its JSBSim
+seed from ``numpy.random.SeedSequence(seed, spawn_key=(c, k))``, so it does
+not depend on which worker flies it, or when.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from flightval.aircraft import FT_TO_M, LB_TO_KG, M_TO_FT, AircraftSpec, Simulation
+from flightval.errors import FlightvalError
+from flightval.trim import TrimPoint, apply_trim
+
+#: ``atmosphere/turb-type`` of JSBSim's Dryden model in its MIL-STD-1797A form.
+TURBULENCE_MILSPEC = 3
+#: Intensity -> (windspeed at 20 ft, ft/s; probability-of-exceedance curve), JSBSim's FGWinds table.
+TURBULENCE_INTENSITIES = {"none": (0.0, 0), "light": (25.0, 3), "moderate": (50.0, 4), "severe": (75.0, 6)}
+#: The point mass a draw loads: its name in the aircraft's ``mass_balance``.
+PAYLOAD = "payload"
+INCH_TO_M = FT_TO_M / 12.0
+#: Bounded quantities of a draw, each drawn uniformly within [lower, upper] (SI).
+RANGES = ("wind_north_mps", "wind_east_mps", "payload_mass_kg", "payload_x_m", "payload_y_m", "payload_z_m")
+#: JSBSim reads its seed as a C int.
+_SEED_MASK = 0x7FFFFFFF
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """The conditions of one draw (SI).
+
+    ``payload_offset_m`` locates the payload from the trim's CG in JSBSim's
+    structural frame (x aft, y right, z up). ``jsbsim_seed`` seeds the
+    turbulence.
+    """
+
+    jsbsim_seed: int
+    turbulence: str
+    wind_north_mps: float
+    wind_east_mps: float
+    payload_mass_kg: float
+    payload_offset_m: tuple[float, float, float]
+
+    def to_dict(self) -> dict:
+        """Plain data for a CSV row or JSON (SI, the unit in every key)."""
+        x, y, z = self.payload_offset_m
+        return {"jsbsim_seed": self.jsbsim_seed, "turbulence": self.turbulence,
+                "wind_north_mps": self.wind_north_mps,
+                "wind_east_mps": self.wind_east_mps, "payload_mass_kg": self.payload_mass_kg,
+                "payload_x_m": x, "payload_y_m": y, "payload_z_m": z}
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """How many draws, their seed, and the distribution of each draw's conditions.
+
+    ``ranges`` maps each name of :data:`RANGES` to (lower, upper), SI; a
+    quantity not perturbed has (0, 0).
+    """
+
+    draws: int
+    seed: int
+    turbulence: str
+    ranges: dict[str, tuple[float, float]]
+
+    def draw(self, case_index: int, draw_index: int) -> Perturbation:
+        """The conditions of draw ``draw_index`` of case ``case_index``: a pure function of (seed, case, draw)."""
+        sequence = np.random.SeedSequence(self.seed, spawn_key=(case_index, draw_index))
+        jsbsim_sequence, value_sequence = sequence.spawn(2)
+        rng = np.random.default_rng(value_sequence)
+        # every range is drawn, perturbed or not, so a draw's values never depend on which others are
+        values = {name: float(rng.uniform(*self.ranges[name])) for name in RANGES}
+        return Perturbation(
+            jsbsim_seed=int(jsbsim_sequence.generate_state(1)[0]) & _SEED_MASK,
+            turbulence=self.turbulence,
+            wind_north_mps=values["wind_north_mps"], wind_east_mps=values["wind_east_mps"],
+            payload_mass_kg=values["payload_mass_kg"],
+            payload_offset_m=(values["payload_x_m"], values["payload_y_m"], values["payload_z_m"]))
+
+    def to_dict(self) -> dict:
+        """The ``[monte_carlo]`` table as used."""
+        return {"draws": self.draws, "seed": self.seed, "turbulence": self.turbulence,
+                **{name: list(self.ranges[name]) for name in RANGES}}
+
+
+def monte_carlo_from_dict(data: dict, where: str) -> MonteCarlo:
+    """Validate a ``[monte_carlo]`` table: ``draws``, ``seed``, optional turbulence, wind and payload.
+
+    Parameters
+    ----------
+    data : dict
+        The table: ``draws`` (at least 1), ``seed`` (an integer of at least 0),
+        ``turbulence`` (a key of :data:`TURBULENCE_INTENSITIES`, default
+        ``"none"``) and any of :data:`RANGES` as ``[lower, upper]`` (a
+        quantity left out is not perturbed).
+    where : str
+        What to name in messages (the file).
+
+    Raises
+    ------
+    FlightvalError
+        An unknown key, or a value of the wrong type or range.
+    """
+    if not isinstance(data, dict):
+        raise FlightvalError(f"{where}: [monte_carlo] must be a table")
+    known = ("draws", "seed", "turbulence", *RANGES)
+    for key in data:
+        if key not in known:
+            raise FlightvalError(f"{where}: unknown key 'monte_carlo.{key}' (known: {', '.join(known)})")
+    draws, seed = (data.get(key) for key in ("draws", "seed"))
+    for key, value, minimum in (("draws", draws, 1), ("seed", seed, 0)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+            raise FlightvalError(f"{where}: monte_carlo.{key} must be an integer of at least {minimum}, "
+                                 f"got {value!r}")
+    turbulence = data.get("turbulence", "none")
+    if turbulence not in TURBULENCE_INTENSITIES:
+        raise FlightvalError(f"{where}: monte_carlo.turbulence must be one of {', '.join(TURBULENCE_INTENSITIES)}, "
+                             f"got {turbulence!r}")
+    ranges = {}
+    for name in RANGES:
+        value = data.get(name, [0.0, 0.0])
+        if not (isinstance(value, list) and len(value) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+                and value[0] <= value[1]):
+            raise FlightvalError(f"{where}: monte_carlo.{name} must be [lower, upper], two numbers with "
+                                 f"lower <= upper, got {value!r}")
+        ranges[name] = (float(value[0]), float(value[1]))
+    if ranges["payload_mass_kg"][0] < 0.0:
+        raise FlightvalError(f"{where}: monte_carlo.payload_mass_kg must not be negative (a payload adds mass), "
+                             f"got {list(ranges['payload_mass_kg'])}")
+    return MonteCarlo(draws, seed, turbulence, ranges)
+
+
+def payload_index(spec: AircraftSpec) -> int:
+    """Index of the point mass named ``payload`` in the aircraft's ``mass_balance``.
+
+    Raises
+    ------
+    FlightvalError
+        The aircraft has none (a draw with a payload needs one).
+    """
+    path = spec.directory / f"{spec.name}.xml"
+    names = [p.get("name") for p in ET.parse(path).getroot().iter("pointmass")]
+    if PAYLOAD not in names:
+        raise FlightvalError(f"aircraft '{spec.name}' has no point mass named '{PAYLOAD}'; add "
+                             f'<pointmass name="{PAYLOAD}"> with zero weight to the mass_balance of {path} '
+                             "(as aircraft/twin_turboprop/twin_turboprop.xml has) to vary its mass and CG")
+    return names.index(PAYLOAD)
+
+
+def _body_from_ned(trim: TrimPoint, north: float, east: float, down: float) -> np.ndarray:
+    """A vector given in north-east-down axes, in the trim attitude's body axes."""
+    body = trim.rigid_body
+    (cf, sf), (ct, st), (cp, sp) = ((math.cos(a), math.sin(a)) for a in (body.phi_rad, body.theta_rad, body.psi_rad))
+    ned_to_body = np.array([
+        [ct * cp, ct * sp, -st],
+        [sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct],
+        [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct]])
+    return ned_to_body @ np.array([north, east, down])
+
+
+def perturb(sim: Simulation, trim: TrimPoint, perturbation: Perturbation) -> tuple[TrimPoint, dict[str, float]]:
+    """Load a draw's conditions into ``sim``; return the start that :func:`flightval.validate.fly` takes.
+
+    The payload is placed from the CG of ``trim``; the wind goes into
+    JSBSim's initial conditions with a ground velocity that keeps the trim's
+    velocity relative to the air; the turbulence is switched on and seeded.
+    ``sim`` must be fresh (one per flight): JSBSim keeps the turbulence
+    filters' states from one flight to the next.
+
+    Returns
+    -------
+    (TrimPoint, dict)
+        ``trim`` with the ground-relative body velocities of the wind, and
+        the mass properties with the payload (:func:`mass_properties`).
+    """
+    p = perturbation
+    apply_trim(sim, trim)  # the CG with the trim's fuel, before the payload
+    if p.payload_mass_kg > 0.0:
+        index = payload_index(sim.spec)
+        cg_in = [sim.get(f"inertia/cg-{axis}-in") for axis in "xyz"]
+        sim.set(f"inertia/pointmass-weight-lbs[{index}]", p.payload_mass_kg / LB_TO_KG)
+        for axis, cg, offset_m in zip("XYZ", cg_in, p.payload_offset_m):
+            sim.set(f"inertia/pointmass-location-{axis}-inches[{index}]", cg + offset_m / INCH_TO_M)
+        apply_trim(sim, trim)
+    mass = mass_properties(sim)
+    north_fps, east_fps = p.wind_north_mps * M_TO_FT, p.wind_east_mps * M_TO_FT
+    # the magnitude first: JSBSim points a wind set from zero north, then turns it to the direction,
+    # which is where the air goes (north 0, east 90 deg)
+    sim.set("ic/vw-mag-fps", math.hypot(north_fps, east_fps))
+    sim.set("ic/vw-dir-deg", math.degrees(math.atan2(east_fps, north_fps)))
+    wind_body_mps = _body_from_ned(trim, p.wind_north_mps, p.wind_east_mps, 0.0)
+    body = trim.rigid_body
+    start = replace(trim, rigid_body=replace(body, u_mps=body.u_mps + wind_body_mps[0],
+                                             v_mps=body.v_mps + wind_body_mps[1],
+                                             w_mps=body.w_mps + wind_body_mps[2]))
+    windspeed_fps, severity = TURBULENCE_INTENSITIES[p.turbulence]
+    if severity:
+        sim.set("atmosphere/randomseed", p.jsbsim_seed)
+        sim.set("atmosphere/turb-type", TURBULENCE_MILSPEC)
+        sim.set("atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps", windspeed_fps)
+        sim.set("atmosphere/turbulence/milspec/severity", severity)
+    return start, mass
+
+
+def mass_properties(sim: Simulation) -> dict[str, float]:
+    """Mass (kg) and CG (m, structural frame: x aft, y right, z up) of ``sim`` now."""
+    return {"mass_kg": sim.mass_kg(), **{f"cg_{axis}_m": sim.get(f"inertia/cg-{axis}-in") * INCH_TO_M
+                                         for axis in "xyz"}}

@@ -1,0 +1,908 @@
+"""The sweep stage: one scenario over a grid of cases, and Monte Carlo replays of their commands, on Dask.
+
+A sweep file names a base scenario, a ``[vary]`` table of dotted scenario keys
+with lists of values (the cases are their product), ``[solver]`` overrides,
+the formulations and an optional ``[monte_carlo]`` table
+(:mod:`flightval.perturbations`). Every case is validated as a scenario
+before anything is submitted.
+
+Each case is one task (:func:`case_task`): trim, linearize, optimize every
+formulation and replay in JSBSim, in a temporary folder on the worker, whose
+files come back as bytes with the case's numbers; the client writes them
+into the sweep folder. Each Monte Carlo draw is one task (:func:`draw_task`)
+flying the case's commands in perturbed conditions. Tasks are pure functions
+of their inputs, with one HiGHS thread each. The engine is Dask
+(``dask.distributed``): a ``LocalCluster`` by default, or the scheduler at
+``--scheduler``.
+
+The sweep folder::
+
+    sweep.toml                the sweep as used
+    cases/NNN-<parameters>/   one run folder per case (optimize's and validate's files),
+                              case.json (written last: the case is complete), monte_carlo.json
+    cases.csv                 one row per case
+    draws.csv, draws_percentiles.csv        Monte Carlo: one row per draw and formulation; percentiles
+    envelope.png/.pdf, monte_carlo.png/.pdf figures (:mod:`flightval.sweep_plots`)
+    summary.json              versions, engine, workers, wall time, per-task times, failures
+
+A sweep resumes: a case with its ``case.json`` is read back, not computed
+again; a case that failed, or was interrupted, is computed again (a failure
+is retried once per run, then reported).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import importlib.metadata
+import importlib.util
+import io
+import itertools
+import json
+import logging
+import os
+import re
+import shutil
+import socket
+import sys
+import tempfile
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flightval.errors import FlightvalError
+from flightval.formulations import expand
+from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, perturb
+from flightval.scenario import Scenario, load_scenario
+from flightval.units import RAD_TO_DEG
+
+#: Where the shipped sweeps live; a bare name given to :func:`load_sweep` is looked up here.
+SHIPPED_SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
+DEFAULT_SWEEPS_DIR = Path("runs")
+SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "monte_carlo")
+#: HiGHS threads of every case: one per task, so that workers sharing a machine do not fight over its cores.
+CASE_THREADS = 1
+#: A failed task is submitted again this many times before it is reported.
+RETRIES = 1
+PERCENTILES = (5, 25, 50, 75, 95)
+CASE_MARK = "case.json"
+MONTE_CARLO_FILE = "monte_carlo.json"
+
+
+class SweepInterrupted(Exception):
+    """Ctrl-C during a sweep: the finished cases are kept; the message says how many."""
+
+
+# --- the sweep file ----------------------------------------------------------
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A sweep file, validated: base scenario, formulations, solver overrides, grid, Monte Carlo."""
+
+    name: str
+    description: str
+    source: str
+    scenario_ref: str
+    base: Scenario
+    formulations: tuple[str, ...]
+    solver: dict
+    vary: dict[str, list]
+    monte_carlo: MonteCarlo | None = None
+
+    def to_dict(self) -> dict:
+        """The sweep as used, in its file's layout."""
+        data = {"name": self.name, "description": self.description, "scenario": self.scenario_ref,
+                "formulations": list(self.formulations), "solver": dict(self.solver), "vary": dict(self.vary)}
+        if self.monte_carlo is not None:
+            data["monte_carlo"] = self.monte_carlo.to_dict()
+        return data
+
+    def to_toml(self) -> str:
+        """The sweep as a sweep file (JSON's strings, numbers and arrays are TOML's too)."""
+        lines = [f"# flightval sweep '{self.name}', as used; `python -m flightval sweep` reads it.", ""]
+        data = self.to_dict()
+        tables = {key: value for key, value in data.items() if isinstance(value, dict)}
+        lines += [f"{key} = {json.dumps(value)}" for key, value in data.items() if key not in tables]
+        for table, values in tables.items():
+            lines += ["", f"[{table}]"] + [f"{json.dumps(key)} = {json.dumps(v)}" for key, v in values.items()]
+        return "\n".join(lines) + "\n"
+
+
+def load_sweep(path: str | os.PathLike) -> SweepSpec:
+    """Read and validate a sweep file (or a shipped sweep's name, see ``flightval/sweeps/``).
+
+    The base scenario is a shipped scenario's name or a scenario file,
+    relative to the sweep file. Cases are checked by :func:`expand_cases`.
+
+    Raises
+    ------
+    FlightvalError
+        File missing or not TOML, an unknown or missing key, a bad value.
+    """
+    file = Path(path)
+    if not file.is_file() and (SHIPPED_SWEEP_DIR / f"{path}.toml").is_file():
+        file = SHIPPED_SWEEP_DIR / f"{path}.toml"
+    where = f"sweep {file}"
+    try:
+        data = tomllib.loads(file.read_text())
+    except FileNotFoundError:
+        shipped = ", ".join(sorted(p.stem for p in SHIPPED_SWEEP_DIR.glob("*.toml"))) or "none"
+        raise FlightvalError(f"{where}: file not found (give a sweep file or a shipped sweep's name: "
+                             f"{shipped})") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise FlightvalError(f"{where}: cannot read the file ({error})") from None
+    except tomllib.TOMLDecodeError as error:
+        raise FlightvalError(f"{where}: invalid TOML: {error}") from None
+    for key in data:
+        if key not in SWEEP_KEYS:
+            raise FlightvalError(f"{where}: unknown key '{key}' (known: {', '.join(SWEEP_KEYS)})")
+    for key in ("scenario", "vary"):
+        if key not in data:
+            raise FlightvalError(f"{where}: missing key '{key}' (a sweep needs a base scenario and a [vary] table)")
+    scenario_ref = _string(data, "scenario", where)
+    relative = file.parent / scenario_ref
+    scenario_ref = str(relative.resolve()) if relative.is_file() else scenario_ref
+    formulations = data.get("formulations", ["both"])
+    if not (isinstance(formulations, list) and formulations and all(isinstance(f, str) for f in formulations)):
+        raise FlightvalError(f"{where}: formulations must be a non-empty array of names, got {formulations!r}")
+    try:
+        formulations = tuple(expand(formulations))
+    except FlightvalError as error:
+        raise FlightvalError(f"{where}: {error}") from None
+    monte_carlo = data.get("monte_carlo")
+    return SweepSpec(name=_string(data, "name", where, default=file.stem),
+                     description=_string(data, "description", where, default=""),
+                     source=str(file), scenario_ref=scenario_ref, base=load_scenario(scenario_ref),
+                     formulations=formulations, solver=_solver_overrides(data.get("solver", {}), where),
+                     vary=_vary(data["vary"], where),
+                     monte_carlo=None if monte_carlo is None else monte_carlo_from_dict(monte_carlo, where))
+
+
+def _string(data: dict, key: str, where: str, default: str | None = None) -> str:
+    value = data.get(key, default)
+    if not isinstance(value, str):
+        raise FlightvalError(f"{where}: {key} must be a string, got {value!r}")
+    return value
+
+
+def _solver_overrides(solver, where: str) -> dict:
+    if not isinstance(solver, dict):
+        raise FlightvalError(f"{where}: [solver] must be a table of the scenario's solver keys")
+    if "threads" in solver:
+        raise FlightvalError(f"{where}: solver.threads: a sweep runs every case with {CASE_THREADS} HiGHS "
+                             "thread (its tasks share the workers' cores); remove the key")
+    return dict(solver)
+
+
+def _vary(vary, where: str) -> dict[str, list]:
+    if not (isinstance(vary, dict) and vary):
+        raise FlightvalError(f"{where}: [vary] must be a table of at least one dotted scenario key")
+    for key, values in vary.items():
+        if not (isinstance(values, list) and values):
+            raise FlightvalError(f"{where}: vary.\"{key}\" must be a non-empty array of values, got {values!r}")
+        if key == "solver.threads":
+            raise FlightvalError(f"{where}: vary.\"solver.threads\": a sweep runs every case with "
+                                 f"{CASE_THREADS} HiGHS thread")
+    return dict(vary)
+
+
+# --- cases -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Case:
+    """One point of the grid: its index, the values of every ``[vary]`` key (as in the file), its scenario.
+
+    ``varied`` are the keys with more than one value; a key with one value
+    is an override shared by every case, left out of names and labels.
+    """
+
+    index: int
+    parameters: dict
+    scenario: Scenario
+    varied: tuple[str, ...] = ()
+
+    @property
+    def folder_name(self) -> str:
+        """``NNN-<short key>=<value>-...``: index first (unique), then the varied values, safe for a file system."""
+        parts = [f"{_short_key(key)}={_compact(self.parameters[key])}" for key in self.varied]
+        name = re.sub(r"[^A-Za-z0-9._,=+-]", "_", "-".join(parts))
+        return f"{self.index:03d}-{name}".rstrip("-")[:120]
+
+    @property
+    def label(self) -> str:
+        """The varied values for a person: ``airspeed_mps=67.0, ...``."""
+        return ", ".join(f"{_short_key(key)}={json.dumps(self.parameters[key])}" for key in self.varied) or "-"
+
+
+def _short_key(key: str) -> str:
+    """A dotted key without its top-level table: ``aileron_left.position_limit_deg``."""
+    return key.split(".", 1)[-1]
+
+
+def _compact(value) -> str:
+    if isinstance(value, list):
+        return ",".join(_compact(v) for v in value)
+    return format(value, "g") if isinstance(value, float) else str(value)
+
+
+def expand_cases(spec: SweepSpec) -> list[Case]:
+    """Every case of the grid, each validated as a scenario file would be, with one HiGHS thread.
+
+    Raises
+    ------
+    FlightvalError
+        A ``[vary]`` or ``[solver]`` key that is not a scenario key, or a case
+        whose scenario is invalid: one line naming the sweep file, the case
+        index and the key.
+    """
+    base = spec.base.to_dict()
+    where = f"sweep {spec.source}"
+    for key in spec.solver:
+        if key not in base["solver"]:
+            raise FlightvalError(f"{where}: solver.{key} is not a solver key of the scenario "
+                                 f"(known: {', '.join(k for k in base['solver'] if k != 'threads')})")
+    for key in spec.vary:
+        _check_path(base, key, where)
+    cases = []
+    varied = tuple(key for key, values in spec.vary.items() if len(values) > 1)
+    for index, values in enumerate(itertools.product(*spec.vary.values())):
+        parameters = dict(zip(spec.vary, values))
+        data = json.loads(json.dumps(base))  # a deep copy of plain data
+        data["solver"].update(spec.solver, threads=CASE_THREADS)
+        for key, value in parameters.items():
+            *tables, last = key.split(".")
+            target = data
+            for table in tables:
+                target = target[table]
+            target[last] = value
+        label = f"of sweep {spec.source}, case {index}"
+        cases.append(Case(index, parameters, Scenario.from_dict(data, source=label), varied))
+    return cases
+
+
+def _check_path(data: dict, key: str, where: str) -> None:
+    """Raise unless dotted ``key`` names a value of the scenario layout ``data``."""
+    target, walked = data, []
+    for part in key.split("."):
+        if not isinstance(target, dict) or part not in target:
+            known = ", ".join(target) if isinstance(target, dict) else "none: it is a value"
+            at = ".".join(walked) or "the top level"
+            raise FlightvalError(f"{where}: vary.\"{key}\" is not a scenario key: no '{part}' in {at} "
+                                 f"(known: {known})")
+        target = target[part]
+        walked.append(part)
+    if isinstance(target, dict):
+        raise FlightvalError(f"{where}: vary.\"{key}\" names a table; vary one of its keys "
+                             f"({', '.join(target)})")
+
+
+# --- tasks (run on the workers) ------------------------------------------------
+
+def _pack(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder`` by its relative path (POSIX), as bytes."""
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _unpack(files: dict[str, bytes], folder: Path) -> Path:
+    for relative, data in files.items():
+        path = folder / relative
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+    return folder
+
+
+@contextlib.contextmanager
+def _quiet_worker():
+    """Descriptors 1 and 2 to /dev/null for a task: JSBSim and HiGHS print to them (HiGHS's banner on 2).
+
+    A task's outcome travels back as its result or its exception, never as
+    text on a worker's console, which is the client's own on a local cluster.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+
+
+def _worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def case_task(task: dict) -> dict:
+    """Trim, linearize, optimize and replay one case in a temporary folder; return its files and numbers.
+
+    Parameters
+    ----------
+    task : dict
+        ``scenario`` (the case's scenario, :meth:`Scenario.to_dict` layout),
+        ``formulations`` (names), ``aircraft`` (the aircraft folder as
+        :func:`_pack` gives it, so a remote worker flies the client's
+        aircraft), ``label`` (for messages).
+
+    Returns
+    -------
+    dict
+        ``files`` (the run folder, relative path -> bytes), ``formulations``
+        (name -> Ψ(tf) linear, exact-rule and flown in deg, terminal bank angle
+        flown, solver status, gap, times), ``errors``, ``trim`` and
+        ``commands_deg`` (the absolute command of each solved formulation,
+        for the Monte Carlo draws), ``times`` (s) and ``worker``.
+
+    Raises
+    ------
+    FlightvalError
+        The case cannot be built (e.g. no trim at its flight condition).
+    """
+    from flightval.optimize import run_optimize
+    from flightval.validate import validate_run
+
+    started = time.perf_counter()
+    scenario = Scenario.from_dict(task["scenario"], source=task["label"])
+    (control,) = scenario.controls
+    with tempfile.TemporaryDirectory(prefix="flightval-case-") as tmp, _quiet_worker():
+        aircraft_dir = _unpack(task["aircraft"], Path(tmp) / "aircraft")
+        run = run_optimize(scenario, list(task["formulations"]), out=Path(tmp) / "runs",
+                           aircraft_dir=aircraft_dir, progress=False)
+        optimized = time.perf_counter()
+        numbers = {name: {key: r.summary()[key] for key in ("psi_tf_deg", "psi_tf_simulated_deg", "status", "gap",
+                                                            "solve_time_s", "dual_bound_deg")}
+                   for name, r in run.results.items()}
+        errors, commands = list(run.errors), {}
+        if any((run.run_dir / f"{name}.csv").is_file() for name in run.results):
+            validation = validate_run(run.run_dir, aircraft_dir=aircraft_dir)
+            errors += validation.errors
+            for name, flown in validation.results.items():
+                replay = flown.replay
+                numbers[name].update(psi_tf_nonlinear_deg=flown.psi_tf_nonlinear_deg,
+                                     phi_tf_nonlinear_deg=None if replay.diverged
+                                     else float(replay.signals["phi"][-1] * RAD_TO_DEG),
+                                     replay="diverged" if replay.diverged else "ok")
+                commands[name] = (flown.linear[f"{control}_cmd"][:-1] * RAD_TO_DEG).tolist()
+        files = _pack(run.run_dir)
+    done = time.perf_counter()
+    return {"files": files, "formulations": numbers, "errors": errors, "trim": run.trim.to_dict(),
+            "commands_deg": commands, "worker": _worker_name(),
+            "times": {"task_s": done - started, "optimize_s": optimized - started, "validate_s": done - optimized}}
+
+
+def draw_task(task: dict) -> dict:
+    """Fly each command of a case once in the conditions of one Monte Carlo draw.
+
+    Parameters
+    ----------
+    task : dict
+        ``scenario``, ``trim`` (:meth:`TrimPoint.to_dict`), ``commands_deg``
+        (formulation -> absolute command per sample, deg), ``monte_carlo``
+        (the table as used), ``case`` and ``draw`` (indices; with the seed they
+        fix the draw), ``aircraft`` (as in :func:`case_task`), ``label``.
+
+    Returns
+    -------
+    dict
+        ``perturbation`` (the draw's conditions, SI), ``flights`` (formulation
+        -> Ψ(tf) and Φ(tf) flown in deg, mass and CG at the start, status),
+        ``worker``, ``times``.
+    """
+    from flightval.aircraft import Simulation, load_spec
+    from flightval.trim import TrimPoint
+    from flightval.validate import fly
+
+    started = time.perf_counter()
+    scenario = Scenario.from_dict(task["scenario"], source=task["label"])
+    trim = TrimPoint.from_dict(task["trim"])
+    perturbation = monte_carlo_from_dict(task["monte_carlo"], task["label"]).draw(task["case"], task["draw"])
+    flights = {}
+    with tempfile.TemporaryDirectory(prefix="flightval-draw-") as tmp, _quiet_worker():
+        spec = load_spec(scenario.aircraft, _unpack(task["aircraft"], Path(tmp) / "aircraft"))
+        for name, command_deg in task["commands_deg"].items():
+            sim = Simulation(spec)  # a fresh JSBSim per flight: it keeps turbulence states across flights
+            start, mass = perturb(sim, trim, perturbation)
+            replay = fly(sim, start, scenario, np.radians(command_deg))
+            ok = replay.diverged is None
+            flights[name] = {"psi_tf_nonlinear_deg": float(replay.heading_change_rad[-1] * RAD_TO_DEG) if ok else None,
+                             "phi_tf_nonlinear_deg": float(replay.signals["phi"][-1] * RAD_TO_DEG) if ok else None,
+                             "status": "ok" if ok else "diverged", "diverged": replay.diverged, **mass}
+    return {"perturbation": perturbation.to_dict(), "flights": flights, "worker": _worker_name(),
+            "times": {"task_s": time.perf_counter() - started}}
+
+
+# --- the engine ----------------------------------------------------------------
+
+@contextlib.contextmanager
+def dask_engine(workers: int | None = None, scheduler: str | None = None):
+    """A Dask client: on a new ``LocalCluster`` of ``workers`` processes, or on the scheduler at ``scheduler``.
+
+    Yields
+    ------
+    (distributed.Client, dict)
+        The client and the engine's description for summary.json: ``name``,
+        ``version``, ``scheduler_address``, ``workers``, ``dashboard``
+        (a link, or None without bokeh).
+
+    Raises
+    ------
+    FlightvalError
+        The scheduler cannot be reached, or ``workers`` is below 1.
+    """
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    try:
+        if scheduler is None:
+            count = workers if workers is not None else os.cpu_count() or 1
+            if count < 1:
+                raise FlightvalError(f"--workers must be at least 1, got {count}")
+            # one thread per worker: a case is one HiGHS thread; loopback only, any free ports
+            cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address="127.0.0.1:0",
+                                   # a failed task is reported once, in one line, by the sweep itself
+                                   silence_logs=logging.CRITICAL)
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(scheduler, timeout=10)
+            except (OSError, TimeoutError) as error:
+                raise FlightvalError(f"cannot reach the Dask scheduler at {scheduler} ({error}); start one with "
+                                     "`dask scheduler` and workers with `dask worker ADDRESS`, or leave out "
+                                     "--scheduler for a local cluster") from None
+    except BaseException:
+        if cluster is not None:
+            cluster.close()
+        raise
+    try:
+        dashboard = client.dashboard_link if importlib.util.find_spec("bokeh") else None
+        engine = {"name": "dask", "version": importlib.metadata.version("distributed"),
+                  "scheduler_address": client.scheduler.address,
+                  "cluster": "LocalCluster" if cluster is not None else "existing scheduler",
+                  "workers": len(client.scheduler_info()["workers"]), "dashboard": dashboard}
+        yield client, engine
+    finally:
+        client.close(timeout=10)
+        if cluster is not None:
+            cluster.close(timeout=10)
+
+
+# --- the sweep folder ----------------------------------------------------------
+
+def _write_atomic(path: Path, data: bytes | str) -> None:
+    """Write ``path`` through a temporary file and a rename, so that it is whole or absent."""
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_bytes(data.encode() if isinstance(data, str) else data)
+    os.replace(temporary, path)
+
+
+def _json(data) -> str:
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
+def prepare_sweep_dir(spec: SweepSpec, out: str | os.PathLike | None) -> Path:
+    """The sweep folder (``out``, or ``runs/sweep-<name>``), created, with ``sweep.toml`` as used.
+
+    Raises
+    ------
+    FlightvalError
+        The folder holds another sweep (its ``sweep.toml`` differs): resuming
+        it would mix two sweeps.
+    """
+    folder = Path(out) if out is not None else DEFAULT_SWEEPS_DIR / f"sweep-{spec.name}"
+    used = folder / "sweep.toml"
+    if used.is_file():
+        try:
+            before = tomllib.loads(used.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as error:
+            raise FlightvalError(f"{used}: unreadable ({error}); give another --out") from None
+        if before != spec.to_dict():
+            raise FlightvalError(f"{folder} holds another sweep (its sweep.toml differs from {spec.source}); "
+                                 "give another --out, or remove the folder to start again")
+    try:
+        (folder / "cases").mkdir(parents=True, exist_ok=True)
+        _write_atomic(used, spec.to_toml())
+    except OSError as error:
+        raise FlightvalError(f"cannot write the sweep folder {folder}: {error.strerror}") from None
+    return folder
+
+
+def read_case(folder: Path, case: Case) -> dict | None:
+    """The record of a complete case in the sweep folder, or None (missing, unfinished, or another scenario).
+
+    A case is complete when its ``case.json`` exists (written last) and so do
+    its run folder's ``summary.json`` and the CSV of each solved formulation.
+
+    Raises
+    ------
+    FlightvalError
+        The folder holds this case computed from another scenario.
+    """
+    case_dir = folder / "cases" / case.folder_name
+    try:
+        record = json.loads((case_dir / CASE_MARK).read_text())
+    except (OSError, ValueError):
+        return None
+    if record.get("scenario") != case.scenario.to_dict():
+        raise FlightvalError(f"{case_dir} was computed from another scenario than case {case.index} of the sweep; "
+                             "give another --out, or remove the folder to start again")
+    needed = ["summary.json"] + [f"{name}.csv" for name in record.get("commands_deg", {})]
+    return record if all((case_dir / name).is_file() for name in needed) else None
+
+
+def write_case(folder: Path, case: Case, result: dict, attempts: int) -> dict:
+    """Write a finished case's run folder, then its ``case.json``; return the record."""
+    case_dir = folder / "cases" / case.folder_name
+    partial = case_dir.with_name(f".{case_dir.name}.partial")
+    for stale in (partial, case_dir):  # an interrupted earlier write of this case
+        shutil.rmtree(stale, ignore_errors=True)
+    _unpack(result["files"], partial)
+    os.replace(partial, case_dir)
+    record = {"index": case.index, "folder": case.folder_name, "parameters": case.parameters, "status": "done",
+              "error": None, "scenario": case.scenario.to_dict(), "formulations": result["formulations"],
+              "errors": result["errors"], "trim": result["trim"], "commands_deg": result["commands_deg"],
+              "task": {"worker": result["worker"], "attempts": attempts, **result["times"]}}
+    _write_atomic(case_dir / CASE_MARK, _json(record))
+    return record
+
+
+def read_draws(folder: Path, case: Case) -> list[dict] | None:
+    """The Monte Carlo draws of a case, when all were flown (its ``monte_carlo.json``), else None."""
+    try:
+        return json.loads((folder / "cases" / case.folder_name / MONTE_CARLO_FILE).read_text())["draws"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+# --- running -------------------------------------------------------------------
+
+@dataclass
+class SweepRun:
+    """What a sweep did: every case's record (reused or computed), the draws, the engine, the failures."""
+
+    spec: SweepSpec
+    folder: Path
+    cases: list[Case]
+    records: dict[int, dict]
+    draws: dict[int, list[dict]]
+    engine: dict
+    reused: list[int]
+    tasks: list[dict] = field(default_factory=list)
+    wall_time_s: float = 0.0
+
+    @property
+    def failed(self) -> list[dict]:
+        """Records of the cases that failed, and draws that failed, as one-line errors."""
+        return [r for r in self.records.values() if r["status"] == "failed"] + [
+            d for draws in self.draws.values() for d in draws if d.get("error")]
+
+
+def _one_line(error: BaseException) -> str:
+    text = str(error) if isinstance(error, FlightvalError) else f"{type(error).__name__}: {error}"
+    return " ".join(text.split()) or type(error).__name__
+
+
+def _log(message: str) -> None:
+    print(f"sweep: {message}", file=sys.stderr, flush=True)
+
+
+class _Tasks:
+    """Submitted tasks and their retries: each failed task is submitted again up to :data:`RETRIES` times."""
+
+    def __init__(self, client):
+        from distributed import as_completed
+
+        self.client = client
+        self.futures = {}
+        self.completed = as_completed()
+
+    def submit(self, kind: str, key, function, payload: dict, attempt: int = 1) -> None:
+        future = self.client.submit(function, payload, pure=False, key=f"{kind}-{key}-{attempt}-{time.time_ns()}")
+        self.futures[future] = (kind, key, function, payload, attempt, time.perf_counter())
+        self.completed.add(future)
+
+    def results(self):
+        """Yield (kind, key, attempt, result or None, error or None, client-side seconds) as tasks finish."""
+        for future in self.completed:
+            kind, key, function, payload, attempt, submitted = self.futures.pop(future)
+            if future.status == "finished":
+                yield kind, key, attempt, future.result(), None, time.perf_counter() - submitted
+            elif attempt <= RETRIES:
+                _log(f"{kind} {key} failed ({_one_line(future.exception())}); trying it again")
+                self.submit(kind, key, function, payload, attempt + 1)
+            else:
+                yield kind, key, attempt, None, _one_line(future.exception()), time.perf_counter() - submitted
+            future.release()
+
+    def cancel(self) -> None:
+        self.client.cancel(list(self.futures))
+
+
+def run_sweep(spec: SweepSpec, out: str | os.PathLike | None = None, workers: int | None = None,
+              scheduler: str | None = None, aircraft_dir: str | os.PathLike | None = None) -> SweepRun:
+    """Run (or resume) a sweep on Dask and write its folder.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        From :func:`load_sweep`.
+    out : path, optional
+        The sweep folder (default ``runs/sweep-<name>``); rerun with the same
+        one to resume.
+    workers : int, optional
+        Worker processes of the local cluster (default: the CPU count).
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``) instead of a local cluster.
+    aircraft_dir : path, optional
+        Folder that holds the aircraft; its files travel with every task.
+
+    Returns
+    -------
+    SweepRun
+
+    Raises
+    ------
+    FlightvalError
+        An invalid case (before anything runs), a folder holding another sweep, no engine.
+    SweepInterrupted
+        Ctrl-C: finished cases are kept, and a rerun resumes.
+    """
+    from flightval.aircraft import load_spec
+
+    started = time.perf_counter()
+    cases = expand_cases(spec)
+    folder = prepare_sweep_dir(spec, out)
+    aircraft_folder = load_spec(spec.base.aircraft, aircraft_dir).directory
+    aircraft = {f"{aircraft_folder.name}/{name}": data for name, data in _pack(aircraft_folder).items()}
+    records = {c.index: r for c in cases if (r := read_case(folder, c)) is not None}
+    draws = {c.index: d for c in cases if c.index in records and (d := read_draws(folder, c)) is not None}
+    run = SweepRun(spec, folder, cases, records, draws, {}, reused=sorted(records))
+    if run.reused:
+        _log(f"{len(run.reused)} of {len(cases)} cases read back from {folder / 'cases'} (done before)")
+    with dask_engine(workers, scheduler) as (client, engine):
+        run.engine = engine
+        _log(f"{len(cases) - len(run.reused)} cases to compute on {engine['cluster']} {engine['scheduler_address']}"
+             f" ({engine['workers']} workers, dask {engine['version']})")
+        if engine["dashboard"]:
+            _log(f"Dask dashboard: {engine['dashboard']}")
+        tasks = _Tasks(client)
+        try:
+            _schedule(run, tasks, aircraft)
+        except KeyboardInterrupt:
+            tasks.cancel()
+            done = sum(1 for r in run.records.values() if r["status"] == "done")
+            raise SweepInterrupted(f"interrupted: {done} of {len(cases)} cases are done and kept in {folder}; "
+                                   "rerun the same command to resume") from None
+    run.wall_time_s = time.perf_counter() - started
+    write_outputs(run)
+    return run
+
+
+def _schedule(run: SweepRun, tasks: _Tasks, aircraft: dict) -> None:
+    """Submit every case not done, then each finished case's draws; record results as they come back."""
+    by_index = {c.index: c for c in run.cases}
+    pending_draws: dict[int, dict] = {}
+
+    def submit_draws(case: Case) -> None:
+        record, mc = run.records[case.index], run.spec.monte_carlo
+        if mc is None or case.index in run.draws or not record["commands_deg"]:
+            return
+        pending_draws[case.index] = {}
+        for k in range(mc.draws):
+            tasks.submit("draw", (case.index, k), draw_task, {
+                "scenario": record["scenario"], "trim": record["trim"], "commands_deg": record["commands_deg"],
+                "monte_carlo": mc.to_dict(), "case": case.index, "draw": k, "aircraft": aircraft,
+                "label": f"case {case.index}, draw {k} of sweep {run.spec.source}"})
+
+    for case in run.cases:
+        if case.index in run.records:
+            submit_draws(case)
+        else:
+            tasks.submit("case", case.index, case_task, {
+                "scenario": case.scenario.to_dict(), "formulations": run.spec.formulations,
+                "aircraft": aircraft, "label": f"of sweep {run.spec.source}, case {case.index}"})
+    for kind, key, attempt, result, error, seconds in tasks.results():
+        run.tasks.append({"kind": kind, "case": key if kind == "case" else key[0],
+                          "draw": None if kind == "case" else key[1], "attempts": attempt, "error": error,
+                          "wall_time_s": seconds, "worker": result["worker"] if result else None,
+                          "task_time_s": result["times"]["task_s"] if result else None})
+        if kind == "case":
+            _case_finished(run, by_index[key], result, error, attempt)
+            if error is None:
+                submit_draws(by_index[key])
+        else:
+            case_index, k = key
+            pending_draws[case_index][k] = result or {"error": error}
+            if len(pending_draws[case_index]) == run.spec.monte_carlo.draws:
+                _draws_finished(run, by_index[case_index], pending_draws.pop(case_index))
+
+
+def _case_finished(run: SweepRun, case: Case, result: dict | None, error: str | None, attempts: int) -> None:
+    done = sum(1 for r in run.records.values() if r["status"] == "done") + 1
+    if error is not None:
+        run.records[case.index] = {"index": case.index, "folder": case.folder_name, "parameters": case.parameters,
+                                   "label": case.label, "status": "failed", "error": error, "formulations": {}, "errors": [],
+                                   "task": {"attempts": attempts}}
+        _log(f"case {case.index} ({case.label}) failed {attempts} times: {error}")
+        return
+    record = write_case(run.folder, case, result, attempts)
+    run.records[case.index] = record
+    numbers = ", ".join(f"{name} {_deg(f['psi_tf_deg'])} (flown {_deg(f.get('psi_tf_nonlinear_deg'))})"
+                        for name, f in record["formulations"].items())
+    _log(f"case {case.index} done, {done} of {len(run.cases)}, in {result['times']['task_s']:.1f} s on "
+         f"{result['worker']}: {case.label}: psi(tf) {numbers} deg")
+
+
+def _deg(value) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
+def _draws_finished(run: SweepRun, case: Case, results: dict[int, dict]) -> None:
+    draws = [{"case": case.index, "draw": k, **results[k]} for k in sorted(results)]
+    run.draws[case.index] = draws
+    failed = [d for d in draws if d.get("error")]
+    if not failed:  # all flown: the case's Monte Carlo is complete and is read back on a rerun
+        _write_atomic(run.folder / "cases" / case.folder_name / MONTE_CARLO_FILE,
+                      _json({"monte_carlo": run.spec.monte_carlo.to_dict(), "draws": draws}))
+    spread = ", ".join(f"{row['formulation']} p5 {_deg(row['psi_tf_p5_deg'])} p50 {_deg(row['psi_tf_p50_deg'])} "
+                       f"p95 {_deg(row['psi_tf_p95_deg'])}" for row in draw_percentiles(case.index, draws))
+    _log(f"case {case.index} Monte Carlo: {len(draws)} draws ({len(failed)} failed): psi(tf) flown {spread} deg")
+
+
+# --- outputs -------------------------------------------------------------------
+
+def draw_percentiles(case_index: int, draws: list[dict]) -> list[dict]:
+    """Per formulation, percentiles of the flown Ψ(tf) and Φ(tf) over the draws that flew (deg)."""
+    rows = []
+    names = dict.fromkeys(name for d in draws for name in d.get("flights", {}))
+    for name in names:
+        flights = [d["flights"][name] for d in draws if name in d.get("flights", {})]
+        flown = [f for f in flights if f["status"] == "ok"]
+        row = {"case": case_index, "formulation": name, "draws": len(draws), "flown": len(flown),
+               "diverged": len(flights) - len(flown), "failed": sum(1 for d in draws if d.get("error"))}
+        for quantity in ("psi", "phi"):
+            values = np.array([f[f"{quantity}_tf_nonlinear_deg"] for f in flown])
+            for p in PERCENTILES:
+                row[f"{quantity}_tf_p{p}_deg"] = float(np.percentile(values, p)) if values.size else None
+        rows.append(row)
+    return rows
+
+
+def case_rows(run: SweepRun) -> list[dict]:
+    """One row per case for cases.csv: index, folder, the varied values, status, per formulation the numbers."""
+    rows = []
+    for case in run.cases:
+        record = run.records.get(case.index, {"status": "not run", "error": None, "formulations": {}, "errors": []})
+        row = {"case": case.index, "folder": f"cases/{case.folder_name}",
+               **{key: json.dumps(value) for key, value in case.parameters.items()},
+               "status": record["status"], "error": record["error"] or "; ".join(record["errors"])}
+        for name in run.spec.formulations:
+            numbers = record["formulations"].get(name, {})
+            for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg",
+                        "status", "gap", "dual_bound_deg", "solve_time_s", "replay"):
+                row[f"{name}_{key}"] = numbers.get(key)
+        row["task_time_s"] = record.get("task", {}).get("task_s")
+        rows.append(row)
+    return rows
+
+
+def draw_rows(run: SweepRun) -> list[dict]:
+    """One row per draw and formulation for draws.csv: the conditions and what was flown."""
+    rows = []
+    for case_index in sorted(run.draws):
+        for d in run.draws[case_index]:
+            base = {"case": case_index, "draw": d["draw"], **d.get("perturbation", {}), "error": d.get("error")}
+            for name, flight in d.get("flights", {"-": {}}).items():
+                rows.append({**base, "formulation": name, **flight})
+    return rows
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    header = list(dict.fromkeys(key for row in rows for key in row))
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=header, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({key: _cell(row.get(key)) for key in header})
+    _write_atomic(path, text.getvalue())
+
+
+def _cell(value):
+    if value is None:
+        return ""
+    return f"{value:.9g}" if isinstance(value, float) else value
+
+
+def write_outputs(run: SweepRun) -> None:
+    """cases.csv, draws.csv and its percentiles, the figures and summary.json of a finished sweep."""
+    from flightval import sweep_plots
+    from flightval.results import versions
+
+    rows = case_rows(run)
+    _write_csv(run.folder / "cases.csv", rows)
+    keys = [key for key, values in run.spec.vary.items() if len(values) > 1] or list(run.spec.vary)
+    done = [row for row in rows if row["status"] == "done"]
+    figures = sweep_plots.plot_envelope(run.folder, done, keys, run.spec.formulations) if done else []
+    percentiles = [row for i in sorted(run.draws) for row in draw_percentiles(i, run.draws[i])]
+    if run.spec.monte_carlo is not None and run.draws:
+        _write_csv(run.folder / "draws.csv", draw_rows(run))
+        _write_csv(run.folder / "draws_percentiles.csv", percentiles)
+        nominal = {(i, name): f.get("psi_tf_nonlinear_deg") for i, r in run.records.items()
+                   for name, f in r["formulations"].items()}
+        figures += sweep_plots.plot_monte_carlo(run.folder, draw_rows(run), run.cases, nominal)
+    _write_atomic(run.folder / "summary.json", _json({
+        "sweep_dir": str(run.folder), "sweep": run.spec.to_dict(),
+        "versions": {**versions(), "dask": importlib.metadata.version("dask"),
+                     "distributed": run.engine.get("version")},
+        "engine": run.engine, "workers": run.engine.get("workers"), "wall_time_s": run.wall_time_s,
+        "cases": {"total": len(run.cases), "computed": sum(1 for t in run.tasks if t["kind"] == "case"
+                                                            and t["error"] is None),
+                  "reused": run.reused, "failed": [{"case": r["index"], "error": r["error"]} for r in run.failed
+                                                   if "index" in r]},
+        "draws_failed": [{"case": d["case"], "draw": d["draw"], "error": d["error"]} for d in run.failed
+                         if "draw" in d],
+        "monte_carlo": percentiles, "tasks": run.tasks,
+        "figures": [p.name for p in figures],
+        "notes": {"psi": "psi_tf_*_deg: heading change at tf; JSBSim heading is clockwise positive, so a turn "
+                         "to the left is negative", "threads": f"every case ran {CASE_THREADS} HiGHS thread",
+                  "tasks": "task_time_s: on the worker; wall_time_s: from submission to the result on the client, "
+                           "queueing behind other tasks included; attempts: 2 when the first one failed"}}))
+
+
+def summary_for_json(run: SweepRun) -> dict:
+    """What ``sweep --json`` prints: the folder, the engine and each case's numbers by formulation."""
+    cases = []
+    for case in run.cases:
+        record = run.records.get(case.index, {"status": "not run", "formulations": {}, "error": None})
+        numbers = record["formulations"]
+        cases.append({"index": case.index, "folder": f"cases/{case.folder_name}", "parameters": case.parameters,
+                      "status": record["status"], "error": record.get("error"),
+                      **{key: {name: numbers[name].get(key) for name in numbers}
+                         for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg")}})
+    return {"sweep_dir": str(run.folder), "engine": run.engine, "cases": cases,
+            "wall_time_s": run.wall_time_s, "reused": run.reused}
+
+
+
+def format_table(run: SweepRun) -> list[str]:
+    """The sweep as text: one line per case with Ψ(tf) predicted and flown per formulation, then the folder."""
+    names = run.spec.formulations
+    lines = [f"Sweep '{run.spec.name}': {len(run.cases)} cases of scenario '{run.spec.base.name}' on "
+             f"{run.engine['name']} {run.engine['version']} ({run.engine['workers']} workers), "
+             f"{run.wall_time_s:.1f} s; psi(tf) in deg, predicted / flown in JSBSim",
+             "  case  " + "".join(f"{name:>22s}" for name in names) + "  status  parameters"]
+    for case in run.cases:
+        record = run.records.get(case.index, {"status": "not run", "formulations": {}})
+        cells = "".join(f"{_deg(f.get('psi_tf_deg')):>11s} /{_deg(f.get('psi_tf_nonlinear_deg')):>8s}  "
+                        for f in (record["formulations"].get(name, {}) for name in names))
+        lines.append(f"  {case.index:4d}  {cells}  {record['status']:<6s}  {case.label}")
+    for row in (row for i in sorted(run.draws) for row in draw_percentiles(i, run.draws[i])):
+        lines.append(f"  Monte Carlo case {row['case']}, {row['formulation']}: {row['flown']} of {row['draws']} draws "
+                     f"flown, psi(tf) p5 {_deg(row['psi_tf_p5_deg'])} p50 {_deg(row['psi_tf_p50_deg'])} "
+                     f"p95 {_deg(row['psi_tf_p95_deg'])}, phi(tf) p5 {_deg(row['phi_tf_p5_deg'])} "
+                     f"p95 {_deg(row['phi_tf_p95_deg'])}")
+    lines.append(f"  wrote {run.folder} (cases.csv, summary.json, figures, one run folder per case in cases/)")
+    return lines
+
+
+def errors_of(run: SweepRun) -> list[str]:
+    """One line per problem: the failed cases together, then each problem a finished case reported."""
+    lines = []
+    failed = [r for r in run.records.values() if r["status"] == "failed"]
+    if failed:
+        lines.append(f"{len(failed)} of {len(run.cases)} cases failed: " + "; ".join(
+            f"case {r['index']} ({r['label']}): {r['error']}" for r in failed) + f"; {run.folder / 'summary.json'} lists them, a rerun tries them again")
+    draws = [d for d in run.failed if "draw" in d]
+    if draws:
+        lines.append(f"{len(draws)} Monte Carlo draws failed: " + "; ".join(
+            f"case {d['case']} draw {d['draw']}: {d['error']}" for d in draws))
+    for record in run.records.values():
+        lines += [f"case {record['index']}: {message}" for message in record["errors"]]
+    return lines

@@ -1,0 +1,218 @@
+"""`flightval sweep` as a user runs it: tiny sweeps on a Dask LocalCluster of loopback workers.
+
+Each sweep runs in a subprocess, as from a shell. A tiny case (1 s horizon,
+N = 50, blocks of 10, 5 s MILP limit) takes about 7 s.
+"""
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from flightval.perturbations import monte_carlo_from_dict
+from flightval.scenario import load_scenario
+
+TINY = """
+scenario = "reference"
+formulations = {formulations}
+
+[solver]
+time_limit_s = 5.0
+
+[vary]
+"actuators.aileron_left.position_limit_deg" = {jams}
+"horizon.final_time_s" = [1.0]
+"horizon.samples" = [50]
+"flight_condition.airspeed_mps" = {airspeeds}
+{vary}"""
+
+MONTE_CARLO = """
+[monte_carlo]
+draws = 3
+seed = {seed}
+turbulence = "moderate"
+wind_north_mps = [-4.0, 4.0]
+payload_mass_kg = [0.0, 200.0]
+payload_x_m = [-1.0, 1.0]
+"""
+
+
+def sweep_file(folder, name, jams="[[-1.0, 1.0], [-5.0, 5.0]]", airspeeds="[67.0]", vary="", extra="",
+               formulations='["constraints", "mld"]'):
+    path = folder / f"{name}.toml"
+    path.write_text(TINY.format(jams=jams, airspeeds=airspeeds, vary=vary, formulations=formulations) + extra)
+    return path
+
+
+def sweep(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "flightval", "sweep", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def error_lines(result):
+    return [line for line in result.stderr.splitlines() if "error:" in line]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tiny")
+    path, out = sweep_file(folder, "tiny"), folder / "out"
+    return path, out, sweep(path, "--workers", 2, "--out", out, "--json")
+
+
+def test_tiny_sweep_writes_each_case_as_its_run_folder_says(tiny):
+    path, out, result = tiny
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["sweep_dir"] == str(out)
+    assert data["engine"]["name"] == "dask" and data["engine"]["workers"] == 2
+    assert data["engine"]["scheduler_address"].startswith("tcp://127.0.0.1:")
+    rows = list(csv.DictReader((out / "cases.csv").open()))
+    assert [row["case"] for row in rows] == ["0", "1"]
+    for case, row, jam in zip(data["cases"], rows, (1.0, 5.0)):
+        assert set(case) >= {"parameters", "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status"}
+        assert case["status"] == "done" and row["status"] == "done"
+        run_dir = out / row["folder"]
+        scenario = load_scenario(run_dir / "scenario.toml")
+        assert math.degrees(scenario.actuators["aileron_left"].position_max_rad) == pytest.approx(jam)
+        assert (scenario.horizon.samples, scenario.horizon.final_time_s, scenario.solver.threads) == (50, 1.0, 1)
+        optimized = json.loads((run_dir / "summary.json").read_text())["formulations"]
+        flown = json.loads((run_dir / "validation.json").read_text())["formulations"]
+        for name in ("constraints", "mld-paper"):
+            assert float(row[f"{name}_psi_tf_deg"]) == pytest.approx(optimized[name]["psi_tf_deg"], rel=1e-8)
+            assert case["psi_tf_deg"][name] == optimized[name]["psi_tf_deg"]
+            assert case["psi_tf_simulated_deg"][name] == optimized[name]["psi_tf_simulated_deg"]
+            assert case["psi_tf_nonlinear_deg"][name] == flown[name]["psi_tf_nonlinear_deg"]
+            assert row[f"{name}_status"] == optimized[name]["status"]
+            assert (run_dir / f"{name}.csv").is_file() and (run_dir / f"{name}_nonlinear.csv").is_file()
+    lp = [case["psi_tf_deg"]["constraints"] for case in data["cases"]]
+    assert lp[1] < lp[0] < 0.0  # a wider jam relaxes the LP: a larger turn to the left
+    for case in data["cases"]:  # the MILP starts from the LP's optimum and never ends worse
+        assert case["psi_tf_deg"]["mld-paper"] <= case["psi_tf_deg"]["constraints"] + 1e-9
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["cases"]["computed"] == 2 and summary["cases"]["reused"] == []
+    tasks = summary["tasks"]
+    assert len({t["worker"] for t in tasks}) == 2  # one case on each worker, side by side
+    assert all(0.0 < t["task_time_s"] <= t["wall_time_s"] for t in tasks)
+    assert summary["engine"]["version"] == summary["versions"]["distributed"]
+    assert (out / "envelope.png").stat().st_size > 10_000 and (out / "sweep.toml").is_file()
+
+
+def test_a_rerun_reads_every_case_back_and_computes_none(tiny):
+    path, out, first = tiny
+    marks = {p: p.stat().st_mtime_ns for p in out.glob("cases/*/*") if p.is_file()}
+    assert len([p for p in marks if p.name == "case.json"]) == 2
+    again = sweep(path, "--workers", 1, "--out", out, "--json")
+    assert again.returncode == 0, again.stderr
+    assert {p: p.stat().st_mtime_ns for p in out.glob("cases/*/*") if p.is_file()} == marks
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["cases"]["computed"] == 0 and summary["cases"]["reused"] == [0, 1]
+    assert summary["tasks"] == []
+    assert json.loads(again.stdout)["cases"] == json.loads(first.stdout)["cases"]
+
+
+def test_another_sweep_in_the_same_folder_is_refused(tiny, tmp_path):
+    path, out, _ = tiny
+    other = sweep_file(tmp_path, "tiny", jams="[[-2.0, 2.0]]")
+    result = sweep(other, "--out", out)
+    assert result.returncode == 1
+    assert len(error_lines(result)) == 1 and "holds another sweep" in error_lines(result)[0]
+
+
+def test_a_failing_case_is_retried_once_reported_and_the_other_case_finishes(tmp_path):
+    path = sweep_file(tmp_path, "failing", jams="[[-2.0, 2.0]]", airspeeds="[67.0, 20.0]",
+                      formulations='["constraints"]')
+    out = tmp_path / "out"
+    result = sweep(path, "--out", out)
+    assert result.returncode == 1
+    (line,) = error_lines(result)
+    assert "1 of 2 cases failed: case 1 (airspeed_mps=20.0): cannot trim" in line
+    summary = json.loads((out / "summary.json").read_text())
+    assert [f["case"] for f in summary["cases"]["failed"]] == [1]
+    assert {t["case"]: t["attempts"] for t in summary["tasks"]} == {0: 1, 1: 2}
+    rows = list(csv.DictReader((out / "cases.csv").open()))
+    assert [row["status"] for row in rows] == ["done", "failed"] and "cannot trim" in rows[1]["error"]
+    assert [p.parent.name for p in out.glob("cases/*/case.json")] == [rows[0]["folder"].split("/")[1]]
+
+
+@pytest.mark.parametrize("vary, says", [
+    ('"flight_condition.airspeed_mps" = [67.0, 60.0, -5.0]',
+     "case 2: flight_condition.airspeed_mps must be positive, got -5.0"),
+    ('"actuators.aileron_lft.position_limit_deg" = [[-1.0, 1.0]]',
+     "vary.\"actuators.aileron_lft.position_limit_deg\" is not a scenario key: no 'aileron_lft' in actuators"),
+    ('"actuators.rudder.rate_limit_deg_s" = [[-40.0, 40.0], [10.0, 40.0]]',
+     "case 1: actuators.rudder.rate_limit_deg_s: the range [10.0, 40.0] must contain 0"),
+])
+def test_a_bad_case_is_one_line_before_anything_runs(tmp_path, vary, says):
+    path = tmp_path / "bad.toml"
+    path.write_text(f'scenario = "reference"\n[vary]\n{vary}\n')
+    result = sweep(path, "--out", tmp_path / "out", timeout=60)
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == error_lines(result)
+    (line,) = error_lines(result)
+    assert f"sweep {path}" in line and says in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_keeps_the_finished_case_and_a_rerun_resumes(tmp_path):
+    # case 0 is done in a few seconds; case 1, given 3 s for its MILP, is still running at Ctrl-C
+    path = sweep_file(tmp_path, "interrupted", jams="[[-2.0, 2.0]]", vary='"solver.time_limit_s" = [1.0, 3.0]\n')
+    out = tmp_path / "out"
+    # a terminal's Ctrl-C reaches the whole process group: the client and its workers
+    process = subprocess.Popen([sys.executable, "-m", "flightval", "sweep", str(path), "--workers", "1",
+                                "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not list(out.glob("cases/*/case.json")) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert stderr.strip().splitlines()[-1] == (f"flightval sweep: interrupted: 1 of 2 cases are done and kept in "
+                                               f"{out}; rerun the same command to resume")
+    done = {p: p.stat().st_mtime_ns for p in out.glob("cases/*/case.json")}
+    resumed = sweep(path, "--workers", 1, "--out", out)
+    assert resumed.returncode == 0, resumed.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["cases"]["reused"] == [0] and summary["cases"]["computed"] == 1
+    assert all(p.stat().st_mtime_ns == mtime for p, mtime in done.items())
+    assert len(list(out.glob("cases/*/case.json"))) == 2
+
+
+def test_monte_carlo_draws_are_reproducible_and_their_percentiles_are_the_draws(tmp_path):
+    path = sweep_file(tmp_path, "mc", jams="[[-2.0, 2.0]]", extra=MONTE_CARLO.format(seed=11),
+                      formulations='["constraints"]')
+    out = tmp_path / "out"
+    flown = []
+    for _ in range(2):
+        result = sweep(path, "--workers", 1, "--out", out)
+        assert result.returncode == 0, result.stderr
+        flown.append((out / "draws.csv").read_text())
+        # without its Monte Carlo file the case is read back and its draws are flown again
+        (mc_file,) = out.glob("cases/*/monte_carlo.json")
+        mc_file.unlink()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["cases"]["reused"] == [0] and [t["kind"] for t in summary["tasks"]] == ["draw"] * 3
+    first, second = flown
+    assert first == second
+    rows = list(csv.DictReader(first.splitlines()))
+    assert [int(row["draw"]) for row in rows] == [0, 1, 2]
+    mc = monte_carlo_from_dict({"draws": 3, "seed": 11, "turbulence": "moderate", "wind_north_mps": [-4.0, 4.0],
+                                "payload_mass_kg": [0.0, 200.0], "payload_x_m": [-1.0, 1.0]}, "test")
+    for k, row in enumerate(rows):
+        expected = mc.draw(0, k)
+        assert int(row["jsbsim_seed"]) == expected.jsbsim_seed
+        assert float(row["payload_mass_kg"]) == pytest.approx(expected.payload_mass_kg, rel=1e-8)
+    psi = np.array([float(row["psi_tf_nonlinear_deg"]) for row in rows])
+    assert len(set(psi)) == 3  # each draw its own turbulence
+    (spread,) = csv.DictReader((out / "draws_percentiles.csv").open())
+    for p in (5, 50, 95):
+        assert float(spread[f"psi_tf_p{p}_deg"]) == pytest.approx(np.percentile(psi, p), rel=1e-8)
+    assert (out / "monte_carlo.png").is_file()
