@@ -139,9 +139,8 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     for key in data:
         if key not in SWEEP_KEYS:
             raise FlightvalError(f"{where}: unknown key '{key}' (known: {', '.join(SWEEP_KEYS)})")
-    for key in ("scenario", "vary"):
-        if key not in data:
-            raise FlightvalError(f"{where}: missing key '{key}' (a sweep needs a base scenario and a [vary] table)")
+    if "scenario" not in data:
+        raise FlightvalError(f"{where}: missing key 'scenario' (a shipped scenario's name or a scenario file)")
     scenario_ref = _string(data, "scenario", where)
     relative = file.parent / scenario_ref
     scenario_ref = str(relative.resolve()) if relative.is_file() else scenario_ref
@@ -157,7 +156,7 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
                      description=_string(data, "description", where, default=""),
                      source=str(file), scenario_ref=scenario_ref, base=load_scenario(scenario_ref),
                      formulations=formulations, solver=_solver_overrides(data.get("solver", {}), where),
-                     vary=_vary(data["vary"], where),
+                     vary=_vary(data.get("vary", {}), where),
                      monte_carlo=None if monte_carlo is None else monte_carlo_from_dict(monte_carlo, where))
 
 
@@ -178,8 +177,8 @@ def _solver_overrides(solver, where: str) -> dict:
 
 
 def _vary(vary, where: str) -> dict[str, list]:
-    if not (isinstance(vary, dict) and vary):
-        raise FlightvalError(f"{where}: [vary] must be a table of at least one dotted scenario key")
+    if not isinstance(vary, dict):
+        raise FlightvalError(f"{where}: [vary] must be a table of dotted scenario keys, each with an array")
     for key, values in vary.items():
         if not (isinstance(values, list) and values):
             raise FlightvalError(f"{where}: vary.\"{key}\" must be a non-empty array of values, got {values!r}")
@@ -829,7 +828,7 @@ def write_outputs(run: SweepRun) -> None:
     _write_csv(run.folder / "cases.csv", rows)
     keys = [key for key, values in run.spec.vary.items() if len(values) > 1] or list(run.spec.vary)
     done = [row for row in rows if row["status"] == "done"]
-    figures = sweep_plots.plot_envelope(run.folder, done, keys, run.spec.formulations) if done else []
+    figures = sweep_plots.plot_envelope(run.folder, done, keys, run.spec.formulations) if done and keys else []
     percentiles = [row for i in sorted(run.draws) for row in draw_percentiles(i, run.draws[i])]
     if run.spec.monte_carlo is not None and run.draws:
         _write_csv(run.folder / "draws.csv", draw_rows(run))

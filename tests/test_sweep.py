@@ -175,6 +175,11 @@ def test_ctrl_c_keeps_the_finished_case_and_a_rerun_resumes(tmp_path):
     os.killpg(process.pid, signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
+    deadline = time.monotonic() + 20
+    with pytest.raises(ProcessLookupError):  # the client closed its cluster: no worker is left behind
+        while time.monotonic() < deadline:
+            os.killpg(process.pid, 0)
+            time.sleep(0.2)
     assert stderr.strip().splitlines()[-1] == (f"flightval sweep: interrupted: 1 of 2 cases are done and kept in "
                                                f"{out}; rerun the same command to resume")
     done = {p: p.stat().st_mtime_ns for p in out.glob("cases/*/case.json")}
