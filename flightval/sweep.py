@@ -588,6 +588,14 @@ def _one_line(error: BaseException) -> str:
     return " ".join(text.split()) or type(error).__name__
 
 
+def _error_of(future) -> str:
+    """The one-line error of a failed task; a cancelled one (its scheduler lost it) has no exception to fetch."""
+    try:
+        return _one_line(future.exception())
+    except Exception as error:  # noqa: BLE001 - CancelledError and what a lost connection raises
+        return _one_line(error)
+
+
 def _log(message: str) -> None:
     print(f"sweep: {message}", file=sys.stderr, flush=True)
 
@@ -614,10 +622,10 @@ class _Tasks:
             if future.status == "finished":
                 yield kind, key, attempt, future.result(), None, time.perf_counter() - submitted
             elif attempt <= RETRIES:
-                _log(f"{kind} {key} failed ({_one_line(future.exception())}); trying it again")
+                _log(f"{kind} {key} failed ({_error_of(future)}); trying it again")
                 self.submit(kind, key, function, payload, attempt + 1)
             else:
-                yield kind, key, attempt, None, _one_line(future.exception()), time.perf_counter() - submitted
+                yield kind, key, attempt, None, _error_of(future), time.perf_counter() - submitted
             future.release()
 
     def cancel(self) -> None:

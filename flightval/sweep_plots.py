@@ -117,8 +117,9 @@ def plot_monte_carlo(folder: Path, rows: list[dict], cases, nominal: dict) -> li
         if crosses:
             ax.plot([p for p, _ in crosses], [v for _, v in crosses], "kx", ms=6)
     ax.plot([], [], "kx", label="flown without perturbation")
-    ax.set_xticks(range(len(indices)), [f"{i}: {labels[i]}" for i in indices], rotation=20, fontsize=7,
-                  ha="right")
+    ticks = [f"case {i}" + ("" if labels[i] == "-" else f": {labels[i]}") for i in indices]
+    ax.set_xticks(range(len(indices)), ticks, rotation=20 if len(indices) > 1 else 0, fontsize=7,
+                  ha="right" if len(indices) > 1 else "center")
     ax.set_ylabel("heading change Ψ(tf) flown (deg)")
     draws = max((row["draw"] for row in rows), default=-1) + 1
     ax.set_title(f"Monte Carlo: {draws} draws per case (box 25-75 %, whiskers 5-95 %)", fontsize=9)

@@ -221,3 +221,19 @@ def test_monte_carlo_draws_are_reproducible_and_their_percentiles_are_the_draws(
     for p in (5, 50, 95):
         assert float(spread[f"psi_tf_p{p}_deg"]) == pytest.approx(np.percentile(psi, p), rel=1e-8)
     assert (out / "monte_carlo.png").is_file()
+
+
+def test_an_existing_scheduler_runs_the_cases(tmp_path):
+    from distributed import LocalCluster
+
+    path = sweep_file(tmp_path, "remote", jams="[[-2.0, 2.0]]", formulations='["constraints"]')
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        result = sweep(path, "--scheduler", cluster.scheduler_address, "--out", tmp_path / "out", "--json")
+        refused = sweep(path, "--scheduler", cluster.scheduler_address, "--workers", 2, timeout=60)
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["engine"]["scheduler_address"] == cluster.scheduler_address
+    assert data["engine"]["cluster"] == "existing scheduler" and data["engine"]["workers"] == 1
+    assert data["cases"][0]["status"] == "done"
+    assert refused.returncode == 1 and "give one of the two" in error_lines(refused)[0]
