@@ -39,12 +39,17 @@ def sweep_file(folder: Path, jams, airspeeds, time_limit_s: float) -> Path:
     return path
 
 
-def timed(command: list[str]) -> float:
+def timed(command: list[str]) -> tuple[float, list[str]]:
+    """Wall time of ``python -m flightval COMMAND`` and its error lines (exit status 1: e.g. no incumbent in time).
+
+    A run that reports errors still did its work and counts; any other failure ends the benchmark.
+    """
     started = time.perf_counter()
     result = subprocess.run([sys.executable, "-m", "flightval", *command], capture_output=True, text=True)
-    if result.returncode != 0:
+    errors = [line for line in result.stderr.splitlines() if "error:" in line]
+    if result.returncode not in (0, 1) or (result.returncode == 1 and not errors):
         sys.exit(f"{' '.join(command)} failed:\n{result.stderr}")
-    return time.perf_counter() - started
+    return time.perf_counter() - started, errors
 
 
 def dask_overhead(workers: int) -> tuple[float, float, float]:
@@ -78,14 +83,17 @@ def main():
         print(f"{len(cases)} cases (jams ±{args.jams} deg x airspeeds {args.airspeeds} m/s), MILP limit "
               f"{args.time_limit:g} s, constraints + mld, replayed in JSBSim; {os.cpu_count()} CPUs, "
               f"load average {os.getloadavg()[0]:.1f} at the start")
-        swept = timed(["sweep", str(path), "--workers", str(args.workers), "--out", str(folder / "sweep")])
-        print(f"sweep on a LocalCluster of {args.workers} workers: {swept:7.1f} s")
-        one_by_one = 0.0
+        swept, errors = timed(["sweep", str(path), "--workers", str(args.workers), "--out", str(folder / "sweep")])
+        print(f"sweep on a LocalCluster of {args.workers} workers: {swept:7.1f} s ({len(errors)} error lines)")
+        one_by_one, errors = 0.0, []
         for case in cases:
             scenario = folder / f"case-{case.index}.toml"
             scenario.write_text(case.scenario.to_toml())
-            one_by_one += timed(["optimize", "--scenario", str(scenario), "--out", str(folder / "runs"), "--quiet"])
-        print(f"the same cases with optimize, one after another: {one_by_one:7.1f} s")
+            seconds, reported = timed(["optimize", "--scenario", str(scenario), "--out", str(folder / "runs"),
+                                       "--quiet"])
+            one_by_one += seconds
+            errors += reported
+        print(f"the same cases with optimize, one after another: {one_by_one:7.1f} s ({len(errors)} error lines)")
         print(f"ratio sweep / one after another: {swept / one_by_one:.3f} (goal: at most 0.6); "
               f"load average {os.getloadavg()[0]:.1f} at the end")
     start, per_task, round_trip = dask_overhead(args.workers)

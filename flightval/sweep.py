@@ -152,9 +152,13 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
     monte_carlo = data.get("monte_carlo")
+    try:
+        base = load_scenario(scenario_ref)
+    except FlightvalError as error:
+        raise FlightvalError(f"{where}: {error}") from None
     return SweepSpec(name=_string(data, "name", where, default=file.stem),
                      description=_string(data, "description", where, default=""),
-                     source=str(file), scenario_ref=scenario_ref, base=load_scenario(scenario_ref),
+                     source=str(file), scenario_ref=scenario_ref, base=base,
                      formulations=formulations, solver=_solver_overrides(data.get("solver", {}), where),
                      vary=_vary(data.get("vary", {}), where),
                      monte_carlo=None if monte_carlo is None else monte_carlo_from_dict(monte_carlo, where))
@@ -433,7 +437,7 @@ def dask_engine(workers: int | None = None, scheduler: str | None = None):
     Raises
     ------
     FlightvalError
-        The scheduler cannot be reached, or ``workers`` is below 1.
+        The scheduler cannot be reached.
     """
     from distributed import Client, LocalCluster
 
@@ -441,8 +445,6 @@ def dask_engine(workers: int | None = None, scheduler: str | None = None):
     try:
         if scheduler is None:
             count = workers if workers is not None else os.cpu_count() or 1
-            if count < 1:
-                raise FlightvalError(f"--workers must be at least 1, got {count}")
             # one thread per worker: a case is one HiGHS thread; loopback only, any free ports
             cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address="127.0.0.1:0",
@@ -664,6 +666,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike | None = None, workers: in
     from flightval.aircraft import load_spec
 
     started = time.perf_counter()
+    if workers is not None and workers < 1:
+        raise FlightvalError(f"--workers must be at least 1, got {workers}")
     cases = expand_cases(spec)
     folder = prepare_sweep_dir(spec, out)
     aircraft_folder = load_spec(spec.base.aircraft, aircraft_dir).directory
