@@ -16,7 +16,7 @@ import time
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe
-from flightval.results import versions
+from flightval.runfolder import versions
 from flightval.scenario import load_scenario
 
 
@@ -39,7 +39,8 @@ def main():
             start = time.perf_counter()
             tr = transcribe(problem, name)
             build = time.perf_counter() - start
-            result = solve_formulation(problem, name, backend, options, lp_result=lp, progress=False)
+            result = solve_formulation(problem, name, dataclasses.replace(options, backend=backend), lp_result=lp,
+                                       progress=False)
             if name == "constraints":
                 lp = result
             s = result.solve

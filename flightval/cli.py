@@ -14,13 +14,13 @@ import os
 import sys
 
 from flightval import __version__
-from flightval.actuator_logic import ENCODINGS
+from flightval.transcription.encoders import ENCODINGS
 from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.pipeline import linearize_at
-from flightval.results import new_run_dir, save_model, write_json
+from flightval.runfolder import new_run_dir, newest_run_folder, read_run, save_model, write_json
 from flightval.scenario import load_scenario
 from flightval.trim import trim
 
@@ -63,7 +63,7 @@ def _cmd_trim(args: argparse.Namespace) -> int:
         ("pitch attitude", f"{deg(point.theta_rad):9.4f} deg"),
         ("throttle", f"{point.throttle:9.4f}"),
         *((f"{name.replace('_', ' ')}", f"{deg(value):9.4f} deg") for name, value in point.surfaces_rad.items()),
-        ("normal load factor command", f"{point.commands['normal_load_factor']:9.4f} g"),
+        ("normal load factor command", f"{point.commands[spec.roles.normal_load_factor]:9.4f} g"),
         ("mass", f"{point.mass_kg:9.1f} kg"),
     ]
     units = {"u_dot": "m/s2", "v_dot": "m/s2", "w_dot": "m/s2",
@@ -132,8 +132,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
                        progress=not args.quiet)
     errors = list(run.errors)
     nonlinear = {}
-    # the replay needs a solved formulation; an unsolved one has no time history
-    if not args.no_validate and any((run.run_dir / f"{name}.csv").is_file() for name in run.results):
+    # the replay needs a solved formulation: the run folder's summary says which are
+    if not args.no_validate and read_run(run.run_dir).solved:
         from flightval.validate import validate_run
 
         validation = validate_run(run.run_dir, aircraft_dir=args.aircraft_dir)
@@ -172,7 +172,7 @@ def _num(value: float | None, fmt: str) -> str:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from flightval.validate import newest_run_folder, validate_run
+    from flightval.validate import validate_run
 
     run_dir = args.run_dir if args.run_dir is not None else newest_run_folder(args.runs_dir)
     validation = validate_run(run_dir, aircraft_dir=args.aircraft_dir)

@@ -56,6 +56,7 @@ import numpy as np
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, perturb
+from flightval.runfolder import read_run, versions, write_json, write_text
 from flightval.scenario import Scenario, load_scenario
 from flightval.units import RAD_TO_DEG
 
@@ -477,17 +478,6 @@ def dask_engine(workers: int | None = None, scheduler: str | None = None):
 
 # --- the sweep folder ----------------------------------------------------------
 
-def _write_atomic(path: Path, data: bytes | str) -> None:
-    """Write ``path`` through a temporary file and a rename, so that it is whole or absent."""
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(temporary, path)
-
-
-def _json(data) -> str:
-    return json.dumps(data, indent=2, allow_nan=False) + "\n"
-
-
 def prepare_sweep_dir(spec: SweepSpec, out: str | os.PathLike | None) -> Path:
     """The sweep folder (``out``, or ``runs/sweep-<name>``), created, with ``sweep.toml`` as used.
 
@@ -509,17 +499,18 @@ def prepare_sweep_dir(spec: SweepSpec, out: str | os.PathLike | None) -> Path:
                                  "give another --out, or remove the folder to start again")
     try:
         (folder / "cases").mkdir(parents=True, exist_ok=True)
-        _write_atomic(used, spec.to_toml())
     except OSError as error:
         raise FlightvalError(f"cannot write the sweep folder {folder}: {error.strerror}") from None
+    write_text(used, spec.to_toml())
     return folder
 
 
 def read_case(folder: Path, case: Case) -> dict | None:
     """The record of a complete case in the sweep folder, or None (missing, unfinished, or another scenario).
 
-    A case is complete when its ``case.json`` exists (written last) and so do
-    its run folder's ``summary.json`` and the CSV of each solved formulation.
+    A case is complete when its ``case.json`` exists (written last) and its
+    run folder is complete as :func:`flightval.runfolder.read_run` judges it,
+    with validate finished when a formulation was solved.
 
     Raises
     ------
@@ -534,8 +525,13 @@ def read_case(folder: Path, case: Case) -> dict | None:
     if record.get("scenario") != case.scenario.to_dict():
         raise FlightvalError(f"{case_dir} was computed from another scenario than case {case.index} of the sweep; "
                              "give another --out, or remove the folder to start again")
-    needed = ["summary.json"] + [f"{name}.csv" for name in record.get("commands_deg", {})]
-    return record if all((case_dir / name).is_file() for name in needed) else None
+    try:
+        run = read_run(case_dir)
+        if run.solved:
+            run.validation()
+    except FlightvalError:
+        return None
+    return record
 
 
 def write_case(folder: Path, case: Case, result: dict, attempts: int) -> dict:
@@ -550,7 +546,7 @@ def write_case(folder: Path, case: Case, result: dict, attempts: int) -> dict:
               "error": None, "scenario": case.scenario.to_dict(), "formulations": result["formulations"],
               "errors": result["errors"], "trim": result["trim"], "commands_deg": result["commands_deg"],
               "task": {"worker": result["worker"], "attempts": attempts, **result["times"]}}
-    _write_atomic(case_dir / CASE_MARK, _json(record))
+    write_json(case_dir / CASE_MARK, record)
     return record
 
 
@@ -760,8 +756,8 @@ def _draws_finished(run: SweepRun, case: Case, results: dict[int, dict]) -> None
     run.draws[case.index] = draws
     failed = [d for d in draws if d.get("error")]
     if not failed:  # all flown: the case's Monte Carlo is complete and is read back on a rerun
-        _write_atomic(run.folder / "cases" / case.folder_name / MONTE_CARLO_FILE,
-                      _json({"monte_carlo": run.spec.monte_carlo.to_dict(), "draws": draws}))
+        write_json(run.folder / "cases" / case.folder_name / MONTE_CARLO_FILE,
+                   {"monte_carlo": run.spec.monte_carlo.to_dict(), "draws": draws})
     spread = ", ".join(f"{row['formulation']} p5 {_deg(row['psi_tf_p5_deg'])} p50 {_deg(row['psi_tf_p50_deg'])} "
                        f"p95 {_deg(row['psi_tf_p95_deg'])}" for row in draw_percentiles(case.index, draws))
     _log(f"case {case.index} Monte Carlo: {len(draws)} draws ({len(failed)} failed): psi(tf) flown {spread} deg")
@@ -822,7 +818,7 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
     writer.writeheader()
     for row in rows:
         writer.writerow({key: _cell(row.get(key)) for key in header})
-    _write_atomic(path, text.getvalue())
+    write_text(path, text.getvalue())
 
 
 def _cell(value):
@@ -834,7 +830,6 @@ def _cell(value):
 def write_outputs(run: SweepRun) -> None:
     """cases.csv, draws.csv and its percentiles, the figures and summary.json of a finished sweep."""
     from flightval import sweep_plots
-    from flightval.results import versions
 
     rows = case_rows(run)
     _write_csv(run.folder / "cases.csv", rows)
@@ -848,7 +843,7 @@ def write_outputs(run: SweepRun) -> None:
         nominal = {(i, name): f.get("psi_tf_nonlinear_deg") for i, r in run.records.items()
                    for name, f in r["formulations"].items()}
         figures += sweep_plots.plot_monte_carlo(run.folder, draw_rows(run), run.cases, nominal)
-    _write_atomic(run.folder / "summary.json", _json({
+    write_json(run.folder / "summary.json", {
         "sweep_dir": str(run.folder), "sweep": run.spec.to_dict(),
         "versions": {**versions(), "dask": importlib.metadata.version("dask"),
                      "distributed": run.engine.get("version")},
@@ -864,7 +859,7 @@ def write_outputs(run: SweepRun) -> None:
         "notes": {"psi": "psi_tf_*_deg: heading change at tf; JSBSim heading is clockwise positive, so a turn "
                          "to the left is negative", "threads": f"every case ran {CASE_THREADS} HiGHS thread",
                   "tasks": "task_time_s: on the worker; wall_time_s: from submission to the result on the client, "
-                           "queueing behind other tasks included; attempts: 2 when the first one failed"}}))
+                           "queueing behind other tasks included; attempts: 2 when the first one failed"}})
 
 
 def summary_for_json(run: SweepRun) -> dict:
