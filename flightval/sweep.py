@@ -55,7 +55,7 @@ import numpy as np
 
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
-from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, perturb
+from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, payload_index, perturb
 from flightval.runfolder import read_run, versions, write_json, write_text
 from flightval.scenario import Scenario, load_scenario
 from flightval.units import RAD_TO_DEG
@@ -665,8 +665,11 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike | None = None, workers: in
     if workers is not None and workers < 1:
         raise FlightvalError(f"--workers must be at least 1, got {workers}")
     cases = expand_cases(spec)
+    aircraft_spec = load_spec(spec.base.aircraft, aircraft_dir)
+    if spec.monte_carlo is not None and spec.monte_carlo.ranges["payload_mass_kg"][1] > 0.0:
+        payload_index(aircraft_spec)  # refused here, in one line, rather than in every draw
     folder = prepare_sweep_dir(spec, out)
-    aircraft_folder = load_spec(spec.base.aircraft, aircraft_dir).directory
+    aircraft_folder = aircraft_spec.directory
     aircraft = {f"{aircraft_folder.name}/{name}": data for name, data in _pack(aircraft_folder).items()}
     records = {c.index: r for c in cases if (r := read_case(folder, c)) is not None}
     draws = {c.index: d for c in cases if c.index in records and (d := read_draws(folder, c)) is not None}
