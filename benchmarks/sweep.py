@@ -85,6 +85,8 @@ def main():
               f"load average {os.getloadavg()[0]:.1f} at the start")
         swept, errors = timed(["sweep", str(path), "--workers", str(args.workers), "--out", str(folder / "sweep")])
         print(f"sweep on a LocalCluster of {args.workers} workers: {swept:7.1f} s ({len(errors)} error lines)")
+        for line in dict.fromkeys(errors):
+            print(f"  {line[:300]}")
         one_by_one, errors = 0.0, []
         for case in cases:
             scenario = folder / f"case-{case.index}.toml"
@@ -94,6 +96,8 @@ def main():
             one_by_one += seconds
             errors += reported
         print(f"the same cases with optimize, one after another: {one_by_one:7.1f} s ({len(errors)} error lines)")
+        for line in dict.fromkeys(errors):
+            print(f"  {line[:300]}")
         print(f"ratio sweep / one after another: {swept / one_by_one:.3f} (goal: at most 0.6); "
               f"load average {os.getloadavg()[0]:.1f} at the end")
     start, per_task, round_trip = dask_overhead(args.workers)

@@ -211,7 +211,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         run = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
                         aircraft_dir=args.aircraft_dir)
     except (SweepInterrupted, KeyboardInterrupt) as stop:
-        print(f"flightval sweep: {stop or 'interrupted before any case finished; rerun the same command'}",
+        print(f"flightval sweep: {stop or 'interrupted; finished cases are kept; rerun the same command to resume'}",
               file=sys.stderr)
         return 130
     if args.json:
