@@ -12,6 +12,7 @@ import json
 import math
 import os
 import sys
+from pathlib import Path
 
 from flightval import __version__
 from flightval.transcription.encoders import ENCODINGS
@@ -28,7 +29,15 @@ DEFAULT_AIRCRAFT = "twin_turboprop"
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, with its errors on one line."""
+    """argparse, with its errors on one line and no abbreviated options.
+
+    Prefix matching would take an option that does not exist for one that
+    does (``--aircraft`` for ``--aircraft-dir``, ``--time`` for ``--time-limit``).
+    """
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D102 - argparse's signature
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
@@ -39,11 +48,17 @@ def _add_condition_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--airspeed-mps", type=float, default=67.0, help="true airspeed, m/s (default 67)")
 
 
-def _add_aircraft_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--aircraft", default=DEFAULT_AIRCRAFT,
-                        help=f"aircraft folder name (default: {DEFAULT_AIRCRAFT})")
-    parser.add_argument("--aircraft-dir", default=None,
-                        help="folder that holds aircraft (default: $FLIGHTVAL_AIRCRAFT_DIR or the shipped aircraft/)")
+_AIRCRAFT_HELP = f"the aircraft, a folder NAME/ of --aircraft-dir (default: {DEFAULT_AIRCRAFT})"
+#: What --aircraft-dir says of its default, for every command that loads an aircraft.
+_AIRCRAFT_DIR_HELP = ("folder that holds the aircraft folders (default: $FLIGHTVAL_AIRCRAFT_DIR if set, else the "
+                      "shipped aircraft/)")
+
+
+def _add_aircraft_options(parser: argparse.ArgumentParser, default: str | None, aircraft_help: str,
+                          dir_help: str = "") -> None:
+    """The --aircraft NAME / --aircraft-dir DIR pair of every command that loads an aircraft."""
+    parser.add_argument("--aircraft", default=default, metavar="NAME", help=aircraft_help)
+    parser.add_argument("--aircraft-dir", default=None, metavar="DIR", help=_AIRCRAFT_DIR_HELP + dir_help)
 
 
 def _print_json(data: dict) -> None:
@@ -126,9 +141,10 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
 def _cmd_optimize(args: argparse.Namespace) -> int:
     from flightval.optimize import run_optimize
 
-    scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver,
-                                                           encoding=args.encoding, refine_iterations=args.refine,
-                                                           refine_time_limit_s=args.refine_time_limit)
+    scenario = load_scenario(args.scenario).with_overrides(
+        aircraft=args.aircraft, time_limit_s=args.time_limit, backend=args.solver, encoding=args.encoding,
+        refine_iterations=args.refine, refine_time_limit_s=args.refine_time_limit)
+    scenario = _threads_of_this_machine(scenario)
     run = run_optimize(scenario, [args.formulation], out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
     errors = list(run.errors)
@@ -137,7 +153,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     if not args.no_validate and read_run(run.run_dir).solved:
         from flightval.validate import validate_run
 
-        validation = validate_run(run.run_dir, aircraft_dir=args.aircraft_dir)
+        validation = validate_run(run.run_dir, progress=not args.quiet)  # the run's own copy of the aircraft
         nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
         errors += validation.errors
     table = {name: {**r.summary(), "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, r in run.results.items()}
@@ -195,6 +211,21 @@ def _refine_line(name: str, summary: dict) -> str:
             f"{summary['tolerance_deg']:g} deg of the prediction)")
 
 
+def _threads_of_this_machine(scenario):
+    """``scenario`` with at most as many HiGHS threads as this machine has processors, saying so if it lowers them.
+
+    A file written on a larger machine still runs here; more threads than
+    processors only slow HiGHS down, and the run folder records the threads used.
+    """
+    processors = os.cpu_count() or 1
+    if scenario.solver.threads <= processors:
+        return scenario
+    print(f"flightval optimize: note: scenario {scenario.source or scenario.name}: solver.threads = "
+          f"{scenario.solver.threads}, but this machine has {processors} processors; using {processors}",
+          file=sys.stderr)
+    return scenario.with_overrides(threads=processors)
+
+
 def _num(value: float | None, fmt: str) -> str:
     """``value`` formatted, or a right-aligned "-" of the same width for no value."""
     width = int(fmt.lstrip("+").split(".")[0])
@@ -205,13 +236,19 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from flightval.validate import validate_run
 
     run_dir = args.run_dir if args.run_dir is not None else newest_run_folder(args.runs_dir)
-    validation = validate_run(run_dir, aircraft_dir=args.aircraft_dir)
+    validation = validate_run(run_dir, aircraft=args.aircraft, aircraft_dir=args.aircraft_dir,
+                              progress=not args.quiet)
     scenario = validation.run.scenario
     table = {name: r.summary(scenario) for name, r in validation.results.items()}
     if args.json:
-        _print_json({"run_dir": str(validation.run.path), **table, "errors": validation.errors})
+        _print_json({"run_dir": str(validation.run.path), "validation_dir": str(validation.folder), **table,
+                     "aircraft_differs_from_run": validation.aircraft_differs, "errors": validation.errors})
     else:
-        print(f"Replay in JSBSim of {validation.run.path}: {scenario.aircraft}, full 6-DoF, from the trim, "
+        flown, differs = validation.aircraft, len(validation.aircraft_differs)
+        aircraft = (f"{flown.name}, the run's copy" if flown.is_relative_to(validation.run.path.resolve()) else
+                    f"{flown.name} of {flown.parent}, " + (f"differing from the run's copy in {differs} file(s)"
+                                                           if differs else "identical to the run's copy"))
+        print(f"Replay in JSBSim of {validation.run.path}: {aircraft}, full 6-DoF, from the trim, "
               "the scenario's actuator limits")
         width = max(13, *(len(name) + 1 for name in table))  # a refined entry's name is longer
         print(f"  {'formulation':<{width}s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
@@ -226,8 +263,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         if any(refined_from(name) for name in table):
             print("  <formulation>-refined: the command refined on JSBSim; its psi(tf) is the refined model's prediction")
         print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
-        print(f"  wrote {', '.join(r.files['nonlinear_csv'] for r in validation.results.values())}, "
-              f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ of {validation.run.path}")
+        print(f"  wrote {', '.join(Path(r.files['nonlinear_csv']).name for r in validation.results.values())}, "
+              f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ into {validation.folder}")
     for message in validation.errors:
         print(f"flightval validate: error: {message}", file=sys.stderr)
     return 1 if validation.errors else 0
@@ -242,6 +279,30 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from flightval.sweep import SweepInterrupted, errors_of, format_table, load_sweep, run_sweep, summary_for_json
+
+    if args.scheduler is not None and args.workers is not None:
+        raise FlightvalError("--workers sizes a local cluster; with --scheduler the workers are those started "
+                             "with `dask worker ADDRESS`: give one of the two")
+    spec = load_sweep(args.sweep)
+    try:
+        run = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                        aircraft_dir=args.aircraft_dir)
+    except (SweepInterrupted, KeyboardInterrupt) as stop:
+        print(f"flightval sweep: {stop or 'interrupted; finished cases are kept; rerun the same command to resume'}",
+              file=sys.stderr)
+        return 130
+    if args.json:
+        _print_json(summary_for_json(run))
+    else:
+        print("\n".join(format_table(run)))
+    errors = errors_of(run)
+    for message in errors:
+        print(f"flightval sweep: error: {message}", file=sys.stderr)
+    return 1 if errors else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -260,7 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
                                          "running and the flight control system in the loop."))
     _add_condition_options(p)
     p.add_argument("--json", action="store_true", help="print the trim as one JSON object")
-    _add_aircraft_options(p)
+    _add_aircraft_options(p, DEFAULT_AIRCRAFT, _AIRCRAFT_HELP)
     p.set_defaults(handler=_cmd_trim)
 
     p = commands.add_parser("linearize", help="linearize the closed loop at the trim and write the model",
@@ -271,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_condition_options(p)
     p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
     p.add_argument("--json", action="store_true", help="print states, inputs, outputs and eigenvalues as JSON")
-    _add_aircraft_options(p)
+    _add_aircraft_options(p, DEFAULT_AIRCRAFT, _AIRCRAFT_HELP)
     p.set_defaults(handler=_cmd_linearize)
 
     p = commands.add_parser("optimize", help="optimal commands: saturation as constraints (LP) against MLD (MILP)",
@@ -302,21 +363,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--refine-time-limit", type=float, default=None, metavar="S",
                    help="seconds the refinement of one formulation may take (default: the scenario's "
                         "[refine] time_limit_s, else the MILP time limit)")
-    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the scenario's "
+                                   "aircraft key (checked against the scenario as a file would be)")
     p.set_defaults(handler=_cmd_optimize)
 
     p = commands.add_parser("validate", help="fly an optimize run's commands in JSBSim: linear against nonlinear",
                             description=("Replay each formulation's optimal command of an optimize run folder in "
                                          "JSBSim (full nonlinear 6-DoF from the trim, zero-order hold, the "
-                                         "scenario's actuator limits) and write beside it "
-                                         "<formulation>_nonlinear.csv, validation.json, validation_*.png/pdf and "
-                                         "a JSBSim root with one script per formulation that JSBSim flies alone."))
+                                         "scenario's actuator limits) on the copy of the aircraft the run "
+                                         "stored, and write beside it <formulation>_nonlinear.csv, "
+                                         "validation.json, validation_*.png/pdf and a JSBSim root with one "
+                                         "script per formulation that JSBSim flies alone. An earlier "
+                                         "validation is never written over: a later one goes into a new "
+                                         "validation-<n>/ of the run folder, the highest n the newest."))
     p.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
                    help="an optimize run folder (default: the newest in --runs-dir)")
     p.add_argument("--runs-dir", default=None, help="where to look for the newest run folder (default: runs/)")
     p.add_argument("--json", action="store_true", help="print the comparison as one JSON object")
-    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    _add_aircraft_options(p, None, "fly aircraft NAME (default: the run's) from --aircraft-dir instead of the "
+                                   "copy the run stored; a line on stderr says in which files they differ",
+                          "; without --aircraft and --aircraft-dir, validate flies the run's copy and reads "
+                          "neither")
     p.set_defaults(handler=_cmd_validate)
+
+    p = commands.add_parser("sweep", help="many cases of a scenario (and Monte Carlo replays) on Dask",
+                            description=("Run every case of a sweep file (a base scenario, a grid of varied "
+                                         "scenario keys, solver overrides, an optional Monte Carlo table) as "
+                                         "tasks on Dask: a LocalCluster, or the scheduler at --scheduler. Writes "
+                                         "one run folder per case, cases.csv, draws.csv, figures and summary.json; "
+                                         "rerun the same command to resume."))
+    p.add_argument("sweep", metavar="SWEEP", help="sweep TOML file or shipped sweep name (flightval/sweeps/)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local Dask cluster (default: the CPU count)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://host:8786, instead of a local cluster")
+    p.add_argument("--out", default=None, help="the sweep folder (default: runs/sweep-<name>)")
+    p.add_argument("--json", action="store_true", help="print sweep_dir, engine and every case as one JSON object")
+    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    p.set_defaults(handler=_cmd_sweep)
     return parser
 
 
