@@ -207,7 +207,8 @@ def _refine_line(name: str, summary: dict) -> str:
         return summary["refine_message"]
     if summary["refine_iterations"] == 0:
         return f"{name}: the linear optimum flies within {summary['tolerance_deg']:g} deg of its prediction; nothing refined"
-    return (f"{name}: refinement converged after {summary['refine_iterations']} iterations (JSBSim within "
+    count = summary["refine_iterations"]
+    return (f"{name}: refinement converged after {count} iteration{'s' if count > 1 else ''} (JSBSim within "
             f"{summary['tolerance_deg']:g} deg of the prediction)")
 
 
@@ -362,7 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{DEFAULT_REFINE_ITERATIONS}; the scenario's [refine] otherwise)")
     p.add_argument("--refine-time-limit", type=float, default=None, metavar="S",
                    help="seconds the refinement of one formulation may take (default: the scenario's "
-                        "[refine] time_limit_s, else the MILP time limit)")
+                        "[refine] time_limit_s, else the MILP time limit per iteration)")
     _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the scenario's "
                                    "aircraft key (checked against the scenario as a file would be)")
     p.set_defaults(handler=_cmd_optimize)

@@ -195,7 +195,7 @@ class ActuatorLimits:
 class RefineSettings:
     """Refinement of each formulation's command on the nonlinear aircraft (docs/design.md, "Refining on the
     nonlinear aircraft"): at most ``iterations`` iterations, all of them within ``time_limit_s`` seconds
-    per formulation (None: the solver's time limit)."""
+    per formulation (None: the solver's time limit per iteration, see :attr:`Scenario.refine_time_limit_s`)."""
 
     iterations: int
     time_limit_s: float | None = None
@@ -234,13 +234,14 @@ class Scenario:
 
     @property
     def refine_time_limit_s(self) -> float | None:
-        """Seconds the refinement of one formulation may take: ``[refine] time_limit_s``, else the solver's.
-
-        None without refinement.
+        """Seconds the refinement of one formulation may take: ``[refine] time_limit_s``, else the solver's
+        time limit for each iteration (``iterations`` times ``solver.time_limit_s``). None without refinement.
         """
         if self.refine is None:
             return None
-        return self.refine.time_limit_s if self.refine.time_limit_s is not None else self.solver.time_limit_s
+        if self.refine.time_limit_s is not None:
+            return self.refine.time_limit_s
+        return self.refine.iterations * self.solver.time_limit_s
 
     def to_dict(self) -> dict:
         """The scenario in its file's layout and units (degrees, g, the unit in every key), for JSON.

@@ -195,9 +195,9 @@ def test_the_refine_key_is_read_checked_and_written():
     assert load_scenario().refine is None
     written = scenario.to_toml()
     assert "[refine]" in written and Scenario.from_dict(scenario.to_dict()) == scenario
-    # without its own time limit, the refinement takes the solver's
+    # without its own time limit, each iteration may take the solver's
     plain = load_scenario().with_overrides(refine_iterations=3, time_limit_s=7.0)
-    assert (plain.refine.iterations, plain.refine_time_limit_s) == (3, 7.0)
+    assert (plain.refine.iterations, plain.refine_time_limit_s) == (3, 21.0)
     data = scenario.to_dict()
     for bad, message in (({"iterations": 0}, "refine.iterations must be at least 1"),
                          ({"iterations": 2, "time_limit_s": -1.0}, "refine.time_limit_s must be positive"),
