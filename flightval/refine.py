@@ -381,6 +381,8 @@ class _Refiner:
         self.allowance: TerminalAllowance | None = None  # set once the open loop has flown
         self.flight = None       # the best command's flight, with JSBSim's state at every sample
         self.model = None        # (problem, flown states) linearized along self.flight, made when needed
+        # the pattern search's lines, named as the search's are (its own lines carry no formulation)
+        self.heuristic_log = (lambda line: log(f"  [{formulation}] refine heuristic {line}")) if log else None
 
     def fly(self, iteration: Iteration):
         """Fly ``iteration``'s command and fill in its flight (heading change, terminal errors); the replay."""
@@ -415,7 +417,7 @@ class _Refiner:
         problem, _ = self.linearized()
         tr, solved = solve_in_trust_region(problem, self.formulation, best.command_rad - self.offset, radius_rad,
                                            self.allowance.predicted(best.flown_terminal_error), self.options, budget,
-                                           self.log)
+                                           self.heuristic_log)
         if not solved.has_solution:
             return Iteration(number, radius_rad, solved.status, None, None), None
         result = FormulationResult(refined_name(self.formulation), tr, solved,

@@ -7,25 +7,28 @@ import json
 import math
 import subprocess
 import sys
+import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from flightval import plots
 from flightval.actuator_logic import Limits, exact_successor
 from flightval.aircraft import rate_state
+from flightval.cli import _print_optimize_table
 from flightval.errors import FlightvalError
 from flightval.heuristic import simulated_block_modes
 from flightval.linearize import linearize_along, state_vector
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe
-from flightval.refine import (INITIAL_RADIUS_RAD, SATURATION_MARGIN, SHRINK, TOLERANCE_RAD, Iteration,
+from flightval.refine import (INITIAL_RADIUS_RAD, SATURATION_MARGIN, SHRINK, TOLERANCE_RAD, Iteration, Refinement,
                               logic_actuators, next_radius, refine_formulation, refine_template, saturated_predictions,
                               terminal_within, time_varying_problem, trust_region)
 from flightval.runfolder import read_refinement, read_run, read_time_history
 from flightval.scenario import Scenario, load_scenario
-from flightval.validate import fly, frames_per_sample
+from flightval.validate import fly, frames_per_sample, validate_run
 
 SHORT = Path(__file__).parent / "scenarios" / "refine_short.toml"
 DEG = math.radians(1.0)
@@ -281,3 +284,87 @@ def test_validate_flies_the_refined_command_as_refinement_did(refined_run):
         assert np.array_equal(commands[f"roll_angle_cmd_iteration_{int(kept['iteration'])}"],
                               history["roll_angle_cmd"])
     assert (run.path / "refine_convergence.png").is_file() and (run.path / "refine_convergence.pdf").is_file()
+
+
+def test_every_iteration_is_in_the_run_folder(refined_run):
+    """Per iteration: its prediction, flight, trust radius and command; iteration 0 is the open loop as optimize
+    solved it and validate flew it."""
+    run = read_run(refined_run["run_dir"])
+    for name in ("constraints", "mld-paper"):
+        result, rows = refined_run[name], read_refinement(run.path, name)
+        recorded = run.summary["formulations"][name]["refine"]["iterations"]
+        assert [row["iteration"] for row in rows] == list(range(result["refine_iterations"] + 1)) == \
+               [entry["iteration"] for entry in recorded]
+        open_loop = rows[0]
+        assert open_loop["radius_deg"] is None and open_loop["kept"] == (result["psi_tf_refined_deg"] is None)
+        assert open_loop["psi_tf_predicted_deg"] == pytest.approx(result["psi_tf_deg"], abs=1e-9)
+        assert open_loop["psi_tf_flown_deg"] == pytest.approx(result["psi_tf_nonlinear_deg"], abs=1e-9)
+        commands = read_time_history(run.path / f"{name}_refine_commands.csv")
+        assert np.array_equal(commands["roll_angle_cmd_iteration_0"], run.time_history(name)["roll_angle_cmd"])
+        for row, entry in zip(rows[1:], recorded[1:]):
+            assert row["radius_deg"] > 0.0 and row["radius_deg"] == pytest.approx(entry["radius_deg"], rel=1e-12)
+            if row["psi_tf_predicted_deg"] is not None:  # a command was found: its column, its flight
+                column = commands[f"roll_angle_cmd_iteration_{int(row['iteration'])}"]
+                assert math.degrees(np.max(np.abs(column - commands["roll_angle_cmd_iteration_0"]))) > 1e-3
+                assert row["psi_tf_flown_deg"] == pytest.approx(entry["psi_tf_flown_deg"], abs=1e-9)
+        kept = next(row for row in rows if row["kept"])
+        assert kept["psi_tf_predicted_deg"] == pytest.approx(result["psi_tf_refined_deg"], abs=1e-9)
+
+
+def test_the_convergence_figure_draws_every_iteration_predicted_and_flown():
+    iterations = [_iteration(0, -43.9, -37.5), _iteration(1, -41.0, -38.9), _iteration(2, -40.0, -39.5, False),
+                  _iteration(3, -39.2, -39.15)]
+    iterations[0].radius_rad = None
+    figure = plots.refine_figures({"mld-paper": Refinement("mld-paper", iterations, kept=3, converged=True)})
+    heading, difference = figure["convergence"].axes
+    lines = {line.get_label(): line for line in heading.get_lines()}
+    predicted, flown = lines["MLD, Algorithm 1 (MILP), predicted"], lines["MLD, Algorithm 1 (MILP), JSBSim"]
+    assert predicted.get_xdata().tolist() == flown.get_xdata().tolist() == [0, 1, 2, 3]
+    assert predicted.get_ydata() == pytest.approx([-43.9, -41.0, -40.0, -39.2])
+    assert flown.get_ydata() == pytest.approx([-37.5, -38.9, -39.5, -39.15])
+    apart = next(line for line in difference.get_lines() if line.get_label() == "MLD, Algorithm 1 (MILP)")
+    assert apart.get_ydata() == pytest.approx([6.4, 2.1, 0.5, 0.05])
+    tolerance = next(line for line in difference.get_lines() if line.get_label() == "tolerance")
+    assert tolerance.get_ydata()[0] == pytest.approx(math.degrees(TOLERANCE_RAD))
+
+
+def test_validate_draws_and_exports_the_refined_command_beside_the_open_loop(refined_run, monkeypatch):
+    drawn = {}
+
+    def recording(*args):
+        drawn.update(validation_figures(*args))
+        return drawn
+
+    validation_figures = plots.validation_figures
+    monkeypatch.setattr(plots, "validation_figures", recording)
+    validation = validate_run(refined_run["run_dir"])
+    run = validation.run
+    command_axis = drawn["attitude"].axes[3]
+    steps = {line.get_label(): line.get_ydata() for line in command_axis.get_lines()}
+    for name in ("mld-paper", "mld-paper-refined"):
+        command_deg = np.degrees(run.time_history(name)["roll_angle_cmd"])
+        assert steps[plots.entry_label(name)] == pytest.approx(command_deg, abs=1e-9)
+        # the script JSBSim flies alone embeds the same command, sample by sample
+        script = ElementTree.parse(validation.folder / "jsbsim" / "scripts" / f"{name}.xml").getroot()
+        table = next(e for e in script.iter("event") if "zero-order hold" in e.get("name")).find(".//tableData")
+        values = np.array([float(line.split()[1]) for line in table.text.strip().splitlines()])
+        assert np.degrees(values) == pytest.approx(command_deg[:-1], abs=1e-9)
+        assert ("refined on the nonlinear aircraft" in script.findtext("description")) == name.endswith("-refined")
+    assert np.max(np.abs(steps[plots.entry_label("mld-paper")] - steps[plots.entry_label("mld-paper-refined")])) > 0.1
+
+
+def test_the_optimize_table_has_the_refined_columns(refined_run, capsys):
+    run = read_run(refined_run["run_dir"])
+    table = {name: {**run.summary["formulations"][name],
+                    "psi_tf_nonlinear_deg": refined_run[name]["psi_tf_nonlinear_deg"]}
+             for name in ("constraints", "mld-paper")}
+    refined = {name: run.summary["formulations"][name]["refine"] for name in table}
+    _print_optimize_table(run.scenario, table, refined, flown=True)
+    lines = capsys.readouterr().out.splitlines()
+    header = lines[1].split()
+    assert header[header.index("nonlinear") + 1:header.index("nonlinear") + 4] == ["refined", "ref.", "flown"]
+    for name in table:
+        row = next(line.split() for line in lines if line.split()[:1] == [name])
+        assert row[3:6] == [f"{refined_run[name][key]:.3f}" for key in
+                            ("psi_tf_nonlinear_deg", "psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg")]
+        assert any(line.strip().startswith(f"{name}: refinement converged after") for line in lines)
