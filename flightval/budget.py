@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from flightval import interrupt
 from flightval.errors import FlightvalError
 
 #: A solve given less than this many seconds is not worth starting (about one warm pattern LP of
@@ -75,8 +76,8 @@ class Budget:
 
     @property
     def exhausted(self) -> bool:
-        """True when less than :data:`MINIMUM_SOLVE_S` is left: no further solve should start."""
-        return self.left_s() < MINIMUM_SOLVE_S
+        """True when less than :data:`MINIMUM_SOLVE_S` is left, or Ctrl-C was pressed: no further solve should start."""
+        return self.left_s() < MINIMUM_SOLVE_S or interrupt.requested()
 
     def _allow(self, phase: str, share: float, at_most_s: float) -> tuple[float, float]:
         if not 0.0 <= share <= 1.0:

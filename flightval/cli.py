@@ -2,7 +2,11 @@
 
 Each subcommand runs one stage of the pipeline and prints a table, or with
 ``--json`` one JSON object on stdout. Errors the user can act on print one
-line on stderr and exit with status 1 (2 for malformed arguments).
+line on stderr and exit with status 1 (2 for malformed arguments). Every
+command runs with Ctrl-C handled by :mod:`flightval.interrupt`: the first
+stops the current solve or replay, the command writes what is finished
+(marked interrupted), prints one line and exits with status 130; a second
+ends the process at once.
 """
 
 from __future__ import annotations
@@ -14,14 +18,14 @@ import os
 import sys
 from pathlib import Path
 
-from flightval import __version__
+from flightval import __version__, interrupt
 from flightval.transcription.encoders import ENCODINGS
 from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.pipeline import linearize_at
-from flightval.runfolder import new_run_dir, newest_run_folder, read_run, save_model, write_json
+from flightval.runfolder import SUMMARY_FILE, new_run_dir, newest_run_folder, read_run, save_model, write_json
 from flightval.scenario import load_scenario
 from flightval.trim import trim
 
@@ -69,6 +73,7 @@ def _print_json(data: dict) -> None:
 def _cmd_trim(args: argparse.Namespace) -> int:
     spec = load_spec(args.aircraft, args.aircraft_dir)
     point = trim(spec, args.altitude_m, args.airspeed_mps)
+    interrupt.check("during the trim; nothing was printed")
     if args.json:
         _print_json(point.to_dict())
         return 0
@@ -100,6 +105,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     modes = classify_modes(model)
     actuators = {name: dict(zip(("natural_frequency_rad_s", "damping_ratio"), actuator_parameters(model, name)))
                  for name in spec.surfaces}
+    interrupt.check("during the linearization; nothing was written")
     run_dir = new_run_dir(args.out, "linearize")
     npz, meta = save_model(model, run_dir)
     save_model(lateral, run_dir, stem="lateral_model")
@@ -115,6 +121,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
         "lateral_neglected_coupling": lateral.notes["neglected_coupling"],
         "actuators": actuators,
     }
+    write_json(run_dir / SUMMARY_FILE, {**summary, "complete": True})  # the folder's completion mark, last
     if args.json:
         _print_json(summary)
         return 0
@@ -147,19 +154,24 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     run = run_optimize(scenario, [args.formulation], out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
     errors = list(run.errors)
-    nonlinear = {}
+    nonlinear, validation = {}, None
     # the replay needs a solved formulation: the run folder's summary says which are
-    if not args.no_validate and read_run(run.run_dir).solved:
+    if not args.no_validate and not interrupt.requested() and read_run(run.run_dir).solved:
         from flightval.validate import validate_run
 
-        validation = validate_run(run.run_dir, progress=not args.quiet)  # the run's own copy of the aircraft
-        nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
-        errors += validation.errors
-    table = {name: {**r.summary(), "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, r in run.results.items()}
+        try:
+            validation = validate_run(run.run_dir, progress=not args.quiet)  # the run's own copy of the aircraft
+        except interrupt.Interrupted:
+            pass  # before anything was flown: the run folder is whole, only not validated
+        else:
+            nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
+            errors += validation.errors
+    table = {name: {**row, "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, row in run.summaries().items()}
+    stopped = _optimize_interrupted(run, validation, args.no_validate) if interrupt.requested() else None
     if args.json:
         _print_json({"run_dir": str(run.run_dir), **{name: {k: row[k] for k in (
             "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
-            "dual_bound_deg")} for name, row in table.items()}, "errors": errors})
+            "dual_bound_deg")} for name, row in table.items()}, "errors": errors, "interrupted": stopped})
     else:
         print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
               f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
@@ -170,15 +182,45 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
         for name, row in table.items():
             gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
             print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
-                  f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{row['solve_time_s']:9.1f}  "
+                  f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{_num(row['solve_time_s'], '9.1f')}  "
                   f"{row['status']:<11s}{gap:>9s}")
         print("  simulated: the same command through the exact discrete actuator rule")
-        print("  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)"
-              if nonlinear else "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it")
+        print("  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)" if nonlinear else
+              "  nonlinear: not flown (Ctrl-C)" if stopped else
+              "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it")
         print(f"  wrote {run.run_dir}")
     for message in errors:
         print(f"flightval optimize: error: {message}", file=sys.stderr)
+    if stopped:
+        print(f"flightval optimize: {stopped}", file=sys.stderr)
+        return interrupt.EXIT_STATUS
     return 1 if errors else 0
+
+
+def _optimize_interrupted(run, validation, no_validate: bool) -> str:
+    """The one line optimize prints after Ctrl-C: when it came, what was kept, what the run folder says."""
+    if run.interrupted_run:
+        kept = [f"{name} {r.solve.status} {r.solve.objective:.3f} deg" for name, r in run.results.items()
+                if r.solve.has_solution]
+        return (f"interrupted (Ctrl-C) during {run.interrupted}; kept {', '.join(kept) or 'no solution'}"
+                + (f"; not run: {', '.join(run.not_run)}" if run.not_run else "")
+                + f"; {run.run_dir / SUMMARY_FILE} marks the run interrupted")
+    if validation is None:
+        return (f"interrupted (Ctrl-C) after the last solve; {run.run_dir} is complete"
+                + ("" if no_validate else f", not flown in JSBSim (`python -m flightval validate {run.run_dir}`)"))
+    return (f"interrupted (Ctrl-C) during the replay in JSBSim; {run.run_dir} is complete, "
+            f"{_validation_interrupted(validation)}")
+
+
+def _validation_interrupted(validation) -> str:
+    """What an interrupted validation kept, and where its validation.json says so."""
+    flown = [name for name, r in validation.results.items() if r.replay.status != "interrupted"]
+    stopped = [name for name, r in validation.results.items() if r.replay.status == "interrupted"]
+    return (f"flown: {', '.join(flown) or 'none'}"
+            + (f"; stopped: {', '.join(stopped)}" if stopped else "")
+            + (f"; not flown: {', '.join(validation.not_flown)}" if validation.not_flown else "")
+            + f"; {validation.folder / 'validation.json'} marks the validation "
+            + ("interrupted" if validation.interrupted else "complete"))
 
 
 def _threads_of_this_machine(scenario):
@@ -210,9 +252,11 @@ def _cmd_validate(args: argparse.Namespace) -> int:
                               progress=not args.quiet)
     scenario = validation.run.scenario
     table = {name: r.summary(scenario) for name, r in validation.results.items()}
+    stopped = f"interrupted (Ctrl-C); {_validation_interrupted(validation)}" if interrupt.requested() else None
     if args.json:
         _print_json({"run_dir": str(validation.run.path), "validation_dir": str(validation.folder), **table,
-                     "aircraft_differs_from_run": validation.aircraft_differs, "errors": validation.errors})
+                     "aircraft_differs_from_run": validation.aircraft_differs, "errors": validation.errors,
+                     "interrupted": stopped})
     else:
         flown, differs = validation.aircraft, len(validation.aircraft_differs)
         aircraft = (f"{flown.name}, the run's copy" if flown.is_relative_to(validation.run.path.resolve()) else
@@ -234,6 +278,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
               f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ into {validation.folder}")
     for message in validation.errors:
         print(f"flightval validate: error: {message}", file=sys.stderr)
+    if stopped:
+        print(f"flightval validate: {stopped}", file=sys.stderr)
+        return interrupt.EXIT_STATUS
     return 1 if validation.errors else 0
 
 
@@ -277,7 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--formulation", default="both",
                    choices=FORMULATION_CHOICES,
                    help="which problem to solve (default: both; mld is the paper's Algorithm 1)")
-    p.add_argument("--time-limit", type=float, default=None, help="MILP time limit, s (default: the scenario's)")
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="MILP time limit, s (default: the scenario's solver.time_limit_s; the LP has its own, "
+                        "solver.lp_time_limit_s)")
     p.add_argument("--solver", default=None, choices=("highspy", "casadi"),
                    help="HiGHS through highspy (MIP start) or through CasADi (default: the scenario's)")
     p.add_argument("--encoding", default=None, choices=ENCODINGS,
@@ -322,7 +371,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return args.handler(args)
+        with interrupt.handling():
+            return args.handler(args)
+    except interrupt.Interrupted as stopped:
+        print(f"flightval {args.command}: interrupted (Ctrl-C) {stopped}", file=sys.stderr)
+        return interrupt.EXIT_STATUS
     except BrokenPipeError:
         # the reader went away (``| head``): nothing is wrong with the run; silence the flush at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

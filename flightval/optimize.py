@@ -4,6 +4,15 @@ For every formulation it records the optimizer's prediction, what the hybrid
 simulator (the exact discrete actuator rule) gives for the same command,
 and, for Algorithm 1, the samples where the optimizer's successor is not the
 one the exact rule gives.
+
+The LP gets its own time limit (``solver.lp_time_limit_s``), the MILPs the
+scenario's ``solver.time_limit_s``. A formulation without a solution is one
+line in ``errors`` saying why, fit to the case: proven infeasible (with which
+terminal conditions and limits take part, :mod:`flightval.infeasibility`),
+no answer within its limit, or none from HiGHS at all. Ctrl-C
+(:mod:`flightval.interrupt`) stops the formulation being solved, keeps its
+incumbent and everything finished, lists the formulations never started as
+"not run", and writes summary.json marked interrupted.
 """
 
 from __future__ import annotations
@@ -16,18 +25,22 @@ from pathlib import Path
 
 import numpy as np
 
+from flightval import interrupt
 from flightval.actuator_logic import exact_successor, simulate
 from flightval.budget import Budget
-from flightval.errors import FlightvalError
-from flightval.formulations import expand
+from flightval.formulations import expand, formulation
+from flightval.infeasibility import ANALYSIS_TIME_LIMIT_S, diagnose
 from flightval.linearize import LinearModel
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import OptimalControlProblem, Transcription
 from flightval.scenario import Scenario
 from flightval.search import search
-from flightval.solve import SolveResult
+from flightval.solve import SolveResult, solve
 from flightval.trim import TrimPoint
+
+#: The status of a formulation asked for but never started (Ctrl-C came first).
+NOT_RUN = "not run"
 
 
 @dataclass
@@ -78,8 +91,23 @@ class FormulationResult:
                 "checks": self.checks, "heuristic": self.heuristic}
 
 
+def not_run_summary(name: str) -> dict:
+    """The summary of a formulation that was never started: :meth:`FormulationResult.summary`'s keys, no values."""
+    return {"formulation": name, "psi_tf_deg": None, "psi_tf_simulated_deg": None, "status": NOT_RUN,
+            "solve_time_s": 0.0, "gap": None, "objective_deg": None, "dual_bound_deg": None, "solver": None,
+            "size": None, "actuator_models": None, "checks": {}, "heuristic": None}
+
+
 @dataclass
 class OptimizeRun:
+    """The optimize stage's outcome; ``not_run`` lists the formulations Ctrl-C kept from starting.
+
+    ``interrupted`` names the formulation being solved when Ctrl-C came
+    (None: no Ctrl-C during the solves); ``interrupted_run`` says whether
+    that cost anything (a formulation stopped or not run: summary.json is
+    marked interrupted).
+    """
+
     scenario: Scenario
     trim: TrimPoint
     model: LinearModel
@@ -87,10 +115,23 @@ class OptimizeRun:
     results: dict[str, FormulationResult]
     run_dir: Path
     errors: list[str] = field(default_factory=list)
+    not_run: list[str] = field(default_factory=list)
+    interrupted: str | None = None
+
+    @property
+    def interrupted_run(self) -> bool:
+        return bool(self.not_run) or any(r.solve.status == "interrupted" for r in self.results.values())
+
+    def summaries(self) -> dict[str, dict]:
+        """Every formulation asked for, in solving order: its :meth:`FormulationResult.summary`, or :func:`not_run_summary`."""
+        found = {name: r.summary() for name, r in self.results.items()}
+        return {**found, **{name: not_run_summary(name) for name in self.not_run}}
 
 
 def _log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
+    """A progress line on stderr; none after Ctrl-C, when the command prints its one line."""
+    if not interrupt.requested():
+        print(message, file=sys.stderr, flush=True)
 
 
 def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> tuple[np.ndarray, dict]:
@@ -141,8 +182,9 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
     Parameters
     ----------
     options : SolverOptions
-        Backend, encoding, MIP gap, threads, and the time limit (s) that
-        counts from the transcription to the polished answer.
+        Backend, encoding, MIP gap, threads, and the time limits (s) that
+        count from the transcription to the polished answer: ``lp_time_limit_s``
+        for the LP, ``time_limit_s`` for a MILP.
     lp_result : FormulationResult, optional
         The ``constraints`` optimum, which starts a MILP's heuristic (highspy).
     progress : bool
@@ -150,17 +192,21 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
     transcription_options : dict, optional
         Tightening switches of :func:`flightval.problem.transcribe` (the encoding is ``options``').
     budget : Budget, optional
-        The time to draw from instead of ``options.time_limit_s`` from now.
+        The time to draw from instead of the formulation's time limit from now.
 
     Returns
     -------
     FormulationResult
         ``timeline`` lists (seconds since the start, incumbent in deg) as better commands were found.
     """
-    budget = budget if budget is not None else Budget(options.time_limit_s)
+    is_milp = formulation(name).is_milp
+    budget = budget if budget is not None else Budget(options.time_limit_s if is_milp else options.lp_time_limit_s)
     lp = None if lp_result is None or lp_result.control is None else (lp_result.states, lp_result.control)
+    log = _log if progress else None
     found = search(problem, name, options, budget, lp_optimum=lp, transcription_options=transcription_options,
-                   log=_log if progress else None)
+                   log=log)
+    if not is_milp and found.solve.status == "error":
+        found = dataclasses.replace(found, solve=_by_interior_point(found, options, budget))
     time_s = np.arange(problem.samples + 1) * problem.dt_s
     result = FormulationResult(name, found.transcription, found.solve, time_s, heuristic=found.heuristic,
                                timeline=found.timeline)
@@ -168,20 +214,105 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
         result.states, result.control, result.modes = found.transcription.unpack(found.solve.z)
         result.simulated_states, result.checks = _replay_checks(problem, result)
     result.total_time_s = budget.elapsed_s()
+    if log:
+        log(_outcome(result, is_milp, budget.limit_s))
     return result
 
 
-def _raise_for(result: FormulationResult, options: SolverOptions) -> None:
+def _by_interior_point(found, options: SolverOptions, budget: Budget) -> SolveResult:
+    """The LP HiGHS's dual simplex ended without a verdict ("Solve error"), solved again by its interior point method.
+
+    On an infeasible LP of this badly scaled kind (coefficients from 3e-8 to
+    60, states without bounds) the dual simplex can lose its way; the
+    interior point method gives the verdict in seconds (README, "When
+    something goes wrong"). Its result keeps both messages.
+    """
+    first = found.solve
+    again = solve(found.transcription, "highspy", dataclasses.replace(options, lp_method="ipm"), budget=budget)
+    return dataclasses.replace(again, message=f"{first.message} by dual simplex, then {again.message} by interior "
+                                              "point", solve_time_s=first.solve_time_s + again.solve_time_s)
+
+
+def _outcome(result: FormulationResult, is_milp: bool, limit_s: float) -> str:
+    """The progress line that ends a formulation: status, objective (and bound and gap), time against its limit."""
     s = result.solve
+    text = f"{result.name}: {s.status}"
+    text += f", objective {s.objective:.3f} deg" if s.has_solution else ", no solution"
+    if is_milp:
+        bound = f"{s.dual_bound:.3f} deg" if s.dual_bound is not None else "none"
+        text += f", bound {bound}, gap " + (f"{100 * s.gap:.2f} %" if s.gap is not None else "-")
+    return text + f", after {result.total_time_s:.1f} s of its {limit_s:g} s"
+
+
+class _Diagnosis:
+    """Which conditions make the problem infeasible (:func:`flightval.infeasibility.diagnose`), found once, when asked."""
+
+    def __init__(self, problem: OptimalControlProblem, scenario: Scenario, progress: bool):
+        self.problem, self.scenario, self.progress, self.text = problem, scenario, progress, None
+
+    def __call__(self) -> str:
+        if self.text is None:
+            if self.progress:
+                _log(f"infeasible: relaxing each terminal condition and limit in turn (up to "
+                     f"{ANALYSIS_TIME_LIMIT_S:g} s)")
+            self.text = diagnose(self.problem, self.scenario, self.scenario.solver).sentence()
+        return self.text
+
+
+def failure(result: FormulationResult, options: SolverOptions, lp: SolveResult | None,
+            diagnosis) -> str | None:
+    """Why ``result`` has no solution, in one line that fits the case; None if it has one or Ctrl-C stopped it.
+
+    Parameters
+    ----------
+    options : SolverOptions
+        The backend and time limits the formulation ran with.
+    lp : SolveResult, optional
+        The LP's outcome (which starts a MILP's heuristic).
+    diagnosis : callable
+        Returns which terminal conditions and limits make the LP infeasible (one clause).
+    """
+    s, name = result.solve, result.name
+    if s.has_solution or s.status == "interrupted":
+        return None
+    is_milp = formulation(name).is_milp
+    if s.status == "infeasible" and not is_milp:
+        return (f"{name}: infeasible: no command within the scenario's limits meets its terminal conditions "
+                f"(HiGHS: {s.message}); {diagnosis()}")
     if s.status == "infeasible":
-        raise FlightvalError(f"{result.name}: the problem is infeasible (HiGHS: {s.message}); "
-                             "check the terminal conditions, the limits and the horizon")
-    if not s.has_solution and s.status == "time_limit":
-        raise FlightvalError(f"{result.name}: no feasible command found within the time limit of "
-                             f"{options.time_limit_s:g} s; raise --time-limit, or use --solver highspy, "
-                             "which starts the MILP from the heuristic's incumbent")
-    if not s.has_solution:
-        raise FlightvalError(f"{result.name}: the solver stopped without a solution (HiGHS: {s.message})")
+        return (f"{name}: infeasible: HiGHS found that no command meets the terminal conditions with the actuators "
+                f"saturating as logic (HiGHS: {s.message}); {_what_the_lp_says(result, lp, diagnosis)}")
+    if s.status == "time_limit" and not is_milp:
+        return (f"{name}: the LP was not solved within its time limit of {options.lp_time_limit_s:g} s; raise "
+                "solver.lp_time_limit_s in the scenario")
+    if s.status == "time_limit" and options.backend == "casadi":
+        return (f"{name}: no feasible command found within the time limit of {options.time_limit_s:g} s (CasADi "
+                "passes HiGHS no start); raise --time-limit, or use --solver highspy, which starts HiGHS from "
+                "the heuristic's point")
+    if s.status == "time_limit":
+        return (f"{name}: no feasible command found within the time limit of {options.time_limit_s:g} s, and no "
+                f"proof that none exists ({_why_no_start(lp, diagnosis)}); raise --time-limit")
+    return (f"{name}: HiGHS ended without a solution and without a verdict on feasibility (HiGHS: {s.message}); "
+            "this is numerical trouble in HiGHS, not a property of the problem")
+
+
+def _what_the_lp_says(result: FormulationResult, lp: SolveResult | None, diagnosis) -> str:
+    """For a MILP proven infeasible: what the LP, saturation as constraints, says of the same conditions."""
+    if lp is not None and lp.status == "infeasible":
+        return f"with the limits as constraints (the LP), {diagnosis()}"
+    if lp is not None and lp.has_solution:
+        return ("yet with the limits as constraints (the LP) it is feasible: the saturation logic over blocks of "
+                f"{result.transcription.problem.block_samples} samples excludes every such command")
+    return "the LP was not solved either"
+
+
+def _why_no_start(lp: SolveResult | None, diagnosis) -> str:
+    """For a MILP without a command at its time limit (highspy): why the heuristic found none."""
+    if lp is not None and lp.status == "infeasible":
+        return f"the heuristic could not run: it starts from the LP's optimum, and the LP is infeasible: {diagnosis()}"
+    if lp is None or not lp.has_solution:
+        return "the heuristic could not run: the LP, whose optimum it starts from, has no solution"
+    return "neither the heuristic nor HiGHS found one"
 
 
 def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = None,
@@ -195,11 +326,17 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         always runs first when an MLD formulation is asked for: its optimum starts the MILP).
     out : path, optional
         Folder that collects run folders (``runs/`` by default).
+
+    Raises
+    ------
+    flightval.interrupt.Interrupted
+        Ctrl-C during the trim and linearization, before anything was written.
     """
     from flightval import plots, runfolder
 
     order = expand(formulations)
     setup = build_problem(scenario, aircraft_dir)
+    interrupt.check("during the trim and linearization; nothing was written")
     point, model, problem = setup.trim, setup.model, setup.problem
     options = scenario.solver
     run_dir = runfolder.new_run_dir(out, "optimize")
@@ -211,26 +348,30 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
     if "constraints" not in order:
         # the MILP starts from the LP's optimum, so it is solved even when not asked for
         lp = solve_formulation(problem, "constraints", dataclasses.replace(options, backend="highspy"),
-                               progress=False)
+                               progress=progress)
+        run.interrupted = "constraints" if interrupt.requested() else None
+    diagnosis = _Diagnosis(problem, scenario, progress)
     histories = {}
     for name in order:
-        result = solve_formulation(problem, name, options, lp_result=lp, progress=progress)
-        if name == "constraints":
-            lp = result
-        run.results[name] = result
-        try:
-            _raise_for(result, options)
-        except FlightvalError as error:
-            run.errors.append(str(error))
+        if interrupt.requested():
+            run.not_run.append(name)
             continue
-        histories[name] = runfolder.write_formulation(run_dir, name, problem, point, result)
-    if histories:
+        result = solve_formulation(problem, name, options, lp_result=lp, progress=progress)
+        run.interrupted = run.interrupted or (name if interrupt.requested() else None)
+        lp = result if name == "constraints" else lp
+        run.results[name] = result
+        error = failure(result, options, lp.solve if lp else None, diagnosis)
+        if error:
+            run.errors.append(error)
+        elif result.solve.has_solution:
+            histories[name] = runfolder.write_formulation(run_dir, name, problem, point, result)
+    if histories and not run.interrupted_run:  # after Ctrl-C, only what is needed to read the results back
         runfolder.write_figures(run_dir, "optimize", plots.optimize_figures(histories, scenario, point))
     runfolder.write_summary(run_dir, {
         "run_dir": str(run_dir), "versions": runfolder.versions(), "scenario": scenario.to_dict(),
-        "trim": point.to_dict(), "formulations": {n: r.summary() for n, r in run.results.items()},
+        "trim": point.to_dict(), "formulations": run.summaries(),
         "errors": run.errors,
         "notes": {"objective": f"{scenario.objective.sense} {scenario.objective.state}(tf); JSBSim heading "
                                "is clockwise positive, so minimizing psi is a turn to the left"}},
-        solved=histories)
+        solved=histories, interrupted=run.interrupted if run.interrupted_run else None)
     return run

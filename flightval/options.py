@@ -14,10 +14,13 @@ BACKENDS = ("highspy", "casadi")
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Time limit (s), relative MIP gap, HiGHS threads, backend and the MLD logic's encoding.
+    """Time limits (s), relative MIP gap, HiGHS threads, backend and the MLD logic's encoding.
 
-    ``encoding`` names how the disjunctions become rows (``"big-m"`` or
-    ``"hull"``, see :mod:`flightval.actuator_logic`).
+    ``time_limit_s`` is a MILP's (heuristic, branch and bound, polish),
+    ``lp_time_limit_s`` the LP formulation's. ``encoding`` names how the
+    disjunctions become rows (``"big-m"`` or ``"hull"``, see
+    :mod:`flightval.actuator_logic`). ``lp_method`` is HiGHS's ``solver``
+    option for LPs (``"choose"``: its dual simplex; ``"ipm"``: interior point).
     """
 
     time_limit_s: float = 120.0
@@ -25,3 +28,5 @@ class SolverOptions:
     threads: int = 1
     backend: str = "highspy"
     encoding: str = "big-m"
+    lp_time_limit_s: float = 600.0
+    lp_method: str = "choose"

@@ -55,6 +55,22 @@ true``; :func:`read_run` refuses a folder without it, in one line. It also
 says per formulation whether it was ``solved``: that, not the presence of a
 CSV, decides what validate replays, and a solved formulation without its CSV
 is refused too.
+
+**Interrupted runs.** Ctrl-C (:mod:`flightval.interrupt`) stops a run, which
+then still writes summary.json last, every file it lists whole, but with
+``"complete": false``, ``"interrupted": true`` and ``"interrupted_during"``
+(the formulation being solved). Its formulations say what became of them:
+finished (``"optimal"``, ``"time_limit"``, ...), ``"interrupted"`` (stopped
+with its incumbent, bound and gap as they were: ``solved`` when it had an
+incumbent, and then a CSV, a bound only where HiGHS had one), or ``"not
+run"``. :func:`read_run` accepts such a folder when at least one formulation
+was solved (:attr:`RunFolder.interrupted` is then True, and validate replays
+what was solved) and refuses it in one line otherwise. A validation stopped by
+Ctrl-C writes validation.json the same way (``"complete": false``,
+``"interrupted": true``; the replay stopped is ``"interrupted"``, the ones not
+started ``"not flown"``); it never counts as a finished validation, and the next
+validation goes into a new folder. A second Ctrl-C ends the process before
+any of this: the folder then has no completion mark at all.
 """
 
 from __future__ import annotations
@@ -126,9 +142,10 @@ OPTIMIZE_FILES = {
                          "the optimizer's mode of each actuator",
     "figures": ", ".join(f"{stem}.png/.pdf" for stem in FIGURES["optimize"].values()),
     f"{AIRCRAFT_COPY}/<name>/": "a copy of the aircraft trimmed (model, systems, manifest); validate flies it",
-    SUMMARY_FILE: "written last: \"complete\": true marks a finished run; per formulation \"solved\" says whether "
-                  "it has a solution (then \"time_history\" names its CSV); \"aircraft\" the SHA-256 of each file "
-                  "of the aircraft copy",
+    SUMMARY_FILE: "written last: \"complete\": true marks a finished run, \"interrupted\": true one Ctrl-C "
+                  "stopped (its formulations then \"interrupted\" or \"not run\" where they were); per formulation "
+                  "\"solved\" says whether it has a solution (then \"time_history\" names its CSV); \"aircraft\" "
+                  "the SHA-256 of each file of the aircraft copy",
 }
 #: What validation.json says about the files validate adds.
 VALIDATION_FILES = {
@@ -136,8 +153,9 @@ VALIDATION_FILES = {
     "figures": ", ".join(f"{stem}.png/.pdf" for stem in FIGURES["validate"].values()),
     JSBSIM_ROOT: "a JSBSim root: each script in jsbsim/scripts flies its formulation's command with JSBSim alone "
                  "(see the comment at the top of the script)",
-    VALIDATION_FILE: "written last: \"complete\": true marks a finished validation; the first validation of a run "
-                     "is in the run folder, each later one in a new validation-<n>/ (n = 2, 3, ...)",
+    VALIDATION_FILE: "written last: \"complete\": true marks a finished validation (\"interrupted\": true one "
+                     "Ctrl-C stopped); the first validation of a run is in the run folder, each later one in a new "
+                     "validation-<n>/ (n = 2, 3, ...)",
 }
 _PACKAGES = ("jsbsim", "numpy", "scipy", "casadi", "highspy", "matplotlib")
 #: Folder names of runs (see :func:`new_run_dir`): time stamp, stage, a counter within one second.
@@ -588,13 +606,15 @@ def write_formulation(run_dir: Path, formulation: str, problem: OptimalControlPr
     return history
 
 
-def write_summary(run_dir: Path, summary: dict, solved: Iterable[str]) -> Path:
-    """Write summary.json, the last file of an optimize run: ``summary`` marked complete.
+def write_summary(run_dir: Path, summary: dict, solved: Iterable[str], interrupted: str | None = None) -> Path:
+    """Write summary.json, the last file of an optimize run: ``summary`` marked complete, or interrupted.
 
     Each entry of ``summary["formulations"]`` gets ``solved`` (its name is
     in ``solved``: it has a solution) and ``time_history`` (its CSV, or None);
     ``aircraft`` records the copy of the aircraft (:func:`write_optimize_inputs`):
-    its name, folder and the SHA-256 of each of its files.
+    its name, folder and the SHA-256 of each of its files. ``interrupted``,
+    if given, names the formulation Ctrl-C stopped the run in: the summary
+    then says ``"complete": false, "interrupted": true`` (module docstring).
     """
     solved = set(solved)
     formulations = {name: {**entry, "solved": name in solved,
@@ -602,8 +622,10 @@ def write_summary(run_dir: Path, summary: dict, solved: Iterable[str]) -> Path:
                     for name, entry in summary["formulations"].items()}
     (copy,) = (Path(run_dir) / AIRCRAFT_COPY).iterdir()
     aircraft = {"name": copy.name, "copy": copy.relative_to(run_dir).as_posix(), "sha256": file_digests(copy)}
+    marks = {"complete": interrupted is None, "interrupted": interrupted is not None,
+             "interrupted_during": interrupted}
     return write_json(run_dir / SUMMARY_FILE, {**summary, "formulations": formulations, "aircraft": aircraft,
-                                               "files": OPTIMIZE_FILES, "complete": True})
+                                               "files": OPTIMIZE_FILES, **marks})
 
 
 # --- validate --------------------------------------------------------------------
@@ -656,20 +678,22 @@ def write_nonlinear(validation_dir: Path, formulation: str, history: TimeHistory
     return write_time_history(Path(validation_dir) / nonlinear_file(formulation), history)
 
 
-def write_validation(validation_dir: Path, validation: dict) -> Path:
-    """Write validation.json, the last file of validate: ``validation`` marked complete, with the files' notes."""
+def write_validation(validation_dir: Path, validation: dict, interrupted: bool = False) -> Path:
+    """Write validation.json, the last file of validate: ``validation`` marked complete (or interrupted), with the files' notes."""
     return write_json(Path(validation_dir) / VALIDATION_FILE, {**validation, "files": VALIDATION_FILES,
-                                                               "complete": True})
+                                                               "complete": not interrupted,
+                                                               "interrupted": interrupted})
 
 
 # --- reading a run ---------------------------------------------------------------
 
 @dataclass(frozen=True)
 class RunFolder:
-    """A complete optimize run folder, read by :func:`read_run`.
+    """A complete optimize run folder, or an interrupted one with a solved formulation, read by :func:`read_run`.
 
     ``solved`` lists the formulations summary.json says have a solution, in
-    its order; each has its time history.
+    its order; each has its time history. ``interrupted`` says Ctrl-C
+    stopped the run (module docstring, "Interrupted runs").
     """
 
     path: Path
@@ -677,6 +701,7 @@ class RunFolder:
     trim: TrimPoint
     summary: dict
     solved: tuple[str, ...]
+    interrupted: bool = False
 
     def time_history(self, formulation: str) -> TimeHistory:
         """The optimizer's time history of ``formulation`` (absolute, SI)."""
@@ -728,12 +753,14 @@ def _is_complete(path: Path) -> bool:
 
 
 def _completed(folder: Path, name: str, why_missing: str, stage: str) -> dict:
-    """The JSON completion mark ``name`` of ``folder``; one line naming what is missing otherwise."""
+    """The JSON completion mark ``name`` of ``folder`` (complete, or interrupted); one line naming what is missing otherwise."""
     path = folder / name
     if not path.is_file():
         raise FlightvalError(f"{folder}: incomplete run folder (no {name}: {why_missing}); "
                              f"rerun `python -m flightval {stage}`")
     data = _read_json(path)
+    if isinstance(data, dict) and data.get("interrupted") is True:
+        return data
     if not isinstance(data, dict) or data.get("complete") is not True:
         raise FlightvalError(f"{folder}: incomplete run folder ({name} does not say \"complete\": true; it was "
                              f"written by another version of flightval); rerun `python -m flightval {stage}`")
@@ -746,9 +773,10 @@ def read_run(path: str | Path) -> RunFolder:
     Raises
     ------
     FlightvalError
-        One line: not a folder, incomplete (no summary.json marked complete),
-        a file unreadable, or a formulation summary.json says was solved
-        without its time history.
+        One line: not a folder, incomplete (no summary.json marked complete,
+        or one marked interrupted before any formulation was solved), a file
+        unreadable, or a formulation summary.json says was solved without its
+        time history.
     """
     folder = Path(path)
     if not folder.is_dir():
@@ -759,6 +787,11 @@ def read_run(path: str | Path) -> RunFolder:
     except (KeyError, TypeError, AttributeError):
         raise FlightvalError(f"{folder}: {SUMMARY_FILE} has no \"formulations\" with \"solved\" each; "
                              "rerun `python -m flightval optimize`") from None
+    interrupted = summary.get("interrupted") is True
+    if interrupted and not solved:
+        raise FlightvalError(f"{folder}: interrupted run folder (Ctrl-C during {summary.get('interrupted_during')}, "
+                             "before any formulation had a solution: nothing to replay); rerun "
+                             "`python -m flightval optimize`")
     for name in solved:
         if not (folder / history_file(name)).is_file():
             raise FlightvalError(f"{folder}: {SUMMARY_FILE} says {name} was solved, but {history_file(name)} is "
@@ -768,4 +801,4 @@ def read_run(path: str | Path) -> RunFolder:
     except (KeyError, TypeError) as error:
         raise FlightvalError(f"{folder / TRIM_FILE}: malformed ({error!r}); rerun `python -m flightval optimize`") \
             from None
-    return RunFolder(folder, load_scenario(folder / SCENARIO_FILE), trim, summary, solved)
+    return RunFolder(folder, load_scenario(folder / SCENARIO_FILE), trim, summary, solved, interrupted)

@@ -93,6 +93,8 @@ _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
 _SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
+#: Keys a [solver] table may leave out, with the value it then gets.
+_SOLVER_DEFAULTS = {"lp_time_limit_s": SolverOptions.lp_time_limit_s}
 
 #: Ranges beyond which a value never makes sense, whatever the aircraft (README, "When something goes wrong").
 #: Limit load factors: transport category -1 to 2.5 g, aerobatic -3 to 6 g, fighters up to 9 g.
@@ -245,7 +247,7 @@ class Scenario:
                           for name, a in self.actuators.items()},
             "solver": {"time_limit_s": self.solver.time_limit_s, "mip_gap": self.solver.mip_gap,
                        "threads": self.solver.threads, "backend": self.solver.backend,
-                       "encoding": self.solver.encoding},
+                       "encoding": self.solver.encoding, "lp_time_limit_s": self.solver.lp_time_limit_s},
         }
 
     @classmethod
@@ -282,7 +284,7 @@ class Scenario:
                        binary_block_samples: int | None = None, discretization: str | None = None,
                        time_limit_s: float | None = None, mip_gap: float | None = None,
                        threads: int | None = None, backend: str | None = None,
-                       encoding: str | None = None) -> Scenario:
+                       encoding: str | None = None, lp_time_limit_s: float | None = None) -> Scenario:
         """A copy with some values replaced, validated as a file would be.
 
         Parameters
@@ -297,7 +299,7 @@ class Scenario:
             Horizon samples and the length of a binary block, in samples.
         discretization : str, optional
             ``"euler"`` or ``"zoh"``.
-        time_limit_s, mip_gap, threads, backend, encoding : optional
+        time_limit_s, mip_gap, threads, backend, encoding, lp_time_limit_s : optional
             Solver options, as in :class:`SolverOptions`.
 
         Returns
@@ -316,7 +318,7 @@ class Scenario:
             "horizon": {"final_time_s": final_time_s, "samples": samples,
                         "binary_block_samples": binary_block_samples, "discretization": discretization},
             "solver": {"time_limit_s": time_limit_s, "mip_gap": mip_gap, "threads": threads,
-                       "backend": backend, "encoding": encoding},
+                       "backend": backend, "encoding": encoding, "lp_time_limit_s": lp_time_limit_s},
         }
         data = self.to_dict()
         if aircraft is not None:
@@ -486,7 +488,7 @@ def _build(top: Table) -> Scenario:
         rate = t.limits_rad("rate_limit_deg_s", contains_zero="a surface at rest has zero rate")
         actuators[actuator] = ActuatorLimits(*position, *rate, saturation=t.choice("saturation", SATURATIONS))
 
-    solver = _solver(top.table("solver", _SOLVER_KEYS))
+    solver = _solver(top.table("solver", _SOLVER_KEYS, optional=tuple(_SOLVER_DEFAULTS)))
 
     return Scenario(name=name, description=description, aircraft=aircraft,
                     flight_condition=flight_condition, horizon=horizon, controls=controls,
@@ -509,13 +511,16 @@ def _fixed_commands(f: Table) -> FixedCommands:
 
 
 def _solver(s: Table) -> SolverOptions:
-    """The [solver] table."""
+    """The [solver] table; ``lp_time_limit_s`` may be left out (:data:`_SOLVER_DEFAULTS`)."""
     time_limit_s = _within(s, "time_limit_s", s.positive("time_limit_s"), (0.0, MAX_TIME_LIMIT_S),
                            "a week at most", " s")
+    s.data = {**_SOLVER_DEFAULTS, **s.data}
+    lp_time_limit_s = _within(s, "lp_time_limit_s", s.positive("lp_time_limit_s"), (0.0, MAX_TIME_LIMIT_S),
+                              "a week at most", " s")
     mip_gap = s.number("mip_gap")
     if not 0.0 <= mip_gap < 1.0:
         raise Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
-    return SolverOptions(time_limit_s=time_limit_s, mip_gap=mip_gap,
+    return SolverOptions(time_limit_s=time_limit_s, lp_time_limit_s=lp_time_limit_s, mip_gap=mip_gap,
                          threads=_within(s, "threads", s.integer("threads"), (1, MAX_THREADS),
                                          "optimize uses at most the processors of the machine it runs on"),
                          backend=s.choice("backend", BACKENDS), encoding=s.choice("encoding", ENCODINGS))
@@ -551,6 +556,8 @@ _KEY_COMMENTS = {
     "state": "final value of this state",
     "saturation": '"mld" (saturates as logic) or "constraints" (must never saturate)',
     "mip_gap": "relative",
+    "time_limit_s": "the MILPs' (heuristic, branch and bound, polish)",
+    "lp_time_limit_s": "the LP's (optional, default 600)",
     "backend": one_of(BACKENDS),
     "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
 }

@@ -12,11 +12,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from flightval import interrupt
 from flightval.budget import Budget
 from flightval.console import c_stdout_to
 from flightval.errors import FlightvalError
@@ -81,8 +83,8 @@ class ProgressPrinter:
         self.stream = stream if stream is not None else sys.stderr
         self.last = -math.inf
 
-    def __call__(self, elapsed_s: float, incumbent: float | None, bound: float | None, force: bool = False):
-        if not force and elapsed_s - self.last < self.every_s:
+    def __call__(self, elapsed_s: float, incumbent: float | None, bound: float | None):
+        if elapsed_s - self.last < self.every_s:
             return
         self.last = elapsed_s
         inc = f"{incumbent:9.3f}" if incumbent is not None else "     none"
@@ -116,13 +118,16 @@ def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: 
         raise FlightvalError(f"unknown solver backend '{backend}' (known: {', '.join(BACKENDS)})")
     budget = budget if budget is not None else Budget(options.time_limit_s)
     is_mip = bool(tr.integer.any())
+    if interrupt.requested():  # Ctrl-C: start nothing (HiGHS's presolve would not call back to be stopped)
+        return SolveResult(backend, "interrupted", False, None, None, None, None, 0.0, None,
+                           "not started: interrupted", "")
     limit_s = budget.grant("branch and bound" if is_mip else "lp", share=1.0 - POLISH_SHARE if is_mip else 1.0)
     run_options = dataclasses.replace(options, time_limit_s=limit_s)
     if backend == "highspy":
         result = _solve_highspy(tr, run_options, progress, mip_start)
     else:
         result = _solve_casadi(tr, run_options, progress)
-    if not (is_mip and result.has_solution):
+    if not (is_mip and result.has_solution) or result.status == "interrupted":
         return result
     return polish(tr, backend, dataclasses.replace(options, time_limit_s=budget.grant("polish")), result)
 
@@ -181,11 +186,41 @@ def run_highs(h) -> None:
     an error, status "Not Set"). Restarting it before every run costs about
     0.1 ms (measured on the faulted toy, 1 and 2 threads) and leaves no state
     to keep here; a model's warm basis lives in ``h``, not in the scheduler.
+
+    It runs in a thread of its own (:func:`in_worker_thread`).
     """
     import highspy
 
-    highspy.Highs.resetGlobalScheduler(True)
-    h.run()
+    def run():
+        highspy.Highs.resetGlobalScheduler(True)
+        h.run()
+
+    in_worker_thread(run)
+
+
+def in_worker_thread(call):
+    """``call()`` in a thread of its own while this one waits; returns its result, raises what it raised.
+
+    A solver that computes for long without calling back into Python (HiGHS's
+    presolve, a MILP's root LP, CasADi's HiGHS) would otherwise keep Python
+    from running :mod:`flightval.interrupt`'s handler until it returns: the
+    waiting thread runs it at once, so the first Ctrl-C sets the flag the
+    solver's next callback reads, and a second ends the process.
+    """
+    outcome = {}
+
+    def run():
+        try:
+            outcome["value"] = call()
+        except BaseException as error:  # re-raised in the caller's thread
+            outcome["error"] = error
+
+    worker = threading.Thread(target=run, name="solver", daemon=True)
+    worker.start()
+    worker.join()  # signal handlers run during the wait (POSIX)
+    if "error" in outcome:
+        raise outcome["error"]
+    return outcome["value"]
 
 
 def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
@@ -195,7 +230,9 @@ def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
     """
     import highspy
 
-    with c_stdout_to("stderr"):  # the constructor prints HiGHS's banner on stdout
+    # the first constructor of a process prints HiGHS's banner on stdout, before any option can be set;
+    # it prints nothing else, and HiGHS's own log is off (output_flag) and its failures come back as statuses
+    with c_stdout_to("devnull"):
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("time_limit", float(options.time_limit_s))
@@ -203,6 +240,8 @@ def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
     h.setOptionValue("threads", int(options.threads))
     h.setOptionValue("primal_feasibility_tolerance", FEASIBILITY_TOLERANCE)
     h.setOptionValue("mip_feasibility_tolerance", FEASIBILITY_TOLERANCE)
+    if not integer:
+        h.setOptionValue("solver", options.lp_method)
     A = tr.A.tocsc()
     lp = highspy.HighsLp()
     lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
@@ -216,7 +255,32 @@ def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
         lp.integrality_ = [highspy.HighsVarType.kInteger if i else highspy.HighsVarType.kContinuous
                            for i in tr.integer]
     h.passModel(lp)
+    interruptible(h)
     return h
+
+
+def interruptible(h, on_mip=None) -> None:
+    """Let Ctrl-C (:mod:`flightval.interrupt`) stop every run of the highspy.Highs ``h``, simplex, IPM or MIP.
+
+    HiGHS asks its interrupt callbacks whether to stop, during simplex and
+    interior point iterations and between MIP nodes; a stopped run ends with
+    status "interrupted" and keeps its incumbent and bound as they were.
+    ``on_mip(data_out)``, if given, also gets every MIP callback's output (progress).
+    """
+    import highspy
+
+    kinds = highspy.cb.HighsCallbackType
+    mip = kinds.kCallbackMipInterrupt
+
+    def callback(callback_type, message, data_out, data_in, user_data):
+        if interrupt.requested():
+            data_in.user_interrupt = True  # and no more progress: the command prints one line when it stops
+        elif on_mip is not None and callback_type == mip:
+            on_mip(data_out)
+
+    h.setCallback(callback, None)
+    for kind in (kinds.kCallbackSimplexInterrupt, kinds.kCallbackIpmInterrupt, mip):
+        h.startCallback(kind)
 
 
 class FixedBinaryLP:
@@ -265,7 +329,7 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
         h.setSolution(start)
     history = []
     if is_mip:
-        def report(callback_type, message, data_out, data_in, user_data):
+        def report(data_out):
             primal = _finite_or_none(data_out.mip_primal_bound)
             dual = _finite_or_none(data_out.mip_dual_bound)
             if not history or history[-1][1:] != (primal, dual):
@@ -273,8 +337,7 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
             if progress is not None:
                 progress(data_out.running_time, primal, dual)
 
-        h.setCallback(report, None)
-        h.startCallback(highspy.cb.HighsCallbackType.kCallbackMipInterrupt)
+        interruptible(h, on_mip=report)
     start_time = time.perf_counter()
     run_highs(h)
     elapsed = time.perf_counter() - start_time
@@ -288,8 +351,6 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
     dual = _finite_or_none(info.mip_dual_bound) if is_mip else objective
     gap = (_finite_or_none(info.mip_gap) if has_solution else None) if is_mip else None
     nodes = int(info.mip_node_count) if is_mip else None
-    if progress is not None and is_mip:
-        progress(elapsed, objective, dual, force=True)
     version = f"HiGHS {h.version()}" if hasattr(h, "version") else "HiGHS (highspy)"
     return SolveResult("highspy", status, has_solution, z, objective, dual, gap, elapsed, nodes,
                        status_text, version, history)
@@ -311,9 +372,9 @@ def _solve_casadi(tr: Transcription, options: SolverOptions, progress) -> SolveR
     solver = ca.conic("ocp", "highs", {"a": a_sparsity, "h": ca.Sparsity(n, n)},
                       {"discrete": tr.integer.tolist(), "error_on_fail": False, "highs": highs_options})
     start_time = time.perf_counter()
-    with c_stdout_to("stderr"):
-        result = solver(g=tr.c, a=ca.DM(a_sparsity, A.data), lba=tr.row_lower, uba=tr.row_upper,
-                        lbx=tr.col_lower, ubx=tr.col_upper)
+    with c_stdout_to("stderr"):  # CasADi's HiGHS calls nothing back: Ctrl-C stops the run after it
+        result = in_worker_thread(lambda: solver(g=tr.c, a=ca.DM(a_sparsity, A.data), lba=tr.row_lower,
+                                                 uba=tr.row_upper, lbx=tr.col_lower, ubx=tr.col_upper))
     elapsed = time.perf_counter() - start_time
     stats = solver.stats()
     status_text = stats.get("return_status", "unknown")

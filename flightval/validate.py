@@ -21,6 +21,11 @@ changed, nor any earlier validation: validate writes
 folder the first time and into a new ``validation-<n>/`` after that
 (:func:`flightval.runfolder.new_validation_dir`), all through
 :mod:`flightval.runfolder`, which reads the run too.
+
+Ctrl-C (:mod:`flightval.interrupt`) stops the replay being flown at the next
+sample (its CSV holds the samples flown, like a diverged one's), flies no
+further formulation, writes no figures, and writes validation.json marked
+interrupted (:mod:`flightval.runfolder`, "Interrupted runs").
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightval import runfolder
+from flightval import interrupt, runfolder
 from flightval.aircraft import AircraftSpec, Simulation, load_spec, position_state, rate_state
 from flightval.errors import FlightvalError
 from flightval.pipeline import held_commands
@@ -96,6 +101,8 @@ class Envelope:
 
 
 DEFAULT_ENVELOPE = Envelope()
+#: The validation status of a solved formulation Ctrl-C kept from being flown.
+NOT_FLOWN = "not flown"
 #: A command may lie this many units in the last place (of the bound, in rad) outside the scenario's
 #: bounds: what writing radians as degrees and reading them back changes (runfolder, "Precision").
 COMMAND_BOUND_ULPS = 4
@@ -108,13 +115,20 @@ class Replay:
     ``signals`` maps names (``time``, ``<control>_cmd``, the keys of
     :data:`AIRFRAME_SIGNALS` and ``<surface>_<position|rate|cmd>``) to
     arrays over the samples flown; ``units`` gives each one's SI unit.
-    ``diverged`` says where and why the replay stopped early, or is None.
+    ``diverged`` says where and why the replay left the envelope, or is None;
+    ``interrupted`` that Ctrl-C stopped it before the last sample.
     """
 
     signals: dict[str, np.ndarray]
     units: dict[str, str]
     start: TrimPoint
     diverged: str | None = None
+    interrupted: bool = False
+
+    @property
+    def status(self) -> str:
+        """"ok", "diverged" or "interrupted"."""
+        return "diverged" if self.diverged else "interrupted" if self.interrupted else "ok"
 
     @property
     def time_s(self) -> np.ndarray:
@@ -152,8 +166,8 @@ class FormulationValidation:
 
     @property
     def psi_tf_nonlinear_deg(self) -> float | None:
-        """Heading change at tf in JSBSim, deg; None when the replay diverged."""
-        return None if self.replay.diverged else math.degrees(self.replay.heading_change_rad[-1])
+        """Heading change at tf in JSBSim, deg; None when the replay diverged or was interrupted."""
+        return None if self.replay.status != "ok" else math.degrees(self.replay.heading_change_rad[-1])
 
     def summary(self, scenario: Scenario) -> dict:
         """The comparison for validation.json and ``--json`` (degrees, m, m/s, g)."""
@@ -161,9 +175,9 @@ class FormulationValidation:
                      if "psi_simulated" in self.linear else None)
         out = {"psi_tf_linear_deg": self.psi_tf_linear_deg, "psi_tf_linear_simulated_deg": simulated,
                "psi_tf_nonlinear_deg": self.psi_tf_nonlinear_deg,
-               "status": "diverged" if self.replay.diverged else "ok", "diverged": self.replay.diverged,
+               "status": self.replay.status, "diverged": self.replay.diverged,
                "flown_until_s": float(self.replay.time_s[-1]), "files": self.files}
-        if self.replay.diverged:
+        if self.replay.status != "ok":
             return out
         s, start = self.replay.signals, self.replay.start
         out["psi_tf_difference_deg"] = self.psi_tf_nonlinear_deg - self.psi_tf_linear_deg
@@ -195,6 +209,8 @@ class Validation:
     ``folder`` holds its files (the run folder or its ``validation-<n>/``);
     ``aircraft`` is the folder of the aircraft flown, ``aircraft_differs``
     the files in which it differs from the run's (empty for the run's copy).
+    ``not_flown`` lists the solved formulations Ctrl-C kept from being flown;
+    ``interrupted`` says Ctrl-C stopped the validation.
     """
 
     run: RunFolder
@@ -204,6 +220,11 @@ class Validation:
     errors: list[str]
     figures: list[Path]
     aircraft_differs: list[str] = field(default_factory=list)
+    not_flown: list[str] = field(default_factory=list)
+
+    @property
+    def interrupted(self) -> bool:
+        return bool(self.not_flown) or any(r.replay.interrupted for r in self.results.values())
 
 
 def command_profile(history: TimeHistory, scenario: Scenario, source: Path) -> np.ndarray:
@@ -328,7 +349,8 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     -------
     Replay
         Every signal at samples 0..N, or up to the sample that left the
-        envelope (then ``diverged`` says why).
+        envelope (then ``diverged`` says why), or up to the last sample
+        flown before Ctrl-C (then ``interrupted`` is True).
     """
     start = replay_start(trim, scenario, sim.spec)
     impose_limits(sim, scenario)
@@ -338,6 +360,8 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     rows = [_sample(sim, None)]
     diverged = None
     for k, command in enumerate(command_rad):
+        if interrupt.requested():
+            break
         sim.set_command(control, float(command))
         sim.step(frames)
         rows.append(_sample(sim, rows[-1]["psi"]))
@@ -351,7 +375,7 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
                f"{control}_cmd": np.asarray(command_rad, dtype=float)[np.minimum(np.arange(len(rows)),
                                                                                  len(command_rad) - 1)]}
     signals.update({name: np.array([row[name] for row in rows]) for name in units if name not in signals})
-    return Replay(signals, units, start, diverged)
+    return Replay(signals, units, start, diverged, interrupted=len(rows) <= len(command_rad) and not diverged)
 
 
 # --- the stage ---------------------------------------------------------------
@@ -379,28 +403,36 @@ def _replay_formulation(run: RunFolder, folder: Path, name: str, linear: TimeHis
 
 def _fly_all(run: RunFolder, folder: Path, sim: Simulation, start: TrimPoint, envelope: Envelope,
              histories: dict[str, TimeHistory], commands: dict[str, np.ndarray],
-             progress: bool) -> tuple[dict[str, FormulationValidation], list[str], list[Path]]:
-    """Fly each formulation's command (rad, by name) into ``folder``: (results, error lines, figures)."""
+             progress: bool) -> tuple[dict[str, FormulationValidation], list[str], list[Path], list[str]]:
+    """Fly each formulation's command (rad, by name) into ``folder``: (results, error lines, figures, not flown).
+
+    After Ctrl-C no further formulation is flown (they are returned as not
+    flown), and if that stopped a replay or kept one from being flown, no figure is drawn.
+    """
     from flightval import jsbsim_script, plots
 
-    results, errors = {}, []
+    results, errors, not_flown = {}, [], []
     with runfolder.writing_into(folder):
         jsbsim_script.write_jsbsim_root(runfolder.jsbsim_root(folder), sim, start)
         properties = jsbsim_script.start_properties(sim.spec, start, run.scenario, sim.engine_properties())
         for name in run.solved:
+            if interrupt.requested():
+                not_flown.append(name)
+                continue
             began = time.perf_counter()
             results[name], error = _replay_formulation(run, folder, name, histories[name], commands[name], sim,
                                                        properties, envelope)
             errors += [error] if error else []
-            if progress:
+            if progress and not interrupt.requested():
                 outcome = (f"left the envelope {results[name].replay.diverged}" if error else
                            f"psi(tf) {results[name].psi_tf_nonlinear_deg:.3f} deg")
                 _note(f"validate {name}: flown in JSBSim in {time.perf_counter() - began:.1f} s, {outcome}")
-        flown = {name: r for name, r in results.items() if not r.replay.diverged}
+        flown = {name: r for name, r in results.items() if r.replay.status == "ok"}
+        stopped = bool(not_flown) or any(r.replay.interrupted for r in results.values())
         figures = runfolder.write_figures(folder, "validate", plots.validation_figures(
             {n: r.linear for n, r in flown.items()}, {n: r.replay.history for n, r in flown.items()},
-            run.scenario, run.trim)) if flown else []
-    return results, errors, figures
+            run.scenario, run.trim)) if flown and not stopped else []
+    return results, errors, figures, not_flown
 
 
 def replay_aircraft(run: RunFolder, aircraft: str | None = None,
@@ -489,6 +521,9 @@ def validate_run(run_dir: str | Path, aircraft: str | None = None, aircraft_dir:
         The folder is not a complete optimize run (:func:`flightval.runfolder.read_run`),
         has no solved formulation, its aircraft copy is missing or changed, the aircraft
         or a time history does not fit its scenario, or a command is outside its bounds.
+    flightval.interrupt.Interrupted
+        Ctrl-C before anything was flown (nothing was written). Ctrl-C later
+        stops the replays (see the module docstring; ``Validation.interrupted``).
     """
     run = runfolder.read_run(run_dir)
     if not run.solved:
@@ -508,18 +543,27 @@ def validate_run(run_dir: str | Path, aircraft: str | None = None, aircraft_dir:
         _note(f"validate: flying {spec.directory}, which differs from the run's copy of its aircraft in "
               f"{', '.join(differs)}; the run's trim is "
               + (f"no longer a trim of these files ({residual})" if residual else "still a trim of these files"))
+    if run.interrupted:
+        _note(f"validate: {run.path} was interrupted (Ctrl-C during {run.summary.get('interrupted_during')}); "
+              f"flying what it solved: " + ", ".join(
+                  f"{name} ({run.summary['formulations'][name]['status']})" for name in run.solved))
+    interrupt.check("before anything was flown; nothing was written")
     folder = runfolder.new_validation_dir(run.path)
-    results, errors, figures = _fly_all(run, folder, sim, start, envelope, histories, commands, progress)
+    results, errors, figures, not_flown = _fly_all(run, folder, sim, start, envelope, histories, commands,
+                                                   progress)
+    formulations = {name: r.summary(run.scenario) for name, r in results.items()}
+    formulations.update({name: {"status": NOT_FLOWN} for name in not_flown})
+    validation = Validation(run, folder, spec.directory, results, errors, figures, differs, not_flown)
     runfolder.write_validation(folder, {
         "run_dir": str(run.path), "validation_dir": str(folder), "versions": runfolder.versions(),
         "aircraft": {"name": spec.name, "flown": str(spec.directory), "differs_from_run": differs},
         "jsbsim_dt_s": sim.dt_s, "frames_per_sample": frames_per_sample(run.scenario, sim),
         "envelope": envelope.to_dict(),
-        "formulations": {name: r.summary(run.scenario) for name, r in results.items()},
+        "formulations": formulations,
         "figures": [p.name for p in figures], "errors": errors,
         "notes": {"psi": "psi_tf_*_deg: heading change from the trim at tf; JSBSim heading is clockwise "
-                         "positive, so a turn to the left is negative"}})
-    return Validation(run, folder, spec.directory, results, errors, figures, differs)
+                         "positive, so a turn to the left is negative"}}, interrupted=validation.interrupted)
+    return validation
 
 
 def _note(message: str) -> None:

@@ -234,8 +234,8 @@ def test_time_limit_without_incumbent_says_so(earlier_run):
     assert result.returncode == 1
     errors = [line for line in result.stderr.splitlines() if line.startswith("flightval optimize: error:")]
     assert errors == ["flightval optimize: error: mld-paper: no feasible command found within the time limit of "
-                      "0.001 s; raise --time-limit, or use --solver highspy, which starts the MILP from the "
-                      "heuristic's incumbent"]
+                      "0.001 s (CasADi passes HiGHS no start); raise --time-limit, or use --solver highspy, which "
+                      "starts HiGHS from the heuristic's point"]
     assert "Traceback" not in result.stderr
     _assert_untouched(runs, earlier)
 

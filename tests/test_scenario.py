@@ -170,7 +170,8 @@ rate_limit_deg_s = [-40.0, 40.0]
 BAD_INPUTS = {
     "unknown solver key": (
         [("time_limit_s = 120.0", "time_limit = 120.0")],
-        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend, encoding)"),
+        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend, encoding, "
+        "lp_time_limit_s)"),
     "unknown top-level key": (
         [('aircraft = "twin_turboprop"', 'aircraft = "twin_turboprop"\ncolour = "red"')],
         "unknown key 'colour' (known: name, description, aircraft,"),
@@ -287,6 +288,12 @@ BAD_INPUTS = {
     "time limit negative": (
         [("time_limit_s = 120.0", "time_limit_s = -1")],
         "solver.time_limit_s must be positive, got -1"),
+    "LP time limit negative": (
+        [('encoding = "big-m"', 'encoding = "big-m"\nlp_time_limit_s = -5')],
+        "solver.lp_time_limit_s must be positive, got -5"),
+    "LP time limit a string": (
+        [('encoding = "big-m"', 'encoding = "big-m"\nlp_time_limit_s = "600"')],
+        'solver.lp_time_limit_s must be a number, got a string ("600")'),
     "aircraft a path": (
         [('aircraft = "twin_turboprop"', 'aircraft = "../twin_turboprop"')],
         "aircraft must be an aircraft's folder name"),
@@ -311,6 +318,9 @@ BAD_INPUTS = {
     "time limit of 1e9 s": (
         [("time_limit_s = 120.0", "time_limit_s = 1e9")],
         "solver.time_limit_s must be within 0 to 604800 s (a week at most), got 1000000000.0"),
+    "LP time limit of 1e9 s": (
+        [('encoding = "big-m"', 'encoding = "big-m"\nlp_time_limit_s = 1e9')],
+        "solver.lp_time_limit_s must be within 0 to 604800 s (a week at most), got 1000000000.0"),
     "airspeed of 1e6 m/s": (
         [("airspeed_mps = 67.0", "airspeed_mps = 1e6")],
         "flight_condition.airspeed_mps must be within 0 to 1000 m/s (true airspeed up to about Mach 3), "

@@ -1,0 +1,310 @@
+"""Ctrl-C (issue 13, item 1) and what stderr shows while optimize runs (item 12).
+
+A real SIGINT goes to a subprocess ``python -m flightval optimize`` at the
+moments a user presses Ctrl-C, each timed by the progress line that precedes
+it: during the LP, during the heuristic, inside HiGHS's branch and bound, and
+a second one while a solver that calls nothing back is still computing. Each
+checks the exit status, the one line on stderr, that there is no traceback,
+and what summary.json says. validate is interrupted in-process, by a SIGINT
+the replay sends itself at a chosen sample, and a real one through the CLI.
+Horizons are short (2 s, 100 samples) but for the LP, which needs the
+reference's 4 s to be caught solving.
+"""
+
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from flightval import cli, interrupt
+from flightval.aircraft import Simulation
+from flightval.errors import FlightvalError
+from flightval.optimize import run_optimize
+from flightval.runfolder import read_run, read_time_history
+from flightval.scenario import load_scenario
+from flightval.solve import ProgressPrinter
+
+SHORT = dict(final_time_s=2.0, samples=100, time_limit_s=6.0)
+INTERRUPTED_LINE = "flightval optimize: interrupted (Ctrl-C) "
+
+
+@dataclass
+class Stopped:
+    """A command sent SIGINT: its exit status, stderr up to the line that timed the signal and after it, stdout."""
+
+    returncode: int
+    before: list[str]
+    after: list[str]
+    stdout: str
+    ended_after_s: float  # from the last SIGINT to the end of the process
+
+    @property
+    def stderr(self) -> str:
+        return "\n".join(self.before + self.after)
+
+
+def interrupted(args, when: str, *, delay_s: float = 0.0, second_after_s: float | None = None) -> Stopped:
+    """Run ``python -m flightval ARGS``; send SIGINT ``delay_s`` after the first stderr line matching ``when``.
+
+    With ``second_after_s``, a second SIGINT follows that much later.
+    """
+    process = subprocess.Popen([sys.executable, "-m", "flightval", *map(str, args)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    watchdog = threading.Timer(300, process.kill)
+    watchdog.start()
+    before = []
+    for line in process.stderr:
+        before.append(line.rstrip("\n"))
+        if re.search(when, line):
+            break
+    else:
+        raise AssertionError(f"no stderr line matched {when!r}: {before}")
+    time.sleep(delay_s)
+    process.send_signal(signal.SIGINT)
+    if second_after_s is not None:
+        time.sleep(second_after_s)
+        process.send_signal(signal.SIGINT)
+    last_signal = time.perf_counter()
+    stdout, rest = process.communicate()
+    ended = time.perf_counter() - last_signal
+    watchdog.cancel()
+    return Stopped(process.returncode, before, rest.splitlines(), stdout, ended)
+
+
+def one_interrupted_line(stopped: Stopped) -> str:
+    """The one line stderr got after the SIGINT; no traceback anywhere."""
+    assert "Traceback" not in stopped.stderr and "KeyboardInterrupt" not in stopped.stderr, stopped.stderr
+    assert len(stopped.after) == 1, stopped.after
+    assert stopped.after[0].startswith(INTERRUPTED_LINE), stopped.after
+    return stopped.after[0]
+
+
+def summary_of(stopped: Stopped) -> tuple[Path, dict]:
+    run_dir = Path(re.search(r"run folder (\S+)", stopped.before[0])[1])
+    return run_dir, json.loads((run_dir / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def short_scenario(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scenario") / "short.toml"
+    path.write_text(load_scenario().with_overrides(**SHORT).to_toml())
+    return path
+
+
+# --- optimize, interrupted at three moments -------------------------------------------------
+
+def test_ctrl_c_during_the_lp_keeps_the_inputs_marks_the_run_and_validate_refuses_it(tmp_path):
+    # half a second into the reference LP's 2 to 4 s of simplex iterations
+    stopped = interrupted(["optimize", "--out", tmp_path], r"^constraints: .* built in", delay_s=0.5)
+    assert stopped.returncode == interrupt.EXIT_STATUS == 130
+    line = one_interrupted_line(stopped)
+    assert line.startswith(INTERRUPTED_LINE + "during constraints; kept no solution; not run: mld-paper"), line
+    run_dir, summary = summary_of(stopped)
+    assert (summary["complete"], summary["interrupted"], summary["interrupted_during"]) == (False, True, "constraints")
+    lp, milp = summary["formulations"]["constraints"], summary["formulations"]["mld-paper"]
+    assert (lp["status"], lp["solved"], lp["dual_bound_deg"], lp["psi_tf_deg"]) == ("interrupted", False, None, None)
+    assert lp["solver"]["message"] == "Interrupted by user"  # HiGHS's simplex stopped, not a solve that failed
+    assert (milp["status"], milp["solved"], milp["solver"]) == ("not run", False, None)
+    assert summary["errors"] == []
+    assert not (run_dir / "constraints.csv").exists()
+    with pytest.raises(FlightvalError, match="interrupted run folder .Ctrl-C during constraints, before any "
+                                             "formulation had a solution: nothing to replay"):
+        read_run(run_dir)
+    refused = subprocess.run([sys.executable, "-m", "flightval", "validate", run_dir], capture_output=True, text=True,
+                             timeout=120)
+    assert refused.returncode == 1 and refused.stderr.count("\n") == 1, refused.stderr
+    assert "interrupted run folder" in refused.stderr and "Traceback" not in refused.stderr
+
+
+def test_ctrl_c_during_the_heuristic_keeps_its_incumbent_with_no_bound_and_validate_flies_it(tmp_path,
+                                                                                               short_scenario):
+    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--json"],
+                          r"\[mld-paper\] heuristic pattern 1:")
+    assert stopped.returncode == 130
+    line = one_interrupted_line(stopped)
+    run_dir, summary = summary_of(stopped)
+    milp = summary["formulations"]["mld-paper"]
+    best = milp["heuristic"]["best_deg"]
+    assert line == (f"{INTERRUPTED_LINE}during mld-paper; kept constraints optimal "
+                    f"{summary['formulations']['constraints']['objective_deg']:.3f} deg, mld-paper interrupted "
+                    f"{best:.3f} deg; {run_dir / 'summary.json'} marks the run interrupted")
+    assert summary["formulations"]["constraints"]["status"] == "optimal"
+    # HiGHS never started: the heuristic's point, and no bound at all rather than a made-up one
+    assert (milp["status"], milp["solved"], milp["objective_deg"]) == ("interrupted", True, best)
+    assert (milp["dual_bound_deg"], milp["gap"]) == (None, None)
+    assert milp["solver"]["message"] == "not started: interrupted; heuristic's incumbent"
+    assert read_time_history(run_dir / "mld-paper.csv").rows == SHORT["samples"] + 1
+    printed = json.loads(stopped.stdout)  # --json: one valid object, interrupted included
+    assert printed["interrupted"] == line.removeprefix("flightval optimize: ")
+    assert (printed["mld-paper"]["status"], printed["mld-paper"]["dual_bound_deg"]) == ("interrupted", None)
+    assert not (run_dir / "validation.json").exists()  # Ctrl-C: no replay
+    run = read_run(run_dir)
+    assert run.interrupted and run.solved == ("constraints", "mld-paper")
+    flown = subprocess.run([sys.executable, "-m", "flightval", "validate", run_dir, "--quiet"], capture_output=True,
+                           text=True, timeout=120)
+    assert flown.returncode == 0, flown.stderr
+    assert flown.stderr == (f"validate: {run_dir} was interrupted (Ctrl-C during mld-paper); flying what it solved: "
+                            "constraints (optimal), mld-paper (interrupted)\n")
+    assert read_run(run_dir).validation()["formulations"]["mld-paper"]["status"] == "ok"
+
+
+def test_ctrl_c_inside_highs_stops_branch_and_bound_with_its_incumbent_and_bound(tmp_path, short_scenario):
+    # timed on the first progress line with a bound: branch and bound then has 4 s of its 12 s limit left
+    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--time-limit", 12],
+                          r"\[mld-paper\] +[0-9.]+ s +incumbent +-?[0-9.]+ +bound +-?[0-9]")
+    assert stopped.returncode == 130
+    line = one_interrupted_line(stopped)
+    assert line.startswith(INTERRUPTED_LINE + "during mld-paper; kept constraints optimal"), line
+    run_dir, summary = summary_of(stopped)
+    milp = summary["formulations"]["mld-paper"]
+    # HiGHS itself stopped (before: a KeyboardInterrupt in its callback, "Solve error", bound 0.0, exit 0)
+    assert (milp["status"], milp["solver"]["message"], milp["solved"]) == ("interrupted", "Interrupted by user", True)
+    assert milp["objective_deg"] <= milp["heuristic"]["best_deg"] + 1e-9  # HiGHS started from it
+    # the bound as HiGHS had it when stopped: at least the one printed before, at most the incumbent
+    printed = float(re.search(r"bound +(-?[0-9.]+)", stopped.before[-1])[1])
+    assert printed - 5e-4 <= milp["dual_bound_deg"] <= milp["objective_deg"]
+    assert milp["dual_bound_deg"] == milp["solver"]["dual_bound"] and milp["gap"] > 0.0
+    assert summary["errors"] == [] and summary["interrupted"] is True
+    assert read_run(run_dir).solved == ("constraints", "mld-paper")
+    assert re.search(r"mld-paper +-?[0-9.]+ +-?[0-9.]+ +- +[0-9.]+ +interrupted", stopped.stdout), stopped.stdout
+
+
+def test_second_ctrl_c_ends_at_once_while_the_solver_computes_and_leaves_nothing_complete(tmp_path, short_scenario):
+    # CasADi's HiGHS calls nothing back: the first Ctrl-C cannot stop it before its 6 s limit; the second ends it all
+    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--solver", "casadi",
+                           "--formulation", "mld"], r"^mld-paper: .* built in", delay_s=0.5, second_after_s=0.5)
+    assert stopped.returncode == -signal.SIGINT  # ended by the signal itself, as a shell shows it: 130
+    assert stopped.ended_after_s < 2.0  # while the MILP had 5 s of its limit left
+    assert "Traceback" not in stopped.stderr and "KeyboardInterrupt" not in stopped.stderr
+    assert not any(line.startswith(INTERRUPTED_LINE) for line in stopped.after)
+    run_dir = Path(re.search(r"run folder (\S+)", stopped.before[0])[1])
+    assert not (run_dir / "summary.json").exists()
+    with pytest.raises(FlightvalError, match="incomplete run folder .no summary.json"):
+        read_run(run_dir)
+
+
+# --- validate, interrupted ------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def solved_run(tmp_path_factory, short_scenario):
+    """A complete, unvalidated run folder with two solved formulations."""
+    scenario = load_scenario(short_scenario).with_overrides(time_limit_s=2.0)
+    return run_optimize(scenario, ["both"], out=tmp_path_factory.mktemp("runs"), progress=False).run_dir
+
+
+def test_ctrl_c_during_a_replay_stops_it_at_the_next_sample_and_the_validation_is_not_complete(
+        solved_run, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    run_dir = Path(shutil.copytree(solved_run, tmp_path / "run"))
+    steps, at_step = [0], 10
+    step = Simulation.step
+
+    def pressing_ctrl_c(sim, frames=1):
+        steps[0] += 1
+        if steps[0] == at_step:
+            os.kill(os.getpid(), signal.SIGINT)  # a real SIGINT, at the replay's 10th sample
+        step(sim, frames)
+
+    monkeypatch.setattr(Simulation, "step", pressing_ctrl_c)
+    capsys.readouterr()
+    handler = signal.getsignal(signal.SIGINT)
+    status = cli.main(["validate", str(run_dir)])
+    out, err = capsys.readouterr()
+    assert status == 130
+    assert err.splitlines()[-1] == (
+        f"flightval validate: interrupted (Ctrl-C); flown: none; stopped: constraints; not flown: mld-paper; "
+        f"{run_dir / 'validation.json'} marks the validation interrupted")
+    assert "Traceback" not in err and signal.getsignal(signal.SIGINT) is handler
+    validation = json.loads((run_dir / "validation.json").read_text())
+    assert (validation["complete"], validation["interrupted"]) == (False, True)
+    replay = validation["formulations"]["constraints"]
+    dt = load_scenario(run_dir / "scenario.toml").dt_s
+    assert replay["status"] == "interrupted" and replay["psi_tf_nonlinear_deg"] is None
+    assert replay["flown_until_s"] == pytest.approx(at_step * dt)  # the sample under way is finished, no more
+    assert read_time_history(run_dir / "constraints_nonlinear.csv").rows == at_step + 1
+    assert validation["formulations"]["mld-paper"] == {"status": "not flown"}
+    assert validation["figures"] == [] and not (run_dir / "validation_attitude.png").exists()
+    with pytest.raises(FlightvalError, match="not validated"):
+        read_run(run_dir).validation()
+    # the next validation is a new one beside it, and the one a reader gets
+    monkeypatch.setattr(Simulation, "step", step)
+    assert cli.main(["validate", str(run_dir), "--quiet"]) == 0
+    assert read_run(run_dir).validation_dir() == run_dir / "validation-2"
+    assert json.loads((run_dir / "validation.json").read_text()) == validation  # left as it was
+
+
+def test_ctrl_c_during_validate_in_a_subprocess_is_one_line_and_exit_130(solved_run, tmp_path):
+    import shutil
+
+    run_dir = Path(shutil.copytree(solved_run, tmp_path / "run"))
+    stopped = interrupted(["validate", run_dir], r"^validate constraints: flown")
+    assert stopped.returncode == 130
+    assert "Traceback" not in stopped.stderr and len(stopped.after) == 1, stopped.after
+    assert stopped.after[0].startswith("flightval validate: interrupted (Ctrl-C); flown: constraints; "), stopped.after
+    validation = json.loads((run_dir / "validation.json").read_text())
+    assert (validation["complete"], validation["interrupted"]) == (False, True)
+    assert validation["formulations"]["constraints"]["status"] == "ok"
+    assert validation["formulations"]["mld-paper"]["status"] != "ok"
+
+
+# --- the mechanism ----------------------------------------------------------------------------
+
+def test_handling_sets_the_flag_once_gives_sigint_its_default_action_and_restores_the_handler():
+    before = signal.getsignal(signal.SIGINT)
+    with interrupt.handling():
+        assert not interrupt.requested()
+        interrupt.check("never raised")
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)  # the handler runs at the next bytecode
+        assert interrupt.requested()
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_DFL  # a second Ctrl-C ends the process
+        with pytest.raises(interrupt.Interrupted, match="during the test"):
+            interrupt.check("during the test")
+    assert not interrupt.requested() and signal.getsignal(signal.SIGINT) is before
+
+
+# --- stderr while optimize runs (item 12) ---------------------------------------------------------
+
+def test_quiet_prints_nothing_on_stderr_not_even_the_highs_banner(short_scenario, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "flightval", "optimize", "--scenario", short_scenario, "--out",
+                           tmp_path, "--quiet", "--no-validate", "--time-limit", "1"], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert "Running HiGHS" not in done.stdout
+
+
+def test_progress_has_the_lp_start_and_end_no_banner_and_no_line_twice(short_scenario, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "flightval", "optimize", "--scenario", short_scenario, "--out",
+                           tmp_path, "--no-validate"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.splitlines()
+    assert not any("HiGHS" in line for line in lines)
+    start = next(i for i, line in enumerate(lines) if re.match(r"constraints: \d+ variables .* built in", line))
+    end = re.fullmatch(r"constraints: optimal, objective (-?[0-9.]+) deg, after ([0-9.]+) s of its 600 s",
+                       lines[start + 1])
+    assert end, lines
+    assert float(end[1]) == pytest.approx(json.loads(next(tmp_path.glob("*/summary.json")).read_text())
+                                          ["formulations"]["constraints"]["objective_deg"], abs=5e-4)
+    # branch and bound: one line at most every ProgressPrinter.every_s (the last one was printed again at its end)
+    times = [float(m[1]) for m in (re.match(r"  \[mld-paper\] +([0-9.]+) s", line) for line in lines) if m]
+    assert times, lines
+    assert all(b - a >= ProgressPrinter("x").every_s for a, b in zip(times, times[1:])), times
+    assert len(lines) == len(set(lines)), lines
+    milp = re.fullmatch(r"mld-paper: (\w+), objective (-?[0-9.]+) deg, bound (\S+)( deg)?, gap (.+), after "
+                        r"([0-9.]+) s of its 6 s", lines[-1])
+    assert milp, lines[-1]
+    summary = json.loads(next(tmp_path.glob("*/summary.json")).read_text())["formulations"]["mld-paper"]
+    assert milp[1] == summary["status"] and float(milp[2]) == pytest.approx(summary["objective_deg"], abs=5e-4)
+    assert milp[5] == (f"{100 * summary['gap']:.2f} %" if summary["gap"] is not None else "-")
+    assert math.isfinite(float(milp[6]))
