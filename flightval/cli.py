@@ -8,6 +8,7 @@ line on stderr and exit with status 1 (2 for malformed arguments).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -244,6 +245,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise FlightvalError("--workers sizes a local cluster; with --scheduler the workers are those started "
                              "with `dask worker ADDRESS`: give one of the two")
     spec = load_sweep(args.sweep)
+    if args.aircraft is not None:
+        # the base scenario's aircraft is the one checked and shipped to the workers; a [vary] key with one
+        # value is an override every case shares, which sweep.toml records
+        spec = dataclasses.replace(spec, base=spec.base.with_overrides(aircraft=args.aircraft),
+                                   vary={**spec.vary, "aircraft": [args.aircraft]})
     try:
         run = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
                         aircraft_dir=args.aircraft_dir)
@@ -349,7 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a running Dask scheduler, e.g. tcp://host:8786, instead of a local cluster")
     p.add_argument("--out", default=None, help="the sweep folder (default: runs/sweep-<name>)")
     p.add_argument("--json", action="store_true", help="print sweep_dir, engine and every case as one JSON object")
-    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the base scenario's "
+                                   "`aircraft` (every case is checked against it)")
     p.set_defaults(handler=_cmd_sweep)
     return parser
 

@@ -161,6 +161,14 @@ def test_a_bad_case_is_one_line_before_anything_runs(tmp_path, vary, says):
     assert not (tmp_path / "out").exists()
 
 
+def test_an_unknown_aircraft_given_on_the_command_line_is_one_line_before_anything_runs(tmp_path):
+    result = sweep("example", "--aircraft", "my_plane", "--out", tmp_path / "out", timeout=60)
+    assert result.returncode == 1
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("flightval sweep: error: unknown aircraft 'my_plane'") and "Traceback" not in line
+    assert not (tmp_path / "out").exists()
+
+
 def test_ctrl_c_keeps_the_finished_case_and_a_rerun_resumes(tmp_path):
     # case 0 is done in a few seconds; case 1, given 3 s for its MILP, is still running at Ctrl-C
     path = sweep_file(tmp_path, "interrupted", jams="[[-2.0, 2.0]]", vary='"solver.time_limit_s" = [1.0, 3.0]\n')
