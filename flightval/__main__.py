@@ -7,4 +7,5 @@ signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 from flightval.cli import main  # noqa: E402
 
+signal.signal(signal.SIGINT, signal.default_int_handler)
 sys.exit(main())

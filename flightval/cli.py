@@ -12,6 +12,7 @@ ends the process at once.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -406,7 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print sweep_dir, engine and every case as one JSON object")
     _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the base scenario's "
                                    "`aircraft` (every case is checked against it)")
-    p.set_defaults(handler=_cmd_sweep)
+    # the sweep's client waits on Dask, which only a KeyboardInterrupt stops: it handles Ctrl-C itself
+    p.set_defaults(handler=_cmd_sweep, handles_ctrl_c=True)
     return parser
 
 
@@ -418,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        with interrupt.handling():
+        with contextlib.nullcontext() if getattr(args, "handles_ctrl_c", False) else interrupt.handling():
             return args.handler(args)
     except interrupt.Interrupted as stopped:
         print(f"flightval {args.command}: interrupted (Ctrl-C) {stopped}", file=sys.stderr)

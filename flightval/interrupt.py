@@ -66,6 +66,22 @@ def _on_sigint(signum, frame) -> None:
 
 
 @contextlib.contextmanager
+def stopping_solvers() -> Iterator[None]:
+    """The flag set for the block only, so that the solver running in another thread stops at its next callback.
+
+    For a KeyboardInterrupt outside :func:`handling` (flightval used from a
+    notebook or a script): the solver it interrupted the wait for must not
+    go on computing in the background.
+    """
+    global _requested
+    before, _requested = _requested, True
+    try:
+        yield
+    finally:
+        _requested = before
+
+
+@contextlib.contextmanager
 def handling() -> Iterator[None]:
     """Run the block with Ctrl-C handled as the module docstring says; the flag is cleared on entry and exit.
 

@@ -217,7 +217,12 @@ def in_worker_thread(call):
 
     worker = threading.Thread(target=run, name="solver", daemon=True)
     worker.start()
-    worker.join()  # signal handlers run during the wait (POSIX)
+    try:
+        worker.join()  # signal handlers run during the wait (POSIX)
+    except KeyboardInterrupt:  # Ctrl-C outside the command line's handling: stop the solver, then pass it on
+        with interrupt.stopping_solvers():
+            worker.join()
+        raise
     if "error" in outcome:
         raise outcome["error"]
     return outcome["value"]

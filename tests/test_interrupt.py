@@ -273,6 +273,21 @@ def test_handling_sets_the_flag_once_gives_sigint_its_default_action_and_restore
     assert not interrupt.requested() and signal.getsignal(signal.SIGINT) is before
 
 
+def test_ctrl_c_outside_the_command_line_stops_the_solver_it_interrupts():
+    """A notebook's interrupt: KeyboardInterrupt, as before, and no HiGHS left computing in the background."""
+    from flightval.pipeline import build_problem
+    from flightval.problem import transcribe
+    from flightval.solve import solve
+
+    tr = transcribe(build_problem(load_scenario()).problem, "constraints")  # 2 to 4 s of simplex
+    threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()
+    with pytest.raises(KeyboardInterrupt):
+        solve(tr, "highspy", load_scenario().solver)
+    assert not any(t.name == "solver" and t.is_alive() for t in threading.enumerate())
+    assert not interrupt.requested()
+    assert solve(tr, "highspy", load_scenario().solver).status == "optimal"
+
+
 # --- stderr while optimize runs (item 12) ---------------------------------------------------------
 
 def test_quiet_prints_nothing_on_stderr_not_even_the_highs_banner(short_scenario, tmp_path):
