@@ -118,7 +118,8 @@ class Diagnosis:
         else:
             text = "which conditions take part was not decided"
         if self.undecided:
-            text += f" (not decided in time: {', '.join(self.undecided)})"
+            text += (" (not decided before the analysis stopped, at its time limit or Ctrl-C: "
+                     f"{', '.join(self.undecided)})")
         return text
 
 

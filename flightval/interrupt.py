@@ -16,9 +16,12 @@ back, too), with no traceback; a shell reports it as 130 as well. Every file
 is written atomically and each completion mark last, so what that leaves is
 incomplete and never looks finished.
 
-Python runs a signal handler only when its main thread runs Python code, so
-the flag is set at HiGHS's next callback, or when a C call that calls nothing
-back (HiGHS's presolve, CasADi's HiGHS) returns.
+Python runs a signal handler only when its main thread runs Python code,
+which is why solvers run in a thread of their own while the main thread
+waits (:func:`flightval.solve.in_worker_thread`): the flag is set at once,
+and read at HiGHS's next callback. Outside :func:`handling` (a notebook, a
+script) Ctrl-C raises KeyboardInterrupt as usual, and
+:func:`stopping_solvers` stops the solver it interrupted the wait for.
 """
 
 from __future__ import annotations

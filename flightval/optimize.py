@@ -123,7 +123,7 @@ class OptimizeRun:
         return bool(self.not_run) or any(r.solve.status == "interrupted" for r in self.results.values())
 
     def summaries(self) -> dict[str, dict]:
-        """Every formulation asked for, in solving order: its :meth:`FormulationResult.summary`, or :func:`not_run_summary`."""
+        """Every formulation asked for, in order: its :meth:`FormulationResult.summary` or :func:`not_run_summary`."""
         found = {name: r.summary() for name, r in self.results.items()}
         return {**found, **{name: not_run_summary(name) for name in self.not_run}}
 
@@ -245,7 +245,7 @@ def _outcome(result: FormulationResult, is_milp: bool, limit_s: float) -> str:
 
 
 class _Diagnosis:
-    """Which conditions make the problem infeasible (:func:`flightval.infeasibility.diagnose`), found once, when asked."""
+    """Which conditions make the problem infeasible (:func:`flightval.infeasibility.diagnose`), found once if asked."""
 
     def __init__(self, problem: OptimalControlProblem, scenario: Scenario, progress: bool):
         self.problem, self.scenario, self.progress, self.text = problem, scenario, progress, None

@@ -679,7 +679,7 @@ def write_nonlinear(validation_dir: Path, formulation: str, history: TimeHistory
 
 
 def write_validation(validation_dir: Path, validation: dict, interrupted: bool = False) -> Path:
-    """Write validation.json, the last file of validate: ``validation`` marked complete (or interrupted), with the files' notes."""
+    """Write validation.json, validate's last file: ``validation`` marked complete (or interrupted), with the notes."""
     return write_json(Path(validation_dir) / VALIDATION_FILE, {**validation, "files": VALIDATION_FILES,
                                                                "complete": not interrupted,
                                                                "interrupted": interrupted})
@@ -753,7 +753,7 @@ def _is_complete(path: Path) -> bool:
 
 
 def _completed(folder: Path, name: str, why_missing: str, stage: str) -> dict:
-    """The JSON completion mark ``name`` of ``folder`` (complete, or interrupted); one line naming what is missing otherwise."""
+    """The JSON completion mark ``name`` of ``folder`` (complete or interrupted); else one line on what is missing."""
     path = folder / name
     if not path.is_file():
         raise FlightvalError(f"{folder}: incomplete run folder (no {name}: {why_missing}); "

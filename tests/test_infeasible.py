@@ -114,8 +114,9 @@ def test_conditions_that_take_part_together_are_said_to():
 
 def test_what_was_not_decided_in_time_is_said():
     sentence = Diagnosis(("without terminal.phi_deg = 80",), (), ("with controls.roll_angle.limit_deg removed",))
-    assert sentence.sentence() == ("it becomes feasible without terminal.phi_deg = 80 (not decided in time: with "
-                                   "controls.roll_angle.limit_deg removed)")
+    assert sentence.sentence() == ("it becomes feasible without terminal.phi_deg = 80 (not decided before the "
+                                   "analysis stopped, at its time limit or Ctrl-C: with controls.roll_angle.limit_deg "
+                                   "removed)")
 
 
 # --- item 7: the LP's own time limit ---------------------------------------------------------------
