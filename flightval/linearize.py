@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.linalg
 
+from flightval import interrupt
 from flightval.aircraft import (AircraftSpec, RigidBodyState, SavedState, Simulation, command_signal,
                                 position_state, rate_state, surface_of_state)
 from flightval.errors import FlightvalError
@@ -380,6 +381,11 @@ def linearize_along(sim: Simulation, flown: Sequence[SavedState], step_scale: fl
     -------
     TrajectoryLinearization
         A_k, B_k and f at (x_k, u_k), k = 0..N-1.
+
+    Raises
+    ------
+    flightval.interrupt.Interrupted
+        Ctrl-C, checked before each sample.
     """
     if len(flown) < 2:
         raise FlightvalError("a trajectory to linearize along needs at least two samples")
@@ -393,6 +399,7 @@ def linearize_along(sim: Simulation, flown: Sequence[SavedState], step_scale: fl
         np.empty((N, len(loop.states)))
     with unlimited_surfaces(sim):
         for k in range(N):
+            interrupt.check(f"while linearizing along the flight (sample {k} of {N})")
             sim.restore_state(flown[k])  # what differencing leaves alone: position, engines, fuel
             f[k], A[k], B[k], *_ = _central_differences(loop, x[k], u[k], step_scale)
             _zero_noise({"A": A[k], "B": B[k]})

@@ -38,7 +38,7 @@ from flightval.optimize import FormulationResult, replay_checks
 from flightval.options import SolverOptions
 from flightval.pipeline import ProblemSetup, problem_from_scenario
 from flightval.problem import OptimalControlProblem, TimeVaryingModel, Transcription, transcribe
-from flightval import runfolder
+from flightval import interrupt, runfolder
 from flightval.runfolder import refined_name
 from flightval.search import HEURISTIC_SHARE, keep_heuristic_incumbent
 from flightval.solve import SolveResult, solve
@@ -325,6 +325,8 @@ class Refinement:
     problem: OptimalControlProblem | None = None
     message: str | None = None
     time_s: float = 0.0
+    #: Ctrl-C ended it: the iterations are the ones done before (:mod:`flightval.interrupt`)
+    interrupted: bool = False
 
     @property
     def best(self) -> Iteration:
@@ -341,7 +343,8 @@ class Refinement:
         return {"psi_tf_refined_deg": _degrees_or_none(best.predicted_psi_tf_rad),
                 "psi_tf_refined_nonlinear_deg": _degrees_or_none(best.flown_psi_tf_rad),
                 "refine_iterations": len(self.iterations) - 1, "kept_iteration": self.kept,
-                "refine_converged": self.converged, "refine_message": self.message, "time_s": self.time_s,
+                "refine_converged": self.converged, "refine_message": self.message,
+                "refine_interrupted": self.interrupted, "time_s": self.time_s,
                 "tolerance_deg": math.degrees(TOLERANCE_RAD),
                 "iterations": [iteration.to_dict() for iteration in self.iterations]}
 
@@ -373,7 +376,7 @@ class _Refiner:
         self.sense = 1.0 if scenario.objective.sense == "minimize" else -1.0
         self.budget = Budget(scenario.refine_time_limit_s)
         # the LPs of these problems are solved cold a few times each: the interior point is the quicker
-        self.options = dataclasses.replace(scenario.solver, lp_solver="ipm")
+        self.options = dataclasses.replace(scenario.solver, lp_method="ipm")
         self.offset = setup.trim.value(template.control)
         self.logic = logic_actuators(template, formulation)
         self.units = {state: template.model.states[template.model.state_index(state)].unit
@@ -389,7 +392,7 @@ class _Refiner:
         setup = self.setup
         replay = fly(setup.linearization.sim, setup.trim, setup.scenario, iteration.command_rad, save_states=True)
         iteration.diverged = replay.diverged
-        if not replay.diverged:
+        if replay.status == "ok":  # neither diverged nor cut short by Ctrl-C
             iteration.flown_psi_tf_rad = float(replay.heading_change_rad[-1])
             iteration.flown_terminal_error = {state: float(replay.signals[state][-1] - value)
                                               for state, value in setup.scenario.terminal.items()}
@@ -430,6 +433,22 @@ class _Refiner:
                               step_rad=float(np.max(np.abs(command - best.command_rad))),
                               predicted_terminal_error=terminal_error(problem, result.states))
         return iteration, result
+
+
+    def iterate(self, number: int, best: Iteration, radius_rad: float, budget: Budget):
+        """Iteration ``number``: solved around ``best``, flown and judged; (Iteration, result, replay), the
+        result and replay None where no command was found. None when Ctrl-C cut the solve or the flight short."""
+        try:
+            iteration, candidate = self.solve(number, best, radius_rad, budget)
+        except interrupt.Interrupted:  # while linearizing along the flight
+            return None
+        replay = self.fly(iteration) if candidate is not None else None
+        if interrupt.requested():
+            return None
+        if candidate is not None:
+            self.judge(iteration, best)
+        iteration.time_s = self.budget.elapsed_s()
+        return iteration, candidate, replay
 
 
 def agrees(iteration: Iteration) -> bool:
@@ -480,31 +499,37 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
     Returns
     -------
     Refinement
-        Every iteration; the kept command is the best flown one.
+        Every iteration; the kept command is the best flown one. After
+        Ctrl-C (:mod:`flightval.interrupt`) the iterations done before it,
+        the one under way dropped, marked ``interrupted``.
     """
     settings, name = setup.scenario.refine, result.name
     refiner = _Refiner(setup, template or refine_template(setup), name, log)
     iterations = [Iteration(0, None, "open loop", result.control + refiner.offset, math.radians(result.psi_tf_deg),
                             accepted=True, predicted_terminal_error=dict(result.checks["terminal_error"]))]
     refiner.flight = refiner.fly(iterations[0])
+    if refiner.flight.interrupted:
+        return Refinement(name, iterations, 0, False, message=f"{name}: not refined: Ctrl-C during the flight of "
+                                                              "its open-loop command", interrupted=True)
     if iterations[0].flown_psi_tf_rad is None:
         return Refinement(name, iterations, 0, False, message=(
             f"{name}: not refined: its open-loop command leaves the envelope in JSBSim {iterations[0].diverged}"))
     if agrees(iterations[0]):  # the linear optimum already flies as predicted
         return Refinement(name, iterations, 0, True, time_s=refiner.budget.elapsed_s())
     refiner.allowance = TerminalAllowance(iterations[0].flown_terminal_error, refiner.units)
-    kept, kept_result, kept_problem, converged = 0, None, None, False
+    kept, kept_result, kept_problem, converged, interrupted = 0, None, None, False, False
     radius, widest = INITIAL_RADIUS_RAD, float(np.diff(refiner.template.control_bounds)[0])
     for number in range(1, settings.iterations + 1):
-        if refiner.budget.exhausted:
+        interrupted = interrupt.requested()
+        if refiner.budget.exhausted:  # out of time, or Ctrl-C
             break
         best = iterations[kept]
         part = refiner.budget.phase(f"iteration {number}", share=1.0 / (settings.iterations - number + 1))
-        iteration, candidate = refiner.solve(number, best, radius, part)
-        replay = refiner.fly(iteration) if candidate is not None else None
-        if candidate is not None:
-            refiner.judge(iteration, best)
-        iteration.time_s = refiner.budget.elapsed_s()
+        done = refiner.iterate(number, best, radius, part)
+        if done is None:  # Ctrl-C cut it short: not an iteration done
+            interrupted = True
+            break
+        iteration, candidate, replay = done
         iterations.append(iteration)
         if log:
             log(f"  [{name}] refine {_iteration_line(iteration)}")
@@ -516,9 +541,9 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
                 converged = True
                 break
     message = None if converged else _not_converged(name, iterations, kept, settings.iterations,
-                                                    refiner.budget.exhausted)
+                                                    refiner.budget.exhausted, interrupted)
     return Refinement(name, iterations, kept, converged, kept_result, kept_problem, message,
-                      refiner.budget.elapsed_s())
+                      refiner.budget.elapsed_s(), interrupted)
 
 
 def _iteration_line(iteration: Iteration) -> str:
@@ -532,9 +557,12 @@ def _iteration_line(iteration: Iteration) -> str:
     return f"{iteration.number}{radius}: predicted {deg(iteration.predicted_psi_tf_rad):.3f}, {flown}, {verdict}"
 
 
-def _not_converged(name: str, iterations: list[Iteration], kept: int, asked: int, out_of_time: bool) -> str:
+def _not_converged(name: str, iterations: list[Iteration], kept: int, asked: int, out_of_time: bool,
+                   interrupted: bool = False) -> str:
     """The one line for a refinement that did not converge: why, the last two iterations, what is kept."""
-    why = "its time limit ran out" if out_of_time and len(iterations) - 1 < asked else f"{asked} iterations"
+    done = len(iterations) - 1
+    why = (f"Ctrl-C after {done} iteration{'s' if done != 1 else ''} done" if interrupted else
+           "its time limit ran out" if out_of_time and done < asked else f"{asked} iterations")
     last = "; ".join(_iteration_line(i) for i in iterations[-2:])
     kept_flown = _degrees_or_none(iterations[kept].flown_psi_tf_rad)
     return (f"{name}: refinement did not converge within {math.degrees(TOLERANCE_RAD):g} deg ({why}): iteration "
@@ -550,7 +578,9 @@ def refine_run(setup: ProblemSetup, results: dict[str, FormulationResult], run_d
     Each formulation's iterations (:func:`flightval.runfolder.write_refinement`),
     its kept refined command as the entry ``<formulation>-refined`` (its time
     history on the model it was solved on) and the convergence figure.
-    Returns each formulation's :class:`Refinement`.
+    Returns each formulation's :class:`Refinement`. After Ctrl-C the
+    formulation under way keeps its iterations done, the ones after it are
+    not refined (not in the result), and no figure is drawn.
     """
     from flightval import plots
 
@@ -558,6 +588,8 @@ def refine_run(setup: ProblemSetup, results: dict[str, FormulationResult], run_d
     units = {state: template.model.states[template.model.state_index(state)].unit for state in template.terminal}
     refinements = {}
     for name, result in results.items():
+        if interrupt.requested():
+            break
         refinement = refine_formulation(setup, result, template, log)
         runfolder.write_refinement(run_dir, name, refinement, template.control, result.time_s, units)
         if refinement.result is not None:
@@ -565,7 +597,8 @@ def refine_run(setup: ProblemSetup, results: dict[str, FormulationResult], run_d
         if log and refinement.message:
             log(refinement.message)
         refinements[name] = refinement
-    runfolder.write_figures(run_dir, "refine", plots.refine_figures(refinements))
+    if refinements and not interrupt.requested():
+        runfolder.write_figures(run_dir, "refine", plots.refine_figures(refinements))
     return refinements
 
 

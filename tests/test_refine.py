@@ -198,6 +198,8 @@ def test_the_refine_key_is_read_checked_and_written():
     assert load_scenario().refine is None
     written = scenario.to_toml()
     assert "[refine]" in written and Scenario.from_dict(scenario.to_dict()) == scenario
+    refine_table = written[written.index("[refine]"):]
+    assert "# all iterations of one formulation" in refine_table and "MILPs" not in refine_table
     # without its own time limit, each iteration may take the solver's
     plain = load_scenario().with_overrides(refine_iterations=3, time_limit_s=7.0)
     assert (plain.refine.iterations, plain.refine_time_limit_s) == (3, 21.0)
@@ -359,7 +361,7 @@ def test_the_optimize_table_has_the_refined_columns(refined_run, capsys):
                     "psi_tf_nonlinear_deg": refined_run[name]["psi_tf_nonlinear_deg"]}
              for name in ("constraints", "mld-paper")}
     refined = {name: run.summary["formulations"][name]["refine"] for name in table}
-    _print_optimize_table(run.scenario, table, refined, flown=True)
+    _print_optimize_table(run.scenario, table, refined, flown="flown")
     lines = capsys.readouterr().out.splitlines()
     header = lines[1].split()
     assert header[header.index("nonlinear") + 1:header.index("nonlinear") + 4] == ["refined", "ref.", "flown"]
@@ -368,3 +370,26 @@ def test_the_optimize_table_has_the_refined_columns(refined_run, capsys):
         assert row[3:6] == [f"{refined_run[name][key]:.3f}" for key in
                             ("psi_tf_nonlinear_deg", "psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg")]
         assert any(line.strip().startswith(f"{name}: refinement converged after") for line in lines)
+
+
+def test_ctrl_c_during_refinement_keeps_the_iterations_done_and_says_so(tmp_path):
+    from test_interrupt import INTERRUPTED_LINE, interrupted, one_interrupted_line, summary_of
+
+    # sent as soon as the LP's first refined command has flown: iteration 2 is under way (a solve and a flight)
+    stopped = interrupted(["optimize", "--scenario", SHORT, "--time-limit", 2, "--out", tmp_path],
+                          r"\[constraints\] refine 1 within")
+    assert stopped.returncode == 130
+    line = one_interrupted_line(stopped)
+    run_dir, summary = summary_of(stopped)
+    assert (summary["complete"], summary["interrupted"]) == (False, True)
+    assert summary["interrupted_during"] == "the refinement of constraints"
+    refine = summary["formulations"]["constraints"]["refine"]
+    assert (refine["refine_interrupted"], refine["refine_converged"], refine["refine_iterations"]) == (True, False, 1)
+    assert [row["iteration"] for row in read_refinement(run_dir, "constraints")] == [0, 1]
+    assert "(Ctrl-C after 1 iteration done)" in refine["refine_message"]
+    assert "refine" not in summary["formulations"]["mld-paper"]  # never started
+    assert line.startswith(f"{INTERRUPTED_LINE}during the refinement of constraints; kept constraints optimal"), line
+    assert line.endswith(f"; {refine['refine_message']}; not refined: mld-paper; {run_dir / 'summary.json'} "
+                         "marks the run interrupted"), line
+    # the linear optima and the kept command are whole: validate flies them
+    assert read_run(run_dir).solved[:2] == ("constraints", "mld-paper")
