@@ -1,29 +1,42 @@
-"""Benchmark: linearizing the closed loop along a flight, sample by sample, from JSBSim states saved in flight.
+"""Benchmark of refinement on the nonlinear aircraft: its result on a scenario, and the linearization along a flight.
 
-    python benchmarks/refine.py [--scenario reference] [--repeat 3]
+    python benchmarks/refine.py [--scenario reference] [--formulation both] [--time-limit S] [--iterations 5]
+                                [--part all|result|linearize] [--repeat 3] [--csv benchmarks/results/refine.csv]
 
-Flies the scenario's constraints optimum (an LP, solved first) in JSBSim,
+``result`` runs what ``python -m flightval optimize --refine N`` runs (the
+linear optima, then each refined on JSBSim; ``--time-limit`` per MILP solve,
+the scenario's by default, and per refinement iteration) and prints per
+formulation: the linear prediction, the open-loop flight of the linear
+optimum, the refined command's prediction and flight, how far apart they
+are as a share of the heading change, the iterations and the time. The
+paper's figures are printed beside them for comparison.
+
+``linearize`` flies the scenario's constraints optimum (an LP, solved first)
 saving JSBSim's full state at every sample, then linearizes the closed loop
 (all states) at every sample by restoring each saved state
-(:func:`flightval.linearize.linearize_along`), and builds the refinement's
-time-varying model from it (:func:`flightval.refine.time_varying_problem`).
-Prints wall and CPU seconds of each step (the best of ``--repeat``), the
-derivative evaluations per sample, and what re-flying from the trim to every
-sample instead of restoring it would cost (measured on one flight, scaled).
-The issue's bound: at most 20 s for 500 samples on 2 cores.
+(:func:`flightval.linearize.linearize_along`) and builds the refinement's
+time-varying model (:func:`flightval.refine.time_varying_problem`); wall
+and CPU seconds of each step (the best of ``--repeat``), and what re-flying
+from the trim to every sample instead would cost. The issue's bound: at most
+20 s for 500 samples on 2 cores.
 """
 
 import argparse
+import math
 import platform
+import tempfile
 import time
 
 from flightval.linearize import linearize_along
-from flightval.optimize import solve_formulation
+from flightval.optimize import run_optimize, solve_formulation
 from flightval.pipeline import build_problem
 from flightval.refine import logic_actuators, refine_template, time_varying_problem
-from flightval.runfolder import versions
+from flightval.runfolder import versions, write_table
 from flightval.scenario import load_scenario
 from flightval.validate import fly
+
+#: The paper's Algorithm 1 optimum on its own aircraft: the linear prediction and the nonlinear flight, deg.
+PAPER_LINEAR_DEG, PAPER_NONLINEAR_DEG = -28.4, -26.1
 
 
 def timed(function, repeat: int):
@@ -37,23 +50,18 @@ def timed(function, repeat: int):
     return result, best[0], best[1]
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default=None)
-    parser.add_argument("--repeat", type=int, default=3)
-    args = parser.parse_args()
-    scenario = load_scenario(args.scenario)
+def linearization(scenario, repeat: int) -> None:
+    """Print the cost of flying with saved states and of linearizing along the flight (module docstring)."""
     setup = build_problem(scenario)
     sim, N = setup.linearization.sim, scenario.horizon.samples
-    print(f"scenario {scenario.name}, {N} samples; {platform.processor() or platform.machine()}, {versions()}")
     optimum = solve_formulation(setup.problem, "constraints", scenario.solver, progress=False)
     replay, fly_s, fly_cpu = timed(lambda: fly(sim, setup.trim, scenario, optimum.control, save_states=True),
-                                   args.repeat)
-    _, plain_s, _ = timed(lambda: fly(sim, setup.trim, scenario, optimum.control), args.repeat)
-    flight, lin_s, lin_cpu = timed(lambda: linearize_along(sim, replay.saved_states), args.repeat)
+                                   repeat)
+    _, plain_s, _ = timed(lambda: fly(sim, setup.trim, scenario, optimum.control), repeat)
+    flight, lin_s, lin_cpu = timed(lambda: linearize_along(sim, replay.saved_states), repeat)
     template = refine_template(setup)
     _, ltv_s, ltv_cpu = timed(lambda: time_varying_problem(template, flight, setup.trim,
-                                                           logic_actuators(template, "mld-paper")), args.repeat)
+                                                           logic_actuators(template, "mld-paper")), repeat)
     states, inputs = len(flight.states), len(flight.inputs)
     evaluations = 1 + 2 * (states + inputs)
     print(f"{'step':<52} {'wall s':>8} {'CPU s':>8}")
@@ -66,6 +74,77 @@ def main():
     # re-flying from the trim to sample k costs k samples of flight: N (N + 1) / 2 samples in all
     print(f"re-flying from the trim to every sample instead: about {plain_s * (N + 1) / 2:.0f} s of flight "
           f"({(N + 1) / 2:.0f} flights of {plain_s:.3f} s)")
+
+
+def result_rows(run) -> list[dict]:
+    """Per formulation of an optimize run with refinement: its figures, degrees and seconds."""
+    rows = []
+    for name, refinement in run.refinements.items():
+        open_loop, kept = refinement.iterations[0], refinement.best
+        linear, flown = math.degrees(open_loop.predicted_psi_tf_rad), math.degrees(open_loop.flown_psi_tf_rad)
+        predicted, refined = math.degrees(kept.predicted_psi_tf_rad), math.degrees(kept.flown_psi_tf_rad)
+        rows.append({"formulation": name, "linear_deg": linear, "open_loop_flown_deg": flown,
+                     "open_loop_loss_percent": 100 * (1 - flown / linear), "refined_predicted_deg": predicted,
+                     "refined_flown_deg": refined,
+                     "refined_difference_percent": 100 * abs(refined - predicted) / abs(refined),
+                     "gain_over_open_loop_deg": refined - flown, "iterations": len(refinement.iterations) - 1,
+                     "kept_iteration": refinement.kept, "converged": refinement.converged,
+                     "solve_time_s": run.results[name].total_time_s, "refine_time_s": refinement.time_s,
+                     "message": refinement.message or ""})
+    return rows
+
+
+def refinement_result(scenario, formulation: str, time_limit_s: float | None, iterations: int, csv) -> None:
+    """Run optimize with refinement on ``scenario`` and print (and write to ``csv``) its figures."""
+    scenario = scenario.with_overrides(time_limit_s=time_limit_s, refine_iterations=iterations)
+    limit = scenario.solver.time_limit_s
+    print(f"python -m flightval optimize --scenario {scenario.name} --formulation {formulation} --refine {iterations}"
+          f" --time-limit {limit:g}  ({limit:g} s per MILP solve and per refinement iteration)")
+    wall, cpu = time.perf_counter(), time.process_time()
+    with tempfile.TemporaryDirectory() as out:
+        run = run_optimize(scenario, [formulation], out=out, progress=False)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    rows = result_rows(run)
+    print(f"{'formulation':<13}{'linear':>9}{'flown':>9}{'loss %':>8}{'refined':>9}{'flown':>9}{'|d| %':>7}"
+          f"{'gain':>7}{'iter':>6}{'kept':>5}{'conv.':>7}{'solve s':>9}{'refine s':>10}")
+    for r in rows:
+        print(f"{r['formulation']:<13}{r['linear_deg']:9.2f}{r['open_loop_flown_deg']:9.2f}"
+              f"{r['open_loop_loss_percent']:8.1f}{r['refined_predicted_deg']:9.2f}{r['refined_flown_deg']:9.2f}"
+              f"{r['refined_difference_percent']:7.2f}{r['gain_over_open_loop_deg']:+7.2f}{r['iterations']:6d}"
+              f"{r['kept_iteration']:5d}{'yes' if r['converged'] else 'no':>7}{r['solve_time_s']:9.1f}"
+              f"{r['refine_time_s']:10.1f}")
+    for r in rows:
+        if r["message"]:
+            print(f"  {r['message']}")
+    print("  linear, flown: the linear optimum's prediction and its open-loop JSBSim flight; refined, flown: the "
+          "kept refined command's prediction and flight; |d| %: |flown - predicted| of the heading change; "
+          "gain: refined flight - open-loop flight (deg)")
+    print(f"  the paper (Algorithm 1, its own transport aircraft, not refined): linear {PAPER_LINEAR_DEG}, "
+          f"nonlinear {PAPER_NONLINEAR_DEG} ({100 * (1 - PAPER_NONLINEAR_DEG / PAPER_LINEAR_DEG):.1f} % lost)")
+    print(f"  whole run {wall:.0f} s wall, {cpu:.0f} s CPU of this process (HiGHS threads: "
+          f"{scenario.solver.threads})")
+    if csv:
+        write_table(csv, list(rows[0]), [list(r.values()) for r in rows])
+        print(f"  wrote {csv}")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=None)
+    parser.add_argument("--formulation", default="both")
+    parser.add_argument("--time-limit", type=float, default=None, help="s per MILP solve and per iteration")
+    parser.add_argument("--iterations", type=int, default=5)
+    parser.add_argument("--part", choices=("all", "result", "linearize"), default="all")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--csv", default=None, help="write the result's rows here too")
+    args = parser.parse_args()
+    scenario = load_scenario(args.scenario)
+    print(f"scenario {scenario.name}, {scenario.horizon.samples} samples; "
+          f"{platform.processor() or platform.machine()}, {versions()}")
+    if args.part in ("all", "result"):
+        refinement_result(scenario, args.formulation, args.time_limit, args.iterations, args.csv)
+    if args.part in ("all", "linearize"):
+        linearization(scenario, args.repeat)
 
 
 if __name__ == "__main__":
