@@ -20,7 +20,7 @@ from flightval.problem import transcribe
 from flightval.runfolder import versions
 from flightval.scenario import load_scenario
 from flightval.options import SolverOptions
-from flightval.solve import highs_model
+from flightval.solve import highs_model, highs_options
 
 from milp import CONFIGS
 
@@ -41,7 +41,7 @@ def main():
         formulation, switches = CONFIGS[config]
         tr = transcribe(problem, formulation, **switches)
         relaxed = dataclasses.replace(tr, integer=np.zeros_like(tr.integer))
-        h = highs_model(relaxed, SolverOptions(args.time_limit, threads=1), integer=False)
+        h = highs_model(relaxed, highs_options(SolverOptions(args.time_limit, threads=1)), integer=False)
         if args.solver == "ipm":
             h.setOptionValue("solver", "ipm")
             h.setOptionValue("run_crossover", "off")

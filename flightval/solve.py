@@ -1,19 +1,27 @@
 """Solving: a transcription handed to HiGHS, through CasADi's interface or through highspy.
 
-Both backends get the same problem. ``casadi`` uses ``conic`` with the
-``highs`` plugin (CasADi bundles its own HiGHS and passes no MIP start);
-``highspy`` passes the matrices to the HiGHS of the highspy wheel and can
-start the MIP from a known feasible point. A time limit is not an error: the
-incumbent comes back with its status, dual bound and gap.
+Both backends get the same problem, the same HiGHS options
+(:func:`highs_options`) and the same MIP start. ``highspy`` passes the
+matrices to the HiGHS of the highspy wheel and the start with
+``setSolution``. ``casadi`` uses ``conic`` with the ``highs`` plugin (CasADi
+bundles its own HiGHS, 1.13 in CasADi 3.8): the plugin passes every key of
+its ``highs`` dict to HiGHS as an option and ignores ``x0``, so the start
+goes in through HiGHS's own option ``read_solution_file``, a file in HiGHS's
+raw solution format (:func:`write_highs_start`), and the progress comes back
+through ``log_file`` (:func:`parse_highs_log`). A time limit is not an
+error: the incumbent comes back with its status, dual bound and gap.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -48,7 +56,8 @@ class SolveResult:
     nodes: int | None
     message: str
     solver_version: str
-    history: list = None   # (elapsed s, incumbent, dual bound) as the MIP progressed (highspy)
+    history: list = None   # (elapsed s, incumbent, dual bound) as the MIP progressed
+    start_objective: float | None = None  # what HiGHS said the MIP start it accepted is worth (None: none, or refused)
 
     def incumbent_at(self, seconds: float) -> float | None:
         """The incumbent objective reached within ``seconds`` (from ``history``)."""
@@ -59,7 +68,7 @@ class SolveResult:
         return {"backend": self.backend, "status": self.status, "has_solution": self.has_solution,
                 "objective": self.objective, "dual_bound": self.dual_bound, "gap": self.gap,
                 "solve_time_s": self.solve_time_s, "nodes": self.nodes, "message": self.message,
-                "solver_version": self.solver_version}
+                "solver_version": self.solver_version, "start_objective": self.start_objective}
 
 
 def _finite_or_none(value) -> float | None:
@@ -93,41 +102,106 @@ class ProgressPrinter:
               file=self.stream, flush=True)
 
 
+def highs_options(options: SolverOptions, *, mip_start: bool = False, extra: dict | None = None) -> dict:
+    """The HiGHS options of one solve, by HiGHS's names; both backends pass the same ones.
+
+    Parameters
+    ----------
+    options : SolverOptions
+        Time limit (s), relative MIP gap and threads.
+    mip_start : bool
+        Whether the MIP starts from a given point. Then HiGHS's feasibility
+        jump is off: its first primal heuristic runs before the root LP
+        without looking at the clock (2.0 s of a 3 s limit on the
+        reference's mld-exact, README "Solving"), to find what the start
+        already is.
+    extra : dict, optional
+        Further HiGHS options by name, passed as they are (they win).
+
+    Returns
+    -------
+    dict
+        Option name -> value (bool, int, float or str).
+    """
+    values = {"time_limit": float(options.time_limit_s), "mip_rel_gap": float(options.mip_gap),
+              "threads": int(options.threads), "primal_feasibility_tolerance": FEASIBILITY_TOLERANCE,
+              "mip_feasibility_tolerance": FEASIBILITY_TOLERANCE}
+    if mip_start:
+        values["mip_heuristic_run_feasibility_jump"] = False
+    values.update(extra or {})
+    return values
+
+
 def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: ProgressPrinter | None = None,
-          mip_start: np.ndarray | None = None, budget: Budget | None = None) -> SolveResult:
+          mip_start: np.ndarray | None = None, budget: Budget | None = None,
+          highs: dict | None = None, setup_s: float = 0.0) -> SolveResult:
     """Solve ``tr`` with ``backend`` ("highspy" or "casadi"); a MILP's solution is then polished.
 
     The whole call, polish included, stays within its time: HiGHS gets
-    1 - :data:`POLISH_SHARE` of it for a MILP, the polish what is left.
+    1 - :data:`POLISH_SHARE` of it for a MILP, the polish what is left. A
+    MILP that ends no better than its ``mip_start`` returns that point as
+    given (it needs no polish).
 
     Parameters
     ----------
     options : SolverOptions
         Time limit (s, unless ``budget`` is given), relative MIP gap, threads.
     progress : ProgressPrinter, optional
-        Called during a MIP with elapsed time, incumbent and dual bound.
+        Called during a MIP with elapsed time, incumbent and dual bound
+        (highspy; CasADi's HiGHS prints its own log instead).
     mip_start : array, optional
-        A feasible z to start from (highspy only; CasADi passes none).
+        A feasible z to start a MILP from (both backends; ignored for an LP).
     budget : Budget, optional
         The time this call may spend, drawn as "branch and bound" and
         "polish" (by default, ``options.time_limit_s`` from now).
+    highs : dict, optional
+        Further HiGHS options by name (:func:`highs_options`).
+    setup_s : float
+        The caller's estimate of how long HiGHS runs on ``tr`` before it
+        first looks at its clock (presolve, the first factorization), s. A
+        MILP with a ``mip_start`` and less time than that returns the start
+        without branch and bound, and a solution is not polished in less.
     """
     if backend not in BACKENDS:
         raise FlightvalError(f"unknown solver backend '{backend}' (known: {', '.join(BACKENDS)})")
     budget = budget if budget is not None else Budget(options.time_limit_s)
     is_mip = bool(tr.integer.any())
+    start = mip_start if is_mip else None
     limit_s = budget.grant("branch and bound" if is_mip else "lp", share=1.0 - POLISH_SHARE if is_mip else 1.0)
-    run_options = dataclasses.replace(options, time_limit_s=limit_s)
-    if backend == "highspy":
-        result = _solve_highspy(tr, run_options, progress, mip_start)
-    else:
-        result = _solve_casadi(tr, run_options, progress)
+    if start is not None and limit_s < setup_s:
+        return start_result(tr, backend, start, f"no branch and bound: {limit_s:.1f} s left, HiGHS runs about "
+                                                f"{setup_s:.1f} s before it looks at its clock")
+    values = highs_options(dataclasses.replace(options, time_limit_s=limit_s), mip_start=start is not None,
+                           extra=highs)
+    run = _solve_highspy if backend == "highspy" else _solve_casadi
+    result = run(tr, values, progress, start)
     if not (is_mip and result.has_solution):
         return result
-    return polish(tr, backend, dataclasses.replace(options, time_limit_s=budget.grant("polish")), result)
+    if start is not None:
+        start_value = float(tr.c @ start) + tr.offset
+        if result.objective >= start_value - _NO_BETTER * max(1.0, abs(start_value)):
+            return dataclasses.replace(result, z=np.asarray(start, dtype=float), objective=start_value,
+                                       gap=relative_gap(start_value, result.dual_bound),
+                                       message=result.message + "; ended on the MIP start")
+    polish_s = budget.grant("polish")
+    if polish_s < setup_s:
+        return dataclasses.replace(result, message=result.message + f"; not polished ({polish_s:.1f} s left)")
+    return polish(tr, backend, dataclasses.replace(options, time_limit_s=polish_s), result, highs=highs)
 
 
-def polish(tr: Transcription, backend: str, options: SolverOptions, result: SolveResult) -> SolveResult:
+def start_result(tr: Transcription, backend: str, z: np.ndarray, message: str) -> SolveResult:
+    """The MIP start ``z`` (a feasible point of ``tr``) as the answer of a solve that did not run."""
+    value = float(tr.c @ z) + tr.offset
+    return SolveResult(backend, "time_limit", True, np.asarray(z, dtype=float), value, None, None, 0.0, 0, message,
+                       "HiGHS (not run)", [], None)
+
+
+#: A MIP solution within this relative amount of its start's objective is the start itself.
+_NO_BETTER = 1e-9
+
+
+def polish(tr: Transcription, backend: str, options: SolverOptions, result: SolveResult, *,
+           highs: dict | None = None) -> SolveResult:
     """The MIP solution ``result`` re-solved as an LP with its binaries fixed to their rounded values.
 
     A MIP solver accepts binaries within its integrality tolerance of 0 or 1,
@@ -144,6 +218,8 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
         Which backend solves the LP.
     options : SolverOptions
         Its time limit (s) bounds the LP; a polish that does not finish keeps the MIP point.
+    highs : dict, optional
+        Further HiGHS options by name (:func:`highs_options`).
 
     Returns
     -------
@@ -156,7 +232,8 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
     lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
     lower[tr.integer] = upper[tr.integer] = rounded
     fixed = dataclasses.replace(tr, col_lower=lower, col_upper=upper, integer=np.zeros_like(tr.integer))
-    lp = _solve_highspy(fixed, options, None, None) if backend == "highspy" else _solve_casadi(fixed, options, None)
+    run = _solve_highspy if backend == "highspy" else _solve_casadi
+    lp = run(fixed, highs_options(options, extra=highs), None, None)
     if lp.status != "optimal" or lp.objective > result.objective + 1e-3 * max(1.0, abs(result.objective)):
         # rounding moved it to another, worse pattern (not a tolerance-sized difference): keep the MIP point
         return result
@@ -188,21 +265,20 @@ def run_highs(h) -> None:
     h.run()
 
 
-def highs_model(tr: Transcription, options: SolverOptions, integer: bool):
-    """A highspy.Highs holding ``tr`` (as an LP when ``integer`` is False), quiet, with our tolerances.
+def highs_model(tr: Transcription, values: dict, integer: bool):
+    """A highspy.Highs holding ``tr`` (as an LP when ``integer`` is False), quiet, with the HiGHS options ``values``.
 
-    Run it with :func:`run_highs`, which lets each run have its own thread count.
+    ``values`` are HiGHS options by name, as :func:`highs_options` gives
+    them. Run it with :func:`run_highs`, which lets each run have its own
+    thread count.
     """
     import highspy
 
     with c_stdout_to("stderr"):  # the constructor prints HiGHS's banner on stdout
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)
-    h.setOptionValue("time_limit", float(options.time_limit_s))
-    h.setOptionValue("mip_rel_gap", float(options.mip_gap))
-    h.setOptionValue("threads", int(options.threads))
-    h.setOptionValue("primal_feasibility_tolerance", FEASIBILITY_TOLERANCE)
-    h.setOptionValue("mip_feasibility_tolerance", FEASIBILITY_TOLERANCE)
+    for name, value in values.items():
+        h.setOptionValue(name, value)
     A = tr.A.tocsc()
     lp = highspy.HighsLp()
     lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
@@ -229,7 +305,15 @@ class FixedBinaryLP:
 
     def __init__(self, tr: Transcription, options: SolverOptions):
         self.columns = np.flatnonzero(tr.integer)
-        self.highs = highs_model(tr, options, integer=False)
+        self.highs = highs_model(tr, highs_options(options), integer=False)
+        #: The binaries' reduced costs at the last optimal solve (objective units per unit of each
+        #: binary, in the order of ``tr.integer``); None before one. A first-order estimate of what
+        #: changing a binary would do, which ranks a pattern search's neighbours.
+        self.reduced_costs: np.ndarray | None = None
+        self._basis = None
+        # the first solve is cold: interior point with crossover took 1.3 s of CPU against dual
+        # simplex's 2.0 s on the reference's pattern LP, and leaves the basis the warm solves start from
+        self.highs.setOptionValue("solver", "ipm")
 
     def solve(self, binaries: np.ndarray, time_limit_s: float) -> SolveResult:
         """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``."""
@@ -244,28 +328,96 @@ class FixedBinaryLP:
         status_text = h.modelStatusToString(h.getModelStatus())
         status = _HIGHS_STATUS.get(status_text, "error")
         has_solution = status == "optimal"
-        z = np.array(h.getSolution().col_value) if has_solution else None
+        solution = h.getSolution()
+        z = np.array(solution.col_value) if has_solution else None
         objective = float(h.getInfo().objective_function_value) if has_solution else None
-        if status == "infeasible":
-            # a later, feasible assignment must not start from this one's infeasibility certificate
-            h.clearSolver()
+        if has_solution and solution.dual_valid:
+            self.reduced_costs = np.array(solution.col_dual)[self.columns]
+        if has_solution:
+            self._basis = h.getBasis()
+            h.setOptionValue("solver", "simplex")
+        elif status != "infeasible" and self._basis is not None:
+            # a later assignment starts from the last optimal basis, not from this one's infeasibility
+            # certificate: only bounds change between solves, so that basis stays dual feasible (a
+            # cold start after each infeasible pattern cost up to 5 s on fault-logic-only)
+            h.setBasis(self._basis)
         return SolveResult("highspy", status, has_solution, z, objective, objective, None, elapsed, None,
                            status_text, f"HiGHS {h.version()}")
 
 
-def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_start) -> SolveResult:
+_START_ACCEPTED = re.compile(r"MIP start solution is feasible[,:] objective value is (\S+)")
+
+
+def parse_highs_log(text: str) -> tuple[float | None, list]:
+    """What a HiGHS log says: the objective of the MIP start it accepted, and the MIP's progress.
+
+    Parameters
+    ----------
+    text : str
+        A HiGHS log (``log_file``), HiGHS 1.13 or 1.16.
+
+    Returns
+    -------
+    start_objective : float or None
+        The objective HiGHS reports for the MIP start it found feasible
+        (None: no start, or one it refused).
+    history : list
+        (run time s, incumbent, dual bound) per line of the branch-and-bound
+        table, None where HiGHS shows no finite value.
+    """
+    accepted = _START_ACCEPTED.search(text)
+    history = []
+    for line in text.splitlines():
+        tokens = line.split()
+        if tokens and tokens[0].isalpha() and len(tokens[0]) == 1:
+            tokens = tokens[1:]  # the column saying which heuristic found the incumbent
+        # Proc. InQueue Leaves Expl.% BestBound BestSol Gap Cuts InLp Confl. LpIters Time
+        if len(tokens) != 12 or not tokens[0].isdigit() or not tokens[3].endswith("%") or not tokens[-1].endswith("s"):
+            continue
+        try:
+            bound, incumbent, seconds = float(tokens[4]), float(tokens[5]), float(tokens[-1][:-1])
+        except ValueError:
+            continue
+        entry = (seconds, _finite_or_none(incumbent), _finite_or_none(bound))
+        if not history or history[-1][1:] != entry[1:]:
+            history.append(entry)
+    return (float(accepted.group(1)) if accepted else None), history
+
+
+def write_highs_start(path: Path, z: np.ndarray, tr: Transcription) -> Path:
+    """``z`` as a MIP start file HiGHS 1.13 reads through its ``read_solution_file`` option.
+
+    HiGHS's raw solution format, with the lines HiGHS 1.13 needs (1.16's
+    ``writeSolution`` adds lines 1.13 refuses). Columns are named as HiGHS
+    names a model passed without names (CasADi's): c0, c1, ...
+    """
+    lines = ["Model status", "Optimal", "", "# Primal solution values", "Feasible",
+             f"Objective {float(tr.c @ z) + tr.offset!r}", f"# Columns {len(z)}"]
+    lines += [f"c{j} {float(value)!r}" for j, value in enumerate(z)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> SolveResult:
     import highspy
 
     is_mip = bool(tr.integer.any())
-    h = highs_model(tr, options, integer=is_mip)
-    if is_mip and mip_start is not None:
+    h = highs_model(tr, values, integer=is_mip)
+    if mip_start is not None:
         start = highspy.HighsSolution()
         start.col_value = list(mip_start)
         start.value_valid = True
         h.setSolution(start)
-    history = []
+    history, log = [], []
     if is_mip:
+        # the log, not on the console, only to read whether HiGHS accepted the start
+        h.setOptionValue("output_flag", True)
+        h.setOptionValue("log_to_console", False)
+
         def report(callback_type, message, data_out, data_in, user_data):
+            if callback_type == highspy.cb.HighsCallbackType.kCallbackLogging:
+                log.append(message)
+                return
             primal = _finite_or_none(data_out.mip_primal_bound)
             dual = _finite_or_none(data_out.mip_dual_bound)
             if not history or history[-1][1:] != (primal, dual):
@@ -275,6 +427,7 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
 
         h.setCallback(report, None)
         h.startCallback(highspy.cb.HighsCallbackType.kCallbackMipInterrupt)
+        h.startCallback(highspy.cb.HighsCallbackType.kCallbackLogging)
     start_time = time.perf_counter()
     run_highs(h)
     elapsed = time.perf_counter() - start_time
@@ -291,30 +444,33 @@ def _solve_highspy(tr: Transcription, options: SolverOptions, progress, mip_star
     if progress is not None and is_mip:
         progress(elapsed, objective, dual, force=True)
     version = f"HiGHS {h.version()}" if hasattr(h, "version") else "HiGHS (highspy)"
+    start_objective = parse_highs_log("".join(log))[0] if mip_start is not None else None
     return SolveResult("highspy", status, has_solution, z, objective, dual, gap, elapsed, nodes,
-                       status_text, version, history)
+                       status_text, version, history, start_objective)
 
 
-def _solve_casadi(tr: Transcription, options: SolverOptions, progress) -> SolveResult:
+def _solve_casadi(tr: Transcription, values: dict, progress, mip_start) -> SolveResult:
     import casadi as ca
 
     is_mip = bool(tr.integer.any())
-    highs_options = {"time_limit": float(options.time_limit_s), "mip_rel_gap": float(options.mip_gap),
-                     "threads": int(options.threads), "primal_feasibility_tolerance": FEASIBILITY_TOLERANCE,
-                     "mip_feasibility_tolerance": FEASIBILITY_TOLERANCE,
-                     "output_flag": bool(progress is not None and is_mip),
-                     "log_to_console": bool(progress is not None and is_mip)}
     A = tr.A.tocsc()
     a_sparsity = ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist())
     n = A.shape[1]
-    # the matrix form both backends share; conic is what qpsol builds from a symbolic problem
-    solver = ca.conic("ocp", "highs", {"a": a_sparsity, "h": ca.Sparsity(n, n)},
-                      {"discrete": tr.integer.tolist(), "error_on_fail": False, "highs": highs_options})
-    start_time = time.perf_counter()
-    with c_stdout_to("stderr"):
-        result = solver(g=tr.c, a=ca.DM(a_sparsity, A.data), lba=tr.row_lower, uba=tr.row_upper,
-                        lbx=tr.col_lower, ubx=tr.col_upper)
-    elapsed = time.perf_counter() - start_time
+    with tempfile.TemporaryDirectory(prefix="flightval-highs-") as folder:
+        log_path = Path(folder) / "highs.log"
+        values = dict(values, output_flag=True, log_to_console=bool(progress is not None and is_mip),
+                      log_file=str(log_path))
+        if mip_start is not None:
+            values["read_solution_file"] = str(write_highs_start(Path(folder) / "start.sol", mip_start, tr))
+        # the matrix form both backends share; conic is what qpsol builds from a symbolic problem
+        solver = ca.conic("ocp", "highs", {"a": a_sparsity, "h": ca.Sparsity(n, n)},
+                          {"discrete": tr.integer.tolist(), "error_on_fail": False, "highs": values})
+        start_time = time.perf_counter()
+        with c_stdout_to("stderr"):
+            result = solver(g=tr.c, a=ca.DM(a_sparsity, A.data), lba=tr.row_lower, uba=tr.row_upper,
+                            lbx=tr.col_lower, ubx=tr.col_upper)
+        elapsed = time.perf_counter() - start_time
+        start_objective, history = parse_highs_log(log_path.read_text() if log_path.exists() else "")
     stats = solver.stats()
     status_text = stats.get("return_status", "unknown")
     status = _HIGHS_STATUS.get(status_text, "error")
@@ -325,5 +481,9 @@ def _solve_casadi(tr: Transcription, options: SolverOptions, progress) -> SolveR
     if dual is not None and is_mip:
         dual += tr.offset
     gap = (_finite_or_none(stats.get("mip_gap")) if has_solution else None) if is_mip else None
+    history = [(t, None if inc is None else inc + tr.offset, None if bnd is None else bnd + tr.offset)
+               for t, inc, bnd in history] if is_mip else []
+    if start_objective is not None:
+        start_objective += tr.offset
     return SolveResult("casadi", status, has_solution, z, objective, dual, gap, elapsed, None, status_text,
-                       f"HiGHS (CasADi {ca.__version__})")
+                       f"HiGHS (CasADi {ca.__version__})", history, start_objective)
