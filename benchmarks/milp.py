@@ -1,22 +1,42 @@
-"""Benchmark of the MLD MILP: formulations and tightening switches, on both shipped scenarios.
+"""Benchmark of the MLD MILP: incumbent and bound per formulation, backend, heuristic share and time limit.
 
-    python benchmarks/milp.py [--time-limit 120] [--scenarios reference fault-logic-only]
-                              [--configs paper paper-hull exact exact-hull ...] [--backends highspy casadi]
-                              [--csv benchmarks/results/milp.csv]
+    python benchmarks/milp.py [--scenarios reference fault-logic-only] [--configs paper exact-after-paper ...]
+                              [--backends highspy casadi] [--heuristic-shares 0.5] [--time-limits 10 30 120]
+                              [--targets -44.95 -45.2] [--csv benchmarks/results/milp.csv]
+    python benchmarks/milp.py --cli [--repository PATH] [--formulation all] [--validate]
+                              [--scenarios ...] [--time-limits 10 30 120] [--csv benchmarks/results/milp-cli.csv]
 
-For each scenario the LP (saturation as constraints) is solved first; each
-MILP configuration then runs as ``optimize`` runs it (highspy: pattern
-heuristic, MIP start, HiGHS; casadi: HiGHS alone), within one time limit
-that includes build and heuristic. Columns: time to the first incumbent
-better than the LP, incumbent at 10, 30 and 120 s, final dual bound and gap,
-nodes, size. All headings in degrees of psi(tf) (minimized: more negative
-is better). Threads are the scenario's (2 in the shipped ones); run
-configurations one at a time for comparable timings.
+In-process (the default): per scenario the LP (saturation as constraints)
+is solved first; then every combination of configuration, backend,
+heuristic share and time limit is one run, solved as ``optimize`` solves
+it (:func:`flightval.optimize.solve_formulation`, its own budget from the
+transcription to the polished answer). ``exact-after-paper`` is mld-exact
+started from the points of the mld-paper run with the same settings, as
+``optimize --formulation all`` runs it. Columns: time to the first
+incumbent better than the LP and to each target, the incumbent the run had
+at 10, 30 and 120 s, its answer, the exact rule's heading of that command,
+dual bound, gap, wall and CPU time, and the load average when it started.
+
+``--cli`` runs ``python -m flightval optimize --scenario S --formulation F
+--time-limit T --json`` (``--no-validate`` unless ``--validate``) in the
+repository given, with its own package on the path: any commit with that
+command line, so the same command measures an older commit ("before") and
+this one. Columns: each formulation's answer and reported time, and the wall
+time of the whole command.
+
+All headings are degrees of psi(tf) (minimized: more negative is better).
+Threads are the scenario's (2 in the shipped ones). Run one benchmark at a
+time: every figure is a wall-clock time.
 """
 
 import argparse
 import dataclasses
+import json
 import math
+import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 from flightval.optimize import solve_formulation
@@ -30,68 +50,142 @@ CONFIGS = {
     "paper-per-sample": ("mld-paper", {"per_sample_bounds": True}),
     "exact-global": ("mld-exact", {"per_sample_bounds": False}),
     "exact": ("mld-exact", {"per_sample_bounds": True}),
+    "exact-after-paper": ("mld-exact", {"per_sample_bounds": True}),
     "exact-vi": ("mld-exact", {"per_sample_bounds": True, "valid_inequalities": True}),
     "paper-hull": ("mld-paper", {"per_sample_bounds": True, "encoding": "hull", "hull_dynamics": False}),
     "exact-hull": ("mld-exact", {"per_sample_bounds": True, "encoding": "hull", "hull_dynamics": False}),
     "paper-hull-dynamics": ("mld-paper", {"per_sample_bounds": True, "encoding": "hull", "hull_dynamics": True}),
 }
+#: Configurations solved from another's points: config -> the configuration it starts from.
+AFTER = {"exact-after-paper": "paper"}
+CHECKPOINTS_S = (10.0, 30.0, 120.0)
 
 
 def incumbent_at(timeline, seconds):
+    """The best objective of ``timeline`` ((s, objective) pairs) found within ``seconds``."""
     found = [obj for t, obj in timeline if t <= seconds]
     return min(found) if found else None
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--time-limit", type=float, default=120.0)
-    parser.add_argument("--scenarios", nargs="+", default=["reference", "fault-logic-only"])
-    parser.add_argument("--configs", nargs="+",
-                        default=["paper", "paper-hull", "exact-global", "exact", "exact-vi", "exact-hull"],
-                        choices=sorted(CONFIGS))
-    parser.add_argument("--backends", nargs="+", default=["highspy"])
-    parser.add_argument("--csv", default="benchmarks/results/milp.csv")
-    args = parser.parse_args()
-    print(f"versions: {versions()}")
-    header = ["scenario", "config", "formulation", "backend", "binaries", "rows", "lp_psi_deg",
-              "first_better_than_lp_s", "incumbent_10s_deg", "incumbent_30s_deg", "incumbent_120s_deg",
-              "final_psi_deg", "dual_bound_deg", "gap", "status", "nodes", "total_s"]
+def time_to(timeline, target):
+    """Seconds until ``timeline`` first reached ``target`` (None: never)."""
+    reached = [t for t, obj in timeline if obj <= target + 1e-9]
+    return min(reached) if reached else None
+
+
+def load_1min():
+    return os.getloadavg()[0]
+
+
+def in_process(args):
+    header = ["scenario", "config", "formulation", "backend", "heuristic_share", "time_limit_s", "binaries", "rows",
+              "lp_psi_deg", "first_better_than_lp_s"] + [f"time_to_{t:g}_deg_s" for t in args.targets] + [
+              f"incumbent_{c:g}s_deg" for c in CHECKPOINTS_S] + [
+              "final_psi_deg", "simulated_psi_deg", "dual_bound_deg", "gap", "status", "nodes", "total_s", "cpu_s",
+              "load_1min"]
     rows = []
     for name in args.scenarios:
         scenario = load_scenario(name)
         problem = build_problem(scenario).problem
-        options = dataclasses.replace(scenario.solver, time_limit_s=args.time_limit)
-        lp = solve_formulation(problem, "constraints", dataclasses.replace(options, backend="highspy"),
+        lp = solve_formulation(problem, "constraints", dataclasses.replace(scenario.solver, backend="highspy"),
                                progress=False)
-        for config in args.configs:
-            formulation, switches = CONFIGS[config]
-            switches = dict(switches)
-            encoding = switches.pop("encoding", "big-m")
-            for backend in args.backends:
-                r = solve_formulation(problem, formulation,
-                                      dataclasses.replace(options, backend=backend, encoding=encoding),
-                                      lp_result=lp, progress=False, transcription_options=switches)
-                better = [t for t, obj in r.timeline if obj < lp.solve.objective - 1e-6]
-                rows.append([name, config, formulation, backend, r.transcription.stats["binaries"],
-                             r.transcription.stats["rows"], lp.psi_tf_deg, min(better) if better else None,
-                             incumbent_at(r.timeline, 10), incumbent_at(r.timeline, 30),
-                             incumbent_at(r.timeline, 120), r.psi_tf_deg, r.solve.dual_bound, r.solve.gap,
-                             r.solve.status, r.solve.nodes, r.total_time_s])
+        for backend in args.backends:
+            for share in args.heuristic_shares:
+                for limit_s in args.time_limits:
+                    options = dataclasses.replace(scenario.solver, time_limit_s=limit_s, backend=backend,
+                                                  heuristic_share=share)
+                    solved = {}
+                    for config in args.configs:
+                        formulation, switches = CONFIGS[config]
+                        guide = None
+                        if config in AFTER:
+                            before = solved.get(AFTER[config]) or _solve(problem, *CONFIGS[AFTER[config]], options, lp)[0]
+                            guide = before.guide
+                        result, load, cpu_s = _solve(problem, formulation, switches, options, lp, guide)
+                        solved[config] = result
+                        rows.append(_row(name, config, formulation, options, result, lp, args.targets, load, cpu_s))
+                        print(" ".join(str(v) for v in rows[-1]), flush=True)
+    return header, rows
+
+
+def _solve(problem, formulation, switches, options, lp, guide=None):
+    switches = dict(switches)
+    encoding = switches.pop("encoding", "big-m")
+    load, cpu = load_1min(), time.process_time()
+    result = solve_formulation(problem, formulation, dataclasses.replace(options, encoding=encoding), lp_result=lp,
+                               progress=False, transcription_options=switches, guide=guide)
+    return result, load, time.process_time() - cpu
+
+
+def _row(scenario, config, formulation, options, r, lp, targets, load, cpu_s):
+    better = [t for t, obj in r.timeline if obj < lp.solve.objective - 1e-6]
+    s = r.solve
+    return ([scenario, config, formulation, options.backend, options.heuristic_share, options.time_limit_s,
+             r.transcription.stats["binaries"], r.transcription.stats["rows"], lp.psi_tf_deg,
+             min(better) if better else None] + [time_to(r.timeline, t) for t in targets]
+            + [incumbent_at(r.timeline, c) if c <= options.time_limit_s else None for c in CHECKPOINTS_S]
+            + [r.psi_tf_deg, r.psi_tf_simulated_deg, s.dual_bound, s.gap, s.status, s.nodes, r.total_time_s, cpu_s,
+               load])
+
+
+def cli(args):
+    repository = Path(args.repository).resolve()
+    header = ["repository_commit", "scenario", "formulation", "time_limit_s", "wall_s", "load_1min", "psi_deg",
+              "simulated_psi_deg", "reported_s", "dual_bound_deg", "gap", "status"]
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repository, capture_output=True,
+                            text=True).stdout.strip() or "unknown"
+    rows = []
+    env = dict(os.environ, PYTHONPATH=str(repository))
+    for name in args.scenarios:
+        for limit_s in args.time_limits:
+            command = [sys.executable, "-m", "flightval", "optimize", "--scenario", name, "--formulation",
+                       args.formulation, "--time-limit", f"{limit_s:g}", "--json", "--out", args.runs_dir]
+            if not args.validate:
+                command.append("--no-validate")
+            load, started = load_1min(), time.perf_counter()
+            done = subprocess.run(command, cwd=repository, env=env, capture_output=True, text=True)
+            wall_s = time.perf_counter() - started
+            if done.returncode not in (0, 1) or not done.stdout.strip():
+                raise SystemExit(f"{' '.join(command)} failed: {done.stderr.strip().splitlines()[-1:]}")
+            answer = json.loads(done.stdout)
+            for formulation, r in answer.items():
+                if not isinstance(r, dict):
+                    continue
+                rows.append([commit, name, formulation, limit_s, wall_s, load, r["psi_tf_deg"],
+                             r["psi_tf_simulated_deg"], r["solve_time_s"], r["dual_bound_deg"], r["gap"], r["status"]])
                 print(" ".join(str(v) for v in rows[-1]), flush=True)
+    return header, rows
 
-    def show(v, fmt):
-        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
 
-    print(f"\n{'scenario':<17}{'config':<13}{'backend':<8}{'bin':>5}{'LP':>8}{'first<LP':>9}{'@10s':>8}"
-          f"{'@30s':>8}{'@120s':>8}{'bound':>9}{'gap':>9}{'nodes':>7}")
-    for r in rows:
-        gap = f"{100 * r[13]:.1f}%" if r[13] is not None else "-"
-        print(f"{r[0]:<17}{r[1]:<13}{r[3]:<8}{r[4]:>5}{show(r[6], '8.2f'):>8}{show(r[7], '9.1f'):>9}"
-              f"{show(r[8], '8.2f'):>8}{show(r[9], '8.2f'):>8}{show(r[10], '8.2f'):>8}{show(r[12], '9.2f'):>9}"
-              f"{gap:>9}{show(r[15], '7d'):>7}")
-    out = Path(args.csv)
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenarios", nargs="+", default=["reference", "fault-logic-only"])
+    parser.add_argument("--configs", nargs="+", default=["paper", "exact-after-paper"], choices=sorted(CONFIGS))
+    parser.add_argument("--backends", nargs="+", default=["highspy"], choices=("highspy", "casadi"))
+    parser.add_argument("--heuristic-shares", nargs="+", type=float, default=[0.5])
+    parser.add_argument("--time-limits", nargs="+", type=float, default=[10.0, 30.0, 120.0])
+    parser.add_argument("--targets", nargs="+", type=float, default=[-44.95, -45.2])
+    parser.add_argument("--cli", action="store_true", help="time `python -m flightval optimize` runs instead")
+    parser.add_argument("--repository", default=str(Path(__file__).resolve().parent.parent))
+    parser.add_argument("--formulation", default="all")
+    parser.add_argument("--validate", action="store_true")
+    parser.add_argument("--runs-dir", default="/tmp/flightval-benchmark-runs")
+    parser.add_argument("--csv", default=None)
+    args = parser.parse_args()
+    print(f"versions: {versions()}; load average {os.getloadavg()}")
+    header, rows = cli(args) if args.cli else in_process(args)
+    out = Path(args.csv or ("benchmarks/results/milp-cli.csv" if args.cli else "benchmarks/results/milp.csv"))
     out.parent.mkdir(parents=True, exist_ok=True)
     write_table(out, header, rows)
+    show = [i for i, h in enumerate(header) if h not in ("binaries", "rows", "nodes")]
+
+    def cell(v):
+        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else (
+            f"{v:.3f}" if isinstance(v, float) else str(v))
+
+    print("\n" + " | ".join(header[i] for i in show))
+    for r in rows:
+        print(" | ".join(cell(r[i]) for i in show))
     print(f"wrote {out}")
 
 

@@ -3,14 +3,23 @@
 With most binaries fixed, the MILP is a small MILP (an LP when all are). A
 command sequence simulated through the exact discrete actuator rule says
 which mode every logic actuator is in at every sample; a block whose samples
-all share one mode keeps it, the binaries of any other block are left to
-the solver. The sub-problem then finds the best command with that pattern,
-whose own simulation gives the next pattern. Candidates start from the LP optimum of the ``constraints``
-formulation, amplified, since a stronger command is what lets the healthy
-actuators work while the faulted one sits at its stop. When simulation has
-no new pattern to offer, the best pattern's neighbours are tried (a mode
-change moved by one block, one block in another mode) until none improves:
-a local optimum, where the search stops and leaves the time to the solver.
+all share one mode keeps it, and every block with one mode per group gives a
+point of the MILP at once (:func:`point_from_command`). The sub-problem with
+that pattern fixed then finds the best command with it, whose own simulation
+gives the next pattern. Candidates start from the LP optimum of the
+``constraints`` formulation, amplified, since a stronger command is what lets
+the healthy actuators work while the faulted one sits at its stop, or from
+commands found before (another formulation's, the restricted problem's).
+When simulation has no new pattern to offer, the best pattern's neighbours
+are tried (a mode change moved by one block, one block in another mode),
+most promising first by the reduced costs of the pattern's LP, until none
+improves: a local optimum.
+
+:func:`restricted` states the restricted problem the search may start on:
+logic only on the actuators that saturate in the LP optimum
+(:func:`saturating_actuators`), every other one kept within its limits. Its
+LPs are a fraction of the full problem's, and its commands are commands of
+the full problem.
 
 The result is a feasible point of the MILP (a MIP start), not a bound.
 """
@@ -22,16 +31,38 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightval.actuator_logic import simulate
 from flightval.budget import Budget
 from flightval.options import SolverOptions
-from flightval.problem import Transcription
+from flightval.problem import OptimalControlProblem, Transcription
 from flightval.solve import FixedBinaryLP, SolveResult, solve
 
-#: Amplifications of the LP's command tried as starting points.
-AMPLIFICATIONS = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0)
-#: Time limit of one pattern's sub-problem, s.
+#: Amplifications of the LP's command tried as starting points, in this order (README, "Solving":
+#: the stronger commands start nearer the stops the optimum rests on).
+AMPLIFICATIONS = (5.0, 3.0, 10.0, 2.0, 1.5, 1.0)
+#: Time limit of the first (cold) pattern LP, s; each later, warm one gets at most what that one
+#: took, and at least MINIMUM_LP_S.
 PATTERN_TIME_LIMIT_S = 10.0
+MINIMUM_LP_S = 0.5
+#: Time limit of a pattern's sub-MILP (some blocks left to the solver), s.
+SUB_MILP_TIME_LIMIT_S = 2.0
+#: A point built from a simulation must hold every row of the MILP to this (the solver's units).
+POINT_TOLERANCE = 1e-9
+#: A position or rate within this of its limit counts as at the limit (rad, rad/s).
+AT_LIMIT = 1e-6
+#: How blocks whose mode changes inside them are tried, in order: the complement mode (an LP,
+#: quick to refute), then the mode valid at most of the block's samples (an LP). Leaving them to
+#: the solver (a sub-MILP) took 7 to 10 s per pattern on the reference and rarely ended better.
+MIXED = ("complement", "majority")
+#: Algorithm 1's modes as the exact logic's (one mode per group), to carry a point's pattern over.
+ALGORITHM1_AS_EXACT = {
+    "free": {"position_clip": "inside", "rate_clip": "mid", "stop": "core"},
+    "lower_rate": {"position_clip": "inside", "rate_clip": "low", "stop": "falling"},
+    "upper_rate": {"position_clip": "inside", "rate_clip": "high", "stop": "rising"},
+    "lower_position": {"position_clip": "unused", "rate_clip": "unused", "stop": "lower_stop"},
+    "upper_position": {"position_clip": "unused", "rate_clip": "unused", "stop": "upper_stop"},
+}
+
+Pattern = dict  # actuator -> group -> mode per block (None: left to the solver)
 
 
 @dataclass
@@ -44,23 +75,26 @@ class HeuristicResult:
     time_s: float
     improvements: list = dataclasses.field(default_factory=list)  # (s since the budget began, objective)
     commands: list = dataclasses.field(default_factory=list)      # the improving commands, best last
+    points: list = dataclasses.field(default_factory=list)        # the improving points (z), best last
+    cold_lp_s: float | None = None  # how long the first (cold) pattern LP took, s; None if none ran
 
 
-def simulated_block_modes(tr: Transcription, control: np.ndarray,
-                          mixed: str = "free") -> dict[str, dict[str, list[str | None]]]:
+def simulated_block_modes(tr: Transcription, control: np.ndarray, mixed: str = "free") -> Pattern:
     """Modes per logic actuator, group and block under which ``control`` does what the exact rule does.
 
     A block gets, per group, a mode valid at every one of its samples, the
     saturated ones first: at a limit both "free" and "stop" can hold, and the
-    stop is what frees the command to grow. Where none is (the mode changes inside
-    the block, which blocking forbids), ``mixed`` decides: ``"complement"``
-    takes the group's first mode (Algorithm 1's ``free``, which has no
-    condition at all), ``"free"`` leaves the block's binaries to the solver.
+    stop is what frees the command to grow. Where none is (the mode changes
+    inside the block, which blocking forbids), ``mixed`` decides:
+    ``"complement"`` takes the group's first mode (Algorithm 1's ``free``,
+    which has no condition at all), ``"majority"`` the mode valid at most of
+    the block's samples, ``"free"`` leaves the block's binaries to the solver
+    (None).
     """
     p, L = tr.problem, tr.problem.block_samples
-    model = p.model
-    X, _ = _exact_trajectory(tr, control)
-    pred = X[:-1] @ model.A.T + p.input_sequence(control) @ model.B.T
+    X, _ = p.simulate(control)
+    A, B, c = p.sample_models()
+    pred = np.einsum("kij,kj->ki", A, X[:-1]) + np.einsum("kij,kj->ki", B, p.input_sequence(control)) + c
     result = {}
     for a in p.simulated_actuators():
         if a.name not in tr.d_index:
@@ -69,57 +103,121 @@ def simulated_block_modes(tr: Transcription, control: np.ndarray,
                  for k in range(p.samples)]
         result[a.name] = {}
         for group, mode_names in tr.logic.groups:
-            blocks = []
-            for b in range(p.blocks):
-                samples = valid[b * L:(b + 1) * L]
-                common = [m for m in reversed(mode_names) if all(m in v[group] for v in samples)]
-                blocks.append(common[0] if common else mode_names[0] if mixed == "complement" else None)
-            result[a.name][group] = blocks
+            result[a.name][group] = [_block_mode(valid[b * L:(b + 1) * L], group, mode_names, mixed)
+                                     for b in range(p.blocks)]
     return result
 
 
-def _exact_trajectory(tr: Transcription, control: np.ndarray):
-    p = tr.problem
-    return simulate(p.model.A, p.model.B, p.initial_vector(), p.input_sequence(control), p.simulated_actuators())
+def _block_mode(samples: list[dict], group: str, mode_names: tuple[str, ...], mixed: str) -> str | None:
+    """The block's mode in ``group`` from each sample's valid modes (saturated modes first)."""
+    counts = {m: sum(m in v[group] for v in samples) for m in reversed(mode_names)}
+    common = [m for m, count in counts.items() if count == len(samples)]
+    if common:
+        return common[0]
+    if mixed == "complement":
+        return mode_names[0]
+    if mixed == "majority":
+        return max(counts, key=counts.get)  # ties: the first, saturated modes first
+    return None
 
 
-def neighbours(pattern: dict[str, dict[str, list[str | None]]],
-               mode_names: dict[str, tuple[str, ...]]) -> list[dict[str, dict[str, list[str | None]]]]:
-    """Patterns one step from ``pattern``: first those that move one mode change by one block,
-    then those that give one block another mode of its group (``mode_names[group]``).
+def row_violation(tr: Transcription, z: np.ndarray) -> float:
+    """How far ``z`` is from satisfying every row and column bound of ``tr`` (0 when it does)."""
+    rows = tr.A @ z
+    return float(max(np.max(tr.row_lower - rows, initial=0.0), np.max(rows - tr.row_upper, initial=0.0),
+                     np.max(tr.col_lower - z, initial=0.0), np.max(z - tr.col_upper, initial=0.0)))
+
+
+def point_from_command(tr: Transcription, control: np.ndarray) -> SolveResult | None:
+    """The point of ``tr`` that ``control`` is under the exact rule, if ``tr`` has it; else None.
+
+    The simulation gives the trajectory and its modes the binaries (every
+    block must keep one mode per group); see :func:`point_from_states`.
+    """
+    modes = simulated_block_modes(tr, control, "free")
+    if any(m is None for groups in modes.values() for per_block in groups.values() for m in per_block):
+        return None
+    return point_from_states(tr, tr.problem.simulate(control)[0], control, modes)
+
+
+def point_from_states(tr: Transcription, states: np.ndarray, control: np.ndarray, pattern: Pattern) -> SolveResult | None:
+    """The point of ``tr`` with this trajectory ((N+1) x n), command and pattern, if it holds every row
+    of ``tr`` to :data:`POINT_TOLERANCE` (terminal conditions, the separation ε, blocking); else None.
+    No solver runs."""
+    z = tr.mip_start(states, np.asarray(control, dtype=float), pattern)
+    if row_violation(tr, z) > POINT_TOLERANCE:
+        return None
+    return SolveResult("simulation", "feasible", True, z, float(tr.c @ z) + tr.offset, None, None, 0.0, None,
+                       "a trajectory and its modes", "none")
+
+
+@dataclass(frozen=True, eq=False)
+class Start:
+    """Where a pattern search may start: a command (rad per sample), and perhaps a pattern of the MILP
+    with the trajectory ((N+1) x n, deviations) that goes with it (a point carried over from another
+    transcription, :func:`carried_pattern`)."""
+
+    control: np.ndarray
+    pattern: Pattern | None = None
+    states: np.ndarray | None = None
+
+
+def neighbour_moves(pattern: Pattern, mode_names: dict[str, tuple[str, ...]]) -> list[tuple[str, str, int, str]]:
+    """Moves one step from ``pattern``, as (actuator, group, block, new mode): first those that move one
+    mode change by one block, then those that give one block another mode of its group (``mode_names[group]``).
 
     Where a group's mode changes between blocks b and b+1, block b takes the
     later mode or block b+1 the earlier one: the switching instants of a
     bang-bang-like command are what the simulated patterns get roughly right
     and the LP cannot move.
     """
-    found = []
-
-    def with_mode(name, group, block, mode):
-        moved = {n: {g: list(m) for g, m in gs.items()} for n, gs in pattern.items()}
-        moved[name][group][block] = mode
-        return moved
-
+    moves = []
     for name, groups in pattern.items():
         for group, modes in groups.items():
             for b in range(len(modes) - 1):
                 if modes[b] == modes[b + 1] or modes[b] is None or modes[b + 1] is None:
                     continue
-                for block, mode in ((b, modes[b + 1]), (b + 1, modes[b])):
-                    found.append(with_mode(name, group, block, mode))
+                moves += [(name, group, b, modes[b + 1]), (name, group, b + 1, modes[b])]
     for name, groups in pattern.items():
         for group, modes in groups.items():
             for b, current in enumerate(modes):
-                found += [with_mode(name, group, b, mode) for mode in mode_names[group]
-                          if current is not None and mode != current]
-    return found
+                moves += [(name, group, b, mode) for mode in mode_names[group] if current is not None and mode != current]
+    return moves
+
+
+def moved(pattern: Pattern, move: tuple[str, str, int, str]) -> Pattern:
+    """A copy of ``pattern`` with one block's mode changed by ``move`` (actuator, group, block, mode)."""
+    name, group, block, mode = move
+    result = {n: {g: list(m) for g, m in gs.items()} for n, gs in pattern.items()}
+    result[name][group][block] = mode
+    return result
+
+
+def neighbours(pattern: Pattern, mode_names: dict[str, tuple[str, ...]]) -> list[Pattern]:
+    """The patterns of :func:`neighbour_moves`, in its order."""
+    return [moved(pattern, move) for move in neighbour_moves(pattern, mode_names)]
+
+
+def move_estimates(tr: Transcription, pattern: Pattern, moves: list, reduced_costs: np.ndarray) -> np.ndarray:
+    """First-order change of the objective by each of ``moves`` from ``pattern``, from the binaries'
+    ``reduced_costs`` in the pattern's LP (order of ``tr.integer``): the new mode's binary going to 1,
+    the old one's to 0 (a complement mode has none)."""
+    position = np.full(len(tr.c), -1)
+    position[np.flatnonzero(tr.integer)] = np.arange(int(tr.integer.sum()))
+    names = dict(tr.logic.groups)
+
+    def cost(name, group, block, mode):
+        j = names[group].index(mode)
+        return 0.0 if j == 0 else float(reduced_costs[position[tr.d_index[name][group][block, j - 1]]])
+
+    return np.array([cost(n, g, b, m) - cost(n, g, b, pattern[n][g][b]) for n, g, b, m in moves])
 
 
 def _key(pattern) -> tuple:
     return tuple(tuple(modes) for groups in pattern.values() for modes in groups.values())
 
 
-def solution_block_modes(tr: Transcription, z: np.ndarray) -> dict[str, dict[str, list[str]]]:
+def solution_block_modes(tr: Transcription, z: np.ndarray) -> Pattern:
     """The modes a MILP point ``z`` takes, per logic actuator, group and block."""
     _, _, modes = tr.unpack(z)
     L = tr.problem.block_samples
@@ -127,16 +225,38 @@ def solution_block_modes(tr: Transcription, z: np.ndarray) -> dict[str, dict[str
 
 
 class _PatternSearch:
-    """One search's state: the best point and its modes, every pattern tried, the improving commands."""
+    """One search's state: the best point, its modes and LP reduced costs, every pattern tried, the commands."""
 
     def __init__(self, tr: Transcription, budget: Budget, options: SolverOptions, log):
         self.tr, self.budget, self.options, self.log = tr, budget, options, log
         self.fixed_lp = FixedBinaryLP(tr, options)
         self.best: SolveResult | None = None
-        self.best_modes = None
-        self.tried, self.seen, self.improvements, self.commands = [], set(), [], []
+        self.best_modes = self.best_reduced_costs = None
+        self.tried, self.seen, self.improvements, self.commands, self.points = [], set(), [], [], []
+        self.cold_lp_s = None
 
-    def evaluate(self, pattern) -> tuple[SolveResult, bool]:
+    def offer(self, result: SolveResult, modes: Pattern, reduced_costs: np.ndarray | None = None) -> bool:
+        """Keep ``result`` (a point with ``modes``) if it beats the best; returns whether it did.
+
+        The same pattern's LP at least as good as the best replaces it
+        without counting as an improvement: it brings the reduced costs.
+        """
+        if not result.has_solution:
+            return False
+        same = self.best_modes is not None and _key(modes) == _key(self.best_modes)
+        if self.best is not None and result.objective >= self.best.objective - 1e-9:
+            if same and reduced_costs is not None and result.objective <= self.best.objective + 1e-9:
+                self.best, self.best_reduced_costs = result, reduced_costs
+            return False
+        self.best, self.best_modes, self.best_reduced_costs = result, modes, reduced_costs
+        self.improvements.append((self.budget.elapsed_s(), result.objective))
+        self.commands.append(self.tr.unpack(result.z)[1])
+        self.points.append(result.z)
+        if self.log:
+            self.log(f"{result.objective:.3f} after {self.budget.elapsed_s():.1f} s ({len(self.tried)} patterns)")
+        return True
+
+    def evaluate(self, pattern: Pattern) -> tuple[SolveResult, bool]:
         """The pattern's sub-problem, and whether it improved on the best."""
         tr = self.tr
         self.seen.add(_key(pattern))
@@ -145,67 +265,93 @@ class _PatternSearch:
         # one sub-problem may not eat the budget: the next pattern may be better
         if free_blocks:
             result = solve(fixed, "highspy", self.options,
-                           budget=self.budget.phase("pattern", at_most_s=PATTERN_TIME_LIMIT_S))
+                           budget=self.budget.phase("pattern", at_most_s=SUB_MILP_TIME_LIMIT_S))
         else:
-            result = self.fixed_lp.solve(fixed.col_lower[tr.integer],
-                                         self.budget.grant("pattern", at_most_s=PATTERN_TIME_LIMIT_S))
+            # a warm solve taking longer than the cold one did is a lost cause (seen: 10 s against 5.8 s);
+            # half of that cut off the moves that paid on the reference (-44.96 deg instead of -45.29 in 25 s)
+            at_most_s = PATTERN_TIME_LIMIT_S if self.cold_lp_s is None else max(self.cold_lp_s, MINIMUM_LP_S)
+            result = self.fixed_lp.solve(fixed.col_lower[tr.integer], self.budget.grant("pattern", at_most_s=at_most_s))
+            if self.cold_lp_s is None:
+                self.cold_lp_s = result.solve_time_s
         self.tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s,
                            "free_blocks": free_blocks})
-        if not result.has_solution or (self.best is not None and result.objective >= self.best.objective - 1e-9):
+        if not result.has_solution:
             return result, False
         # the modes the sub-problem chose for blocks it was left free are the ones to move from
-        self.best, self.best_modes = result, solution_block_modes(tr, result.z) if free_blocks else pattern
-        self.improvements.append((self.budget.elapsed_s(), result.objective))
-        self.commands.append(tr.unpack(result.z)[1])
-        if self.log:
-            self.log(f"pattern {len(self.tried)}: {result.objective:.3f} (after {self.budget.elapsed_s():.1f} s)")
-        return result, True
+        modes = solution_block_modes(tr, result.z) if free_blocks else pattern
+        return result, self.offer(result, modes, None if free_blocks else self.fixed_lp.reduced_costs)
 
-    def simulated(self, control: np.ndarray) -> bool:
-        """Try the pattern ``control`` takes, mixed blocks in their complement mode, else left free."""
-        for mixed in ("complement", "free"):
-            pattern = simulated_block_modes(self.tr, control, mixed)
-            if _key(pattern) in self.seen:
+    def started(self, start: Start) -> bool:
+        """Try ``start``'s point (its trajectory and pattern, or its command's simulation), then its
+        pattern's LP, then the patterns its command takes (mixed blocks as :data:`MIXED` says), until
+        one is feasible; returns whether the best improved."""
+        improved = False
+        direct = (point_from_command(self.tr, start.control) if start.states is None
+                  else point_from_states(self.tr, start.states, start.control, start.pattern))
+        if direct is not None:
+            improved = self.offer(direct, solution_block_modes(self.tr, direct.z))
+        candidates = [lambda: start.pattern] if start.pattern is not None else []
+        candidates += [lambda mixed=mixed: simulated_block_modes(self.tr, start.control, mixed) for mixed in MIXED]
+        for candidate in candidates:
+            if self.budget.exhausted:
+                break
+            tried = candidate()
+            if _key(tried) in self.seen:
                 continue
-            result, improved = self.evaluate(pattern)
-            if result.has_solution:  # else the complement is refuted: leave the mixed blocks to the solver
-                return improved
-        return False
+            result, better = self.evaluate(tried)
+            improved |= better
+            if result.has_solution:  # else that choice for the mixed blocks is refuted: try the next
+                break
+        return improved
 
     def neighbourhood(self) -> bool:
-        """Try the best pattern's neighbours in order until one improves on it."""
-        for pattern in neighbours(self.best_modes, dict(self.tr.logic.groups)):
+        """Try the best pattern's neighbours, most promising first, until one improves on it."""
+        moves = neighbour_moves(self.best_modes, dict(self.tr.logic.groups))
+        if self.best_reduced_costs is not None:
+            order = np.argsort(move_estimates(self.tr, self.best_modes, moves, self.best_reduced_costs),
+                               kind="stable")
+            moves = [moves[i] for i in order]
+        for move in moves:
             if self.budget.exhausted:
                 return False
+            pattern = moved(self.best_modes, move)
             if _key(pattern) not in self.seen and self.evaluate(pattern)[1]:
                 return True
         return False
 
 
-def pattern_search(tr: Transcription, lp_control: np.ndarray, budget: Budget, *,
+def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Budget, *,
                    options: SolverOptions | None = None, log=None,
-                   amplifications: tuple[float, ...] = AMPLIFICATIONS) -> HeuristicResult:
-    """Search mode patterns from simulations of amplified LP commands; see module docstring.
+                   amplifications: tuple[float, ...] = AMPLIFICATIONS,
+                   starts: list[Start] | None = None, restarts: bool = True) -> HeuristicResult:
+    """Search mode patterns from simulations of commands; see module docstring.
 
-    Each improved command's own simulated pattern is tried next; when those
-    run out, the best pattern's mode changes are moved block by block
-    (:func:`neighbours`) while that improves it. Patterns with every binary
-    fixed are LPs, re-solved warm (:class:`flightval.solve.FixedBinaryLP`).
+    From each start, the improved command's own simulated pattern is tried
+    next; when those run out, the best pattern's neighbours
+    (:func:`neighbour_moves`, ranked by :func:`move_estimates`) are tried
+    while one improves it, each improvement's pattern again first. Patterns
+    with every binary fixed are LPs, re-solved warm
+    (:class:`flightval.solve.FixedBinaryLP`).
 
     Parameters
     ----------
     tr : Transcription
         An MLD transcription (with binaries).
-    lp_control : array
+    lp_control : array or None
         The free control of the ``constraints`` optimum, one value per sample
-        (or any command to start from), rad.
+        (or any command to start from), rad; None with ``starts``.
     budget : Budget
-        Every sub-problem's time limit is drawn from it (at most
-        :data:`PATTERN_TIME_LIMIT_S` each); no sub-problem starts once it is exhausted.
+        Every sub-problem's time limit is drawn from it; no sub-problem
+        starts once it is exhausted.
     options : SolverOptions, optional
         Threads and MIP gap of the sub-problems.
     amplifications : tuple of float
         Scalings of ``lp_control`` whose simulated patterns start the search.
+    starts : list of Start, optional
+        Where to start instead, in the order given.
+    restarts : bool
+        After a local optimum, go on from the next start (True), or end
+        there (False: the starts are alternatives, tried until one gives a point).
     log : callable, optional
         Called with a one-line message per improvement.
 
@@ -218,43 +364,101 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, budget: Budget, *,
     started = budget.elapsed_s()
     search = _PatternSearch(tr, budget, options or SolverOptions(), log)
     lo, hi = tr.problem.control_bounds
-    queue = [np.clip(s * lp_control, lo, hi) for s in amplifications]
+    if starts is None:
+        starts = [Start(np.clip(s * lp_control, lo, hi)) for s in amplifications]
+    starts, chain = list(starts), []  # chain: the next start, the last improved command's while they improve
     while not budget.exhausted:
-        if queue:
-            improved = search.simulated(queue.pop(0))
-        elif search.best_modes is None or not search.neighbourhood():
-            break  # nothing feasible to move from, or a local optimum of both neighbourhoods
+        if chain:
+            if search.started(chain.pop()):
+                chain.append(Start(search.commands[-1]))
+        elif search.best_modes is not None and search.neighbourhood():
+            # intensify: every local optimum is searched first. A neighbour's command is not simulated
+            # again: its LP's pattern is the one to move from (on the reference, simulating each took
+            # two LPs of far-off patterns and ended at -45.28 deg in 25 s against -45.29 without)
+            continue
+        elif starts and (restarts or search.best is None):
+            chain.append(starts.pop(0))
         else:
-            improved = True
-        if improved:
-            # the improved command's own modes are the next pattern to try
-            queue.insert(0, search.commands[-1])
+            break  # a local optimum, and no start left (or none wanted)
     return HeuristicResult(search.best, search.best_modes, search.tried, budget.elapsed_s() - started,
-                           search.improvements, search.commands)
+                           search.improvements, search.commands, search.points, search.cold_lp_s)
 
 
-def project_to(tr: Transcription, control: np.ndarray, budget: Budget,
-               options: SolverOptions | None = None) -> SolveResult | None:
-    """Best point of ``tr`` whose modes are those ``control`` takes under the exact rule, block by block.
+def carried_pattern(source: Transcription, z: np.ndarray, tr: Transcription) -> Pattern:
+    """The modes of ``source``'s point ``z`` as a pattern of ``tr`` (the same problem, perhaps restricted,
+    perhaps another logic).
 
-    Used to carry a command found on another logic (Algorithm 1's, whose
-    ``free`` mode has no condition and makes patterns easy to complete) over
-    to the exact logic. Blocks with no common mode take the complement mode
-    first (an LP, quick to refute), then are left to the solver; each
-    solve draws from ``budget``.
-
-    Returns
-    -------
-    SolveResult or None
-        The last solve's result (``has_solution`` says whether it carried
-        over); None when ``budget`` was exhausted before the first.
+    An actuator that is logic in both keeps its modes, mapped between
+    Algorithm 1 and the exact logic by :data:`ALGORITHM1_AS_EXACT`; one that
+    is logic only in ``tr`` was kept within its limits in ``source`` and
+    takes ``tr``'s complement modes (free, not saturated).
     """
-    result = None
-    for mixed in ("complement", "free"):
-        if budget.exhausted:
-            break
-        result = solve(tr.fixed_modes(simulated_block_modes(tr, control, mixed)), "highspy",
-                       options or SolverOptions(), budget=budget.phase(f"carry-over, {mixed}"))
-        if result.has_solution:
-            break
-    return result
+    modes = solution_block_modes(source, z)
+    pattern = {}
+    for name in tr.d_index:
+        pattern[name] = {}
+        for group, mode_names in tr.logic.groups:
+            blocks = modes.get(name)
+            if blocks is None:
+                pattern[name][group] = [mode_names[0]] * tr.problem.blocks
+            elif source.logic.name == tr.logic.name:
+                pattern[name][group] = list(blocks[group])
+            elif tr.logic.name == "exact":
+                pattern[name][group] = _as_exact(blocks["mode"], group)
+            else:
+                pattern[name][group] = [_as_algorithm1({g: blocks[g][b] for g in blocks}) for b in range(tr.problem.blocks)]
+    return pattern
+
+
+def _as_exact(modes: list[str], group: str) -> list[str]:
+    """Algorithm 1's modes per block as the exact logic's in ``group``.
+
+    A surface leaving a stop starts from p~ on the limit, where the exact
+    logic's ``core`` (ε inside) does not hold: the first moving block after
+    a lower stop is ``rising``, after an upper stop ``falling``.
+    """
+    mapped = [ALGORITHM1_AS_EXACT[m][group] for m in modes]
+    if group == "stop":
+        leaving = {"lower_stop": "rising", "upper_stop": "falling"}
+        mapped = [leaving.get(mapped[b - 1], m) if b and m == "core" else m for b, m in enumerate(mapped)]
+    return mapped
+
+
+def _as_algorithm1(exact_modes: dict[str, str]) -> str:
+    """The Algorithm 1 mode of one block's exact-logic modes (a stop, else the rate clip's mode)."""
+    stop = {"lower_stop": "lower_position", "upper_stop": "upper_position"}.get(exact_modes["stop"])
+    return stop or {"low": "lower_rate", "high": "upper_rate"}.get(exact_modes["rate_clip"], "free")
+
+
+def saturating_actuators(problem: OptimalControlProblem, states: np.ndarray) -> list[str]:
+    """The logic actuators (``saturation = "mld"``) that ``states`` drive to a position limit, or, where
+    none is, to a rate limit.
+
+    Parameters
+    ----------
+    states : array
+        A trajectory, (N+1) x n (deviations, SI), e.g. the LP optimum's:
+        the limits the LP touches are what holds it back. Position limits
+        come first because they tell the actuators apart: surfaces driven by
+        one command with equal rate limits reach them together (the
+        reference's ailerons at the LP's first samples), while a fault is a
+        smaller travel.
+    """
+    logic = {a.name for a in problem.actuators if a.saturation == "mld"}
+    actuators = [a for a in problem.simulated_actuators() if a.name in logic]
+
+    def reaching(index, low, high):
+        return [a.name for a in actuators if np.any(states[:, index(a)] <= low(a) + AT_LIMIT)
+                or np.any(states[:, index(a)] >= high(a) - AT_LIMIT)]
+
+    return (reaching(lambda a: a.position_index, lambda a: a.limits.position_min, lambda a: a.limits.position_max)
+            or reaching(lambda a: a.rate_index, lambda a: a.limits.rate_min, lambda a: a.limits.rate_max))
+
+
+def restricted(problem: OptimalControlProblem, logic: list[str]) -> OptimalControlProblem:
+    """``problem`` with saturation as logic only on the actuators ``logic``; every other one kept within
+    its limits (``saturation = "constraints"``). Its commands are commands of ``problem``; its bound is
+    no bound for it."""
+    actuators = tuple(a if a.name in logic else dataclasses.replace(a, saturation="constraints")
+                      for a in problem.actuators)
+    return dataclasses.replace(problem, actuators=actuators)

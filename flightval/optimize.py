@@ -25,7 +25,7 @@ from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import OptimalControlProblem, Transcription
 from flightval.scenario import Scenario
-from flightval.search import search
+from flightval.search import Guide, search
 from flightval.solve import SolveResult
 from flightval.trim import TrimPoint
 
@@ -46,6 +46,7 @@ class FormulationResult:
     heuristic: dict | None = None
     total_time_s: float = 0.0
     timeline: list = field(default_factory=list)
+    guide: Guide | None = None  # its points, for another formulation's heuristic
 
     def value(self, state: str, simulated: bool = False) -> np.ndarray:
         X = self.simulated_states if simulated else self.states
@@ -135,7 +136,8 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
 
 def solve_formulation(problem: OptimalControlProblem, name: str, options: SolverOptions, *,
                       lp_result: FormulationResult | None = None, progress: bool = True,
-                      transcription_options: dict | None = None, budget: Budget | None = None) -> FormulationResult:
+                      transcription_options: dict | None = None, budget: Budget | None = None,
+                      guide: Guide | None = None) -> FormulationResult:
     """Transcribe, solve and check one formulation within its time limit (:func:`flightval.search.search`).
 
     Parameters
@@ -151,6 +153,8 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
         Tightening switches of :func:`flightval.problem.transcribe` (the encoding is ``options``').
     budget : Budget, optional
         The time to draw from instead of ``options.time_limit_s`` from now.
+    guide : Guide, optional
+        Points another MLD formulation of this problem found, for the heuristic to start from.
 
     Returns
     -------
@@ -160,10 +164,10 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
     budget = budget if budget is not None else Budget(options.time_limit_s)
     lp = None if lp_result is None or lp_result.control is None else (lp_result.states, lp_result.control)
     found = search(problem, name, options, budget, lp_optimum=lp, transcription_options=transcription_options,
-                   log=_log if progress else None)
+                   log=_log if progress else None, guide=guide)
     time_s = np.arange(problem.samples + 1) * problem.dt_s
     result = FormulationResult(name, found.transcription, found.solve, time_s, heuristic=found.heuristic,
-                               timeline=found.timeline)
+                               timeline=found.timeline, guide=Guide(found.transcription, found.points))
     if found.solve.has_solution:
         result.states, result.control, result.modes = found.transcription.unpack(found.solve.z)
         result.simulated_states, result.checks = _replay_checks(problem, result)
@@ -212,11 +216,14 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         # the MILP starts from the LP's optimum, so it is solved even when not asked for
         lp = solve_formulation(problem, "constraints", dataclasses.replace(options, backend="highspy"),
                                progress=False)
-    histories = {}
+    histories, guide = {}, None
     for name in order:
-        result = solve_formulation(problem, name, options, lp_result=lp, progress=progress)
+        # a later MLD formulation starts from the points of the one before (mld-exact from mld-paper's)
+        result = solve_formulation(problem, name, options, lp_result=lp, progress=progress, guide=guide)
         if name == "constraints":
             lp = result
+        elif result.guide is not None and result.guide.points:
+            guide = result.guide
         run.results[name] = result
         try:
             _raise_for(result, options)

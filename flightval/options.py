@@ -8,16 +8,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-#: HiGHS through highspy (MIP start) or through CasADi's ``conic`` interface.
+#: HiGHS through highspy or through CasADi's ``conic`` interface (both take a MIP start).
 BACKENDS = ("highspy", "casadi")
+#: Default share of a MILP's time, after its transcription, for the pattern heuristic (README,
+#: "The MILP, measured": the split that gave the best incumbents).
+HEURISTIC_SHARE = 0.5
 
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Time limit (s), relative MIP gap, HiGHS threads, backend and the MLD logic's encoding.
+    """Time limit (s), relative MIP gap, HiGHS threads, backend, the MLD logic's encoding, heuristic share.
 
     ``encoding`` names how the disjunctions become rows (``"big-m"`` or
-    ``"hull"``, see :mod:`flightval.actuator_logic`).
+    ``"hull"``, see :mod:`flightval.actuator_logic`). ``heuristic_share`` is
+    the share of a MILP's time (after its transcription) that the pattern
+    heuristic gets before branch and bound (:mod:`flightval.search`).
     """
 
     time_limit_s: float = 120.0
@@ -25,3 +30,4 @@ class SolverOptions:
     threads: int = 1
     backend: str = "highspy"
     encoding: str = "big-m"
+    heuristic_share: float = HEURISTIC_SHARE

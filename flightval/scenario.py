@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 from flightval import __version__
 from flightval.transcription.encoders import ENCODINGS
 from flightval.errors import FlightvalError
-from flightval.options import BACKENDS, SolverOptions
+from flightval.options import BACKENDS, HEURISTIC_SHARE, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
 
 if TYPE_CHECKING:
@@ -92,6 +92,8 @@ _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
 _SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
+#: Keys of [solver] a file may leave out, with their values then (files written before the key existed).
+_SOLVER_DEFAULTS = {"heuristic_share": HEURISTIC_SHARE}
 
 #: An aircraft is a folder name (see flightval.aircraft), never a path.
 _FOLDER_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
@@ -230,7 +232,7 @@ class Scenario:
                           for name, a in self.actuators.items()},
             "solver": {"time_limit_s": self.solver.time_limit_s, "mip_gap": self.solver.mip_gap,
                        "threads": self.solver.threads, "backend": self.solver.backend,
-                       "encoding": self.solver.encoding},
+                       "encoding": self.solver.encoding, "heuristic_share": self.solver.heuristic_share},
         }
 
     @classmethod
@@ -266,7 +268,7 @@ class Scenario:
                        binary_block_samples: int | None = None, discretization: str | None = None,
                        time_limit_s: float | None = None, mip_gap: float | None = None,
                        threads: int | None = None, backend: str | None = None,
-                       encoding: str | None = None) -> Scenario:
+                       encoding: str | None = None, heuristic_share: float | None = None) -> Scenario:
         """A copy with some values replaced, validated as a file would be.
 
         Parameters
@@ -279,7 +281,7 @@ class Scenario:
             Horizon samples and the length of a binary block, in samples.
         discretization : str, optional
             ``"euler"`` or ``"zoh"``.
-        time_limit_s, mip_gap, threads, backend, encoding : optional
+        time_limit_s, mip_gap, threads, backend, encoding, heuristic_share : optional
             Solver options, as in :class:`SolverOptions`.
 
         Returns
@@ -298,7 +300,7 @@ class Scenario:
             "horizon": {"final_time_s": final_time_s, "samples": samples,
                         "binary_block_samples": binary_block_samples, "discretization": discretization},
             "solver": {"time_limit_s": time_limit_s, "mip_gap": mip_gap, "threads": threads,
-                       "backend": backend, "encoding": encoding},
+                       "backend": backend, "encoding": encoding, "heuristic_share": heuristic_share},
         }
         data = self.to_dict()
         for table, values in overrides.items():
@@ -449,14 +451,21 @@ def _build(top: Table) -> Scenario:
         rate = t.limits_rad("rate_limit_deg_s", contains_zero="a surface at rest has zero rate")
         actuators[actuator] = ActuatorLimits(*position, *rate, saturation=t.choice("saturation", SATURATIONS))
 
-    s = top.table("solver", _SOLVER_KEYS)
+    solver_data = top.data["solver"]
+    if isinstance(solver_data, dict):
+        solver_data = {**_SOLVER_DEFAULTS, **solver_data}
+    s = Table(solver_data, "solver", _SOLVER_KEYS + tuple(_SOLVER_DEFAULTS))
     time_limit_s = s.positive("time_limit_s")
     mip_gap = s.number("mip_gap")
     if not 0.0 <= mip_gap < 1.0:
         raise Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
+    heuristic_share = s.number("heuristic_share")
+    if not 0.0 <= heuristic_share <= 1.0:
+        raise Invalid(f"solver.heuristic_share must be in [0, 1] (the heuristic's share of a MILP's time), "
+                      f"got {s.data['heuristic_share']}")
     solver = SolverOptions(time_limit_s=time_limit_s, mip_gap=mip_gap,
                            threads=s.integer("threads"), backend=s.choice("backend", BACKENDS),
-                           encoding=s.choice("encoding", ENCODINGS))
+                           encoding=s.choice("encoding", ENCODINGS), heuristic_share=heuristic_share)
 
     return Scenario(name=name, description=description, aircraft=aircraft,
                     flight_condition=flight_condition, horizon=horizon, controls=controls,
@@ -496,6 +505,7 @@ _KEY_COMMENTS = {
     "mip_gap": "relative",
     "backend": one_of(BACKENDS),
     "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
+    "heuristic_share": "of a MILP's time, for the pattern heuristic before branch and bound",
 }
 
 

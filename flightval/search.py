@@ -36,19 +36,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightval.budget import Budget
-from flightval.heuristic import (PATTERN_TIME_LIMIT_S, HeuristicResult, pattern_search, project_to,
-                                 solution_block_modes)
+from flightval.heuristic import Start, carried_pattern, pattern_search, restricted, saturating_actuators
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem, Transcription, transcribe
 from flightval.solve import ProgressPrinter, SolveResult, relative_gap, solve
 
-#: Share of the time left after the transcription given to the pattern heuristic before HiGHS starts.
-HEURISTIC_SHARE = 0.5
-#: The exact logic: share of the heuristic's time for Algorithm 1's search on the guide (the rest
-#: carries its commands over and searches the exact logic's own neighbourhood).
+#: Share of the heuristic's time for the guide's search when the guide is not the MILP itself (the
+#: rest carries its commands over and searches the MILP's own neighbourhood).
 GUIDE_SHARE = 0.5
-#: At most this long to carry one of the guide's commands over to the exact logic, s.
-CARRY_OVER_TIME_LIMIT_S = 2 * PATTERN_TIME_LIMIT_S
 #: The exact logic's fallback MIP start: the LP optimum scaled by 1 minus this.
 LP_START_MARGIN = 1e-3
 
@@ -61,34 +56,50 @@ class SearchResult:
 
     ``timeline`` lists (seconds since the budget began, objective in deg)
     as better points of this MILP were found (heuristic, then HiGHS);
-    ``heuristic`` is None where no heuristic ran (an LP, CasADi, no LP optimum).
+    ``heuristic`` is None where no heuristic ran (an LP, no LP optimum);
+    ``points`` are its improving points (z of ``transcription``), best
+    last: what another formulation's heuristic may start from
+    (:class:`Guide`).
     """
 
     transcription: Transcription
     solve: SolveResult
     heuristic: dict | None = None
     timeline: list = field(default_factory=list)
+    points: list = field(default_factory=list)
 
 
 @dataclass
 class HeuristicOutcome:
-    """The heuristic's best point of the MILP (None: none found), its summary and its timeline."""
+    """The heuristic's best point of the MILP (None: none found), its summary, timeline and improving points."""
 
     best: SolveResult | None
     summary: dict
     timeline: list
+    points: list = field(default_factory=list)
+    cold_lp_s: float | None = None  # the MILP's first pattern LP, s: what HiGHS's setup on it is estimated by
+
+
+@dataclass
+class Guide:
+    """Points found on ``transcription`` (z, best last), for another transcription's heuristic to start from:
+    the same problem, perhaps restricted, perhaps another logic or encoding."""
+
+    transcription: Transcription
+    points: list
 
 
 def search(problem: OptimalControlProblem, formulation: str, options: SolverOptions, budget: Budget, *,
            lp_optimum: tuple[np.ndarray, np.ndarray] | None = None, transcription_options: dict | None = None,
-           log: Log | None = None, heuristic_share: float = HEURISTIC_SHARE) -> SearchResult:
+           log: Log | None = None, heuristic_share: float | None = None,
+           guide: Guide | None = None) -> SearchResult:
     """Transcribe ``formulation`` of ``problem`` and solve it within ``budget`` (see module docstring).
 
     Parameters
     ----------
     options : SolverOptions
         Backend, encoding (given to :func:`flightval.problem.transcribe`),
-        MIP gap and threads; its time limit is ``budget``'s business.
+        MIP gap, threads and heuristic share; its time limit is ``budget``'s business.
     budget : Budget
         What every phase draws from, transcription included.
     lp_optimum : (states, control), optional
@@ -98,106 +109,104 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
         Tightening switches of :func:`flightval.problem.transcribe` (not ``encoding``).
     log : callable, optional
         Gets one-line progress messages; None is quiet.
-    heuristic_share : float
-        Share of what is left after the transcription for the heuristic.
+    heuristic_share : float, optional
+        Share of what is left after the transcription for the heuristic
+        (default ``options.heuristic_share``).
+    guide : Guide, optional
+        Points another formulation of the same problem found: the heuristic
+        starts from them instead of searching a guide of its own.
     """
     tr = transcribe(problem, formulation, encoding=options.encoding, **(transcription_options or {}))
     if log:
         log(f"{formulation}: {tr.stats['variables']} variables ({tr.stats['binaries']} binary), "
             f"{tr.stats['rows']} rows, built in {budget.elapsed_s():.1f} s")
     is_mip = bool(tr.integer.any())
+    share = options.heuristic_share if heuristic_share is None else heuristic_share
     heuristic, start = None, None
-    if is_mip and options.backend == "highspy" and lp_optimum is not None:
+    if is_mip and lp_optimum is not None:
         heuristic_log = (lambda m: log(f"  [{formulation}] heuristic {m}")) if log else None
-        heuristic = run_heuristic(tr, lp_optimum[1], budget.phase("heuristic", share=heuristic_share), options,
-                                  heuristic_log)
+        heuristic = run_heuristic(tr, lp_optimum, budget.phase("heuristic", share=share), options, heuristic_log,
+                                  guide)
         start = mip_start(tr, heuristic.best, lp_optimum)
     solve_started_s = budget.elapsed_s()
     printer = ProgressPrinter(formulation) if log and is_mip else None
-    result = solve(tr, options.backend, options, progress=printer, mip_start=start, budget=budget)
+    # HiGHS's presolve and first factorization do not look at the clock; a cold LP of the same
+    # matrix is what that setup is measured by (README, "Solving")
+    setup_s = heuristic.cold_lp_s if heuristic is not None and heuristic.cold_lp_s is not None else 0.0
+    result = solve(tr, options.backend, options, progress=printer, mip_start=start, budget=budget, setup_s=setup_s)
     timeline = list(heuristic.timeline) if heuristic else []
     timeline += [(solve_started_s + t, incumbent) for t, incumbent, _ in result.history or [] if incumbent is not None]
+    points = list(heuristic.points) if heuristic else []
     if heuristic is not None:
         result = keep_heuristic_incumbent(result, heuristic.best)
     if result.has_solution:
         timeline.append((budget.elapsed_s(), result.objective))
-    return SearchResult(tr, result, heuristic.summary if heuristic else None, timeline)
+        if heuristic is None or heuristic.best is None or result.objective < heuristic.best.objective - 1e-9:
+            points.append(result.z)
+    return SearchResult(tr, result, heuristic.summary if heuristic else None, timeline, points)
 
 
-def run_heuristic(tr: Transcription, lp_control: np.ndarray, budget: Budget, options: SolverOptions,
-                  log: Log | None = None) -> HeuristicOutcome:
+def guide_transcription(tr: Transcription, lp_states: np.ndarray) -> tuple[Transcription, list[str]]:
+    """The guide of ``tr``'s heuristic, and the actuators whose saturation is logic in it.
+
+    The guide is Algorithm 1 with big-M (easy to complete, quick to
+    re-solve) on the problem restricted to the logic actuators that the LP
+    optimum ``lp_states`` drives to a limit (:func:`flightval.heuristic.restricted`):
+    a fraction of the full problem's LP, and every command it finds is a
+    command of ``tr``. It is ``tr`` itself where that is what ``tr`` is.
+    """
+    logic = list(tr.stats["logic_actuators"])
+    saturating = saturating_actuators(tr.problem, lp_states)
+    keep = saturating if saturating and set(saturating) < set(logic) else logic
+    if keep == logic and tr.logic.name == "algorithm1" and tr.stats["encoding"] == "big-m":
+        return tr, logic
+    return transcribe(tr.problem if keep == logic else restricted(tr.problem, keep), "mld-paper"), keep
+
+
+def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], budget: Budget,
+                  options: SolverOptions, log: Log | None = None, guide: Guide | None = None) -> HeuristicOutcome:
     """The pattern heuristic for the MILP ``tr`` within ``budget``: a feasible point of ``tr``, not a bound.
 
-    Algorithm 1's patterns are the easy ones to complete, and its big-M LP
-    the quickest to re-solve, so Algorithm 1 with big-M is the guide of every
-    encoding and logic (see the module docstring for what follows).
+    A guide (:func:`guide_transcription`) is searched from the LP's command
+    amplified, unless ``guide`` brings points found before; where the guide
+    is not ``tr``, its points are carried over, best first, until one gives a
+    point of ``tr`` (directly by simulation, or by the LP of its carried or
+    simulated pattern), and ``tr``'s own neighbourhood is searched from there.
 
     Parameters
     ----------
-    lp_control : array
-        The ``constraints`` optimum's command, rad per sample.
+    lp_optimum : (states, control)
+        The ``constraints`` optimum: (N+1) x n deviations (SI), and the command, rad per sample.
+    guide : Guide, optional
+        Points found before on this problem, best last.
     """
-    algorithm1 = tr.logic.name == "algorithm1"
-    guide_budget = budget.phase("guide", share=1.0 if algorithm1 else GUIDE_SHARE)
-    guide = tr if algorithm1 and tr.stats["encoding"] == "big-m" else transcribe(tr.problem, "mld-paper")
-    found = pattern_search(guide, lp_control, guide_budget, options=options, log=log)
-    if algorithm1:
-        best = found.best if guide is tr else mapped_to(tr, guide, found.best)
-        # the guide's improvements are points of this same problem
-        timeline = list(found.improvements)
+    lp_states, lp_control = lp_optimum
+    summary = {"guide": None, "guide_logic": None, "guide_best_deg": None, "guide_patterns_tried": 0}
+    found = None
+    if guide is None:
+        guide_tr, summary["guide_logic"] = guide_transcription(tr, lp_states)
+        # a guide that is not tr ends at its first local optimum: tr's own search is what follows
+        found = pattern_search(guide_tr, lp_control, budget.phase("guide", share=1.0 if guide_tr is tr else GUIDE_SHARE),
+                               options=options, log=log, restarts=guide_tr is tr)
+        summary.update(guide_best_deg=found.best.objective if found.best else None,
+                       guide_patterns_tried=len(found.tried))
+        guide = Guide(guide_tr, found.points)
+    summary["guide"] = guide.transcription.formulation
+    if guide.transcription is tr and found is not None:
+        native = found
     else:
-        best, timeline = exact_from_guide(tr, found, budget, options, log)
-    if best is not None:
-        timeline.append((budget.elapsed_s(), best.objective))
-    summary = {"time_s": budget.spent_s(),
-               "patterns_tried": len(found.tried), "best_deg": best.objective if best else None,
-               "guide": guide.formulation, "guide_best_deg": found.best.objective if found.best else None}
-    return HeuristicOutcome(best, summary, timeline)
+        native = pattern_search(tr, None, budget.phase("native search"), options=options, log=log,
+                                starts=carried_starts(guide, tr), restarts=False)
+    summary.update({"time_s": budget.spent_s(), "patterns_tried": len(native.tried),
+                    "best_deg": native.best.objective if native.best else None, "cold_lp_s": native.cold_lp_s})
+    return HeuristicOutcome(native.best, summary, list(native.improvements), list(native.points), native.cold_lp_s)
 
 
-def mapped_to(tr: Transcription, guide: Transcription, point: SolveResult | None) -> SolveResult | None:
-    """A point of ``guide`` as the same point of ``tr`` (the same logic in another encoding)."""
-    if point is None:
-        return None
-    X, U, _ = guide.unpack(point.z)
-    return dataclasses.replace(point, z=tr.mip_start(X, U, solution_block_modes(guide, point.z)))
-
-
-def exact_from_guide(tr: Transcription, found: HeuristicResult, budget: Budget, options: SolverOptions,
-                     log: Log | None = None) -> tuple[SolveResult | None, list]:
-    """The exact logic's point from the guide's commands: carried over, then its own neighbourhood searched.
-
-    Returns the best point of ``tr`` (None if no command carried over) and
-    its timeline (seconds since the budget began, objective).
-    """
-    carried = carry_over(tr, found.commands, budget, options)
-    if log:
-        log(f"carried over to {tr.formulation}: {carried.objective:.3f}" if carried
-            else f"could not be carried over to {tr.formulation}")
-    if carried is None:
-        return None, []
-    timeline = [(budget.elapsed_s(), carried.objective)]
-    if budget.exhausted:
-        return carried, timeline
-    native = pattern_search(tr, tr.unpack(carried.z)[1], budget.phase("native search"), options=options, log=log,
-                            amplifications=(1.0,))
-    if native.best is None or native.best.objective >= carried.objective - 1e-9:
-        return carried, timeline
-    return native.best, timeline + native.improvements
-
-
-def carry_over(tr: Transcription, commands: list, budget: Budget, options: SolverOptions) -> SolveResult | None:
-    """The first of ``commands``, best (last) first, whose exact-rule modes give a point of ``tr``, as that point.
-
-    Each command may take at most :data:`CARRY_OVER_TIME_LIMIT_S` of ``budget``.
-    """
-    for control in reversed(commands):
-        if budget.exhausted:
-            return None
-        carried = project_to(tr, control, budget.phase("carry-over", at_most_s=CARRY_OVER_TIME_LIMIT_S), options)
-        if carried is not None and carried.has_solution:
-            return carried
-    return None
+def carried_starts(guide: Guide, tr: Transcription) -> list[Start]:
+    """The guide's points, best first, as starts of ``tr``'s search: command, carried pattern, trajectory."""
+    source = guide.transcription
+    return [Start(source.unpack(z)[1], carried_pattern(source, z, tr), source.unpack(z)[0])
+            for z in reversed(guide.points)]
 
 
 def mip_start(tr: Transcription, best: SolveResult | None, lp_optimum: tuple[np.ndarray, np.ndarray]) -> np.ndarray:

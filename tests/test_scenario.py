@@ -7,6 +7,7 @@ from dataclasses import replace
 import pytest
 
 from flightval.errors import FlightvalError
+from flightval.options import HEURISTIC_SHARE
 from flightval.scenario import (SHIPPED_SCENARIO_DIR, ActuatorLimits, Scenario, list_shipped_scenarios,
                                 load_scenario)
 
@@ -143,6 +144,7 @@ def test_with_overrides_replaces_only_what_is_given():
     ({"threads": 1.5}, "solver.threads must be an integer, got 1.5"),
     ({"backend": "gurobi"}, 'solver.backend must be "highspy" or "casadi", got a string ("gurobi")'),
     ({"mip_gap": 1.0}, "solver.mip_gap must be in [0, 1)"),
+    ({"heuristic_share": -0.1}, "solver.heuristic_share must be in [0, 1]"),
     ({"samples": 497}, "horizon.samples (497) must be a multiple of horizon.binary_block_samples (10)"),
     ({"airspeed_mps": 0.0}, "flight_condition.airspeed_mps must be positive, got 0.0"),
 ])
@@ -162,7 +164,8 @@ rate_limit_deg_s = [-40.0, 40.0]
 BAD_INPUTS = {
     "unknown solver key": (
         [("time_limit_s = 120.0", "time_limit = 120.0")],
-        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend, encoding)"),
+        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend, encoding, "
+        "heuristic_share)"),
     "unknown top-level key": (
         [('aircraft = "twin_turboprop"', 'aircraft = "twin_turboprop"\ncolour = "red"')],
         "unknown key 'colour' (known: name, description, aircraft,"),
@@ -172,7 +175,8 @@ BAD_INPUTS = {
         "(known: position_limit_deg, rate_limit_deg_s, saturation)"),
     "missing key": (
         [('threads = 2                    # both cores of the machine the 120 s are measured on\n', "")],
-        "missing key 'solver.threads' (required: time_limit_s, mip_gap, threads, backend, encoding)"),
+        "missing key 'solver.threads' (required: time_limit_s, mip_gap, threads, backend, encoding, "
+        "heuristic_share)"),
     "missing table": (
         [("[flight_condition]\naltitude_m = 2500.0\nairspeed_mps = 67.0\n", "")],
         "missing key 'flight_condition' (required: name,"),
@@ -270,6 +274,12 @@ BAD_INPUTS = {
     "mip gap of one": (
         [("mip_gap = 1e-4", "mip_gap = 1.0")],
         "solver.mip_gap must be in [0, 1) (a relative gap), got 1.0"),
+    "heuristic share above one": (
+        [("mip_gap = 1e-4", "mip_gap = 1e-4\nheuristic_share = 1.5")],
+        "solver.heuristic_share must be in [0, 1] (the heuristic's share of a MILP's time), got 1.5"),
+    "heuristic share not a number": (
+        [("mip_gap = 1e-4", 'mip_gap = 1e-4\nheuristic_share = "half"')],
+        'solver.heuristic_share must be a number, got a string ("half")'),
     "mip gap negative": (
         [("mip_gap = 1e-4", "mip_gap = -0.1")],
         "solver.mip_gap must be in [0, 1) (a relative gap), got -0.1"),
@@ -342,3 +352,14 @@ def test_scenario_is_checked_against_the_aircraft_where_both_meet(tmp_path, spec
     with pytest.raises(FlightvalError) as error:
         scenario.check_aircraft(spec)
     assert str(error.value) == f"scenario {path}: {message}"
+
+
+def test_heuristic_share_is_read_written_back_and_defaults_for_files_without_it(tmp_path):
+    without = "\n".join(line for line in REFERENCE_TEXT.splitlines() if not line.startswith("heuristic_share"))
+    assert load_scenario(write(tmp_path, without, "old.toml")).solver.heuristic_share == HEURISTIC_SHARE
+    given = without.replace("mip_gap = 1e-4", "mip_gap = 1e-4\nheuristic_share = 0.25")
+    scenario = load_scenario(write(tmp_path, given, "given.toml"))
+    assert scenario.solver.heuristic_share == 0.25
+    again = load_scenario(write(tmp_path, scenario.to_toml(), "again.toml"))
+    assert again.solver.heuristic_share == 0.25 and again == scenario
+    assert scenario.with_overrides(heuristic_share=0.9).solver.heuristic_share == 0.9

@@ -11,7 +11,8 @@ from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe
 from flightval.scenario import load_scenario
-from flightval.search import (GUIDE_SHARE, HEURISTIC_SHARE, LP_START_MARGIN, keep_heuristic_incumbent, mip_start,
+from flightval.options import HEURISTIC_SHARE
+from flightval.search import (GUIDE_SHARE, LP_START_MARGIN, keep_heuristic_incumbent, mip_start,
                               search)
 from flightval.solve import POLISH_SHARE, SolveResult, solve
 
@@ -95,8 +96,9 @@ def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_t
     found = search(toy, "mld-exact", SolverOptions(), budget, lp_optimum=lp_optimum)
     grants = budget.grants
     phases = [g.phase for g in grants]
-    assert phases[:3] == ["heuristic", "guide", "pattern"] and phases[-2:] == ["branch and bound", "polish"]
-    assert "carry-over" in phases and "native search" in phases
+    # the guide (Algorithm 1 on the toy restricted to its faulted servo), then the exact logic's own search
+    assert phases[:3] == ["heuristic", "guide", "pattern"] and "native search" in phases
+    assert "branch and bound" in phases and phases[-1] in ("branch and bound", "polish")
     for g in grants:
         assert g.seconds <= g.left_s and g.elapsed_s + g.seconds <= budget.limit_s, g
     by_phase = {g.phase: g for g in grants}  # the last grant of each
@@ -114,7 +116,7 @@ def test_with_no_time_left_the_answer_is_the_fallback_start(toy, lp_optimum):
     found = search(toy, "mld-paper", SolverOptions(), budget, lp_optimum=lp_optimum)
     assert found.heuristic["patterns_tried"] == 0 and found.heuristic["best_deg"] is None
     assert all(g.seconds == 0.0 for g in budget.grants)
-    assert [g.phase for g in budget.grants] == ["heuristic", "guide", "branch and bound", "polish"]
+    assert [g.phase for g in budget.grants] == ["heuristic", "guide", "native search", "branch and bound"]
     # HiGHS checks the MIP start it was given, and stops: the LP's own trajectory, all binaries "free"
     assert found.solve.status == "time_limit" and found.solve.has_solution
     assert np.array_equal(found.transcription.unpack(found.solve.z)[1], lp_optimum[1])
