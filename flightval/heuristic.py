@@ -39,10 +39,12 @@ from flightval.solve import FixedBinaryLP, SolveResult, solve
 #: Amplifications of the LP's command tried as starting points, in this order (README, "Solving":
 #: the stronger commands start nearer the stops the optimum rests on).
 AMPLIFICATIONS = (5.0, 3.0, 10.0, 2.0, 1.5, 1.0)
-#: Time limit of the first (cold) pattern LP, s; each later, warm one gets at most what that one
-#: took, and at least MINIMUM_LP_S.
+#: Time limit of one pattern's LP, s.
 PATTERN_TIME_LIMIT_S = 10.0
-MINIMUM_LP_S = 0.5
+#: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
+#: to 1100 and a cold solve about 6300; a time cap instead (the cold solve's time) cut off, on a
+#: loaded machine, the very LPs that improved.
+WARM_ITERATION_LIMIT = 3000
 #: Time limit of a pattern's sub-MILP (some blocks left to the solver), s.
 SUB_MILP_TIME_LIMIT_S = 2.0
 #: A point built from a simulation must hold every row of the MILP to this (the solver's units).
@@ -267,14 +269,14 @@ class _PatternSearch:
             result = solve(fixed, "highspy", self.options,
                            budget=self.budget.phase("pattern", at_most_s=SUB_MILP_TIME_LIMIT_S))
         else:
-            # a warm solve taking longer than the cold one did is a lost cause (seen: 10 s against 5.8 s);
-            # half of that cut off the moves that paid on the reference (-44.96 deg instead of -45.29 in 25 s)
-            at_most_s = PATTERN_TIME_LIMIT_S if self.cold_lp_s is None else max(self.cold_lp_s, MINIMUM_LP_S)
-            result = self.fixed_lp.solve(fixed.col_lower[tr.integer], self.budget.grant("pattern", at_most_s=at_most_s))
+            # a warm solve is cut off by its simplex iterations, which do not depend on the machine's load
+            iterations = None if self.cold_lp_s is None else WARM_ITERATION_LIMIT
+            result = self.fixed_lp.solve(fixed.col_lower[tr.integer],
+                                         self.budget.grant("pattern", at_most_s=PATTERN_TIME_LIMIT_S), iterations)
             if self.cold_lp_s is None:
                 self.cold_lp_s = result.solve_time_s
         self.tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s,
-                           "free_blocks": free_blocks})
+                           "free_blocks": free_blocks, "iterations": None if free_blocks else self.fixed_lp.iterations})
         if not result.has_solution:
             return result, False
         # the modes the sub-problem chose for blocks it was left free are the ones to move from
@@ -305,18 +307,30 @@ class _PatternSearch:
         return improved
 
     def neighbourhood(self) -> bool:
-        """Try the best pattern's neighbours, most promising first, until one improves on it."""
+        """Try the best pattern's neighbours, most promising first, until one improves on it.
+
+        Once a block's move found no point (infeasible, or cut off), the
+        block's other modes are not tried in this round: on the reference
+        the first-order estimates ranked all four of a terminal block's
+        rudder modes first, and each took its whole iteration limit.
+        """
         moves = neighbour_moves(self.best_modes, dict(self.tr.logic.groups))
         if self.best_reduced_costs is not None:
             order = np.argsort(move_estimates(self.tr, self.best_modes, moves, self.best_reduced_costs),
                                kind="stable")
             moves = [moves[i] for i in order]
+        failed = set()
         for move in moves:
             if self.budget.exhausted:
                 return False
             pattern = moved(self.best_modes, move)
-            if _key(pattern) not in self.seen and self.evaluate(pattern)[1]:
+            if move[:3] in failed or _key(pattern) in self.seen:
+                continue
+            result, improved = self.evaluate(pattern)
+            if improved:
                 return True
+            if not result.has_solution:
+                failed.add(move[:3])
         return False
 
 

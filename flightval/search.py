@@ -8,23 +8,33 @@ left of it, in this order:
 phase             what it gets
 ================  ===========================================================
 transcription     what it takes (the matrices of the formulation)
-heuristic         ``heuristic_share`` (:data:`HEURISTIC_SHARE`) of what is left, for the pattern
-                  search (:mod:`flightval.heuristic`) on the guide, Algorithm 1 with big-M: the
-                  MILP itself when it is that, else transcribed within this phase. Algorithm 1 in
-                  another encoding takes the guide's best point over with its modes; the exact
-                  logic gives the guide :data:`GUIDE_SHARE` of the phase, then carries the guide's
-                  commands over to its own modes ("carry-over", best first) and searches its own
-                  neighbourhood ("native search") with the rest of the phase
-branch and bound  HiGHS, started from the heuristic's point or a fallback start
-                  (:func:`mip_start`), with 1 - POLISH_SHARE of what is left
-polish            the rest (:func:`flightval.solve.polish`)
+heuristic         ``options.heuristic_share`` of what is left
+                  (:data:`flightval.options.HEURISTIC_SHARE` unless the scenario says), for the
+                  pattern search (:mod:`flightval.heuristic`), both backends:
+
+                  - *guide*: Algorithm 1 with big-M on the problem restricted to the actuators
+                    the LP optimum drives to a position limit (:func:`guide_transcription`;
+                    the MILP itself where that is what it is), searched from the LP's command
+                    amplified to its first local optimum, at most :data:`GUIDE_SHARE` of the
+                    phase; skipped when another formulation's points are given (:class:`Guide`,
+                    ``optimize --formulation all``: mld-exact starts from mld-paper's);
+                  - *native search*: the guide's points carried over to this MILP, best first
+                    (by simulation, else the LP of the carried pattern), and this MILP's own
+                    neighbourhood searched from the first that carries, most promising move
+                    first, to a local optimum
+branch and bound  HiGHS (highspy, or CasADi's HiGHS, started through a solution file), from
+                  the heuristic's point or a fallback start (:func:`mip_start`), with
+                  1 - POLISH_SHARE of what is left; not started when that is less than
+                  HiGHS's setup on this matrix, estimated by the heuristic's first (cold)
+                  LP of it: presolve and the first factorization do not look at the clock
+polish            the rest, only where HiGHS found a better point (:func:`flightval.solve.polish`)
 ================  ===========================================================
 
 No phase starts a solve whose time limit exceeds what is left, so the
-limit holds by construction (HiGHS itself may overrun a limit by the time
-its presolve takes). Only highspy runs the heuristic: CasADi passes no MIP
-start. Where HiGHS lost the heuristic's point or ended worse, that point is
-the answer (:func:`keep_heuristic_incumbent`).
+limit holds by construction, up to what HiGHS spends before it first looks
+at its clock in the one solve that runs when the limit falls. Where HiGHS
+lost the heuristic's point or ended worse, that point is the answer
+(:func:`keep_heuristic_incumbent`).
 """
 
 from __future__ import annotations

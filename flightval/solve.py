@@ -311,15 +311,22 @@ class FixedBinaryLP:
         #: changing a binary would do, which ranks a pattern search's neighbours.
         self.reduced_costs: np.ndarray | None = None
         self._basis = None
+        self.iterations = 0  # simplex iterations of the last solve
         # the first solve is cold: interior point with crossover took 1.3 s of CPU against dual
         # simplex's 2.0 s on the reference's pattern LP, and leaves the basis the warm solves start from
         self.highs.setOptionValue("solver", "ipm")
 
-    def solve(self, binaries: np.ndarray, time_limit_s: float) -> SolveResult:
-        """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``."""
+    def solve(self, binaries: np.ndarray, time_limit_s: float, iteration_limit: int | None = None) -> SolveResult:
+        """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``.
+
+        ``time_limit_s`` bounds this solve; ``iteration_limit`` (simplex
+        iterations of this solve) too, if given: unlike time, it does not
+        depend on how loaded the machine is.
+        """
         h = self.highs
         # HiGHS holds its time limit against the run time summed over every run of this model
         h.setOptionValue("time_limit", h.getRunTime() + float(time_limit_s))
+        h.setOptionValue("simplex_iteration_limit", int(iteration_limit) if iteration_limit is not None else 2**31 - 1)
         values = np.asarray(binaries, dtype=float)
         h.changeColsBounds(len(self.columns), self.columns, values, values)
         started = time.perf_counter()
@@ -328,6 +335,7 @@ class FixedBinaryLP:
         status_text = h.modelStatusToString(h.getModelStatus())
         status = _HIGHS_STATUS.get(status_text, "error")
         has_solution = status == "optimal"
+        self.iterations = int(h.getInfo().simplex_iteration_count)
         solution = h.getSolution()
         z = np.array(solution.col_value) if has_solution else None
         objective = float(h.getInfo().objective_function_value) if has_solution else None
