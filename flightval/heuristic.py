@@ -203,7 +203,12 @@ def neighbours(pattern: Pattern, mode_names: dict[str, tuple[str, ...]]) -> list
 def move_estimates(tr: Transcription, pattern: Pattern, moves: list, reduced_costs: np.ndarray) -> np.ndarray:
     """First-order change of the objective by each of ``moves`` from ``pattern``, from the binaries'
     ``reduced_costs`` in the pattern's LP (order of ``tr.integer``): the new mode's binary going to 1,
-    the old one's to 0 (a complement mode has none)."""
+    the old one's to 0 (a complement mode has none).
+
+    The LP's optimum is convex in each fixed binary, so for a move that
+    changes one binary the estimate is a lower bound of the change (an
+    optimistic estimate; degenerate LPs have kinks where it is strict).
+    """
     position = np.full(len(tr.c), -1)
     position[np.flatnonzero(tr.integer)] = np.arange(int(tr.integer.sum()))
     names = dict(tr.logic.groups)
@@ -306,30 +311,33 @@ class _PatternSearch:
                 break
         return improved
 
-    def neighbourhood(self) -> bool:
+    def neighbourhood(self, patience: int | None = None) -> bool:
         """Try the best pattern's neighbours, most promising first, until one improves on it.
 
-        Once a block's move found no point (infeasible, or cut off), the
+        Once a block's move was cut off (its iteration or time limit), the
         block's other modes are not tried in this round: on the reference
         the first-order estimates ranked all four of a terminal block's
-        rudder modes first, and each took its whole iteration limit.
+        rudder modes first, and each took its whole iteration limit. An
+        infeasible move costs little and says nothing of the block's other
+        modes (fault-logic-only: of the last block's four, the third paid).
         """
         moves = neighbour_moves(self.best_modes, dict(self.tr.logic.groups))
         if self.best_reduced_costs is not None:
             order = np.argsort(move_estimates(self.tr, self.best_modes, moves, self.best_reduced_costs),
                                kind="stable")
             moves = [moves[i] for i in order]
-        failed = set()
+        failed, tried = set(), 0
         for move in moves:
-            if self.budget.exhausted:
+            if self.budget.exhausted or (patience is not None and tried >= patience):
                 return False
             pattern = moved(self.best_modes, move)
             if move[:3] in failed or _key(pattern) in self.seen:
                 continue
             result, improved = self.evaluate(pattern)
+            tried += 1
             if improved:
                 return True
-            if not result.has_solution:
+            if result.status in ("iteration_limit", "time_limit"):
                 failed.add(move[:3])
         return False
 
@@ -337,7 +345,8 @@ class _PatternSearch:
 def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Budget, *,
                    options: SolverOptions | None = None, log=None,
                    amplifications: tuple[float, ...] = AMPLIFICATIONS,
-                   starts: list[Start] | None = None, restarts: bool = True) -> HeuristicResult:
+                   starts: list[Start] | None = None, restarts: bool = True,
+                   patience: int | None = None) -> HeuristicResult:
     """Search mode patterns from simulations of commands; see module docstring.
 
     From each start, the improved command's own simulated pattern is tried
@@ -366,6 +375,9 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
     restarts : bool
         After a local optimum, go on from the next start (True), or end
         there (False: the starts are alternatives, tried until one gives a point).
+    patience : int, optional
+        Take a pattern as a local optimum once this many of its neighbours
+        (most promising first) did not improve on it; None tries them all.
     log : callable, optional
         Called with a one-line message per improvement.
 
@@ -385,7 +397,7 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
         if chain:
             if search.started(chain.pop()):
                 chain.append(Start(search.commands[-1]))
-        elif search.best_modes is not None and search.neighbourhood():
+        elif search.best_modes is not None and search.neighbourhood(patience):
             # intensify: every local optimum is searched first. A neighbour's command is not simulated
             # again: its LP's pattern is the one to move from (on the reference, simulating each took
             # two LPs of far-off patterns and ended at -45.28 deg in 25 s against -45.29 without)

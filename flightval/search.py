@@ -54,6 +54,10 @@ from flightval.solve import ProgressPrinter, SolveResult, relative_gap, solve
 #: Share of the heuristic's time for the guide's search when the guide is not the MILP itself (the
 #: rest carries its commands over and searches the MILP's own neighbourhood).
 GUIDE_SHARE = 0.5
+#: A guide that is not the MILP takes a pattern as its local optimum once this many neighbours did
+#: not improve on it (the ranked neighbourhood improved within 3 and 24 LPs when it did; proving the
+#: reference's guide optimum took 64 LPs, 50 s on a loaded machine).
+GUIDE_PATIENCE = 30
 #: The exact logic's fallback MIP start: the LP optimum scaled by 1 minus this.
 LP_START_MARGIN = 1e-3
 
@@ -195,9 +199,11 @@ def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], 
     found = None
     if guide is None:
         guide_tr, summary["guide_logic"] = guide_transcription(tr, lp_states)
-        # a guide that is not tr ends at its first local optimum: tr's own search is what follows
-        found = pattern_search(guide_tr, lp_control, budget.phase("guide", share=1.0 if guide_tr is tr else GUIDE_SHARE),
-                               options=options, log=log, restarts=guide_tr is tr)
+        # a guide that is not tr ends at its first local optimum, as soon as it looks like one: tr's own
+        # search is what follows
+        own = guide_tr is tr
+        found = pattern_search(guide_tr, lp_control, budget.phase("guide", share=1.0 if own else GUIDE_SHARE),
+                               options=options, log=log, restarts=own, patience=None if own else GUIDE_PATIENCE)
         summary.update(guide_best_deg=found.best.objective if found.best else None,
                        guide_patterns_tried=len(found.tried))
         guide = Guide(guide_tr, found.points)

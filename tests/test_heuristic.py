@@ -5,10 +5,12 @@ import pytest
 
 from flightval.actuator_logic import MODES, simulate
 from flightval.budget import Budget
-from flightval.heuristic import neighbours, pattern_search, simulated_block_modes
+from flightval.heuristic import (POINT_TOLERANCE, carried_pattern, neighbours, pattern_search, point_from_command,
+                                 point_from_states, restricted, row_violation, saturating_actuators, simulated_block_modes,
+                                 solution_block_modes)
 from flightval.options import SolverOptions
 from flightval.problem import transcribe
-from flightval.solve import solve
+from flightval.solve import FixedBinaryLP, solve
 
 from toy_problems import DEG, faulted_toy, toy_problem
 
@@ -115,3 +117,88 @@ def test_an_exhausted_budget_tries_no_pattern():
     problem = faulted_toy()
     found = pattern_search(transcribe(problem, "mld-paper"), _lp_control(problem), Budget(0.0))
     assert found.best is None and found.tried == [] and found.commands == []
+
+
+def _lp_optimum(problem):
+    lp_tr = transcribe(problem, "constraints")
+    X, U, _ = lp_tr.unpack(solve(lp_tr, "highspy", SolverOptions(time_limit_s=60)).z)
+    return X, U
+
+
+def test_the_lp_drives_only_the_faulted_servo_to_a_position_limit_and_the_restriction_keeps_the_other_linear():
+    problem = faulted_toy()
+    X, _ = _lp_optimum(problem)
+    assert saturating_actuators(problem, X) == ["faulted"]
+    small = restricted(problem, ["faulted"])
+    assert [a.saturation for a in small.actuators] == ["mld", "constraints"]
+    assert transcribe(small, "mld-paper").stats["logic_actuators"] == ["faulted"]
+    assert problem.actuators[1].saturation == "mld"  # the problem itself is untouched
+
+
+@pytest.mark.parametrize("formulation", ["mld-paper", "mld-exact"])
+def test_the_restricted_problems_point_is_a_point_of_the_full_problem_at_once(formulation):
+    # the healthy servo's travel (60 deg) is never used up: kept within its limits, it never reaches them
+    problem = toy_problem([("faulted", 2 * DEG), ("healthy", 60 * DEG)], samples=20, block=5)
+    small = transcribe(restricted(problem, ["faulted"]), formulation)
+    best = solve(small, "highspy", SolverOptions(time_limit_s=60, mip_gap=1e-9))
+    full = transcribe(problem, formulation)
+    X, U, _ = small.unpack(best.z)
+    carried = point_from_states(full, X, U, carried_pattern(small, best.z, full))
+    assert carried is not None and row_violation(full, carried.z) <= POINT_TOLERANCE
+    assert carried.objective == pytest.approx(best.objective, rel=1e-9)
+    assert np.array_equal(carried.z[full.integer], np.round(carried.z[full.integer]))
+    # the healthy servo was linear in the restriction: in no block at a stop of the full problem
+    group, stops = {"mld-paper": ("mode", ("lower_position", "upper_position")),
+                    "mld-exact": ("stop", ("lower_stop", "upper_stop"))}[formulation]
+    assert not set(solution_block_modes(full, carried.z)["healthy"][group]) & set(stops)
+    if formulation == "mld-exact":
+        # the exact logic's point is the simulator's trajectory: the command alone gives it
+        assert point_from_command(full, U).objective == pytest.approx(best.objective, rel=1e-9)
+
+
+def test_a_command_whose_simulation_breaks_a_row_is_no_point():
+    problem = faulted_toy()
+    tr = transcribe(problem, "mld-paper")
+    _, U = _lp_optimum(problem)
+    assert point_from_command(tr, U).objective == pytest.approx(
+        -np.degrees(problem.simulate(U)[0][-1, problem.model.state_index("y")]), rel=1e-9)
+    # five times the LP's command: the terminal conditions of the toy hold no more... it has none, so the
+    # command bounds do: a command outside them is no point
+    assert point_from_command(tr, 5 * U) is None
+
+
+def test_a_carried_pattern_leaves_a_stop_rising_or_falling_in_the_exact_logic():
+    problem = toy_problem([("servo", 2 * DEG)], samples=40, block=5)
+    paper, exact = transcribe(problem, "mld-paper"), transcribe(problem, "mld-exact")
+    modes = ["free", "lower_position", "lower_position", "free", "upper_position", "free", "free", "free"]
+    z = paper.fixed_modes({"servo": {"mode": modes}}).col_lower  # only the binaries matter here
+    carried = carried_pattern(paper, z, exact)["servo"]
+    assert carried["stop"] == ["core", "lower_stop", "lower_stop", "rising", "upper_stop", "falling", "core", "core"]
+    assert carried["position_clip"][1] == carried["rate_clip"][4] == "unused"
+    back = carried_pattern(exact, exact.fixed_modes({"servo": carried}).col_lower, paper)["servo"]["mode"]
+    assert back == modes
+
+
+def test_the_move_estimate_never_promises_less_than_the_move_gives():
+    """The LP's optimum is convex in a binary's fixed value, so reduced cost times the step bounds the change
+    from below: the estimate that ranks the neighbours is optimistic, never pessimistic."""
+    problem = faulted_toy()
+    tr = transcribe(problem, "mld-paper")
+    pattern = solution_block_modes(tr, solve(tr, "highspy", SolverOptions(time_limit_s=60)).z)
+    binaries = tr.fixed_modes(pattern).col_lower[tr.integer]
+    lp = FixedBinaryLP(tr, SolverOptions(time_limit_s=60))
+    base = lp.solve(binaries, 60.0)
+    assert base.status == "optimal"
+    slopes = lp.reduced_costs.copy()
+    feasible = strict = 0
+    for j in range(len(binaries)):
+        flipped = binaries.copy()
+        flipped[j] = 1.0 - flipped[j]
+        moved_lp = lp.solve(flipped, 60.0)
+        if moved_lp.status != "optimal":
+            continue
+        estimate = (flipped[j] - binaries[j]) * slopes[j]
+        assert moved_lp.objective >= base.objective + estimate - 1e-7
+        feasible += 1
+        strict += moved_lp.objective > base.objective + estimate + 1e-6
+    assert feasible >= 3 and strict >= 1  # a bound, and not an equality: degenerate LPs have kinks

@@ -12,8 +12,9 @@ from flightval.pipeline import build_problem
 from flightval.problem import transcribe
 from flightval.scenario import load_scenario
 from flightval.options import HEURISTIC_SHARE
-from flightval.search import (GUIDE_SHARE, LP_START_MARGIN, keep_heuristic_incumbent, mip_start,
-                              search)
+from flightval.heuristic import restricted
+from flightval.search import (GUIDE_SHARE, LP_START_MARGIN, Guide, guide_transcription, keep_heuristic_incumbent,
+                              mip_start, search)
 from flightval.solve import POLISH_SHARE, SolveResult, solve
 
 from toy_problems import faulted_toy
@@ -168,3 +169,40 @@ def test_the_time_limit_holds_from_the_transcription_to_the_polished_answer():
     times = [t for t, _ in result.timeline]
     assert times == sorted(times) and times[-1] <= result.total_time_s
     assert result.timeline[-1][1] == pytest.approx(result.solve.objective, rel=1e-12)
+
+
+def test_both_backends_run_the_heuristic_and_end_at_least_at_its_point(toy, lp_optimum):
+    found = {}
+    for backend in ("highspy", "casadi"):
+        result = search(toy, "mld-paper", SolverOptions(time_limit_s=30, backend=backend), Budget(30.0),
+                        lp_optimum=lp_optimum)
+        assert result.heuristic is not None and result.heuristic["best_deg"] is not None
+        assert result.solve.backend == backend and result.solve.has_solution
+        assert result.solve.objective <= result.heuristic["best_deg"] + 1e-9
+        # HiGHS said it took the heuristic's point as its start
+        assert result.solve.start_objective == pytest.approx(result.heuristic["best_deg"], rel=1e-9)
+        found[backend] = result.solve.objective
+    assert found["casadi"] == pytest.approx(found["highspy"], rel=1e-6)
+
+
+def test_a_formulation_given_anothers_points_starts_from_them_without_a_guide_search(toy, lp_optimum):
+    paper = search(toy, "mld-paper", SolverOptions(time_limit_s=30), Budget(30.0), lp_optimum=lp_optimum)
+    assert paper.points and paper.heuristic["guide_patterns_tried"] > 0
+    budget = Budget(30.0)
+    exact = search(toy, "mld-exact", SolverOptions(time_limit_s=30), budget, lp_optimum=lp_optimum,
+                   guide=Guide(paper.transcription, paper.points))
+    assert exact.heuristic["guide"] == "mld-paper" and exact.heuristic["guide_patterns_tried"] == 0
+    assert "guide" not in [g.phase for g in budget.grants]
+    assert exact.solve.has_solution and exact.heuristic["best_deg"] is not None
+    # the exact logic's answer is what the exact rule does with its command
+    X, U, _ = exact.transcription.unpack(exact.solve.z)
+    assert np.abs(toy.simulate(U)[0] - X).max() < 1e-6
+
+
+def test_the_guide_is_the_problem_restricted_to_what_the_lp_saturates(toy, lp_optimum):
+    paper = transcribe(toy, "mld-paper")
+    guide, logic = guide_transcription(paper, lp_optimum[0])
+    assert logic == ["faulted"] and guide is not paper and guide.stats["logic_actuators"] == ["faulted"]
+    only_faulted = transcribe(restricted(toy, ["faulted"]), "mld-paper")
+    # a MILP that is its own guide: Algorithm 1 with big-M with logic on the saturating actuator only
+    assert guide_transcription(only_faulted, lp_optimum[0])[0] is only_faulted

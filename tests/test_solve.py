@@ -8,7 +8,8 @@ import pytest
 from flightval.heuristic import simulated_block_modes, solution_block_modes
 from flightval.options import SolverOptions
 from flightval.problem import transcribe
-from flightval.solve import FEASIBILITY_TOLERANCE, FixedBinaryLP, polish, solve
+from flightval.solve import (FEASIBILITY_TOLERANCE, FixedBinaryLP, parse_highs_log, polish, solve,
+                            write_highs_start)
 
 from toy_problems import faulted_toy
 
@@ -116,3 +117,92 @@ def test_each_warm_solve_gets_its_own_time_limit(toy):
     while warm.highs.getRunTime() < 3 * limit_s:
         statuses.append(warm.solve(assignments[len(statuses) % 2], limit_s).status)
     assert len(statuses) > 3 and set(statuses) == {"optimal"}
+
+
+def _worse_point(tr):
+    """A feasible point of ``tr`` short of its optimum: the faulted servo never at a stop (all free)."""
+    free = {name: {"mode": ["free"] * tr.problem.blocks} for name in tr.d_index}
+    lp = FixedBinaryLP(tr, SolverOptions(time_limit_s=60))
+    result = lp.solve(tr.fixed_modes(free).col_lower[tr.integer], 60.0)
+    assert result.status == "optimal"
+    return result
+
+
+@pytest.mark.parametrize("backend", ["casadi", "highspy"])
+def test_both_backends_take_the_mip_start_report_it_feasible_and_end_at_least_there(toy, backend):
+    tr = transcribe(toy, "mld-paper")
+    start = _worse_point(tr)
+    optimum = solve(tr, "highspy", OPTIONS)
+    assert optimum.objective < start.objective - 1e-3  # the start leaves room to improve
+    result = solve(tr, backend, OPTIONS, mip_start=start.z)
+    assert result.backend == backend
+    assert result.start_objective == pytest.approx(start.objective, rel=1e-9)
+    assert result.has_solution and result.objective <= start.objective + 1e-9
+    assert result.objective == pytest.approx(optimum.objective, rel=1e-6)
+    assert result.history and result.history[0][1] == pytest.approx(start.objective, rel=1e-9)
+    # without a start HiGHS reports none
+    assert solve(tr, backend, OPTIONS).start_objective is None
+
+
+@pytest.mark.parametrize("backend", ["casadi", "highspy"])
+def test_a_start_is_reported_as_what_highs_made_of_its_binaries(toy, backend):
+    tr = transcribe(toy, "mld-paper")
+    start = _worse_point(tr)
+    moved = start.z.copy()
+    moved[tr.u_index[3]] += 0.2  # breaks the dynamics rows: HiGHS completes the binaries by an LP
+    repaired = solve(tr, backend, OPTIONS, mip_start=moved).start_objective
+    # the start was the best point with its binaries, and so is HiGHS's completion
+    assert repaired == pytest.approx(start.objective, rel=1e-9)
+    # binaries no continuous point completes (the faulted servo on its stop at the first block): no start
+    X, U, _ = tr.unpack(start.z)
+    stop = {name: {"mode": ["free"] * toy.blocks} for name in tr.d_index}
+    stop["faulted"]["mode"][0] = "lower_position"
+    assert solve(tr, backend, OPTIONS, mip_start=tr.mip_start(X, U, stop)).start_objective is None
+
+
+@pytest.mark.parametrize("backend", ["casadi", "highspy"])
+def test_highs_options_pass_through_both_backends(toy, backend):
+    tr = transcribe(toy, "mld-paper")
+    start = _worse_point(tr)
+    # a time limit of zero, given as a HiGHS option, overrides the solve's own: HiGHS ends on the start
+    stopped = solve(tr, backend, OPTIONS, mip_start=start.z, highs={"time_limit": 0.0})
+    assert stopped.status == "time_limit" and stopped.objective == pytest.approx(start.objective, rel=1e-9)
+    assert stopped.message.endswith("ended on the MIP start")
+
+
+def test_the_start_file_is_read_back_as_what_was_written(toy, tmp_path):
+    tr = transcribe(toy, "mld-paper")
+    z = _worse_point(tr).z
+    text = write_highs_start(tmp_path / "start.sol", z, tr).read_text().splitlines()
+    assert text[:5] == ["Model status", "Optimal", "", "# Primal solution values", "Feasible"]
+    assert text[6] == f"# Columns {len(z)}"
+    values = [float(line.split()[1]) for line in text[7:]]
+    assert [line.split()[0] for line in text[7:]] == [f"c{j}" for j in range(len(z))]
+    assert np.array_equal(values, z)  # repr round-trips every double
+
+
+def test_the_highs_log_is_read_in_both_versions_formats():
+    log_113 = """MIP start solution is feasible, objective value is -1
+        Nodes      |    B&B Tree     |            Objective Bounds              |  Dynamic Constraints |       Work
+Src  Proc. InQueue |  Leaves   Expl. | BestBound       BestSol              Gap |   Cuts   InLp Confl. | LpIters     Time
+
+ J       0       0         0   0.00%   -inf            -2                 Large        0      0      0         0     0.0s
+         1       0         1 100.00%   -2.5            -2                25.00%        0      0      0         0     0.3s
+"""
+    start, history = parse_highs_log(log_113)
+    assert start == -1.0
+    assert history == [(0.0, -2.0, None), (0.3, -2.0, -2.5)]
+    start, history = parse_highs_log("MIP start solution is feasible: objective value is -3.056\n"
+                                     "         0       0         0   0.00%   -inf            inf                  inf"
+                                     "        0      0      0         0     3.2s\n")
+    assert start == -3.056 and history == [(3.2, None, None)]
+    assert parse_highs_log("MIP start solution is infeasible\n") == (None, [])
+
+
+def test_a_solve_shorter_than_the_setup_returns_the_start_without_branch_and_bound(toy):
+    tr = transcribe(toy, "mld-paper")
+    start = _worse_point(tr)
+    result = solve(tr, "highspy", OPTIONS, mip_start=start.z, setup_s=1e6)
+    assert result.status == "time_limit" and result.has_solution and result.dual_bound is None
+    assert np.array_equal(result.z, start.z) and result.objective == pytest.approx(start.objective, rel=1e-12)
+    assert result.message.startswith("no branch and bound")
