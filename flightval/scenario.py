@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 from flightval import __version__
 from flightval.transcription.encoders import ENCODINGS
 from flightval.errors import FlightvalError
-from flightval.options import BACKENDS, SolverOptions
+from flightval.options import BACKENDS, HEURISTIC_SHARE, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
 from flightval.trim import AIRSPEED_RANGE_MPS, ALTITUDE_RANGE_M
 
@@ -94,7 +94,7 @@ _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
 _SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
 #: Keys a [solver] table may leave out, with the value it then gets.
-_SOLVER_DEFAULTS = {"lp_time_limit_s": SolverOptions.lp_time_limit_s}
+_SOLVER_DEFAULTS = {"lp_time_limit_s": SolverOptions.lp_time_limit_s, "heuristic_share": HEURISTIC_SHARE}
 
 #: Ranges beyond which a value never makes sense, whatever the aircraft (README, "When something goes wrong").
 #: Limit load factors: transport category -1 to 2.5 g, aerobatic -3 to 6 g, fighters up to 9 g.
@@ -247,7 +247,8 @@ class Scenario:
                           for name, a in self.actuators.items()},
             "solver": {"time_limit_s": self.solver.time_limit_s, "mip_gap": self.solver.mip_gap,
                        "threads": self.solver.threads, "backend": self.solver.backend,
-                       "encoding": self.solver.encoding, "lp_time_limit_s": self.solver.lp_time_limit_s},
+                       "encoding": self.solver.encoding, "lp_time_limit_s": self.solver.lp_time_limit_s,
+                       "heuristic_share": self.solver.heuristic_share},
         }
 
     @classmethod
@@ -284,7 +285,8 @@ class Scenario:
                        binary_block_samples: int | None = None, discretization: str | None = None,
                        time_limit_s: float | None = None, mip_gap: float | None = None,
                        threads: int | None = None, backend: str | None = None,
-                       encoding: str | None = None, lp_time_limit_s: float | None = None) -> Scenario:
+                       encoding: str | None = None, lp_time_limit_s: float | None = None,
+                       heuristic_share: float | None = None) -> Scenario:
         """A copy with some values replaced, validated as a file would be.
 
         Parameters
@@ -299,7 +301,7 @@ class Scenario:
             Horizon samples and the length of a binary block, in samples.
         discretization : str, optional
             ``"euler"`` or ``"zoh"``.
-        time_limit_s, mip_gap, threads, backend, encoding, lp_time_limit_s : optional
+        time_limit_s, mip_gap, threads, backend, encoding, lp_time_limit_s, heuristic_share : optional
             Solver options, as in :class:`SolverOptions`.
 
         Returns
@@ -318,7 +320,8 @@ class Scenario:
             "horizon": {"final_time_s": final_time_s, "samples": samples,
                         "binary_block_samples": binary_block_samples, "discretization": discretization},
             "solver": {"time_limit_s": time_limit_s, "mip_gap": mip_gap, "threads": threads,
-                       "backend": backend, "encoding": encoding, "lp_time_limit_s": lp_time_limit_s},
+                       "backend": backend, "encoding": encoding, "lp_time_limit_s": lp_time_limit_s,
+                       "heuristic_share": heuristic_share},
         }
         data = self.to_dict()
         if aircraft is not None:
@@ -511,7 +514,7 @@ def _fixed_commands(f: Table) -> FixedCommands:
 
 
 def _solver(s: Table) -> SolverOptions:
-    """The [solver] table; ``lp_time_limit_s`` may be left out (:data:`_SOLVER_DEFAULTS`)."""
+    """The [solver] table; ``lp_time_limit_s`` and ``heuristic_share`` may be left out (:data:`_SOLVER_DEFAULTS`)."""
     time_limit_s = _within(s, "time_limit_s", s.positive("time_limit_s"), (0.0, MAX_TIME_LIMIT_S),
                            "a week at most", " s")
     s.data = {**_SOLVER_DEFAULTS, **s.data}
@@ -520,7 +523,12 @@ def _solver(s: Table) -> SolverOptions:
     mip_gap = s.number("mip_gap")
     if not 0.0 <= mip_gap < 1.0:
         raise Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
+    heuristic_share = s.number("heuristic_share")
+    if not 0.0 <= heuristic_share <= 1.0:
+        raise Invalid(f"solver.heuristic_share must be in [0, 1] (the heuristic's share of a MILP's time), "
+                      f"got {s.data['heuristic_share']}")
     return SolverOptions(time_limit_s=time_limit_s, lp_time_limit_s=lp_time_limit_s, mip_gap=mip_gap,
+                         heuristic_share=heuristic_share,
                          threads=_within(s, "threads", s.integer("threads"), (1, MAX_THREADS),
                                          "optimize uses at most the processors of the machine it runs on"),
                          backend=s.choice("backend", BACKENDS), encoding=s.choice("encoding", ENCODINGS))
@@ -560,6 +568,7 @@ _KEY_COMMENTS = {
     "lp_time_limit_s": "the LP's (optional, default 600)",
     "backend": one_of(BACKENDS),
     "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
+    "heuristic_share": "of a MILP's time, for the pattern heuristic before branch and bound",
 }
 
 

@@ -58,23 +58,17 @@ def test_an_unreachable_bank_angle_is_infeasible_in_the_milp_with_the_lps_analys
     assert not any("time limit" in e or "--solver" in e for e in roll_80.errors)
 
 
-def test_no_command_within_the_time_limit_says_why_and_gives_advice_that_fits_highspy(tmp_path):
-    run = run_optimize(short(time_limit_s=3.0, beta_deg=20.0), ["mld"], out=tmp_path, progress=False)
+@pytest.mark.parametrize("backend", ["highspy", "casadi"])
+def test_no_command_within_the_time_limit_says_why_and_gives_advice_that_fits(tmp_path, backend):
+    run = run_optimize(short(time_limit_s=3.0, beta_deg=20.0, backend=backend), ["mld"], out=tmp_path,
+                       progress=False)
     (error,) = run.errors
-    # was "... raise --time-limit, or use --solver highspy" although highspy was in use
+    # was "... raise --time-limit, or use --solver highspy" although highspy was in use; both backends now run
+    # the heuristic and start HiGHS from its point, so the advice is the same for both
     assert error == (
         "mld-paper: no feasible command found within the time limit of 3 s, and no proof that none exists (the "
         "heuristic could not run: it starts from the LP's optimum, and the LP is infeasible: it becomes feasible "
         f"without terminal.beta_deg = 20; {NO_OTHER}); raise --time-limit")
-
-
-def test_casadi_without_a_command_is_told_of_highspy(tmp_path):
-    run = run_optimize(short(time_limit_s=3.0, backend="casadi", beta_deg=20.0), ["mld"], out=tmp_path,
-                       progress=False)
-    (error,) = run.errors
-    assert error == ("mld-paper: no feasible command found within the time limit of 3 s (CasADi passes HiGHS no "
-                     "start); raise --time-limit, or use --solver highspy, which starts HiGHS from the heuristic's "
-                     "point")
 
 
 def test_each_terminal_condition_and_limit_is_relaxed_once():

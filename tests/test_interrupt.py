@@ -128,7 +128,7 @@ def test_ctrl_c_during_the_lp_keeps_the_inputs_marks_the_run_and_validate_refuse
 def test_ctrl_c_during_the_heuristic_keeps_its_incumbent_with_no_bound_and_validate_flies_it(tmp_path,
                                                                                                short_scenario):
     stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--json"],
-                          r"\[mld-paper\] heuristic pattern 1:")
+                          r"\[mld-paper\] heuristic -?[0-9]")
     assert stopped.returncode == 130
     line = one_interrupted_line(stopped)
     run_dir, summary = summary_of(stopped)
@@ -158,9 +158,11 @@ def test_ctrl_c_during_the_heuristic_keeps_its_incumbent_with_no_bound_and_valid
 
 
 def test_ctrl_c_inside_highs_stops_branch_and_bound_with_its_incumbent_and_bound(tmp_path, short_scenario):
-    # timed on the first progress line with a bound: branch and bound then has 4 s of its 12 s limit left
-    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--time-limit", 12],
-                          r"\[mld-paper\] +[0-9.]+ s +incumbent +-?[0-9.]+ +bound +-?[0-9]")
+    # timed on a progress line with a bound 4 s into branch and bound, past the root node (HiGHS reads the flag at
+    # its next callback, and its root heuristics can run for seconds without one on a loaded machine); it then
+    # has most of its 30 s limit left (the heuristic has its share first)
+    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--time-limit", 30],
+                          r"\[mld-paper\] +([4-9]|[1-9][0-9])\.[0-9] s +incumbent +-?[0-9.]+ +bound +-?[0-9]")
     assert stopped.returncode == 130
     line = one_interrupted_line(stopped)
     assert line.startswith(INTERRUPTED_LINE + "during mld-paper; kept constraints optimal"), line
@@ -179,9 +181,10 @@ def test_ctrl_c_inside_highs_stops_branch_and_bound_with_its_incumbent_and_bound
 
 
 def test_second_ctrl_c_ends_at_once_while_the_solver_computes_and_leaves_nothing_complete(tmp_path, short_scenario):
-    # CasADi's HiGHS calls nothing back: the first Ctrl-C cannot stop it before its 6 s limit; the second ends it all
+    # CasADi's HiGHS calls nothing back: the first Ctrl-C cannot stop its branch and bound (timed on HiGHS's own
+    # log line, after the heuristic) before its limit; the second ends it all
     stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--solver", "casadi",
-                           "--formulation", "mld"], r"^mld-paper: .* built in", delay_s=0.5, second_after_s=0.5)
+                           "--formulation", "mld"], r"^Solving MIP model with:", delay_s=0.2, second_after_s=0.5)
     assert stopped.returncode == -signal.SIGINT  # ended by the signal itself, as a shell shows it: 130
     assert stopped.ended_after_s < 2.0  # while the MILP had 5 s of its limit left
     assert "Traceback" not in stopped.stderr and "KeyboardInterrupt" not in stopped.stderr

@@ -5,6 +5,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -226,17 +227,20 @@ def test_infeasible_scenario_says_so(tmp_path, earlier_run):
     _assert_untouched(runs, earlier)
 
 
-def test_time_limit_without_incumbent_says_so(earlier_run):
-    """A limit the transcription alone uses up: HiGHS starts with no time left and without a MIP start."""
+def test_casadi_with_no_time_for_branch_and_bound_answers_with_the_heuristics_point(earlier_run, tmp_path):
+    """A limit the transcription alone uses up: no HiGHS run, the answer is the heuristic's point, whichever backend."""
     runs, earlier = earlier_run
     result = _cli("optimize", "--formulation", "mld", "--solver", "casadi", "--time-limit", "0.001",
-                  "--out", str(runs), "--quiet")
-    assert result.returncode == 1
-    errors = [line for line in result.stderr.splitlines() if line.startswith("flightval optimize: error:")]
-    assert errors == ["flightval optimize: error: mld-paper: no feasible command found within the time limit of "
-                      "0.001 s (CasADi passes HiGHS no start); raise --time-limit, or use --solver highspy, which "
-                      "starts HiGHS from the heuristic's point"]
-    assert "Traceback" not in result.stderr
+                  "--out", str(tmp_path), "--quiet", "--no-validate", "--json")
+    assert result.returncode == 0, result.stderr
+    printed = json.loads(result.stdout)
+    summary = json.loads((Path(printed["run_dir"]) / "summary.json").read_text())["formulations"]["mld-paper"]
+    # the heuristic had no time for a pattern LP: its point is the LP's command as it stands, checked by simulation
+    assert summary["heuristic"]["patterns_tried"] == 0
+    assert summary["status"] == "time_limit" and summary["objective_deg"] == summary["heuristic"]["best_deg"]
+    assert summary["solver"]["message"].startswith("no branch and bound: 0.0 s left")
+    assert summary["dual_bound_deg"] is None  # no bound was computed, and none is made up
+    assert printed["mld-paper"]["psi_tf_simulated_deg"] == pytest.approx(printed["mld-paper"]["psi_tf_deg"], abs=1e-9)
     _assert_untouched(runs, earlier)
 
 
