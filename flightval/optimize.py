@@ -35,7 +35,7 @@ from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import OptimalControlProblem, Transcription
 from flightval.scenario import Scenario
-from flightval.search import search
+from flightval.search import Guide, search
 from flightval.solve import SolveResult, solve
 from flightval.transcription.dynamics import numeric_predictions
 from flightval.trim import TrimPoint
@@ -60,6 +60,7 @@ class FormulationResult:
     heuristic: dict | None = None
     total_time_s: float = 0.0
     timeline: list = field(default_factory=list)
+    guide: Guide | None = None  # its points, for another formulation's heuristic
 
     def value(self, state: str, simulated: bool = False) -> np.ndarray:
         X = self.simulated_states if simulated else self.states
@@ -180,7 +181,8 @@ def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> 
 
 def solve_formulation(problem: OptimalControlProblem, name: str, options: SolverOptions, *,
                       lp_result: FormulationResult | None = None, progress: bool = True,
-                      transcription_options: dict | None = None, budget: Budget | None = None) -> FormulationResult:
+                      transcription_options: dict | None = None, budget: Budget | None = None,
+                      guide: Guide | None = None) -> FormulationResult:
     """Transcribe, solve and check one formulation within its time limit (:func:`flightval.search.search`).
 
     Parameters
@@ -197,6 +199,8 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
         Tightening switches of :func:`flightval.problem.transcribe` (the encoding is ``options``').
     budget : Budget, optional
         The time to draw from instead of the formulation's time limit from now.
+    guide : Guide, optional
+        Points another MLD formulation of this problem found, for the heuristic to start from.
 
     Returns
     -------
@@ -208,12 +212,12 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
     lp = None if lp_result is None or lp_result.control is None else (lp_result.states, lp_result.control)
     log = _log if progress else None
     found = search(problem, name, options, budget, lp_optimum=lp, transcription_options=transcription_options,
-                   log=log)
+                   log=log, guide=guide)
     if not is_milp and found.solve.status == "error":
         found = dataclasses.replace(found, solve=_by_interior_point(found, options, budget))
     time_s = np.arange(problem.samples + 1) * problem.dt_s
     result = FormulationResult(name, found.transcription, found.solve, time_s, heuristic=found.heuristic,
-                               timeline=found.timeline)
+                               timeline=found.timeline, guide=Guide(found.transcription, found.points))
     if found.solve.has_solution:
         result.states, result.control, result.modes = found.transcription.unpack(found.solve.z)
         result.simulated_states, result.checks = replay_checks(problem, result)
@@ -289,10 +293,6 @@ def failure(result: FormulationResult, options: SolverOptions, lp: SolveResult |
     if s.status == "time_limit" and not is_milp:
         return (f"{name}: the LP was not solved within its time limit of {options.lp_time_limit_s:g} s; raise "
                 "solver.lp_time_limit_s in the scenario")
-    if s.status == "time_limit" and options.backend == "casadi":
-        return (f"{name}: no feasible command found within the time limit of {options.time_limit_s:g} s (CasADi "
-                "passes HiGHS no start); raise --time-limit, or use --solver highspy, which starts HiGHS from "
-                "the heuristic's point")
     if s.status == "time_limit":
         return (f"{name}: no feasible command found within the time limit of {options.time_limit_s:g} s, and no "
                 f"proof that none exists ({_why_no_start(lp, diagnosis)}); raise --time-limit")
@@ -355,14 +355,17 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
                                progress=progress)
         run.interrupted = "constraints" if interrupt.requested() else None
     diagnosis = _Diagnosis(problem, scenario, progress)
-    histories = {}
+    histories, guide = {}, None
     for name in order:
         if interrupt.requested():
             run.not_run.append(name)
             continue
-        result = solve_formulation(problem, name, options, lp_result=lp, progress=progress)
+        # a later MLD formulation starts from the points of the one before (mld-exact from mld-paper's)
+        result = solve_formulation(problem, name, options, lp_result=lp, progress=progress, guide=guide)
         run.interrupted = run.interrupted or (name if interrupt.requested() else None)
         lp = result if name == "constraints" else lp
+        if name != "constraints" and result.guide is not None and result.guide.points:
+            guide = result.guide
         run.results[name] = result
         error = failure(result, options, lp.solve if lp else None, diagnosis)
         if error:

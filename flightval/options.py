@@ -8,19 +8,25 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-#: HiGHS through highspy (MIP start) or through CasADi's ``conic`` interface.
+#: HiGHS through highspy or through CasADi's ``conic`` interface (both take a MIP start).
 BACKENDS = ("highspy", "casadi")
+#: Default share of a MILP's time, after its transcription, for the pattern heuristic (README,
+#: "The MILP, measured": the split that gave the best incumbents).
+HEURISTIC_SHARE = 0.5
 
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Time limits (s), relative MIP gap, HiGHS threads, backend and the MLD logic's encoding.
+    """Time limits (s), relative MIP gap, HiGHS threads, backend, the MLD logic's encoding, heuristic share.
 
     ``time_limit_s`` is a MILP's (heuristic, branch and bound, polish),
     ``lp_time_limit_s`` the LP formulation's. ``encoding`` names how the
     disjunctions become rows (``"big-m"`` or ``"hull"``, see
     :mod:`flightval.actuator_logic`). ``lp_method`` is HiGHS's ``solver``
     option for LPs (``"choose"``: its dual simplex; ``"ipm"``: interior point).
+    ``heuristic_share`` is the share of a MILP's time (after its
+    transcription) that the pattern heuristic gets before branch and bound
+    (:mod:`flightval.search`).
     """
 
     time_limit_s: float = 120.0
@@ -30,3 +36,4 @@ class SolverOptions:
     encoding: str = "big-m"
     lp_time_limit_s: float = 600.0
     lp_method: str = "choose"
+    heuristic_share: float = HEURISTIC_SHARE

@@ -40,7 +40,7 @@ from flightval.pipeline import ProblemSetup, problem_from_scenario
 from flightval.problem import OptimalControlProblem, TimeVaryingModel, Transcription, transcribe
 from flightval import interrupt, runfolder
 from flightval.runfolder import refined_name
-from flightval.search import HEURISTIC_SHARE, keep_heuristic_incumbent
+from flightval.search import keep_heuristic_incumbent
 from flightval.solve import SolveResult, solve
 from flightval.trim import TrimPoint
 from flightval.units import file_unit
@@ -235,9 +235,9 @@ def solve_in_trust_region(problem: OptimalControlProblem, formulation: str, cent
     solves the LP of those modes (every binary fixed to the mode the exact
     rule gives ``center`` at each sample; at most :data:`START_SHARE` of
     ``budget``), then the pattern search from that LP's command
-    (:func:`flightval.heuristic.pattern_search`) gets
-    :data:`flightval.search.HEURISTIC_SHARE` of what is left, and HiGHS the
-    rest, started from the best point found.
+    (:func:`flightval.heuristic.pattern_search`) gets the scenario's
+    ``solver.heuristic_share`` of what is left, and HiGHS the rest, started
+    from the best point found.
     """
     tr = trust_region(terminal_within(transcribe(problem, formulation, encoding=options.encoding), allowed), center,
                       radius_rad)
@@ -248,7 +248,7 @@ def solve_in_trust_region(problem: OptimalControlProblem, formulation: str, cent
                   budget=budget.phase("modes of the command refined around", share=START_SHARE))
     start = start if start.has_solution else None
     found = pattern_search(tr, tr.unpack(start.z)[1] if start else center,
-                           budget.phase("refine heuristic", share=HEURISTIC_SHARE), options=options, log=log,
+                           budget.phase("refine heuristic", share=options.heuristic_share), options=options, log=log,
                            amplifications=(1.0,))
     best = found.best if found.best is not None and (start is None or found.best.objective < start.objective) \
         else start

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 from flightval import __version__
 from flightval.transcription.encoders import ENCODINGS
 from flightval.errors import FlightvalError
-from flightval.options import BACKENDS, SolverOptions
+from flightval.options import BACKENDS, HEURISTIC_SHARE, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
 from flightval.trim import AIRSPEED_RANGE_MPS, ALTITUDE_RANGE_M
 
@@ -98,7 +98,7 @@ _REFINE_KEYS = ("iterations", "time_limit_s")
 #: Iterations of refinement when ``--refine`` is given without a number.
 DEFAULT_REFINE_ITERATIONS = 5
 #: Keys a [solver] table may leave out, with the value it then gets.
-_SOLVER_DEFAULTS = {"lp_time_limit_s": SolverOptions.lp_time_limit_s}
+_SOLVER_DEFAULTS = {"lp_time_limit_s": SolverOptions.lp_time_limit_s, "heuristic_share": HEURISTIC_SHARE}
 
 #: Ranges beyond which a value never makes sense, whatever the aircraft (README, "When something goes wrong").
 #: Limit load factors: transport category -1 to 2.5 g, aerobatic -3 to 6 g, fighters up to 9 g.
@@ -274,7 +274,8 @@ class Scenario:
                           for name, a in self.actuators.items()},
             "solver": {"time_limit_s": self.solver.time_limit_s, "mip_gap": self.solver.mip_gap,
                        "threads": self.solver.threads, "backend": self.solver.backend,
-                       "encoding": self.solver.encoding, "lp_time_limit_s": self.solver.lp_time_limit_s},
+                       "encoding": self.solver.encoding, "lp_time_limit_s": self.solver.lp_time_limit_s,
+                       "heuristic_share": self.solver.heuristic_share},
             **({} if self.refine is None else {"refine": {
                 "iterations": self.refine.iterations,
                 **({} if self.refine.time_limit_s is None else {"time_limit_s": self.refine.time_limit_s})}}),
@@ -315,7 +316,8 @@ class Scenario:
                        time_limit_s: float | None = None, mip_gap: float | None = None,
                        threads: int | None = None, backend: str | None = None,
                        encoding: str | None = None, lp_time_limit_s: float | None = None,
-                       refine_iterations: int | None = None, refine_time_limit_s: float | None = None) -> Scenario:
+                       heuristic_share: float | None = None, refine_iterations: int | None = None,
+                       refine_time_limit_s: float | None = None) -> Scenario:
         """A copy with some values replaced, validated as a file would be.
 
         Parameters
@@ -330,7 +332,7 @@ class Scenario:
             Horizon samples and the length of a binary block, in samples.
         discretization : str, optional
             ``"euler"`` or ``"zoh"``.
-        time_limit_s, mip_gap, threads, backend, encoding, lp_time_limit_s : optional
+        time_limit_s, mip_gap, threads, backend, encoding, lp_time_limit_s, heuristic_share : optional
             Solver options, as in :class:`SolverOptions`.
         refine_iterations, refine_time_limit_s : optional
             The ``[refine]`` table's keys (either creates the table; see :class:`RefineSettings`).
@@ -351,7 +353,8 @@ class Scenario:
             "horizon": {"final_time_s": final_time_s, "samples": samples,
                         "binary_block_samples": binary_block_samples, "discretization": discretization},
             "solver": {"time_limit_s": time_limit_s, "mip_gap": mip_gap, "threads": threads,
-                       "backend": backend, "encoding": encoding, "lp_time_limit_s": lp_time_limit_s},
+                       "backend": backend, "encoding": encoding, "lp_time_limit_s": lp_time_limit_s,
+                       "heuristic_share": heuristic_share},
         }
         data = self.to_dict()
         if aircraft is not None:
@@ -568,7 +571,7 @@ def _fixed_commands(f: Table) -> FixedCommands:
 
 
 def _solver(s: Table) -> SolverOptions:
-    """The [solver] table; ``lp_time_limit_s`` may be left out (:data:`_SOLVER_DEFAULTS`)."""
+    """The [solver] table; ``lp_time_limit_s`` and ``heuristic_share`` may be left out (:data:`_SOLVER_DEFAULTS`)."""
     time_limit_s = _within(s, "time_limit_s", s.positive("time_limit_s"), (0.0, MAX_TIME_LIMIT_S),
                            "a week at most", " s")
     s.data = {**_SOLVER_DEFAULTS, **s.data}
@@ -577,7 +580,12 @@ def _solver(s: Table) -> SolverOptions:
     mip_gap = s.number("mip_gap")
     if not 0.0 <= mip_gap < 1.0:
         raise Invalid(f"solver.mip_gap must be in [0, 1) (a relative gap), got {s.data['mip_gap']}")
+    heuristic_share = s.number("heuristic_share")
+    if not 0.0 <= heuristic_share <= 1.0:
+        raise Invalid(f"solver.heuristic_share must be in [0, 1] (the heuristic's share of a MILP's time), "
+                      f"got {s.data['heuristic_share']}")
     return SolverOptions(time_limit_s=time_limit_s, lp_time_limit_s=lp_time_limit_s, mip_gap=mip_gap,
+                         heuristic_share=heuristic_share,
                          threads=_within(s, "threads", s.integer("threads"), (1, MAX_THREADS),
                                          "optimize uses at most the processors of the machine it runs on"),
                          backend=s.choice("backend", BACKENDS), encoding=s.choice("encoding", ENCODINGS))
@@ -617,6 +625,7 @@ _KEY_COMMENTS = {
     "lp_time_limit_s": "the LP's (optional, default 600)",
     "backend": one_of(BACKENDS),
     "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
+    "heuristic_share": "of a MILP's time, for the pattern heuristic before branch and bound",
     "iterations": "refinement on the nonlinear aircraft, at most this many iterations",
     # a key of the same name in another table: its table's path first
     "refine.time_limit_s": "all iterations of one formulation (optional; default iterations x solver's)",
