@@ -427,6 +427,7 @@ class _Refiner:
                                    np.arange(problem.samples + 1) * problem.dt_s)
         result.states, result.control, result.modes = tr.unpack(solved.z)
         result.simulated_states, result.checks = replay_checks(problem, result)
+        result.total_time_s = budget.spent_s()  # this iteration's, from its linearization to its command
         command = result.control + self.offset
         iteration = Iteration(number, radius_rad, solved.status, command,
                               float(result.states[-1, problem.model.state_index("psi")]),

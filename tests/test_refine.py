@@ -311,6 +311,9 @@ def test_every_iteration_is_in_the_run_folder(refined_run):
                 assert row["psi_tf_flown_deg"] == pytest.approx(entry["psi_tf_flown_deg"], abs=1e-9)
         kept = next(row for row in rows if row["kept"])
         assert kept["psi_tf_predicted_deg"] == pytest.approx(result["psi_tf_refined_deg"], abs=1e-9)
+        # the refined entry's solve time is its iteration's, within the refinement's
+        entry = run.summary["formulations"][f"{name}-refined"]
+        assert 0.0 < entry["solve_time_s"] <= run.summary["formulations"][name]["refine"]["time_s"]
 
 
 def test_the_convergence_figure_draws_every_iteration_predicted_and_flown():
