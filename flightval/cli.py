@@ -325,7 +325,16 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Run 'python -m flightval COMMAND --help' for a command's options.")
     parser.add_argument("--version", action="version", version=f"flightval {__version__}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    _add_trim_command(commands)
+    _add_linearize_command(commands)
+    _add_optimize_command(commands)
+    _add_validate_command(commands)
+    _add_sweep_command(commands)
+    return parser
 
+
+def _add_trim_command(commands) -> None:
+    """The ``trim`` command: straight and level flight, printed as a table or JSON."""
     p = commands.add_parser("trim", help="trim straight and level flight and print the trim table",
                             description=("Trim the aircraft in straight and level flight with the engines "
                                          "running and the flight control system in the loop."))
@@ -334,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_aircraft_options(p, DEFAULT_AIRCRAFT, _AIRCRAFT_HELP)
     p.set_defaults(handler=_cmd_trim)
 
+
+def _add_linearize_command(commands) -> None:
+    """The ``linearize`` command: the closed loop linearized at the trim, written to a run folder."""
     p = commands.add_parser("linearize", help="linearize the closed loop at the trim and write the model",
                             description=("Trim, then linearize the closed loop (airframe, inner loops, "
                                          "actuators) by central differences of JSBSim's own derivatives. "
@@ -345,6 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_aircraft_options(p, DEFAULT_AIRCRAFT, _AIRCRAFT_HELP)
     p.set_defaults(handler=_cmd_linearize)
 
+
+def _add_optimize_command(commands) -> None:
+    """The ``optimize`` command: the scenario's problem per formulation, written to a run folder."""
     p = commands.add_parser("optimize", help="optimal commands: saturation as constraints (LP) against MLD (MILP)",
                             description=("Solve the scenario's optimal control problem with actuator "
                                          "saturation as state constraints (an LP) and as mixed logical "
@@ -372,6 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "aircraft key (checked against the scenario as a file would be)")
     p.set_defaults(handler=_cmd_optimize)
 
+
+def _add_validate_command(commands) -> None:
+    """The ``validate`` command: an optimize run's commands flown in JSBSim."""
     p = commands.add_parser("validate", help="fly an optimize run's commands in JSBSim: linear against nonlinear",
                             description=("Replay each formulation's optimal command of an optimize run folder in "
                                          "JSBSim (full nonlinear 6-DoF from the trim, zero-order hold, the "
@@ -392,6 +410,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "neither")
     p.set_defaults(handler=_cmd_validate)
 
+
+def _add_sweep_command(commands) -> None:
+    """The ``sweep`` command: many cases and Monte Carlo replays as Dask tasks."""
     p = commands.add_parser("sweep", help="many cases of a scenario (and Monte Carlo replays) on Dask",
                             description=("Run every case of a sweep file (a base scenario, a grid of varied "
                                          "scenario keys, solver overrides, an optional Monte Carlo table) as "
@@ -409,7 +430,6 @@ def build_parser() -> argparse.ArgumentParser:
                                    "`aircraft` (every case is checked against it)")
     # the sweep's client waits on Dask, which only a KeyboardInterrupt stops: it handles Ctrl-C itself
     p.set_defaults(handler=_cmd_sweep, handles_ctrl_c=True)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
