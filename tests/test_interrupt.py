@@ -158,11 +158,11 @@ def test_ctrl_c_during_the_heuristic_keeps_its_incumbent_with_no_bound_and_valid
 
 
 def test_ctrl_c_inside_highs_stops_branch_and_bound_with_its_incumbent_and_bound(tmp_path, short_scenario):
-    # timed on a progress line with a bound 4 s into branch and bound, past the root node (HiGHS reads the flag at
-    # its next callback, and its root heuristics can run for seconds without one on a loaded machine); it then
-    # has most of its 30 s limit left (the heuristic has its share first)
-    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--time-limit", 30],
-                          r"\[mld-paper\] +([4-9]|[1-9][0-9])\.[0-9] s +incumbent +-?[0-9.]+ +bound +-?[0-9]")
+    # timed on the first progress line with a bound. HiGHS reads the flag at its next callback, and at its root
+    # node it can go 15 s without one (measured on this problem, 2 threads, a loaded machine): the 90 s limit
+    # leaves branch and bound far more than that, so the Ctrl-C is read before the limit ends the solve
+    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--time-limit", 90],
+                          r"\[mld-paper\] +[0-9.]+ s +incumbent +-?[0-9.]+ +bound +-?[0-9]")
     assert stopped.returncode == 130
     line = one_interrupted_line(stopped)
     assert line.startswith(INTERRUPTED_LINE + "during mld-paper; kept constraints optimal"), line
