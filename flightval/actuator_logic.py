@@ -13,7 +13,10 @@ the paper's Algorithm 1 (``ALGORITHM1``, ill posed: docs/design.md, "Why
 Algorithm 1 is ill posed") and the exact rule (``EXACT``). Their names stay
 importable from here. :func:`exact_successor` is the rule with exactly one
 successor for every state and input, which defines what the discrete
-actuator does (docs/design.md, "The exact discrete actuator rule");
+actuator does (docs/design.md, "The exact discrete actuator rule"): the
+exact logic's regions (:func:`flightval.logics.exact.exact_regions`)
+evaluated with no margin, the same definition the MILP states with the
+margin δ (:class:`Margins`; docs/design.md, "The margin δ").
 :func:`simulate` applies it along a trajectory.
 """
 
@@ -36,6 +39,31 @@ class Limits:
     position_max: float
     rate_min: float
     rate_max: float
+
+
+@dataclass(frozen=True)
+class Margins:
+    """How far inside its region a logic keeps each prediction (docs/design.md, "The margin δ").
+
+    ``position`` (rad) applies to every condition on p~ a perturbation of the
+    command can move, ``rate`` (rad/s) to every condition on v~. ``resting``
+    is (lower, upper), numbers or expressions in [0, 1]: 1 where p~ is pinned
+    exactly on that stop (the surface rests on it and the position row is
+    p + c v), which exempts that stop's own condition on p~ from the margin.
+    ``Margins()`` is the exact rule itself.
+    """
+
+    position: float = 0.0
+    rate: float = 0.0
+    resting: tuple = (0.0, 0.0)
+
+    def stop_position(self) -> tuple:
+        """The margins on the lower stop's p~ <= p_lb and the upper stop's p~ >= p_ub (rad)."""
+        return tuple(self.position * (1 - r) for r in self.resting)
+
+    def at_rest(self, lower, upper) -> Margins:
+        """These margins with ``resting`` = (lower, upper)."""
+        return Margins(self.position, self.rate, (lower, upper))
 
 
 @dataclass
@@ -94,12 +122,16 @@ class Logic:
     ``groups`` names each disjunction and its modes; a group's first mode is
     the complement of the others (no binary of its own). ``aux`` are the
     auxiliary variables per sample. ``disjunctions(p_pred, v_pred, p_next,
-    v_next, aux, limits)`` gives one list of disjuncts per group, in the
-    order of ``groups`` and of each group's modes (``aux`` maps each
-    auxiliary's name to its variable); ``successor(modes, p_pred, v_pred,
-    limits)`` gives (p+, v+) with ``modes`` one mode per group.
-    ``per_sample_bounds`` asks for per-sample state bounds in the encoding
-    by default.
+    v_next, aux, limits, margins)`` gives one list of disjuncts per group, in
+    the order of ``groups`` and of each group's modes (``aux`` maps each
+    auxiliary's name to its variable; ``margins`` are :class:`Margins`, which
+    a logic that is not exact ignores); ``successor(modes, p_pred, v_pred,
+    limits)`` gives (p+, v+) with ``modes`` one mode per group, and
+    ``rule_mode(modes)`` names them as the exact rule does (Algorithm 1's
+    mode names). ``rest_modes`` are the (group, mode) of the lower and the
+    upper stop, whose own condition on p~ a resting surface meets exactly;
+    empty for a logic without margins. ``per_sample_bounds`` asks for
+    per-sample state bounds in the encoding by default.
     """
 
     name: str
@@ -107,17 +139,21 @@ class Logic:
     aux: tuple[Clip, ...]
     disjunctions: Callable[..., list[list[Disjunct]]]
     successor: Callable[[dict, float, float, Limits], tuple[float, float]]
+    rule_mode: Callable[[dict], str]
     #: ((group, mode), (other group, its modes)): the mode may be taken only with one of those
     only_with: tuple = ()
+    rest_modes: tuple = ()
     per_sample_bounds: bool = False
 
-    def valid_modes(self, p_pred: float, v_pred: float, limits: Limits, tolerance: float = 1e-9) -> dict[str, list[str]]:
-        """Per group, the modes whose conditions hold at (p~, v~) and whose successor is the exact rule's."""
+    def valid_modes(self, p_pred: float, v_pred: float, limits: Limits, tolerance: float = 1e-9,
+                    margins: Margins = Margins()) -> dict[str, list[str]]:
+        """Per group, the modes whose conditions hold at (p~, v~) with ``margins`` (none: the exact rule's
+        regions) and whose successor is the exact rule's."""
         p_exact, v_exact, _ = exact_successor(p_pred, v_pred, limits)
         aux = {clip.name: clip.value(p_pred, v_pred, limits) for clip in self.aux}
         valid = {}
         for (group, _), disjuncts in zip(self.groups, self.disjunctions(p_pred, v_pred, p_exact, v_exact, aux,
-                                                                        limits)):
+                                                                        limits, margins)):
             valid[group] = [d.mode for d in disjuncts if all(float(e) <= tolerance for e in d.inequalities)
                             and all(abs(float(e)) <= 1e-9 for e in d.equalities)]
         for (group, mode), (other, allowed) in self.only_with:
@@ -131,17 +167,14 @@ class Logic:
 def exact_successor(p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float, str]:
     """The exact discrete actuator rule (docs/design.md, "The exact discrete actuator rule").
 
-    One successor for every prediction (p~ rad, v~ rad/s). Returns (p+, v+,
-    mode), the mode named as in Algorithm 1.
+    One successor for every prediction (p~ rad, v~ rad/s): the exact
+    logic's regions without margin, a stop before moving
+    (:func:`flightval.logics.exact.exact_rule`). Returns (p+, v+, mode), the
+    mode named as in Algorithm 1.
     """
-    if p_pred <= limits.position_min and v_pred <= 0.0:
-        return limits.position_min, 0.0, "lower_position"
-    if p_pred >= limits.position_max and v_pred >= 0.0:
-        return limits.position_max, 0.0, "upper_position"
-    v_next = min(max(v_pred, limits.rate_min), limits.rate_max)
-    p_next = min(max(p_pred, limits.position_min), limits.position_max)
-    mode = "lower_rate" if v_pred < limits.rate_min else "upper_rate" if v_pred > limits.rate_max else "free"
-    return p_next, v_next, mode
+    # imported here: the logic's module imports this one's vocabulary
+    from flightval.logics.exact import exact_rule
+    return exact_rule(p_pred, v_pred, limits)
 
 
 @dataclass(frozen=True)
@@ -214,7 +247,7 @@ def simulate(A: np.ndarray, B: np.ndarray, x0: np.ndarray, inputs: np.ndarray,
 #: Names that moved to a logic's own module (flightval.logics), still importable from here.
 _MOVED = {"MODES": "algorithm1", "ALGORITHM1": "algorithm1", "algorithm1_disjuncts": "algorithm1",
           "mode_successor": "algorithm1", "mode_condition_violation": "algorithm1",
-          "EPSILON": "exact", "EXACT": "exact", "exact_disjunctions": "exact"}
+          "MARGINS": "exact", "EXACT": "exact", "exact_disjunctions": "exact", "exact_regions": "exact"}
 
 
 def __getattr__(name: str):

@@ -46,36 +46,45 @@ class HeuristicResult:
     commands: list = dataclasses.field(default_factory=list)      # the improving commands, best last
 
 
-def simulated_block_modes(tr: Transcription, control: np.ndarray,
-                          mixed: str = "free") -> dict[str, dict[str, list[str | None]]]:
+def simulated_block_modes(tr: Transcription, control: np.ndarray, mixed: str = "free",
+                          within_margins: bool = False) -> dict[str, dict[str, list[str | None]]]:
     """Modes per logic actuator, group and block under which ``control`` does what the exact rule does.
 
-    A block gets, per group, a mode valid at every one of its samples, the
-    saturated ones first: at a limit both "free" and "stop" can hold, and the
-    stop is what frees the command to grow. Where none is (the mode changes inside
-    the block, which blocking forbids), ``mixed`` decides: ``"complement"``
-    takes the group's first mode (Algorithm 1's ``free``, which has no
-    condition at all), ``"free"`` leaves the block's binaries to the solver.
+    A block gets, per group, a mode valid at every one of its samples (with
+    the transcription's margins), the saturated ones first: at a limit both
+    "free" and "stop" can hold, and the stop is what frees the command to
+    grow. ``within_margins``: failing that, a mode the trajectory is within
+    the margins of at every sample, which the sub-problem can move it into
+    (a stop held at v~ = 0 exactly, pushed into the stop by a margin). Where
+    none is (the mode changes inside the block, which blocking forbids),
+    ``mixed`` decides: ``"complement"`` takes the group's first mode
+    (Algorithm 1's ``free``, which has no condition at all), ``"majority"``
+    the mode valid at the most samples of the block, which moves the mode
+    change to the block's edge, ``"free"`` leaves the block's binaries to the solver.
     """
     p, L = tr.problem, tr.problem.block_samples
-    model = p.model
     X, _ = _exact_trajectory(tr, control)
-    pred = X[:-1] @ model.A.T + p.input_sequence(control) @ model.B.T
     result = {}
     for a in p.simulated_actuators():
         if a.name not in tr.d_index:
             continue
-        valid = [tr.logic.valid_modes(pred[k, a.position_index], pred[k, a.rate_index], a.limits)
-                 for k in range(p.samples)]
-        result[a.name] = {}
-        for group, mode_names in tr.logic.groups:
-            blocks = []
-            for b in range(p.blocks):
-                samples = valid[b * L:(b + 1) * L]
-                common = [m for m in reversed(mode_names) if all(m in v[group] for v in samples)]
-                blocks.append(common[0] if common else mode_names[0] if mixed == "complement" else None)
-            result[a.name][group] = blocks
+        # the modes the trajectory is in with the margins, then those the sub-problem can move it into
+        tiers = [tr.valid_modes_along(a, X, control, reachable) for reachable in (False, True)[:1 + within_margins]]
+        result[a.name] = {group: [_block_mode([valid[b * L:(b + 1) * L] for valid in tiers], group, mode_names, mixed)
+                                  for b in range(p.blocks)] for group, mode_names in tr.logic.groups}
     return result
+
+
+def _block_mode(tiers: list[list[dict]], group: str, mode_names: tuple[str, ...], mixed: str) -> str | None:
+    """One block's mode of ``group`` from the valid modes of its samples, strict tier first (see above)."""
+    saturated_first = list(reversed(mode_names))
+    for valid in tiers:
+        common = [m for m in saturated_first if all(m in v[group] for v in valid)]
+        if common:
+            return common[0]
+    if mixed == "majority":
+        return max(saturated_first, key=lambda m: sum(m in v[group] for v in tiers[-1]))
+    return mode_names[0] if mixed == "complement" else None
 
 
 def _exact_trajectory(tr: Transcription, control: np.ndarray):
@@ -217,8 +226,8 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray, budget: Budget, *,
     """
     started = budget.elapsed_s()
     search = _PatternSearch(tr, budget, options or SolverOptions(), log)
-    lo, hi = tr.problem.control_bounds
-    queue = [np.clip(s * lp_control, lo, hi) for s in amplifications]
+    # within the bounds and any command rate limit: the rows every pattern's sub-problem inherits
+    queue = [tr.problem.admissible_command(s * lp_control) for s in amplifications]
     while not budget.exhausted:
         if queue:
             improved = search.simulated(queue.pop(0))
@@ -239,9 +248,11 @@ def project_to(tr: Transcription, control: np.ndarray, budget: Budget,
 
     Used to carry a command found on another logic (Algorithm 1's, whose
     ``free`` mode has no condition and makes patterns easy to complete) over
-    to the exact logic. Blocks with no common mode take the complement mode
-    first (an LP, quick to refute), then are left to the solver; each
-    solve draws from ``budget``.
+    to the exact logic. Algorithm 1's optima sit on the ties its closed
+    regions share, which the exact logic's margins forbid, so modes are also
+    read where the trajectory is within a margin of them; blocks with no
+    common mode take the mode most of their samples take first (an LP, quick
+    to refute), then are left to the solver; each solve draws from ``budget``.
 
     Returns
     -------
@@ -250,10 +261,10 @@ def project_to(tr: Transcription, control: np.ndarray, budget: Budget,
         over); None when ``budget`` was exhausted before the first.
     """
     result = None
-    for mixed in ("complement", "free"):
+    for mixed in ("majority", "free"):
         if budget.exhausted:
             break
-        result = solve(tr.fixed_modes(simulated_block_modes(tr, control, mixed)), "highspy",
+        result = solve(tr.fixed_modes(simulated_block_modes(tr, control, mixed, within_margins=True)), "highspy",
                        options or SolverOptions(), budget=budget.phase(f"carry-over, {mixed}"))
         if result.has_solution:
             break

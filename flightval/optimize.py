@@ -16,17 +16,20 @@ from pathlib import Path
 
 import numpy as np
 
-from flightval.actuator_logic import exact_successor, simulate
+from flightval.actuator_logic import Logic, Margins, exact_successor
 from flightval.budget import Budget
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.linearize import LinearModel
+from flightval.logics.exact import MARGINS, STOP_MODES, depth_in_margins
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
-from flightval.problem import OptimalControlProblem, Transcription
+from flightval.problem import OptimalControlProblem, Transcription, transcribe
 from flightval.scenario import Scenario
 from flightval.search import search
-from flightval.solve import SolveResult
+from flightval.solve import SolveResult, highs_model, run_highs
+from flightval.transcription.dynamics import numeric_predictions
+from flightval.transcription.logic import trajectory_margins
 from flightval.trim import TrimPoint
 
 
@@ -99,31 +102,26 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
     Returns the states by the exact rule (N+1 x n, deviations, SI) and the
     checks: Ψ(tf) by the exact rule, how far the optimizer's own modes
     replayed stray from its trajectory, the samples where its successor is
-    not the exact rule's, every actuator's ranges and the terminal errors.
+    not the exact rule's (:func:`successor_differences`), how deep inside
+    the rule's regions the simulation stays (:func:`margin_depths`), the
+    fastest change of the command, every actuator's ranges and the terminal
+    errors.
     """
     model = problem.model
-    U = problem.input_sequence(result.control)
-    x0 = problem.initial_vector()
-    actuators = problem.simulated_actuators()
-    exact, _ = simulate(model.A, model.B, x0, U, actuators)
-    checks = {"psi_tf_simulated_deg": math.degrees(exact[-1, model.state_index("psi")])}
+    exact, _ = problem.simulate(result.control)
+    checks = {"psi_tf_simulated_deg": math.degrees(exact[-1, model.state_index("psi")]),
+              "command_rate_max_deg_s": math.degrees(
+                  np.abs(np.diff(result.control, prepend=0.0)).max() / problem.dt_s)}
     if result.modes is not None:
-        logic = [a for a in actuators if a.name in result.modes]
+        logic = result.transcription.logic
         # the optimizer's own modes, replayed: reproduces its trajectory if the encoding is right
-        replay, _ = simulate(model.A, model.B, x0, U, logic, modes=result.modes,
-                             logic=result.transcription.logic)
+        replay, _ = problem.simulate(result.control, modes=result.modes, logic=logic)
         checks["mode_replay_max_deviation"] = float(np.max(np.abs(replay - result.states)))
-        per_actuator = {}
-        pred = result.states[:-1] @ model.A.T + U @ model.B.T
-        for a in logic:
-            count = 0
-            for k in range(problem.samples):
-                p_exact, v_exact, _ = exact_successor(pred[k, a.position_index], pred[k, a.rate_index], a.limits)
-                p_opt, v_opt = result.states[k + 1, a.position_index], result.states[k + 1, a.rate_index]
-                count += max(abs(p_exact - p_opt), abs(v_exact - v_opt)) > 1e-6
-            per_actuator[a.name] = int(count)
-        checks["samples_where_successor_differs_from_exact_rule"] = per_actuator
-    for a in actuators:
+        checks["samples_where_successor_differs_from_exact_rule"] = successor_differences(
+            problem, logic, result.modes, replay, result.control)
+        checks["distance_to_switching_surfaces_in_margins"] = margin_depths(problem, exact, result.control,
+                                                                            list(result.modes))
+    for a in problem.simulated_actuators():
         pos = result.states[1:, a.position_index]
         rate = result.states[1:, a.rate_index]
         checks[f"{a.name}_position_range_deg"] = [math.degrees(pos.min()), math.degrees(pos.max())]
@@ -131,6 +129,108 @@ def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) ->
     terminal = {s: float(result.states[-1, model.state_index(s)] - v) for s, v in problem.terminal.items()}
     checks["terminal_error"] = terminal
     return exact, checks
+
+
+#: Successors further apart than this (rad, rad/s) count as different.
+SUCCESSOR_TOLERANCE = 1e-6
+
+
+def successor_differences(problem: OptimalControlProblem, logic: Logic, modes: dict, X: np.ndarray,
+                          control: np.ndarray) -> dict[str, int]:
+    """Per actuator of ``modes``, the samples where the exact rule does not do what ``logic`` in ``modes`` does.
+
+    ``X`` is the trajectory the modes give (their replay through the model,
+    (N+1) x n, deviations) under ``control`` (N, rad). A sample counts where
+    the rule, at the same prediction, gives a successor more than
+    :data:`SUCCESSOR_TOLERANCE` away, or holds a stop where the modes move
+    (or the reverse): a stop held at a predicted rate of -7e-13 rad/s gives
+    nearly the successor a release does, but the two part at the next sample.
+    """
+    predicted = numeric_predictions(problem, X, problem.input_sequence(control))
+    counts = {}
+    for a in problem.simulated_actuators():
+        if a.name not in modes:
+            continue
+        count = 0
+        for k in range(problem.samples):
+            given = {group: per_sample[k] for group, per_sample in modes[a.name].items()}
+            p_pred, v_pred = predicted[k, a.position_index], predicted[k, a.rate_index]
+            p_rule, v_rule, rule = exact_successor(p_pred, v_pred, a.limits)
+            p_next, v_next = logic.successor(given, p_pred, v_pred, a.limits)
+            named = logic.rule_mode(given)
+            count += (max(abs(p_rule - p_next), abs(v_rule - v_next)) > SUCCESSOR_TOLERANCE
+                      or (named in STOP_MODES or rule in STOP_MODES) and named != rule)
+        counts[a.name] = int(count)
+    return counts
+
+
+def margin_depths(problem: OptimalControlProblem, X: np.ndarray, control: np.ndarray,
+                  actuators: list[str]) -> dict[str, float]:
+    """Per actuator named, how deep inside the exact rule's regions the predictions of ``X`` (the rule's
+    own trajectory under ``control``) stay, in units of the margin δ (:data:`flightval.logics.exact.MARGINS`):
+    the smallest :func:`flightval.logics.exact.depth_in_margins` over the samples. At least 1: a perturbation
+    that moves no prediction by δ keeps every mode."""
+    predicted = numeric_predictions(problem, X, problem.input_sequence(control))
+    depths = {}
+    for a in problem.simulated_actuators():
+        if a.name in actuators:
+            margins = trajectory_margins(problem, a, X, MARGINS)
+            depths[a.name] = min(depth_in_margins(predicted[k, a.position_index], predicted[k, a.rate_index],
+                                                  a.limits, margins[k]) for k in range(problem.samples))
+    return depths
+
+
+#: A margin below the resolution of every row's constant (none of which is below 1e-20 unless 0): the
+#: closed regions, but a row whose largest value over the box is 0, which big-M drops, is kept.
+UNRESOLVED_MARGIN = 1e-300
+
+
+def margin_cost(tr: Transcription, z: np.ndarray, options: SolverOptions) -> dict:
+    """What the exact logic's margin δ costs the point ``z`` of ``tr``: the LP of z's modes with and without it.
+
+    Both LPs fix every binary to z's; the one without margin states the
+    exact rule's closed regions (with margins of :data:`UNRESOLVED_MARGIN`,
+    so that both keep the same rows). Returns ``cost_deg`` (the
+    objective's loss, deg; never negative: the margined regions lie inside
+    the others) and ``bound_deg``, the LP sensitivity bound sum |y_i| |db_i|
+    over every row i, y the duals of the margined LP and db how far the
+    margin moved that row's bound: the objective, convex in the bounds, is
+    worse by at most that (docs/design.md, "The margin δ"). HiGHS (highspy,
+    which gives the duals) solves the two LPs within ``options``' time limit each.
+    """
+    stats = tr.stats
+    plain = transcribe(tr.problem, tr.formulation, margins=Margins(UNRESOLVED_MARGIN, UNRESOLVED_MARGIN),
+                       encoding=stats["encoding"],
+                       per_sample_bounds=stats["bounds"] == "per sample",
+                       valid_inequalities="valid_inequality_rows" in stats,
+                       hull_dynamics=bool(stats.get("hull_dynamics", False)))
+    if plain.A.shape != tr.A.shape:
+        raise FlightvalError(f"margin cost: the transcription without margin has {plain.A.shape} rows and "
+                             f"columns, the one with it {tr.A.shape}; they cannot be compared row by row")
+    binaries = np.round(z[tr.integer])
+    fixed = [plain.fixed_binaries(binaries), tr.fixed_binaries(binaries)]
+    values, duals = [], None
+    for lp in fixed:
+        h = highs_model(lp, options, integer=False)
+        run_highs(h)
+        if h.modelStatusToString(h.getModelStatus()) != "Optimal":
+            raise FlightvalError(f"margin cost: the LP of the point's modes is not optimal "
+                                 f"({h.modelStatusToString(h.getModelStatus())})")
+        values.append(float(h.getInfo().objective_function_value))
+        duals = np.array(h.getSolution().row_dual)
+    shift = np.zeros(tr.A.shape[0])
+    for b_margin, b_plain in zip(_effective_bounds(tr, binaries), _effective_bounds(plain, binaries)):
+        finite = np.isfinite(b_margin) & np.isfinite(b_plain)
+        shift[finite] = np.maximum(shift[finite], np.abs(b_margin[finite] - b_plain[finite]))
+    bound = float(np.abs(duals) @ shift)
+    return {"cost_deg": values[1] - values[0], "bound_deg": bound, "objective_deg": values[1],
+            "objective_without_margin_deg": values[0]}
+
+
+def _effective_bounds(tr: Transcription, binaries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The row bounds of ``tr`` with its binaries fixed to ``binaries`` moved to the right-hand side."""
+    moved = tr.A[:, np.flatnonzero(tr.integer)] @ binaries
+    return tr.row_lower - moved, tr.row_upper - moved
 
 
 def solve_formulation(problem: OptimalControlProblem, name: str, options: SolverOptions, *,

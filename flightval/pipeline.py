@@ -148,4 +148,4 @@ def problem_from_scenario(scenario: Scenario, lateral: LinearModel, trim: TrimPo
         fixed_inputs=fixed_dev,
         terminal={state: deviation(state, value) for state, value in scenario.terminal.items()},
         objective_state=scenario.objective.state, objective_sense=scenario.objective.sense,
-        actuators=tuple(actuators), trim_offsets=offsets)
+        actuators=tuple(actuators), trim_offsets=offsets, command_rate_limit_rad_s=limits.rate_limit_rad_s)

@@ -95,7 +95,10 @@ class OptimalControlProblem:
     the trim (zero deviation), an equilibrium, unless ``initial_state`` says
     otherwise. ``time_varying``, when given, replaces ``model``'s matrices by
     one model per sample (``model`` still names the states and inputs and
-    gives dt); None is the LTI problem.
+    gives dt); None is the LTI problem. ``command_rate_limit_rad_s``, when
+    given, bounds the free command's change per sample by it times dt, from
+    the trim's command (zero deviation) before the first sample
+    (docs/design.md, "The command rate limit"); None is no limit, the paper's problem.
     """
 
     model: LinearModel
@@ -111,6 +114,7 @@ class OptimalControlProblem:
     trim_offsets: dict[str, float] = field(default_factory=dict)
     initial_state: dict[str, float] = field(default_factory=dict)  # deviations; the trim (zero) otherwise
     time_varying: TimeVaryingModel | None = None
+    command_rate_limit_rad_s: float | None = None
 
     def __post_init__(self):
         if self.model.dt_s is None:
@@ -120,6 +124,9 @@ class OptimalControlProblem:
                                  f"({self.block_samples})")
         if self.time_varying is not None:
             self.time_varying.check(self.model, self.samples)
+        rate = self.command_rate_limit_rad_s
+        if rate is not None and not (np.isfinite(rate) and rate > 0.0):
+            raise FlightvalError(f"the command rate limit must be a positive number of rad/s, got {rate}")
 
     def initial_vector(self) -> np.ndarray:
         """The initial state x_0 (deviations)."""
@@ -168,6 +175,20 @@ class OptimalControlProblem:
             u[:, self.model.input_index(name)] = value
         u[:, self.model.input_index(self.control)] = control
         return u
+
+    def admissible_command(self, command: np.ndarray) -> np.ndarray:
+        """``command`` (N, rad) clipped to the control bounds and, with a command rate limit, slewed from
+        the trim's command towards each sample's value by at most the limit times dt per sample."""
+        lower, upper = self.control_bounds
+        clipped = np.clip(np.asarray(command, dtype=float), lower, upper)
+        if self.command_rate_limit_rad_s is None:
+            return clipped
+        step, held = self.command_rate_limit_rad_s * self.dt_s, 0.0
+        limited = np.empty_like(clipped)
+        for k, target in enumerate(clipped):
+            # from inside the bounds towards a value inside them: stays inside
+            held = limited[k] = min(max(target, held - step), held + step)
+        return limited
 
     def simulate(self, control: np.ndarray, modes: dict | None = None, logic: Logic | None = None,
                  x0: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, list[str]]]:

@@ -88,6 +88,8 @@ _TOP_KEYS = ("name", "description", "aircraft", "flight_condition", "horizon", "
 _FLIGHT_CONDITION_KEYS = ("altitude_m", "airspeed_mps")
 _HORIZON_KEYS = ("final_time_s", "samples", "binary_block_samples", "discretization")
 _CONTROL_KEYS = ("limit_deg",)
+#: Optional: without it the command may jump between its limits from one sample to the next (the paper's problem).
+_CONTROL_OPTIONAL_KEYS = ("rate_limit_deg_s",)
 _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
@@ -132,10 +134,14 @@ class Horizon:
 
 @dataclass(frozen=True)
 class ControlLimits:
-    """Bounds of an optimized command, rad."""
+    """Bounds of an optimized command, rad, and the largest rate of change between samples, rad/s.
+
+    ``rate_limit_rad_s`` None: no rate limit (docs/design.md, "The command rate limit").
+    """
 
     min_rad: float
     max_rad: float
+    rate_limit_rad_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -217,8 +223,7 @@ class Scenario:
                         "samples": self.horizon.samples,
                         "binary_block_samples": self.horizon.binary_block_samples,
                         "discretization": self.horizon.discretization},
-            "controls": {name: {"limit_deg": _degrees_range(c.min_rad, c.max_rad)}
-                         for name, c in self.controls.items()},
+            "controls": {name: _control_dict(c) for name, c in self.controls.items()},
             "fixed_commands": {"lateral_load_factor_g": self.fixed_commands.lateral_load_factor_g,
                                "normal_load_factor_g": TRIM if normal is None else normal},
             "terminal": {f"{state}_{STATE_UNITS[state]}": _UNIT_CONVERSIONS[STATE_UNITS[state]][1](value)
@@ -419,7 +424,7 @@ def _build(top: Table) -> Scenario:
     if len(c.data) != 1:
         raise Invalid(f"controls must hold exactly one table, the command to optimize (as [controls.<command>]), "
                       f"got {len(c.data)}")
-    controls = {control: ControlLimits(*c.table(control, _CONTROL_KEYS).limits_rad("limit_deg"))
+    controls = {control: _control(c.table(control, _CONTROL_KEYS, optional=_CONTROL_OPTIONAL_KEYS))
                 for control in c.data}
 
     f = top.table("fixed_commands", _FIXED_COMMAND_KEYS)
@@ -462,6 +467,20 @@ def _build(top: Table) -> Scenario:
                     flight_condition=flight_condition, horizon=horizon, controls=controls,
                     fixed_commands=fixed, terminal=terminal, objective=objective,
                     actuators=actuators, solver=solver)
+
+
+def _control(t: Table) -> ControlLimits:
+    """A command's limits: ``limit_deg`` and, if given, ``rate_limit_deg_s`` (positive)."""
+    rate = math.radians(t.positive("rate_limit_deg_s")) if "rate_limit_deg_s" in t.data else None
+    return ControlLimits(*t.limits_rad("limit_deg"), rate_limit_rad_s=rate)
+
+
+def _control_dict(limits: ControlLimits) -> dict:
+    """A command's limits in the file's layout: the rate limit only where there is one."""
+    written = {"limit_deg": _degrees_range(limits.min_rad, limits.max_rad)}
+    if limits.rate_limit_rad_s is not None:
+        written["rate_limit_deg_s"] = _exact_degrees(limits.rate_limit_rad_s)
+    return written
 
 
 def _terminal(data) -> dict[str, float]:

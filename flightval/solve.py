@@ -152,10 +152,7 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
         dual bound), or ``result`` itself where rounding gave a worse
         pattern or the LP did not finish.
     """
-    rounded = np.round(result.z[tr.integer])
-    lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
-    lower[tr.integer] = upper[tr.integer] = rounded
-    fixed = dataclasses.replace(tr, col_lower=lower, col_upper=upper, integer=np.zeros_like(tr.integer))
+    fixed = tr.fixed_binaries(np.round(result.z[tr.integer]))
     lp = _solve_highspy(fixed, options, None, None) if backend == "highspy" else _solve_casadi(fixed, options, None)
     if lp.status != "optimal" or lp.objective > result.objective + 1e-3 * max(1.0, abs(result.objective)):
         # rounding moved it to another, worse pattern (not a tolerance-sized difference): keep the MIP point

@@ -59,12 +59,14 @@ def finite(value, where: str) -> float:
 class Table:
     """A TOML table being read, with its key path for messages; its keys are checked on entry.
 
-    ``keys`` are the required and only allowed keys; None allows any keys
-    that are names (:data:`NAME`), chosen by the file (surfaces, commands).
-    ``what`` names the keys in messages ("key", "actuator", ...).
+    ``keys`` are the required keys, ``optional`` the others allowed; None
+    allows any keys that are names (:data:`NAME`), chosen by the file
+    (surfaces, commands). ``what`` names the keys in messages ("key",
+    "actuator", ...).
     """
 
-    def __init__(self, data, path: str, keys: tuple[str, ...] | None, what: str = "key"):
+    def __init__(self, data, path: str, keys: tuple[str, ...] | None, what: str = "key",
+                 optional: tuple[str, ...] = ()):
         if not isinstance(data, dict):
             raise Invalid(f"{path} must be a table, got {describe(data)}")
         if keys is None:
@@ -73,13 +75,13 @@ class Table:
                     raise Invalid(f"{what} '{self._join(path, key)}' is not a name "
                                   "(a letter, then letters, digits or _)")
         else:
-            known = ", ".join(keys)
+            known = ", ".join(keys + optional)
             for key in data:
-                if key not in keys:
+                if key not in keys + optional:
                     raise Invalid(f"unknown {what} '{self._join(path, key)}' (known: {known})")
             for key in keys:
                 if key not in data:
-                    raise Invalid(f"missing {what} '{self._join(path, key)}' (required: {known})")
+                    raise Invalid(f"missing {what} '{self._join(path, key)}' (required: {', '.join(keys)})")
         self.data = data
         self.path = path
 
@@ -91,9 +93,10 @@ class Table:
         """The key path of ``key``."""
         return self._join(self.path, key)
 
-    def table(self, key: str, keys: tuple[str, ...] | None, what: str = "key") -> Table:
+    def table(self, key: str, keys: tuple[str, ...] | None, what: str = "key",
+              optional: tuple[str, ...] = ()) -> Table:
         """The sub-table ``key``, its keys checked (see the class)."""
-        return Table(self.data[key], self.where(key), keys, what)
+        return Table(self.data[key], self.where(key), keys, what, optional)
 
     def tables(self, key: str, keys: tuple[str, ...]) -> list[Table]:
         """The array of tables ``key`` (``[[key]]`` in the file), each one's keys checked."""

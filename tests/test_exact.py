@@ -6,17 +6,17 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
-from hypothesis import strategies as st
 
-from flightval.actuator_logic import EXACT, Limits, simulate
+from flightval.actuator_logic import EXACT, Limits, Margins, simulate
 from flightval.aircraft import load_spec
 from flightval.linearize import LinearModel, Signal, actuator_parameters
+from flightval.logics.exact import MARGINS
 from flightval.pipeline import linearize_at, problem_from_scenario
 from flightval.problem import state_bounds, transcribe
 from flightval.scenario import load_scenario
 from flightval.options import SolverOptions
 from flightval.solve import solve
+from flightval.transcription.logic import valid_modes_along
 
 DEG = math.radians(1.0)
 SAMPLES = 6
@@ -52,6 +52,14 @@ def trajectories_for_fixed_command(problem, formulation, command):
     return found
 
 
+def _fixed_command_status(problem, command, margins=MARGINS):
+    """HiGHS's status for the exact logic with the command fixed (feasibility only: no objective)."""
+    tr = transcribe(problem, "mld-exact", margins=margins)
+    tr.col_lower[tr.u_index] = tr.col_upper[tr.u_index] = command
+    return solve(dataclasses.replace(tr, c=np.zeros(len(tr.c)), offset=0.0), "highspy",
+                 SolverOptions(time_limit_s=60)).status
+
+
 def simulator(problem, command):
     model = problem.model
     X, _ = simulate(model.A, model.B, problem.initial_vector(), problem.input_sequence(command),
@@ -64,16 +72,16 @@ def simulate_modes(problem, command):
     return problem.simulate(command)[1]
 
 
-def _passes_through_dead_end(problem, X, command):
-    """True if at some sample some actuator's prediction lies in no region of the exact logic."""
-    model, inputs = problem.model, problem.input_sequence(command)
-    for k in range(problem.samples):
-        pred = model.A @ X[k] + model.B @ inputs[k]
-        for a in problem.simulated_actuators():
-            valid = EXACT.valid_modes(pred[a.position_index], pred[a.rate_index], a.limits)
-            if not all(valid.values()):
-                return True
-    return False
+def valid_along(problem, X, command, actuator):
+    """Per sample, the exact logic's modes valid on the trajectory X with the MILP's margins."""
+    return valid_modes_along(problem, EXACT, MARGINS, actuator, X, command)
+
+
+def _passes_through_dead_band(problem, X, command):
+    """True if at some sample some actuator's prediction lies in no region of the exact logic with its
+    margins: within the margin δ of a switching surface (docs/design.md, "The margin δ")."""
+    return any(not all(valid.values()) for a in problem.simulated_actuators()
+               for valid in valid_along(problem, X, command, a))
 
 
 def random_initial_state(problem, draw_fraction):
@@ -96,37 +104,56 @@ def random_initial_state(problem, draw_fraction):
     return state
 
 
-commands = st.lists(st.floats(-45.0, 45.0), min_size=SAMPLES, max_size=SAMPLES)
-fractions = st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6)
+DRAWS = 60
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(command_deg=commands, fraction=fractions)
-def test_mld_exact_has_exactly_one_trajectory_the_simulators(lateral_model, reference_trim, command_deg, fraction):
-    """Without blocks every command has a trajectory, unique and the simulator's, unless it passes within
-    EPSILON of a strict boundary (a dead end, left out by ``assume``: hypothesis still runs 60 draws)."""
+def _resting_in_the_dead_band(base):
+    """The right aileron at rest on its upper stop, every other state at the trim, and the one command
+    under which its predicted rate is half the rate margin: p~ is pinned on the stop, v~ within δ of 0."""
+    a = base.actuators[1]
+    problem = dataclasses.replace(base, initial_state={a.position_state: a.limits.position_max})
+    model, x0 = problem.model, problem.initial_vector()
+    v, u = model.state_index(a.rate_state), model.input_index(problem.control)
+    fixed = problem.input_sequence(np.zeros(problem.samples))[0]
+    command = (0.5 * MARGINS.rate - model.A[v] @ x0 - model.B[v] @ fixed) / model.B[v, u]
+    return problem, np.full(problem.samples, command)
+
+
+def test_mld_exact_has_exactly_one_trajectory_the_simulators(lateral_model, reference_trim):
+    """Without blocks a fixed command has exactly one trajectory, the simulator's, unless the simulator's
+    passes within the margin δ of a switching surface: there (a dead band) it has none. Random commands
+    from random reachable states, and one built to rest on a stop inside the dead band; both counted."""
     base = short_problem(lateral_model, reference_trim, SAMPLES, 1, {})
-    problem = dataclasses.replace(base, initial_state=random_initial_state(base, fraction))
-    command = np.radians(command_deg)
-    expected = simulator(problem, command)
-    assume(not _passes_through_dead_end(problem, expected, command))
-    (status_min, low), (status_max, high) = trajectories_for_fixed_command(problem, "mld-exact", command)
-    assert status_min == status_max == "optimal"
-    assert np.abs(low - high).max() < 1e-6  # unique
-    assert np.abs(low - expected).max() < 1e-6  # and the simulator's
+    rng = np.random.default_rng(11)
+    cases = [(dataclasses.replace(base, initial_state=random_initial_state(base, rng.uniform(size=6))),
+              rng.uniform(-45, 45, SAMPLES) * DEG) for _ in range(DRAWS)] + [_resting_in_the_dead_band(base)]
+    in_dead_band = [_passes_through_dead_band(problem, simulator(problem, command), command)
+                    for problem, command in cases]
+    # no trajectory: one feasibility solve says it (the second objective once gave HiGHS 1.16 a "Solve error")
+    dead_band = [_fixed_command_status(problem, command) for (problem, command), dead in zip(cases, in_dead_band)
+                 if dead]
+    unique = [(trajectories_for_fixed_command(problem, "mld-exact", command), simulator(problem, command))
+              for (problem, command), dead in zip(cases, in_dead_band) if not dead]
+    assert dead_band == ["infeasible"] * len(dead_band)
+    assert [(low[0], high[0]) for (low, high), _ in unique] == [("optimal", "optimal")] * len(unique)
+    assert max(np.abs(low[1] - high[1]).max() for (low, high), _ in unique) < 1e-6  # unique
+    assert max(np.abs(low[1] - expected).max() for (low, _), expected in unique) < 1e-6  # the simulator's
+    # the constructed case is in the dead band; so are random draws whose rate-limited surface lands exactly
+    # on a stop (p~ = p_lb + dt v_ub + dt v_lb = p_lb), 5 of these 60
+    assert in_dead_band[-1] and 3 <= len(dead_band) <= 10 and len(unique) == len(cases) - len(dead_band)
+    # without margins the same fixed command has a trajectory: the stop's closed side admits v~ = 0.5 delta
+    assert _fixed_command_status(*_resting_in_the_dead_band(base), margins=Margins()) == "optimal"
 
 
 def _one_mode_per_block(problem, command, blocks=None) -> bool:
     """True if, in each of the first ``blocks`` blocks (all by default), each actuator has one mode per group
     valid at every sample of the block (with the logic's links between groups): what blocking requires of
     the simulator's trajectory."""
-    model, L = problem.model, problem.block_samples
+    L = problem.block_samples
     X = simulator(problem, command)
-    pred = X[:-1] @ model.A.T + problem.input_sequence(command) @ model.B.T
     names = [group for group, _ in EXACT.groups]
     for a in problem.simulated_actuators():
-        valid = [EXACT.valid_modes(pred[k, a.position_index], pred[k, a.rate_index], a.limits)
-                 for k in range(problem.samples)]
+        valid = valid_along(problem, X, command, a)
         for b in range(problem.blocks if blocks is None else blocks):
             common = [[m for m in modes if all(m in v[group] for v in valid[b * L:(b + 1) * L])]
                       for group, modes in EXACT.groups]

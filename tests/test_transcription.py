@@ -20,7 +20,9 @@ from flightval.transcription.big_m import encode_big_m
 from flightval.transcription.bounds import state_columns
 from flightval.transcription.dynamics import add_dynamics_rows, predictions
 from flightval.transcription.layout import Layout
-from flightval.transcription.logic import add_logic_rows, allocate_logic, block_disjunctions, logic_actuators
+from flightval.logics.exact import MARGINS
+from flightval.transcription.logic import (add_logic_rows, allocate_logic, block_disjunctions, logic_actuators,
+                                           trajectory_margins)
 from flightval.transcription.rows import Rows
 from flightval.transcription.tighten import add_position_step_rows
 
@@ -48,8 +50,12 @@ def time_varying_toy(samples=30, block=1):
 
 
 def SWEEP(samples):
-    """A command (rad) that drives the time-varying toy through every mode: free, rate limits and stops."""
-    return 0.25 * np.sin(np.arange(samples) / 2.0)
+    """A command (rad) that drives the time-varying toy through every mode: free, rate limits and stops.
+
+    Slower than sin(k/2), under which the faulted servo slews from one stop to the other at its rate limit
+    in exactly five samples (4 deg at 0.8 deg per sample) and lands on the stop exactly: within the
+    margin of both regions, a dead band with no mode (docs/design.md, "The margin δ")."""
+    return 0.25 * np.sin(np.arange(samples) / 3.0)
 
 
 def _z_of(layout, values):
@@ -217,8 +223,8 @@ def test_mip_start_of_a_time_varying_model_satisfies_every_row():
     L = problem.block_samples
     block_modes = {}
     for a in problem.simulated_actuators():
-        pred = [EXACT.valid_modes(*_predicted(problem, X, command, k, a), a.limits) for k in range(problem.samples)]
-        block_modes[a.name] = {group: [next(m for m in reversed(modes) if m in pred[b * L][group])
+        valid = tr.valid_modes_along(a, X, command)  # with the margins: the sweep passes within none of them
+        block_modes[a.name] = {group: [next(m for m in reversed(modes) if m in valid[b * L][group])
                                        for b in range(problem.blocks)] for group, modes in EXACT.groups}
     z = tr.mip_start(X, command, block_modes)
     rows = tr.A @ z
@@ -274,15 +280,22 @@ def test_block_disjunctions_hold_exactly_in_the_simulators_modes():
     X, U = layout.add("x", (n, N + 1)), layout.add("u", (1, N))
     variables = allocate_logic(layout, logic, actuators, problem)
     predicted = predictions(X.symbol, U.symbol, 0, np.zeros(1), **problem.dynamics())
-    disjunctions = block_disjunctions(variables, X.symbol, predicted, problem)
+    disjunctions = block_disjunctions(variables, X.symbol, predicted, problem, MARGINS)
     assert len(disjunctions) == len(actuators) * len(logic.groups) * problem.blocks
     command = SWEEP(N)
-    trajectory, _ = problem.simulate(command)
+    trajectory, taken = problem.simulate(command)
     values = {"x": trajectory.T, "u": command}
     for a in actuators:
         for clip in logic.aux:
             values[f"{clip.name}_{a.name}"] = [clip.value(*_predicted(problem, trajectory, command, k, a), a.limits)
                                                for k in range(N)]
+        # the stop binaries of the simulated modes: a stop's margin at the next block depends on them
+        stops = np.zeros((N, len(dict(logic.groups)["stop"]) - 1))
+        for k, mode in enumerate(taken[a.name]):
+            if mode in ("lower_position", "upper_position"):
+                stops[k, ["lower_position", "upper_position"].index(mode) + 2] = 1.0
+        values[f"d_{a.name}_stop"] = stops
+    assert {m for per in taken.values() for m in per} >= {"lower_position", "upper_position"}
     z = _z_of(layout, values)
     labels, expressions = [], []
     for disjunction in disjunctions:
@@ -296,12 +309,18 @@ def test_block_disjunctions_hold_exactly_in_the_simulators_modes():
         if (value > 1e-9) if kind == "<=" else (abs(value) > 1e-9):
             holding[name, mode] = False
     unlinked = dataclasses.replace(logic, only_with=())  # the links are rows of their own, not disjuncts
+    resting = 0
     for a in actuators:
+        margins = trajectory_margins(problem, a, trajectory, MARGINS)
+        resting += sum(m.resting != (0.0, 0.0) for m in margins)
         for k in range(N):
-            valid = unlinked.valid_modes(*_predicted(problem, trajectory, command, k, a), a.limits)
+            valid = unlinked.valid_modes(*_predicted(problem, trajectory, command, k, a), a.limits,
+                                         margins=margins[k])
             for group, _ in logic.groups:
                 name = f"{a.name}.{group}[block {k}]"
                 assert [mode for mode in dict(logic.groups)[group] if holding[name, mode]] == valid[group], name
+                assert valid[group], (name, "the sweep passes through no dead band")
+    assert resting > 0  # the sweep rests on a stop, where p~ is pinned and the stop's margin on it is waived
 
 
 def _servo_point(p0, v0, u):

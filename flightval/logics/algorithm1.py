@@ -16,7 +16,7 @@ states admit two of these successors, some none.
 
 from __future__ import annotations
 
-from flightval.actuator_logic import Disjunct, Limits, Logic
+from flightval.actuator_logic import Disjunct, Limits, Logic, Margins
 
 MODES = ("free", "lower_rate", "upper_rate", "lower_position", "upper_position")
 
@@ -62,8 +62,9 @@ def mode_condition_violation(mode: str, p_pred: float, v_pred: float, limits: Li
     return 0.0
 
 
-def _disjunctions(p_pred, v_pred, p_next, v_next, aux: dict, limits: Limits) -> list[list[Disjunct]]:
-    """Its one group ``mode`` (no auxiliary variables): the :class:`Logic` signature."""
+def _disjunctions(p_pred, v_pred, p_next, v_next, aux: dict, limits: Limits, margins: Margins) -> list[list[Disjunct]]:
+    """Its one group ``mode`` (no auxiliary variables): the :class:`Logic` signature. The paper's
+    conditions are closed and take no margin: Algorithm 1 is not exact by design."""
     return [algorithm1_disjuncts(p_pred, v_pred, p_next, v_next, limits)]
 
 
@@ -72,4 +73,5 @@ def _successor(modes: dict[str, str], p_pred: float, v_pred: float, limits: Limi
     return mode_successor(modes["mode"], p_pred, v_pred, limits)
 
 
-ALGORITHM1 = Logic("algorithm1", (("mode", MODES),), aux=(), disjunctions=_disjunctions, successor=_successor)
+ALGORITHM1 = Logic("algorithm1", (("mode", MODES),), aux=(), disjunctions=_disjunctions, successor=_successor,
+                   rule_mode=lambda modes: modes["mode"])

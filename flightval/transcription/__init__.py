@@ -5,9 +5,10 @@ nothing of this, and this knows nothing of the solver
 (:mod:`flightval.solve`). :func:`transcribe` composes small builders, each
 with its own module: the variable layout (:mod:`.layout`), the dynamics rows
 per sample model (:mod:`.dynamics`), the logic's disjunctions and linking
-rows (:mod:`.logic`), the valid inequalities (:mod:`.tighten`), the bounds
-every M comes from (:mod:`.bounds`) and an encoder from the registry
-(:mod:`.encoders`: big-M, hull) that turns the disjunctions into rows.
+rows (:mod:`.logic`), the valid inequalities (:mod:`.tighten`), the command
+rate limit (:mod:`.command_rate`), the bounds every M comes from
+(:mod:`.bounds`) and an encoder from the registry (:mod:`.encoders`: big-M,
+hull) that turns the disjunctions into rows.
 """
 
 from __future__ import annotations
@@ -17,8 +18,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
+from flightval.actuator_logic import Margins
 from flightval.formulations import formulation as find_formulation
+from flightval.logics.exact import MARGINS
 from flightval.transcription.bounds import encoding_box, state_columns
+from flightval.transcription.command_rate import add_command_rate_rows
 from flightval.transcription.dynamics import add_dynamics_rows, predictions
 from flightval.transcription.encoders import ENCODERS, ENCODINGS, find_encoder, register
 from flightval.transcription.encoding import EncodedRows, Encoder, EncodingInput
@@ -37,7 +41,7 @@ __all__ = ["ENCODERS", "ENCODINGS", "EncodedRows", "Encoder", "EncodingInput", "
 
 def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: float = 1.0,
                per_sample_bounds: bool | None = None, valid_inequalities: bool = False,
-               encoding: str = "big-m", hull_dynamics: bool = False) -> Transcription:
+               encoding: str = "big-m", hull_dynamics: bool = False, margins: Margins = MARGINS) -> Transcription:
     """Transcribe ``problem`` for ``formulation`` (:mod:`flightval.formulations`) into a MILP (an LP without logic).
 
     ``m_scale`` multiplies every big-M (validity tests). ``per_sample_bounds``:
@@ -48,6 +52,11 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     ``hull_dynamics`` gives the hull its basic step, each block's dynamics
     in every disjunct: tighter, but its LP took about 90 s by interior point
     on fault-logic-only (README), so it is off unless asked for.
+    ``margins`` are the margin δ of the exact logic's regions (rad on p~,
+    rad/s on v~; docs/design.md, "The margin δ"); ``Margins()`` states the
+    exact rule's closed regions, which meet on their boundaries (for
+    measuring what δ costs). A logic that is not exact ignores them. A
+    command rate limit in ``problem`` adds its rows to every formulation.
 
     Raises FlightvalError for an unknown formulation or encoding.
     """
@@ -62,10 +71,14 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     predicted = predictions(X.symbol, U.symbol, model.input_index(problem.control), fixed, **problem.dynamics())
     free = [i for i in range(n) if i not in variables.owned_states]
     dynamics = add_dynamics_rows(rows, X.symbol, predicted, free)
+    rate_rows = add_command_rate_rows(rows, problem, U.symbol)
     stats = {"formulation": found.name, "samples": N, "states": n,
-             "logic_actuators": [a.name for a in actuators], "logic": logic.name if logic else None, "binaries": 0}
+             "logic_actuators": [a.name for a in actuators], "logic": logic.name if logic else None, "binaries": 0,
+             "command_rate_limit_rad_s": problem.command_rate_limit_rad_s, "command_rate_rows": rate_rows}
     encoded = None
     if logic is not None:
+        if logic.rest_modes:  # a logic with margins
+            stats.update(margin_position_rad=margins.position, margin_rate_rad_s=margins.rate)
         add_logic_rows(rows, variables)
         if valid_inequalities:
             stats["valid_inequality_rows"] = add_position_step_rows(rows, problem, actuators, X.symbol)
@@ -74,18 +87,18 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
         lower, upper = encoding_box(layout.lower, layout.upper, X.index.T, problem, per_sample)
         given = EncodingInput(layout.z, lower, upper, layout, problem, dynamics, free,
                               sorted(variables.owned_states), m_scale=m_scale, hull_dynamics=hull_dynamics)
-        encoded = encoder.encode(block_disjunctions(variables, X.symbol, predicted, problem), given)
+        encoded = encoder.encode(block_disjunctions(variables, X.symbol, predicted, problem, margins), given)
         stats.update(encoded.stats, binaries=int(layout.integer.sum()), encoding=encoding,
                      bounds="per sample" if per_sample else "global")
     objective = np.zeros(layout.size)
     objective[X.index[model.state_index(problem.objective_state), N]] = (
         (1.0 if problem.objective_sense == "minimize" else -1.0) * RAD_TO_DEG)
     return _assembled(problem, found.name, logic, layout, rows, encoded, variables,
-                      objective, X.index.T, U.index[0], stats)
+                      objective, X.index.T, U.index[0], stats, margins)
 
 
 def _assembled(problem, formulation, logic, layout, rows, encoded, variables, c, x_index, u_index,
-               stats) -> Transcription:
+               stats, margins) -> Transcription:
     """The Transcription of the symbolic rows and the encoder's, over every column of ``layout``."""
     A, row_lower, row_upper = rows.matrix(layout.z)
     A.resize(A.shape[0], layout.size)
@@ -98,4 +111,4 @@ def _assembled(problem, formulation, logic, layout, rows, encoded, variables, c,
     return Transcription(formulation=formulation, problem=problem, logic=logic, c=c, offset=0.0, A=A,
                          row_lower=row_lower, row_upper=row_upper, col_lower=layout.lower, col_upper=layout.upper,
                          integer=layout.integer, x_index=x_index, u_index=u_index, d_index=variables.d_index,
-                         aux_index=variables.aux_index, hull=hull, stats=stats)
+                         aux_index=variables.aux_index, hull=hull, stats=stats, margins=margins)

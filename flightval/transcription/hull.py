@@ -143,7 +143,8 @@ def _sum_rows(rows: SparseRows, involved: np.ndarray, copies: list[np.ndarray]) 
 def _involved(co: _Coefficients, slots: list[int], given: EncodingInput, name: str) -> np.ndarray:
     """The columns z_C a disjunction's disjuncts involve; each needs finite bounds and no indicator among them."""
     involved = np.unique(co.J[co.first_row[slots[0]]:co.first_row[slots[-1] + 1]].indices)
-    if np.any(co.Jd[:, involved].getnnz()):
+    # another disjunction's binaries may appear (the previous block's stop, in the margins): they are copied
+    if np.any(co.Jd[slots][:, involved].getnnz()):
         raise FlightvalError(f"hull encoding: disjunction {name} constrains its own indicators")
     if not (np.all(np.isfinite(given.lower[involved])) and np.all(np.isfinite(given.upper[involved]))):
         raise FlightvalError(f"hull encoding: disjunction {name} involves a variable without finite bounds")

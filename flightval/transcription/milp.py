@@ -8,9 +8,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from flightval.actuator_logic import Logic
+from flightval.actuator_logic import Logic, Margins, SimulatedActuator
 from flightval.transcription.dynamics import numeric_predictions
 from flightval.transcription.encoding import EncodedRows
+from flightval.transcription.logic import valid_modes_along
 
 if TYPE_CHECKING:
     from flightval.problem import OptimalControlProblem
@@ -25,7 +26,8 @@ class Transcription:
     block) and, for the exact logic, its clipped predicted position q and rate
     w per sample; the columns an encoding adds (the hull's disaggregated
     copies) follow, and ``hull`` holds that encoding's rows (None when the
-    encoding adds no columns).
+    encoding adds no columns). ``margins`` are the exact logic's margin δ
+    (docs/design.md, "The margin δ"; unused by a logic without margins).
     """
 
     formulation: str
@@ -45,6 +47,7 @@ class Transcription:
     aux_index: dict       # actuator -> auxiliary name -> N indices (exact logic: position_clip, rate_clip)
     hull: EncodedRows | None  # the rows of an encoding that added columns (the hull's copies)
     stats: dict
+    margins: Margins = Margins()
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict | None]:
         """States (N+1 x n), control (N), and for MILPs each logic actuator's modes per group and sample."""
@@ -61,6 +64,14 @@ class Transcription:
                 modes[name][group] = [per_block[k // L] for k in range(self.problem.samples)]
         return X, U, modes
 
+    def valid_modes_along(self, actuator: SimulatedActuator, X: np.ndarray, control: np.ndarray,
+                          reachable: bool = False) -> list[dict[str, list[str]]]:
+        """Per sample, the modes of the logic valid for ``actuator`` on the trajectory ``X`` ((N+1) x n, the
+        exact rule's under ``control``, N rad) with this transcription's margins: what the rows admit there;
+        ``reachable``: what a small change of the command can move X into
+        (:func:`flightval.transcription.logic.trajectory_margins`)."""
+        return valid_modes_along(self.problem, self.logic, self.margins, actuator, X, control, reachable)
+
     def fixed_modes(self, block_modes: dict[str, dict[str, list[str]]]) -> Transcription:
         """A copy whose binaries are fixed to ``block_modes`` (actuator -> group -> mode per block).
 
@@ -76,6 +87,12 @@ class Transcription:
                     for j, candidate in enumerate(mode_names[1:]):
                         lower[idx[b, j]] = upper[idx[b, j]] = 1.0 if mode == candidate else 0.0
         return replace(self, col_lower=lower, col_upper=upper)
+
+    def fixed_binaries(self, binaries: np.ndarray) -> Transcription:
+        """A copy with every binary fixed to ``binaries`` (column order of ``integer``): an LP."""
+        lower, upper = self.col_lower.copy(), self.col_upper.copy()
+        lower[self.integer] = upper[self.integer] = binaries
+        return replace(self, col_lower=lower, col_upper=upper, integer=np.zeros_like(self.integer))
 
     def mip_start(self, X: np.ndarray, U: np.ndarray, block_modes: dict | None = None) -> np.ndarray:
         """A full z from a trajectory and (for MILPs) the modes per actuator, group and block."""

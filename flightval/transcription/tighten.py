@@ -24,16 +24,18 @@ if TYPE_CHECKING:
 _FORM_TOLERANCE = 1e-12
 
 
-def euler_step(problem: OptimalControlProblem, actuator: SimulatedActuator) -> np.ndarray | None:
-    """c_k (N) such that the position row is p + c_k v at every sample, or None if it is not of that form."""
+def euler_step(problem: OptimalControlProblem, actuator: SimulatedActuator,
+               tolerance: float = _FORM_TOLERANCE) -> np.ndarray | None:
+    """c_k (N) such that the position row is p + c_k v at every sample (every other entry within
+    ``tolerance``), or None if it is not of that form."""
     A, B, c = problem.sample_models()
     p, v = actuator.position_index, actuator.rate_index
     step = A[:, p, v]
     rest = A[:, p, :].copy()
     rest[:, p] -= 1.0
     rest[:, v] -= step
-    if (np.any(np.abs(rest) > _FORM_TOLERANCE) or np.any(np.abs(B[:, p, :]) > _FORM_TOLERANCE)
-            or np.any(np.abs(c[:, p]) > _FORM_TOLERANCE) or np.any(step <= 0)):
+    if (np.any(np.abs(rest) > tolerance) or np.any(np.abs(B[:, p, :]) > tolerance)
+            or np.any(np.abs(c[:, p]) > tolerance) or np.any(step <= 0)):
         return None  # not p + c v (zero-order hold, or an offset): the step bound does not follow
     return step
 
