@@ -130,7 +130,10 @@ class Logic:
     ``rule_mode(modes)`` names them as the exact rule does (Algorithm 1's
     mode names). ``rest_modes`` are the (group, mode) of the lower and the
     upper stop, whose own condition on p~ a resting surface meets exactly;
-    empty for a logic without margins. ``per_sample_bounds`` asks for
+    empty for a logic without margins. ``near_surface_order`` gives per
+    group the order in which to prefer modes that a trajectory lies within
+    the margins of (the rule's choice where its regions meet); empty: the
+    saturated ones first. ``per_sample_bounds`` asks for
     per-sample state bounds in the encoding by default.
     """
 
@@ -143,6 +146,7 @@ class Logic:
     #: ((group, mode), (other group, its modes)): the mode may be taken only with one of those
     only_with: tuple = ()
     rest_modes: tuple = ()
+    near_surface_order: tuple = ()
     per_sample_bounds: bool = False
 
     def valid_modes(self, p_pred: float, v_pred: float, limits: Limits, tolerance: float = 1e-9,

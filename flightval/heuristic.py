@@ -17,12 +17,13 @@ The result is a feasible point of the MILP (a MIP start), not a bound.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
-from flightval.actuator_logic import simulate
 from flightval.budget import Budget
 from flightval.options import SolverOptions
 from flightval.problem import Transcription
@@ -63,33 +64,65 @@ def simulated_block_modes(tr: Transcription, control: np.ndarray, mixed: str = "
     change to the block's edge, ``"free"`` leaves the block's binaries to the solver.
     """
     p, L = tr.problem, tr.problem.block_samples
-    X, _ = _exact_trajectory(tr, control)
+    X, _ = p.simulate(control)
     result = {}
     for a in p.simulated_actuators():
         if a.name not in tr.d_index:
             continue
         # the modes the trajectory is in with the margins, then those the sub-problem can move it into
         tiers = [tr.valid_modes_along(a, X, control, reachable) for reachable in (False, True)[:1 + within_margins]]
-        result[a.name] = {group: [_block_mode([valid[b * L:(b + 1) * L] for valid in tiers], group, mode_names, mixed)
-                                  for b in range(p.blocks)] for group, mode_names in tr.logic.groups}
+        result[a.name] = {group: [] for group, _ in tr.logic.groups}
+        for b in range(p.blocks):
+            chosen = _block_modes(tr.logic, [valid[b * L:(b + 1) * L] for valid in tiers], mixed)
+            for group, _ in tr.logic.groups:
+                result[a.name][group].append(chosen[group])
     return result
 
 
-def _block_mode(tiers: list[list[dict]], group: str, mode_names: tuple[str, ...], mixed: str) -> str | None:
-    """One block's mode of ``group`` from the valid modes of its samples, strict tier first (see above)."""
-    saturated_first = list(reversed(mode_names))
+def _block_modes(logic, tiers: list[list[dict]], mixed: str) -> dict[str, str | None]:
+    """One block's mode per group (see :func:`simulated_block_modes`) from each tier's valid modes per sample.
+
+    The modes of all groups are chosen together, from one tier: a mode read
+    with the margins and one read within them may exclude each other (a
+    position clip ``above`` p_ub with a stop held within δ of it). Within
+    the margins ties go as ``logic.near_surface_order`` says.
+    """
+    saturated_first = {group: tuple(reversed(names)) for group, names in logic.groups}
+    orders = [saturated_first, dict(logic.near_surface_order) or saturated_first]
+    for valid, order in zip(tiers, orders):
+        modes, samples = _joint_modes(logic, valid, order)
+        if samples == len(valid):
+            return modes
+    if mixed == "majority" and samples:
+        return modes
+    return {group: _common_mode(tiers, group, saturated_first[group]) or (names[0] if mixed == "complement" else None)
+            for group, names in logic.groups}
+
+
+def _common_mode(tiers: list[list[dict]], group: str, preferred: tuple[str, ...]) -> str | None:
+    """The mode of ``group`` valid at every sample of a block, first in ``preferred``, from the first tier
+    with one."""
     for valid in tiers:
-        common = [m for m in saturated_first if all(m in v[group] for v in valid)]
+        common = [m for m in preferred if all(m in v[group] for v in valid)]
         if common:
             return common[0]
-    if mixed == "majority":
-        return max(saturated_first, key=lambda m: sum(m in v[group] for v in tiers[-1]))
-    return mode_names[0] if mixed == "complement" else None
+    return None
 
 
-def _exact_trajectory(tr: Transcription, control: np.ndarray):
-    p = tr.problem
-    return simulate(p.model.A, p.model.B, p.initial_vector(), p.input_sequence(control), p.simulated_actuators())
+def _joint_modes(logic, valid: list[dict], preferred: dict[str, tuple[str, ...]]) -> tuple[dict, int]:
+    """The modes, one per group and linked as ``logic.only_with`` says, valid together at the most samples
+    of a block (``valid``: each sample's valid modes per group), and at how many. Among equals, the first
+    in ``preferred`` (per group, the modes best first), group by group. All None and 0 where no sample
+    has such modes."""
+    names = [group for group, _ in logic.groups]
+    position = {group: i for i, group in enumerate(names)}
+    counts = collections.Counter(
+        choice for v in valid for choice in itertools.product(*(v[group] for group in names))
+        if all(choice[position[g]] != m or choice[position[o]] in allowed for (g, m), (o, allowed) in logic.only_with))
+    if not counts:
+        return dict.fromkeys(names), 0
+    best = max(counts, key=lambda c: (counts[c], [-preferred[g].index(m) for g, m in zip(names, c)]))
+    return dict(zip(names, best)), counts[best]
 
 
 def neighbours(pattern: dict[str, dict[str, list[str | None]]],

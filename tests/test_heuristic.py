@@ -1,5 +1,7 @@
 """The pattern heuristic on toy problems: simulated modes, neighbourhoods, the search and what it returns."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -116,3 +118,28 @@ def test_an_exhausted_budget_tries_no_pattern():
     problem = faulted_toy()
     found = pattern_search(transcribe(problem, "mld-paper"), _lp_control(problem), Budget(0.0))
     assert found.best is None and found.tried == [] and found.commands == []
+
+
+def test_within_the_margins_a_rate_at_its_limit_is_read_as_the_rules_own_case():
+    """A rate exactly at its limit (where Algorithm 1's optima put it) is within the margin of both
+    ``mid`` and ``high``. Under one command a healthy twin bounded as a state constraint (as in
+    fault-logic-only) has the same predicted rate, so ``high`` (v~ >= v_ub + delta) cannot be reached; the
+    rule's own case, ``mid``, can, by a command a hair weaker."""
+    faulted, healthy = faulted_toy().actuators
+    problem = dataclasses.replace(faulted_toy(), block_samples=1,
+                                  actuators=(faulted, dataclasses.replace(healthy, saturation="constraints")))
+    tr = transcribe(problem, "mld-exact")
+    v, u = problem.model.state_index("faulted_rate"), problem.model.input_index("u")
+    command = np.full(problem.samples, 0.01)
+    command[0] = faulted.limits.rate_max / problem.model.B[v, u]  # from rest: v~(0) = v_ub
+    X, _ = problem.simulate(command)
+    (a, _) = problem.simulated_actuators()
+    assert tr.valid_modes_along(a, X, command)[0]["rate_clip"] == []  # within the margin of both
+    near = tr.valid_modes_along(a, X, command, reachable=True)[0]["rate_clip"]
+    assert {"mid", "high"} <= set(near)
+    pattern = simulated_block_modes(tr, command, "majority", within_margins=True)
+    assert pattern["faulted"]["rate_clip"][0] == "mid"
+    options = SolverOptions(time_limit_s=60)
+    assert solve(tr.fixed_modes(pattern), "highspy", options).status == "optimal"
+    pattern["faulted"]["rate_clip"][0], pattern["faulted"]["stop"][0] = "high", "rising"
+    assert solve(tr.fixed_modes(pattern), "highspy", options).status == "infeasible"

@@ -37,6 +37,13 @@ GROUPS = (("position_clip", ("inside", "below", "above", "unused")),
 #: a rate limited only beyond the limit; both give the same value there).
 RULE_ORDER = {"position_clip": ("inside", "below", "above"), "rate_clip": ("mid", "low", "high"),
               "stop": ("lower_stop", "upper_stop", "core", "rising", "falling")}
+#: Where a trajectory lies within the margins of several modes, the order in which to move it into one
+#: (flightval.heuristic): the rule's, a stop before moving and a clip's own case before its limits (a rate
+#: exactly at its limit is the rule's "mid"; the limit's mode would ask for more rate than the limit),
+#: after a clip's unused case, which asks for nothing.
+NEAR_SURFACE_ORDER = (("position_clip", ("unused",) + RULE_ORDER["position_clip"]),
+                      ("rate_clip", ("unused",) + RULE_ORDER["rate_clip"]),
+                      ("stop", RULE_ORDER["stop"]))
 _STOP_NAMES = {"lower_stop": "lower_position", "upper_stop": "upper_position"}
 #: The rule's modes (Algorithm 1's names) in which a surface is held on a stop.
 STOP_MODES = tuple(_STOP_NAMES.values())
@@ -183,5 +190,6 @@ EXACT = Logic(
     only_with=((("position_clip", "unused"), ("stop", ("lower_stop", "upper_stop"))),
                (("rate_clip", "unused"), ("stop", ("lower_stop", "upper_stop")))),
     rest_modes=(("stop", "lower_stop"), ("stop", "upper_stop")),
+    near_surface_order=NEAR_SURFACE_ORDER,
     # with one bound per state, HiGHS 1.16 was seen to declare a feasible fixed-command instance infeasible
     per_sample_bounds=True)
