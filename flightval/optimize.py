@@ -21,7 +21,7 @@ from flightval.budget import Budget
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.linearize import LinearModel
-from flightval.logics.exact import MARGINS, STOP_MODES, depth_in_margins
+from flightval.logics.exact import MARGINS, depth_in_margins
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import OptimalControlProblem, Transcription, transcribe
@@ -142,11 +142,15 @@ def successor_differences(problem: OptimalControlProblem, logic: Logic, modes: d
     ``X`` is the trajectory the modes give (their replay through the model,
     (N+1) x n, deviations) under ``control`` (N, rad). A sample counts where
     the rule, at the same prediction, gives a successor more than
-    :data:`SUCCESSOR_TOLERANCE` away, or holds a stop where the modes move
-    (or the reverse): a stop held at a predicted rate of -7e-13 rad/s gives
-    nearly the successor a release does, but the two part at the next sample.
+    :data:`SUCCESSOR_TOLERANCE` away, or where the two successors are closer
+    than that but the rule's next step from them is not: a stop held at a
+    predicted rate of -7e-13 rad/s is nearly the successor a release is,
+    but from the released one the next push moves the surface. A surface
+    on its stop at zero rate is the same successor held or "free", and
+    does not count.
     """
-    predicted = numeric_predictions(problem, X, problem.input_sequence(control))
+    inputs = problem.input_sequence(control)
+    predicted = numeric_predictions(problem, X, inputs)
     counts = {}
     for a in problem.simulated_actuators():
         if a.name not in modes:
@@ -155,13 +159,32 @@ def successor_differences(problem: OptimalControlProblem, logic: Logic, modes: d
         for k in range(problem.samples):
             given = {group: per_sample[k] for group, per_sample in modes[a.name].items()}
             p_pred, v_pred = predicted[k, a.position_index], predicted[k, a.rate_index]
-            p_rule, v_rule, rule = exact_successor(p_pred, v_pred, a.limits)
-            p_next, v_next = logic.successor(given, p_pred, v_pred, a.limits)
-            named = logic.rule_mode(given)
-            count += (max(abs(p_rule - p_next), abs(v_rule - v_next)) > SUCCESSOR_TOLERANCE
-                      or (named in STOP_MODES or rule in STOP_MODES) and named != rule)
+            rule = exact_successor(p_pred, v_pred, a.limits)[:2]
+            held = logic.successor(given, p_pred, v_pred, a.limits)
+            if _apart(rule, held):
+                count += 1
+            elif k + 1 < problem.samples and rule != held:
+                count += _apart(*(_next_rule_step(problem, a, X[k + 1], successor, inputs[k + 1], k + 1)
+                                  for successor in (rule, held)))
         counts[a.name] = int(count)
     return counts
+
+
+def _apart(first: tuple[float, float], second: tuple[float, float]) -> bool:
+    """Whether two (position rad, rate rad/s) pairs differ by more than :data:`SUCCESSOR_TOLERANCE`."""
+    return max(abs(first[0] - second[0]), abs(first[1] - second[1])) > SUCCESSOR_TOLERANCE
+
+
+def _next_rule_step(problem: OptimalControlProblem, actuator, x: np.ndarray, successor: tuple[float, float],
+                    u: np.ndarray, k: int) -> tuple[float, float]:
+    """The exact rule's (p+, v+) of ``actuator`` at sample ``k`` from the state ``x`` with the actuator's
+    (position, rate) replaced by ``successor``, under the inputs ``u``."""
+    x = x.copy()
+    x[actuator.position_index], x[actuator.rate_index] = successor
+    A, B, c = problem.sample_model(k)
+    rows = [actuator.position_index, actuator.rate_index]
+    p_pred, v_pred = A[rows] @ x + B[rows] @ u + c[rows]
+    return exact_successor(p_pred, v_pred, actuator.limits)[:2]
 
 
 def margin_depths(problem: OptimalControlProblem, X: np.ndarray, control: np.ndarray,

@@ -144,12 +144,63 @@ def test_the_check_counts_a_stop_held_at_a_slightly_negative_rate():
     # released at sample 0, the servo is off its stop by 2e-14 rad at sample 1, where the push moves it
     assert taken["servo"][0] == "free" and taken["servo"][1] != "upper_position"
     assert np.abs(exact - replay)[:, v].max() > 0.1  # rad/s
+    # resting on the stop with no push at all (v~ = 0 exactly), held or "free" is the same successor: no count
+    resting = np.full(problem.samples, 2 * DEG)
+    for mode in ("free", "upper_position"):
+        held = {"servo": {"mode": [mode] * problem.samples}}
+        replay, _ = problem.simulate(resting, modes=held, logic=ALGORITHM1)
+        assert np.array_equal(replay, problem.simulate(resting)[0])
+        assert successor_differences(problem, ALGORITHM1, held, replay, resting) == {"servo": 0}
 
 
-SHORT = dict(final_time_s=2.0, samples=100)
+def _on_the_stop_with_rate(problem, rate_rad_s, then_rad=0.1):
+    """The command that, from rest on the upper stop, predicts v~ = ``rate_rad_s`` at sample 0, then
+    ``then_rad`` (0.1 rad pushes the servo into its stop)."""
+    model = problem.model
+    v, u = model.state_index("servo_rate"), model.input_index("u")
+    command = np.full(problem.samples, then_rad)
+    command[0] = (rate_rad_s - model.A[v] @ problem.initial_vector()) / model.B[v, u]
+    return command
 
 
-@pytest.fixture(scope="module", params=[("reference", 6.0), ("fault-logic-only", 6.0), ("reference", 15.0)],
+def _with_command_fixed(tr, command):
+    fixed = tr.fixed_modes({"servo": {group: [None] * tr.problem.blocks for group, _ in EXACT.groups}})
+    fixed.col_lower[tr.u_index] = fixed.col_upper[tr.u_index] = command
+    return solve(fixed, "highspy", SolverOptions(time_limit_s=60))
+
+
+def test_a_command_on_a_stops_boundary_is_no_longer_accepted():
+    """The issue's sample 451: a stop held where the predicted rate is -7e-13 rad/s. The closed regions accept
+    it (the solver's tolerance counts the rate as 0, or the release, equally feasible, is taken); with the
+    margin no mode holds such a command, so no solution can sit there. A rate beyond the margin, either way,
+    has exactly the exact rule's trajectory (then commanding the servo to 1.15 deg: released by 2e-4 rad/s and
+    pushed again, it would lie within the margin of the stop the next sample, which no mode admits either)."""
+    problem = dataclasses.replace(held_stop_problem("euler", samples=10, block=1),
+                                  initial_state={"servo_position": 2 * DEG})
+    (a,) = problem.simulated_actuators()
+    on_boundary = _on_the_stop_with_rate(problem, -7e-13)
+    predicted = numeric_predictions(problem, problem.simulate(on_boundary)[0], problem.input_sequence(on_boundary))
+    assert predicted[0, a.rate_index] == pytest.approx(-7e-13, abs=1e-15)
+    assert predicted[0, a.position_index] == a.limits.position_max  # resting: pinned on the stop
+    plain = _with_command_fixed(transcribe(problem, "mld-exact", margins=Margins()), on_boundary)
+    assert plain.status == "optimal", plain.message
+    robust = transcribe(problem, "mld-exact")
+    assert _with_command_fixed(robust, on_boundary).status == "infeasible"
+    for rate, mode in ((-2 * MARGINS.rate, "free"), (2 * MARGINS.rate, "upper_position")):
+        command = _on_the_stop_with_rate(problem, rate, then_rad=0.02)
+        result = _with_command_fixed(robust, command)
+        assert result.status == "optimal", result.message
+        exact, taken = problem.simulate(command)
+        assert taken["servo"][0] == mode and _rule_modes(robust, result.z) == taken["servo"]
+        assert np.abs(robust.unpack(result.z)[0] - exact).max() < 1e-7
+
+
+#: Short horizons (CI time) on which both shipped scenarios' mld-exact holds its faulted aileron on its stops
+#: within a few seconds: Algorithm 1's first improving command carries over (2 s, 100 samples did not).
+SHORT = dict(final_time_s=3.0, samples=150)
+
+
+@pytest.fixture(scope="module", params=[("reference", 10.0), ("fault-logic-only", 6.0)],
                 ids=lambda p: f"{p[0]}-{p[1]:g}s")
 def exact_run(request, tmp_path_factory):
     name, limit = request.param
@@ -167,17 +218,24 @@ def test_mld_exact_predicts_what_its_csv_does_when_resimulated(exact_run):
     states, taken = problem.simulate(command)
     predicted = np.column_stack([history[s.name] - trim.value(s.name) for s in problem.model.states])
     assert np.abs(states - predicted).max() < 1e-8
-    for a in problem.simulated_actuators():
-        groups = {group: history.modes[f"{a.name}_{group}"][:-1] for group, _ in EXACT.groups}
+    logic_actuators = [a.name for a in problem.simulated_actuators() if f"{a.name}_stop" in history.modes]
+    assert "aileron_left" in logic_actuators
+    for name in logic_actuators:
+        groups = {group: history.modes[f"{name}_{group}"][:-1] for group, _ in EXACT.groups}
         written = [EXACT.rule_mode({g: groups[g][k] for g in groups}) for k in range(problem.samples)]
-        assert taken[a.name] == written, a.name
+        assert taken[name] == written, name
     summary = run.summary["formulations"]["mld-exact"]
     assert summary["psi_tf_simulated_deg"] == pytest.approx(summary["psi_tf_deg"], abs=1e-6)
+    psi = problem.model.state_index("psi")
+    assert math.degrees(states[-1, psi]) == pytest.approx(summary["psi_tf_deg"], abs=1e-6)
     checks = summary["checks"]
     assert set(checks["samples_where_successor_differs_from_exact_rule"].values()) == {0}
     assert min(checks["distance_to_switching_surfaces_in_margins"].values()) >= 0.99
-    # the modes matter: the faulted aileron rests on a stop
-    assert "lower_position" in taken["aileron_left"] or "upper_position" in taken["aileron_left"]
+    # the modes matter: the faulted aileron rests on both stops, and the optimum turns further than the LP's
+    assert {"lower_position", "upper_position"} <= set(taken["aileron_left"])
+    lp = transcribe(problem, "constraints")
+    lp_optimum = solve(lp, "highspy", SolverOptions(time_limit_s=60))
+    assert summary["psi_tf_deg"] < lp_optimum.objective - 0.1
 
 
 def test_mld_paper_reports_its_departures_from_the_exact_rule_as_they_are(exact_run):
@@ -191,7 +249,11 @@ def test_mld_paper_reports_its_departures_from_the_exact_rule_as_they_are(exact_
     summary = run.summary["formulations"]["mld-paper"]
     psi = problem.model.state_index("psi")
     assert summary["psi_tf_simulated_deg"] == pytest.approx(math.degrees(states[-1, psi]), abs=1e-9)
-    modes = {a.name: {"mode": history.modes[a.name][:-1]} for a in problem.simulated_actuators()}
-    replay, _ = problem.simulate(command, modes=modes, logic=ALGORITHM1)
-    assert successor_differences(problem, ALGORITHM1, modes, replay, command) == \
-        summary["checks"]["samples_where_successor_differs_from_exact_rule"]
+    # the count from the optimizer's own numbers: its optimum lies on the rule's discontinuities (a surface
+    # at its stop to the last bit), where one unit in the last place of the CSV's degrees moves what the rule
+    # does (measured on a 3 s reference run: 3 samples from memory, 1 from the CSV)
+    result = exact_run.results["mld-paper"]
+    replay, _ = problem.simulate(result.control, modes=result.modes, logic=ALGORITHM1)
+    counted = summary["checks"]["samples_where_successor_differs_from_exact_rule"]
+    assert successor_differences(problem, ALGORITHM1, result.modes, replay, result.control) == counted
+    assert set(counted) == set(result.modes)

@@ -20,6 +20,7 @@ import pytest
 from flightval import runfolder
 from flightval.actuator_logic import simulate
 from flightval.errors import FlightvalError
+from flightval.logics.exact import MARGINS
 from flightval.optimize import run_optimize
 from flightval.runfolder import TimeHistory, read_run, read_time_history, write_time_history
 from flightval.scenario import load_scenario
@@ -133,7 +134,10 @@ def test_a_run_resimulates_from_its_files(optimized, formulation):
     # the trajectory runs into the faulted aileron's stop and its rate limit: the modes matter
     position, rate = (problem.model.state_index(f"aileron_left_{what}") for what in ("position", "rate"))
     assert np.abs(states[:, position]).max() > math.radians(1.999)
-    assert np.abs(states[:, rate]).max() == pytest.approx(math.radians(40.0), rel=1e-12)
+    # Algorithm 1 rides the rate limit itself; mld-exact at most its margin inside it ("mid" holds up to
+    # v_ub - delta) unless rate limited ("high", v+ = v_ub)
+    reached = np.abs(states[:, rate]).max()
+    assert math.radians(40.0) - MARGINS.rate - 1e-12 <= reached <= math.radians(40.0) + 1e-12
 
 
 def _copy(optimized, tmp_path):
