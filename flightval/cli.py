@@ -2,25 +2,32 @@
 
 Each subcommand runs one stage of the pipeline and prints a table, or with
 ``--json`` one JSON object on stdout. Errors the user can act on print one
-line on stderr and exit with status 1 (2 for malformed arguments).
+line on stderr and exit with status 1 (2 for malformed arguments). Every
+command runs with Ctrl-C handled by :mod:`flightval.interrupt`: the first
+stops the current solve or replay, the command writes what is finished
+(marked interrupted), prints one line and exits with status 130; a second
+ends the process at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import json
 import math
 import os
 import sys
+from pathlib import Path
 
-from flightval import __version__
+from flightval import __version__, interrupt
 from flightval.transcription.encoders import ENCODINGS
 from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.pipeline import linearize_at
-from flightval.runfolder import new_run_dir, newest_run_folder, read_run, save_model, write_json
+from flightval.runfolder import SUMMARY_FILE, new_run_dir, newest_run_folder, read_run, save_model, write_json
 from flightval.scenario import load_scenario
 from flightval.trim import trim
 
@@ -28,7 +35,15 @@ DEFAULT_AIRCRAFT = "twin_turboprop"
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, with its errors on one line."""
+    """argparse, with its errors on one line and no abbreviated options.
+
+    Prefix matching would take an option that does not exist for one that
+    does (``--aircraft`` for ``--aircraft-dir``, ``--time`` for ``--time-limit``).
+    """
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D102 - argparse's signature
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
@@ -39,11 +54,17 @@ def _add_condition_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--airspeed-mps", type=float, default=67.0, help="true airspeed, m/s (default 67)")
 
 
-def _add_aircraft_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--aircraft", default=DEFAULT_AIRCRAFT,
-                        help=f"aircraft folder name (default: {DEFAULT_AIRCRAFT})")
-    parser.add_argument("--aircraft-dir", default=None,
-                        help="folder that holds aircraft (default: $FLIGHTVAL_AIRCRAFT_DIR or the shipped aircraft/)")
+_AIRCRAFT_HELP = f"the aircraft, a folder NAME/ of --aircraft-dir (default: {DEFAULT_AIRCRAFT})"
+#: What --aircraft-dir says of its default, for every command that loads an aircraft.
+_AIRCRAFT_DIR_HELP = ("folder that holds the aircraft folders (default: $FLIGHTVAL_AIRCRAFT_DIR if set, else the "
+                      "shipped aircraft/)")
+
+
+def _add_aircraft_options(parser: argparse.ArgumentParser, default: str | None, aircraft_help: str,
+                          dir_help: str = "") -> None:
+    """The --aircraft NAME / --aircraft-dir DIR pair of every command that loads an aircraft."""
+    parser.add_argument("--aircraft", default=default, metavar="NAME", help=aircraft_help)
+    parser.add_argument("--aircraft-dir", default=None, metavar="DIR", help=_AIRCRAFT_DIR_HELP + dir_help)
 
 
 def _print_json(data: dict) -> None:
@@ -54,6 +75,7 @@ def _print_json(data: dict) -> None:
 def _cmd_trim(args: argparse.Namespace) -> int:
     spec = load_spec(args.aircraft, args.aircraft_dir)
     point = trim(spec, args.altitude_m, args.airspeed_mps)
+    interrupt.check("during the trim; nothing was printed")
     if args.json:
         _print_json(point.to_dict())
         return 0
@@ -85,6 +107,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     modes = classify_modes(model)
     actuators = {name: dict(zip(("natural_frequency_rad_s", "damping_ratio"), actuator_parameters(model, name)))
                  for name in spec.surfaces}
+    interrupt.check("during the linearization; nothing was written")
     run_dir = new_run_dir(args.out, "linearize")
     npz, meta = save_model(model, run_dir)
     save_model(lateral, run_dir, stem="lateral_model")
@@ -100,6 +123,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
         "lateral_neglected_coupling": lateral.notes["neglected_coupling"],
         "actuators": actuators,
     }
+    write_json(run_dir / SUMMARY_FILE, {**summary, "complete": True})  # the folder's completion mark, last
     if args.json:
         _print_json(summary)
         return 0
@@ -126,24 +150,30 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
 def _cmd_optimize(args: argparse.Namespace) -> int:
     from flightval.optimize import run_optimize
 
-    scenario = load_scenario(args.scenario).with_overrides(time_limit_s=args.time_limit, backend=args.solver,
-                                                           encoding=args.encoding)
+    scenario = load_scenario(args.scenario).with_overrides(
+        aircraft=args.aircraft, time_limit_s=args.time_limit, backend=args.solver, encoding=args.encoding)
+    scenario = _threads_of_this_machine(scenario)
     run = run_optimize(scenario, [args.formulation], out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
     errors = list(run.errors)
-    nonlinear = {}
+    nonlinear, validation = {}, None
     # the replay needs a solved formulation: the run folder's summary says which are
-    if not args.no_validate and read_run(run.run_dir).solved:
+    if not args.no_validate and not interrupt.requested() and read_run(run.run_dir).solved:
         from flightval.validate import validate_run
 
-        validation = validate_run(run.run_dir, aircraft_dir=args.aircraft_dir)
-        nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
-        errors += validation.errors
-    table = {name: {**r.summary(), "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, r in run.results.items()}
+        try:
+            validation = validate_run(run.run_dir, progress=not args.quiet)  # the run's own copy of the aircraft
+        except interrupt.Interrupted:
+            pass  # before anything was flown: the run folder is whole, only not validated
+        else:
+            nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
+            errors += validation.errors
+    table = {name: {**row, "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, row in run.summaries().items()}
+    stopped = _optimize_interrupted(run, validation, args.no_validate) if interrupt.requested() else None
     if args.json:
         _print_json({"run_dir": str(run.run_dir), **{name: {k: row[k] for k in (
             "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
-            "dual_bound_deg")} for name, row in table.items()}, "errors": errors})
+            "dual_bound_deg")} for name, row in table.items()}, "errors": errors, "interrupted": stopped})
     else:
         print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
               f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
@@ -154,15 +184,60 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
         for name, row in table.items():
             gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
             print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
-                  f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{row['solve_time_s']:9.1f}  "
+                  f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{_num(row['solve_time_s'], '9.1f')}  "
                   f"{row['status']:<11s}{gap:>9s}")
         print("  simulated: the same command through the exact discrete actuator rule")
-        print("  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)"
-              if nonlinear else "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it")
+        print("  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)" if nonlinear else
+              "  nonlinear: not flown (Ctrl-C)" if stopped else
+              "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it")
         print(f"  wrote {run.run_dir}")
     for message in errors:
         print(f"flightval optimize: error: {message}", file=sys.stderr)
+    if stopped:
+        print(f"flightval optimize: {stopped}", file=sys.stderr)
+        return interrupt.EXIT_STATUS
     return 1 if errors else 0
+
+
+def _optimize_interrupted(run, validation, no_validate: bool) -> str:
+    """The one line optimize prints after Ctrl-C: when it came, what was kept, what the run folder says."""
+    if run.interrupted_run:
+        kept = [f"{name} {r.solve.status} {r.solve.objective:.3f} deg" for name, r in run.results.items()
+                if r.solve.has_solution]
+        return (f"interrupted (Ctrl-C) during {run.interrupted}; kept {', '.join(kept) or 'no solution'}"
+                + (f"; not run: {', '.join(run.not_run)}" if run.not_run else "")
+                + f"; {run.run_dir / SUMMARY_FILE} marks the run interrupted")
+    if validation is None:
+        return (f"interrupted (Ctrl-C) after the last solve; {run.run_dir} is complete"
+                + ("" if no_validate else f", not flown in JSBSim (`python -m flightval validate {run.run_dir}`)"))
+    return (f"interrupted (Ctrl-C) during the replay in JSBSim; {run.run_dir} is complete, "
+            f"{_validation_interrupted(validation)}")
+
+
+def _validation_interrupted(validation) -> str:
+    """What an interrupted validation kept, and where its validation.json says so."""
+    flown = [name for name, r in validation.results.items() if r.replay.status != "interrupted"]
+    stopped = [name for name, r in validation.results.items() if r.replay.status == "interrupted"]
+    return (f"flown: {', '.join(flown) or 'none'}"
+            + (f"; stopped: {', '.join(stopped)}" if stopped else "")
+            + (f"; not flown: {', '.join(validation.not_flown)}" if validation.not_flown else "")
+            + f"; {validation.folder / 'validation.json'} marks the validation "
+            + ("interrupted" if validation.interrupted else "complete"))
+
+
+def _threads_of_this_machine(scenario):
+    """``scenario`` with at most as many HiGHS threads as this machine has processors, saying so if it lowers them.
+
+    A file written on a larger machine still runs here; more threads than
+    processors only slow HiGHS down, and the run folder records the threads used.
+    """
+    processors = os.cpu_count() or 1
+    if scenario.solver.threads <= processors:
+        return scenario
+    print(f"flightval optimize: note: scenario {scenario.source or scenario.name}: solver.threads = "
+          f"{scenario.solver.threads}, but this machine has {processors} processors; using {processors}",
+          file=sys.stderr)
+    return scenario.with_overrides(threads=processors)
 
 
 def _num(value: float | None, fmt: str) -> str:
@@ -175,13 +250,21 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from flightval.validate import validate_run
 
     run_dir = args.run_dir if args.run_dir is not None else newest_run_folder(args.runs_dir)
-    validation = validate_run(run_dir, aircraft_dir=args.aircraft_dir)
+    validation = validate_run(run_dir, aircraft=args.aircraft, aircraft_dir=args.aircraft_dir,
+                              progress=not args.quiet)
     scenario = validation.run.scenario
     table = {name: r.summary(scenario) for name, r in validation.results.items()}
+    stopped = f"interrupted (Ctrl-C); {_validation_interrupted(validation)}" if interrupt.requested() else None
     if args.json:
-        _print_json({"run_dir": str(validation.run.path), **table, "errors": validation.errors})
+        _print_json({"run_dir": str(validation.run.path), "validation_dir": str(validation.folder), **table,
+                     "aircraft_differs_from_run": validation.aircraft_differs, "errors": validation.errors,
+                     "interrupted": stopped})
     else:
-        print(f"Replay in JSBSim of {validation.run.path}: {scenario.aircraft}, full 6-DoF, from the trim, "
+        flown, differs = validation.aircraft, len(validation.aircraft_differs)
+        aircraft = (f"{flown.name}, the run's copy" if flown.is_relative_to(validation.run.path.resolve()) else
+                    f"{flown.name} of {flown.parent}, " + (f"differing from the run's copy in {differs} file(s)"
+                                                           if differs else "identical to the run's copy"))
+        print(f"Replay in JSBSim of {validation.run.path}: {aircraft}, full 6-DoF, from the trim, "
               "the scenario's actuator limits")
         print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
               f"{'altitude m':>12s}{'airspeed m/s':>15s}  status")
@@ -193,11 +276,43 @@ def _cmd_validate(args: argparse.Namespace) -> int:
                   f"{airspeed:>15s}  {row['status']}")
         print("  psi(tf): the optimizer's (linear) heading change; nonlinear: the same command in JSBSim;")
         print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
-        print(f"  wrote {', '.join(r.files['nonlinear_csv'] for r in validation.results.values())}, "
-              f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ of {validation.run.path}")
+        print(f"  wrote {', '.join(Path(r.files['nonlinear_csv']).name for r in validation.results.values())}, "
+              f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ into {validation.folder}")
     for message in validation.errors:
         print(f"flightval validate: error: {message}", file=sys.stderr)
+    if stopped:
+        print(f"flightval validate: {stopped}", file=sys.stderr)
+        return interrupt.EXIT_STATUS
     return 1 if validation.errors else 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from flightval.sweep import SweepInterrupted, errors_of, format_table, load_sweep, run_sweep, summary_for_json
+
+    if args.scheduler is not None and args.workers is not None:
+        raise FlightvalError("--workers sizes a local cluster; with --scheduler the workers are those started "
+                             "with `dask worker ADDRESS`: give one of the two")
+    spec = load_sweep(args.sweep)
+    if args.aircraft is not None:
+        # the base scenario's aircraft is the one checked and shipped to the workers; a [vary] key with one
+        # value is an override every case shares, which sweep.toml records
+        spec = dataclasses.replace(spec, base=spec.base.with_overrides(aircraft=args.aircraft),
+                                   vary={**spec.vary, "aircraft": [args.aircraft]})
+    try:
+        run = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                        aircraft_dir=args.aircraft_dir)
+    except (SweepInterrupted, KeyboardInterrupt) as stop:
+        print(f"flightval sweep: {stop or 'interrupted; finished cases are kept; rerun the same command to resume'}",
+              file=sys.stderr)
+        return 130
+    if args.json:
+        _print_json(summary_for_json(run))
+    else:
+        print("\n".join(format_table(run)))
+    errors = errors_of(run)
+    for message in errors:
+        print(f"flightval sweep: error: {message}", file=sys.stderr)
+    return 1 if errors else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -210,15 +325,27 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Run 'python -m flightval COMMAND --help' for a command's options.")
     parser.add_argument("--version", action="version", version=f"flightval {__version__}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    _add_trim_command(commands)
+    _add_linearize_command(commands)
+    _add_optimize_command(commands)
+    _add_validate_command(commands)
+    _add_sweep_command(commands)
+    return parser
 
+
+def _add_trim_command(commands) -> None:
+    """The ``trim`` command: straight and level flight, printed as a table or JSON."""
     p = commands.add_parser("trim", help="trim straight and level flight and print the trim table",
                             description=("Trim the aircraft in straight and level flight with the engines "
                                          "running and the flight control system in the loop."))
     _add_condition_options(p)
     p.add_argument("--json", action="store_true", help="print the trim as one JSON object")
-    _add_aircraft_options(p)
+    _add_aircraft_options(p, DEFAULT_AIRCRAFT, _AIRCRAFT_HELP)
     p.set_defaults(handler=_cmd_trim)
 
+
+def _add_linearize_command(commands) -> None:
+    """The ``linearize`` command: the closed loop linearized at the trim, written to a run folder."""
     p = commands.add_parser("linearize", help="linearize the closed loop at the trim and write the model",
                             description=("Trim, then linearize the closed loop (airframe, inner loops, "
                                          "actuators) by central differences of JSBSim's own derivatives. "
@@ -227,9 +354,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_condition_options(p)
     p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
     p.add_argument("--json", action="store_true", help="print states, inputs, outputs and eigenvalues as JSON")
-    _add_aircraft_options(p)
+    _add_aircraft_options(p, DEFAULT_AIRCRAFT, _AIRCRAFT_HELP)
     p.set_defaults(handler=_cmd_linearize)
 
+
+def _add_optimize_command(commands) -> None:
+    """The ``optimize`` command: the scenario's problem per formulation, written to a run folder."""
     p = commands.add_parser("optimize", help="optimal commands: saturation as constraints (LP) against MLD (MILP)",
                             description=("Solve the scenario's optimal control problem with actuator "
                                          "saturation as state constraints (an LP) and as mixed logical "
@@ -240,7 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--formulation", default="both",
                    choices=FORMULATION_CHOICES,
                    help="which problem to solve (default: both; mld is the paper's Algorithm 1)")
-    p.add_argument("--time-limit", type=float, default=None, help="MILP time limit, s (default: the scenario's)")
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="MILP time limit, s (default: the scenario's solver.time_limit_s; the LP has its own, "
+                        "solver.lp_time_limit_s)")
     p.add_argument("--solver", default=None, choices=("highspy", "casadi"),
                    help="HiGHS through highspy (MIP start) or through CasADi (default: the scenario's)")
     p.add_argument("--encoding", default=None, choices=ENCODINGS,
@@ -251,22 +383,53 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--no-validate", action="store_true",
                    help="do not fly the optimal commands in JSBSim afterwards (see the validate command)")
-    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the scenario's "
+                                   "aircraft key (checked against the scenario as a file would be)")
     p.set_defaults(handler=_cmd_optimize)
 
+
+def _add_validate_command(commands) -> None:
+    """The ``validate`` command: an optimize run's commands flown in JSBSim."""
     p = commands.add_parser("validate", help="fly an optimize run's commands in JSBSim: linear against nonlinear",
                             description=("Replay each formulation's optimal command of an optimize run folder in "
                                          "JSBSim (full nonlinear 6-DoF from the trim, zero-order hold, the "
-                                         "scenario's actuator limits) and write beside it "
-                                         "<formulation>_nonlinear.csv, validation.json, validation_*.png/pdf and "
-                                         "a JSBSim root with one script per formulation that JSBSim flies alone."))
+                                         "scenario's actuator limits) on the copy of the aircraft the run "
+                                         "stored, and write beside it <formulation>_nonlinear.csv, "
+                                         "validation.json, validation_*.png/pdf and a JSBSim root with one "
+                                         "script per formulation that JSBSim flies alone. An earlier "
+                                         "validation is never written over: a later one goes into a new "
+                                         "validation-<n>/ of the run folder, the highest n the newest."))
     p.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
                    help="an optimize run folder (default: the newest in --runs-dir)")
     p.add_argument("--runs-dir", default=None, help="where to look for the newest run folder (default: runs/)")
     p.add_argument("--json", action="store_true", help="print the comparison as one JSON object")
-    p.add_argument("--aircraft-dir", default=None, help="folder that holds aircraft (default: the shipped ones)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    _add_aircraft_options(p, None, "fly aircraft NAME (default: the run's) from --aircraft-dir instead of the "
+                                   "copy the run stored; a line on stderr says in which files they differ",
+                          "; without --aircraft and --aircraft-dir, validate flies the run's copy and reads "
+                          "neither")
     p.set_defaults(handler=_cmd_validate)
-    return parser
+
+
+def _add_sweep_command(commands) -> None:
+    """The ``sweep`` command: many cases and Monte Carlo replays as Dask tasks."""
+    p = commands.add_parser("sweep", help="many cases of a scenario (and Monte Carlo replays) on Dask",
+                            description=("Run every case of a sweep file (a base scenario, a grid of varied "
+                                         "scenario keys, solver overrides, an optional Monte Carlo table) as "
+                                         "tasks on Dask: a LocalCluster, or the scheduler at --scheduler. Writes "
+                                         "one run folder per case, cases.csv, draws.csv, figures and summary.json; "
+                                         "rerun the same command to resume."))
+    p.add_argument("sweep", metavar="SWEEP", help="sweep TOML file or shipped sweep name (flightval/sweeps/)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local Dask cluster (default: the CPU count)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://host:8786, instead of a local cluster")
+    p.add_argument("--out", default=None, help="the sweep folder (default: runs/sweep-<name>)")
+    p.add_argument("--json", action="store_true", help="print sweep_dir, engine and every case as one JSON object")
+    _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the base scenario's "
+                                   "`aircraft` (every case is checked against it)")
+    # the sweep's client waits on Dask, which only a KeyboardInterrupt stops: it handles Ctrl-C itself
+    p.set_defaults(handler=_cmd_sweep, handles_ctrl_c=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -277,7 +440,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return args.handler(args)
+        with contextlib.nullcontext() if getattr(args, "handles_ctrl_c", False) else interrupt.handling():
+            return args.handler(args)
+    except interrupt.Interrupted as stopped:
+        print(f"flightval {args.command}: interrupted (Ctrl-C) {stopped}", file=sys.stderr)
+        return interrupt.EXIT_STATUS
     except BrokenPipeError:
         # the reader went away (``| head``): nothing is wrong with the run; silence the flush at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -59,9 +59,9 @@ def finite(value, where: str) -> float:
 class Table:
     """A TOML table being read, with its key path for messages; its keys are checked on entry.
 
-    ``keys`` are the required keys, ``optional`` the others allowed; None
-    allows any keys that are names (:data:`NAME`), chosen by the file
-    (surfaces, commands). ``what`` names the keys in messages ("key",
+    ``keys`` are the required and only allowed keys, besides ``optional``
+    ones; None allows any keys that are names (:data:`NAME`), chosen by the
+    file (surfaces, commands). ``what`` names the keys in messages ("key",
     "actuator", ...).
     """
 

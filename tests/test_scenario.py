@@ -7,6 +7,7 @@ from dataclasses import replace
 import pytest
 
 from flightval.errors import FlightvalError
+from flightval.options import HEURISTIC_SHARE
 from flightval.scenario import (SHIPPED_SCENARIO_DIR, ActuatorLimits, Scenario, list_shipped_scenarios,
                                 load_scenario)
 
@@ -122,6 +123,14 @@ def test_round_trip_through_json():
     assert Scenario.from_dict(data) == reference
 
 
+def test_with_overrides_replaces_the_aircraft_as_a_file_would():
+    reference = load_scenario()
+    assert reference.with_overrides(aircraft="single_aileron").aircraft == "single_aileron"
+    assert reference.with_overrides(aircraft="single_aileron").actuators == reference.actuators
+    with pytest.raises(FlightvalError, match=r"\(override\): aircraft must be an aircraft's folder name"):
+        reference.with_overrides(aircraft="../elsewhere")
+
+
 def test_with_overrides_replaces_only_what_is_given():
     reference = load_scenario()
     changed = reference.with_overrides(time_limit_s=5.0, threads=1, backend="casadi",
@@ -143,6 +152,7 @@ def test_with_overrides_replaces_only_what_is_given():
     ({"threads": 1.5}, "solver.threads must be an integer, got 1.5"),
     ({"backend": "gurobi"}, 'solver.backend must be "highspy" or "casadi", got a string ("gurobi")'),
     ({"mip_gap": 1.0}, "solver.mip_gap must be in [0, 1)"),
+    ({"heuristic_share": -0.1}, "solver.heuristic_share must be in [0, 1]"),
     ({"samples": 497}, "horizon.samples (497) must be a multiple of horizon.binary_block_samples (10)"),
     ({"airspeed_mps": 0.0}, "flight_condition.airspeed_mps must be positive, got 0.0"),
 ])
@@ -162,7 +172,8 @@ rate_limit_deg_s = [-40.0, 40.0]
 BAD_INPUTS = {
     "unknown solver key": (
         [("time_limit_s = 120.0", "time_limit = 120.0")],
-        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend, encoding)"),
+        "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend, encoding, "
+        "lp_time_limit_s, heuristic_share)"),
     "unknown top-level key": (
         [('aircraft = "twin_turboprop"', 'aircraft = "twin_turboprop"\ncolour = "red"')],
         "unknown key 'colour' (known: name, description, aircraft,"),
@@ -270,6 +281,12 @@ BAD_INPUTS = {
     "mip gap of one": (
         [("mip_gap = 1e-4", "mip_gap = 1.0")],
         "solver.mip_gap must be in [0, 1) (a relative gap), got 1.0"),
+    "heuristic share above one": (
+        [("mip_gap = 1e-4", "mip_gap = 1e-4\nheuristic_share = 1.5")],
+        "solver.heuristic_share must be in [0, 1] (the heuristic's share of a MILP's time), got 1.5"),
+    "heuristic share not a number": (
+        [("mip_gap = 1e-4", 'mip_gap = 1e-4\nheuristic_share = "half"')],
+        'solver.heuristic_share must be a number, got a string ("half")'),
     "mip gap negative": (
         [("mip_gap = 1e-4", "mip_gap = -0.1")],
         "solver.mip_gap must be in [0, 1) (a relative gap), got -0.1"),
@@ -279,6 +296,12 @@ BAD_INPUTS = {
     "time limit negative": (
         [("time_limit_s = 120.0", "time_limit_s = -1")],
         "solver.time_limit_s must be positive, got -1"),
+    "LP time limit negative": (
+        [('encoding = "big-m"', 'encoding = "big-m"\nlp_time_limit_s = -5')],
+        "solver.lp_time_limit_s must be positive, got -5"),
+    "LP time limit a string": (
+        [('encoding = "big-m"', 'encoding = "big-m"\nlp_time_limit_s = "600"')],
+        'solver.lp_time_limit_s must be a number, got a string ("600")'),
     "aircraft a path": (
         [('aircraft = "twin_turboprop"', 'aircraft = "../twin_turboprop"')],
         "aircraft must be an aircraft's folder name"),
@@ -288,6 +311,46 @@ BAD_INPUTS = {
     "invalid TOML": (
         [("samples = 500", "samples = = 500")],
         "invalid TOML: Invalid value (at line"),
+    # absurd values that loaded before, each refused with the range that makes sense
+    "normal load factor of 50 g": (
+        [('normal_load_factor_g = "trim"', "normal_load_factor_g = 50")],
+        "fixed_commands.normal_load_factor_g must be within -3 to 9 g (beyond every aircraft's limit load "
+        "factors), got 50"),
+    "lateral load factor of 5 g": (
+        [("lateral_load_factor_g = 0.0", "lateral_load_factor_g = 5.0")],
+        "fixed_commands.lateral_load_factor_g must be within -2 to 2 g (sideslip gives no aircraft more), got 5.0"),
+    "threads beyond any machine": (
+        [("threads = 2", "threads = 512")],
+        "solver.threads must be within 1 to 256 (optimize uses at most the processors of the machine it runs on), "
+        "got 512"),
+    "time limit of 1e9 s": (
+        [("time_limit_s = 120.0", "time_limit_s = 1e9")],
+        "solver.time_limit_s must be within 0 to 604800 s (a week at most), got 1000000000.0"),
+    "LP time limit of 1e9 s": (
+        [('encoding = "big-m"', 'encoding = "big-m"\nlp_time_limit_s = 1e9')],
+        "solver.lp_time_limit_s must be within 0 to 604800 s (a week at most), got 1000000000.0"),
+    "airspeed of 1e6 m/s": (
+        [("airspeed_mps = 67.0", "airspeed_mps = 1e6")],
+        "flight_condition.airspeed_mps must be within 0 to 1000 m/s (true airspeed up to about Mach 3), "
+        "got 1000000.0"),
+    "altitude below sea level": (
+        [("altitude_m = 2500.0", "altitude_m = -100.0")],
+        "flight_condition.altitude_m must be within 0 to 15000 m (above sea level, where flightval trims), "
+        "got -100.0"),
+    "horizon of a day": (
+        [("final_time_s = 10.0", "final_time_s = 86400.0")],
+        "horizon.final_time_s must be within 0 to 3600 s (the linear model holds around one trim, not for hours), "
+        "got 86400.0"),
+    "command limit beyond half a turn": (
+        [("limit_deg = [-45.0, 45.0]", "limit_deg = [-500.0, 45.0]")],
+        "controls.roll_angle.limit_deg must lie within -180 to 180 deg (an angle beyond half a turn is the same "
+        "angle again), got [-500.0, 45.0]"),
+    "actuator travel beyond half a turn": (
+        [("position_limit_deg = [-2.0, 2.0]", "position_limit_deg = [-2.0, 200.0]")],
+        "actuators.aileron_left.position_limit_deg must lie within -180 to 180 deg"),
+    "binary block longer than the horizon": (
+        [("binary_block_samples = 10", "binary_block_samples = 1000")],
+        "horizon.samples (500) must be a multiple of horizon.binary_block_samples (1000)"),
 }
 
 
@@ -342,3 +405,14 @@ def test_scenario_is_checked_against_the_aircraft_where_both_meet(tmp_path, spec
     with pytest.raises(FlightvalError) as error:
         scenario.check_aircraft(spec)
     assert str(error.value) == f"scenario {path}: {message}"
+
+
+def test_heuristic_share_is_read_written_back_and_defaults_for_files_without_it(tmp_path):
+    without = "\n".join(line for line in REFERENCE_TEXT.splitlines() if not line.startswith("heuristic_share"))
+    assert load_scenario(write(tmp_path, without, "old.toml")).solver.heuristic_share == HEURISTIC_SHARE
+    given = without.replace("mip_gap = 1e-4", "mip_gap = 1e-4\nheuristic_share = 0.25")
+    scenario = load_scenario(write(tmp_path, given, "given.toml"))
+    assert scenario.solver.heuristic_share == 0.25
+    again = load_scenario(write(tmp_path, scenario.to_toml(), "again.toml"))
+    assert again.solver.heuristic_share == 0.25 and again == scenario
+    assert scenario.with_overrides(heuristic_share=0.9).solver.heuristic_share == 0.9

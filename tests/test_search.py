@@ -11,8 +11,10 @@ from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe
 from flightval.scenario import load_scenario
-from flightval.search import (GUIDE_SHARE, HEURISTIC_SHARE, LP_START_MARGIN, keep_heuristic_incumbent, mip_start,
-                              search)
+from flightval.options import HEURISTIC_SHARE
+from flightval.heuristic import AMPLIFICATIONS, POINT_TOLERANCE, restricted, row_violation
+from flightval.search import (GUIDE_SHARE, LP_START_MARGIN, Guide, guide_transcription, keep_heuristic_incumbent,
+                              mip_start, search)
 from flightval.solve import POLISH_SHARE, SolveResult, solve
 
 from toy_problems import faulted_toy
@@ -95,8 +97,9 @@ def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_t
     found = search(toy, "mld-exact", SolverOptions(), budget, lp_optimum=lp_optimum)
     grants = budget.grants
     phases = [g.phase for g in grants]
-    assert phases[:3] == ["heuristic", "guide", "pattern"] and phases[-2:] == ["branch and bound", "polish"]
-    assert "carry-over" in phases and "native search" in phases
+    # the guide (Algorithm 1 on the toy restricted to its faulted servo), then the exact logic's own search
+    assert phases[:3] == ["heuristic", "guide", "pattern"] and "native search" in phases
+    assert "branch and bound" in phases and phases[-1] in ("branch and bound", "polish")
     for g in grants:
         assert g.seconds <= g.left_s and g.elapsed_s + g.seconds <= budget.limit_s, g
     by_phase = {g.phase: g for g in grants}  # the last grant of each
@@ -109,17 +112,19 @@ def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_t
     assert found.solve.has_solution
 
 
-def test_with_no_time_left_the_answer_is_the_fallback_start(toy, lp_optimum):
+def test_with_no_time_left_no_solver_runs_and_the_answer_is_a_start_as_it_stands(toy, lp_optimum):
     budget = Budget(0.0)
     found = search(toy, "mld-paper", SolverOptions(), budget, lp_optimum=lp_optimum)
-    assert found.heuristic["patterns_tried"] == 0 and found.heuristic["best_deg"] is None
     assert all(g.seconds == 0.0 for g in budget.grants)
-    assert [g.phase for g in budget.grants] == ["heuristic", "guide", "branch and bound", "polish"]
-    # HiGHS checks the MIP start it was given, and stops: the LP's own trajectory, all binaries "free"
-    assert found.solve.status == "time_limit" and found.solve.has_solution
-    assert np.array_equal(found.transcription.unpack(found.solve.z)[1], lp_optimum[1])
-    lp_objective = -np.degrees(lp_optimum[0][-1, toy.model.state_index("y")])  # maximizing y
-    assert found.solve.objective == pytest.approx(lp_objective, rel=1e-9)
+    assert [g.phase for g in budget.grants] == ["heuristic", "guide", "native search", "branch and bound"]
+    # no pattern LP, no HiGHS: an amplified LP command whose simulation is a point of the MILP, checked row by row
+    assert found.heuristic["patterns_tried"] == 0 and found.heuristic["cold_lp_s"] is None
+    assert found.solve.status == "time_limit" and found.solve.message.startswith("no branch and bound")
+    assert found.solve.objective == found.heuristic["best_deg"] and found.solve.dual_bound is None
+    assert row_violation(found.transcription, found.solve.z) <= POINT_TOLERANCE
+    lo, hi = toy.control_bounds
+    command = found.transcription.unpack(found.solve.z)[1]
+    assert any(np.array_equal(command, np.clip(a * lp_optimum[1], lo, hi)) for a in AMPLIFICATIONS)
 
 
 @pytest.mark.parametrize("formulation, scale", [("mld-paper", 1.0), ("mld-exact", 1.0 - LP_START_MARGIN)])
@@ -166,3 +171,40 @@ def test_the_time_limit_holds_from_the_transcription_to_the_polished_answer():
     times = [t for t, _ in result.timeline]
     assert times == sorted(times) and times[-1] <= result.total_time_s
     assert result.timeline[-1][1] == pytest.approx(result.solve.objective, rel=1e-12)
+
+
+def test_both_backends_run_the_heuristic_and_end_at_least_at_its_point(toy, lp_optimum):
+    found = {}
+    for backend in ("highspy", "casadi"):
+        result = search(toy, "mld-paper", SolverOptions(time_limit_s=30, backend=backend), Budget(30.0),
+                        lp_optimum=lp_optimum)
+        assert result.heuristic is not None and result.heuristic["best_deg"] is not None
+        assert result.solve.backend == backend and result.solve.has_solution
+        assert result.solve.objective <= result.heuristic["best_deg"] + 1e-9
+        # HiGHS said it took the heuristic's point as its start
+        assert result.solve.start_objective == pytest.approx(result.heuristic["best_deg"], rel=1e-9)
+        found[backend] = result.solve.objective
+    assert found["casadi"] == pytest.approx(found["highspy"], rel=1e-6)
+
+
+def test_a_formulation_given_anothers_points_starts_from_them_without_a_guide_search(toy, lp_optimum):
+    paper = search(toy, "mld-paper", SolverOptions(time_limit_s=30), Budget(30.0), lp_optimum=lp_optimum)
+    assert paper.points and paper.heuristic["guide_patterns_tried"] > 0
+    budget = Budget(30.0)
+    exact = search(toy, "mld-exact", SolverOptions(time_limit_s=30), budget, lp_optimum=lp_optimum,
+                   guide=Guide(paper.transcription, paper.points))
+    assert exact.heuristic["guide"] == "mld-paper" and exact.heuristic["guide_patterns_tried"] == 0
+    assert "guide" not in [g.phase for g in budget.grants]
+    assert exact.solve.has_solution and exact.heuristic["best_deg"] is not None
+    # the exact logic's answer is what the exact rule does with its command
+    X, U, _ = exact.transcription.unpack(exact.solve.z)
+    assert np.abs(toy.simulate(U)[0] - X).max() < 1e-6
+
+
+def test_the_guide_is_the_problem_restricted_to_what_the_lp_saturates(toy, lp_optimum):
+    paper = transcribe(toy, "mld-paper")
+    guide, logic = guide_transcription(paper, lp_optimum[0])
+    assert logic == ["faulted"] and guide is not paper and guide.stats["logic_actuators"] == ["faulted"]
+    only_faulted = transcribe(restricted(toy, ["faulted"]), "mld-paper")
+    # a MILP that is its own guide: Algorithm 1 with big-M with logic on the saturating actuator only
+    assert guide_transcription(only_faulted, lp_optimum[0])[0] is only_faulted
