@@ -26,11 +26,14 @@ The result is a feasible point of the MILP (a MIP start), not a bound.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
+from flightval.actuator_logic import Limits, Logic, Margins
 from flightval.budget import Budget
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem, Transcription
@@ -81,46 +84,82 @@ class HeuristicResult:
     cold_lp_s: float | None = None  # how long the first (cold) pattern LP took, s; None if none ran
 
 
-def simulated_block_modes(tr: Transcription, control: np.ndarray, mixed: str = "free") -> Pattern:
+def simulated_block_modes(tr: Transcription, control: np.ndarray, mixed: str = "free",
+                          within_margins: bool = False) -> Pattern:
     """Modes per logic actuator, group and block under which ``control`` does what the exact rule does.
 
-    A block gets, per group, a mode valid at every one of its samples, the
-    saturated ones first: at a limit both "free" and "stop" can hold, and the
-    stop is what frees the command to grow. Where none is (the mode changes
-    inside the block, which blocking forbids), ``mixed`` decides:
-    ``"complement"`` takes the group's first mode (Algorithm 1's ``free``,
-    which has no condition at all), ``"majority"`` the mode valid at most of
-    the block's samples, ``"free"`` leaves the block's binaries to the solver
-    (None).
+    A block gets, per group, a mode valid at every one of its samples (with
+    the transcription's margins), the saturated ones first: at a limit both
+    "free" and "stop" can hold, and the stop is what frees the command to
+    grow. ``within_margins``: failing that, a mode the trajectory is within
+    the margins of at every sample, which the sub-problem can move it into
+    (a stop held at v~ = 0 exactly, pushed into the stop by a margin). Where
+    none is (the mode changes inside the block, which blocking forbids),
+    ``mixed`` decides: ``"complement"`` takes the group's first mode
+    (Algorithm 1's ``free``, which has no condition at all), ``"majority"``
+    the mode valid at the most samples of the block, which moves the mode
+    change to the block's edge, ``"free"`` leaves the block's binaries to the solver.
     """
     p, L = tr.problem, tr.problem.block_samples
     X, _ = p.simulate(control)
-    A, B, c = p.sample_models()
-    pred = np.einsum("kij,kj->ki", A, X[:-1]) + np.einsum("kij,kj->ki", B, p.input_sequence(control)) + c
     result = {}
     for a in p.simulated_actuators():
         if a.name not in tr.d_index:
             continue
-        valid = [tr.logic.valid_modes(pred[k, a.position_index], pred[k, a.rate_index], a.limits)
-                 for k in range(p.samples)]
-        result[a.name] = {}
-        for group, mode_names in tr.logic.groups:
-            result[a.name][group] = [_block_mode(valid[b * L:(b + 1) * L], group, mode_names, mixed)
-                                     for b in range(p.blocks)]
+        # the modes the trajectory is in with the margins, then those the sub-problem can move it into
+        tiers = [tr.valid_modes_along(a, X, control, reachable) for reachable in (False, True)[:1 + within_margins]]
+        result[a.name] = {group: [] for group, _ in tr.logic.groups}
+        for b in range(p.blocks):
+            chosen = _block_modes(tr.logic, [valid[b * L:(b + 1) * L] for valid in tiers], mixed)
+            for group, _ in tr.logic.groups:
+                result[a.name][group].append(chosen[group])
     return result
 
 
-def _block_mode(samples: list[dict], group: str, mode_names: tuple[str, ...], mixed: str) -> str | None:
-    """The block's mode in ``group`` from each sample's valid modes (saturated modes first)."""
-    counts = {m: sum(m in v[group] for v in samples) for m in reversed(mode_names)}
-    common = [m for m, count in counts.items() if count == len(samples)]
-    if common:
-        return common[0]
-    if mixed == "complement":
-        return mode_names[0]
-    if mixed == "majority":
-        return max(counts, key=counts.get)  # ties: the first, saturated modes first
+def _block_modes(logic, tiers: list[list[dict]], mixed: str) -> dict[str, str | None]:
+    """One block's mode per group (see :func:`simulated_block_modes`) from each tier's valid modes per sample.
+
+    The modes of all groups are chosen together, from one tier: a mode read
+    with the margins and one read within them may exclude each other (a
+    position clip ``above`` p_ub with a stop held within δ of it). Within
+    the margins ties go as ``logic.near_surface_order`` says.
+    """
+    saturated_first = {group: tuple(reversed(names)) for group, names in logic.groups}
+    orders = [saturated_first, dict(logic.near_surface_order) or saturated_first]
+    for valid, order in zip(tiers, orders):
+        modes, samples = _joint_modes(logic, valid, order)
+        if samples == len(valid):
+            return modes
+    if mixed == "majority" and samples:
+        return modes
+    return {group: _common_mode(tiers, group, saturated_first[group]) or (names[0] if mixed == "complement" else None)
+            for group, names in logic.groups}
+
+
+def _common_mode(tiers: list[list[dict]], group: str, preferred: tuple[str, ...]) -> str | None:
+    """The mode of ``group`` valid at every sample of a block, first in ``preferred``, from the first tier
+    with one."""
+    for valid in tiers:
+        common = [m for m in preferred if all(m in v[group] for v in valid)]
+        if common:
+            return common[0]
     return None
+
+
+def _joint_modes(logic, valid: list[dict], preferred: dict[str, tuple[str, ...]]) -> tuple[dict, int]:
+    """The modes, one per group and linked as ``logic.only_with`` says, valid together at the most samples
+    of a block (``valid``: each sample's valid modes per group), and at how many. Among equals, the first
+    in ``preferred`` (per group, the modes best first), group by group. All None and 0 where no sample
+    has such modes."""
+    names = [group for group, _ in logic.groups]
+    position = {group: i for i, group in enumerate(names)}
+    counts = collections.Counter(
+        choice for v in valid for choice in itertools.product(*(v[group] for group in names))
+        if all(choice[position[g]] != m or choice[position[o]] in allowed for (g, m), (o, allowed) in logic.only_with))
+    if not counts:
+        return dict.fromkeys(names), 0
+    best = max(counts, key=lambda c: (counts[c], [-preferred[g].index(m) for g, m in zip(names, c)]))
+    return dict(zip(names, best)), counts[best]
 
 
 def row_violation(tr: Transcription, z: np.ndarray) -> float:
@@ -144,7 +183,7 @@ def point_from_command(tr: Transcription, control: np.ndarray) -> SolveResult | 
 
 def point_from_states(tr: Transcription, states: np.ndarray, control: np.ndarray, pattern: Pattern) -> SolveResult | None:
     """The point of ``tr`` with this trajectory ((N+1) x n), command and pattern, if it holds every row
-    of ``tr`` to :data:`POINT_TOLERANCE` (terminal conditions, the separation ε, blocking); else None.
+    of ``tr`` to :data:`POINT_TOLERANCE` (terminal conditions, the margin δ, blocking); else None.
     No solver runs."""
     z = tr.mip_start(states, np.asarray(control, dtype=float), pattern)
     if row_violation(tr, z) > POINT_TOLERANCE:
@@ -187,23 +226,50 @@ def neighbour_moves(pattern: Pattern, mode_names: dict[str, tuple[str, ...]]) ->
     return moves
 
 
-def moved(pattern: Pattern, move: tuple[str, str, int, str]) -> Pattern:
-    """A copy of ``pattern`` with one block's mode changed by ``move`` (actuator, group, block, mode)."""
+def moved(pattern: Pattern, move: tuple[str, str, int, str], logic: Logic | None = None) -> Pattern:
+    """A copy of ``pattern`` with one block's mode changed by ``move`` (actuator, group, block, mode), and
+    with ``logic`` the block's other groups linked to it (:func:`linked_modes`)."""
     name, group, block, mode = move
     result = {n: {g: list(m) for g, m in gs.items()} for n, gs in pattern.items()}
     result[name][group][block] = mode
+    if logic is not None and logic.only_with:
+        modes = linked_modes(logic, {g: per_block[block] for g, per_block in result[name].items()}, group)
+        for g, m in modes.items():
+            result[name][g][block] = m
     return result
 
 
-def neighbours(pattern: Pattern, mode_names: dict[str, tuple[str, ...]]) -> list[Pattern]:
-    """The patterns of :func:`neighbour_moves`, in its order."""
-    return [moved(pattern, move) for move in neighbour_moves(pattern, mode_names)]
+def linked_modes(logic: Logic, modes: dict[str, str | None], changed: str) -> dict[str, str | None]:
+    """One block's ``modes`` (one per group) after group ``changed`` took its mode, the others made to fit.
+
+    A mode that ``logic.only_with`` allows only with some modes of another
+    group imposes nothing (the exact logic's ``unused`` clip case, in a
+    stop): the block takes it wherever it may, and leaves it for the
+    group's complement where it may not. With the margins a stop and an
+    unclipped position exclude each other (p~ >= p_ub + δ against p~ <=
+    p_ub), so a move into a stop that kept the clip cases could never hold.
+    """
+    modes = dict(modes)
+    names = dict(logic.groups)
+    for (group, mode), (other, allowed) in logic.only_with:
+        if group == changed or modes[other] is None:
+            continue
+        if modes[other] in allowed:
+            modes[group] = mode
+        elif modes[group] == mode:
+            modes[group] = names[group][0]
+    return modes
+
+
+def neighbours(pattern: Pattern, mode_names: dict[str, tuple[str, ...]], logic: Logic | None = None) -> list[Pattern]:
+    """The patterns of :func:`neighbour_moves`, in its order (linked by ``logic``, see :func:`moved`)."""
+    return [moved(pattern, move, logic) for move in neighbour_moves(pattern, mode_names)]
 
 
 def move_estimates(tr: Transcription, pattern: Pattern, moves: list, reduced_costs: np.ndarray) -> np.ndarray:
     """First-order change of the objective by each of ``moves`` from ``pattern``, from the binaries'
-    ``reduced_costs`` in the pattern's LP (order of ``tr.integer``): the new mode's binary going to 1,
-    the old one's to 0 (a complement mode has none).
+    ``reduced_costs`` in the pattern's LP (order of ``tr.integer``): each binary the move (with the
+    groups :func:`moved` links to it) sets to 1 and each it clears (a complement mode has none).
 
     The LP's optimum is convex in each fixed binary, so for a move that
     changes one binary the estimate is a lower bound of the change (an
@@ -217,7 +283,13 @@ def move_estimates(tr: Transcription, pattern: Pattern, moves: list, reduced_cos
         j = names[group].index(mode)
         return 0.0 if j == 0 else float(reduced_costs[position[tr.d_index[name][group][block, j - 1]]])
 
-    return np.array([cost(n, g, b, m) - cost(n, g, b, pattern[n][g][b]) for n, g, b, m in moves])
+    def change(move):
+        name, _, block, _ = move
+        after = moved(pattern, move, tr.logic)[name]
+        return sum(cost(name, g, block, after[g][block]) - cost(name, g, block, pattern[name][g][block])
+                   for g in after if after[g][block] != pattern[name][g][block])
+
+    return np.array([change(move) for move in moves])
 
 
 def _key(pattern) -> tuple:
@@ -294,7 +366,10 @@ class _PatternSearch:
         one is feasible; returns whether the best improved."""
         improved = self.as_it_stands(start)
         candidates = [lambda: start.pattern] if start.pattern is not None else []
-        candidates += [lambda mixed=mixed: simulated_block_modes(self.tr, start.control, mixed) for mixed in MIXED]
+        # read within the margins too: a command from another logic (Algorithm 1's, on the stops to the last
+        # bit) or a boundary the LP sat on lies within them, and its pattern's LP can move it inside
+        candidates += [lambda mixed=mixed: simulated_block_modes(self.tr, start.control, mixed, within_margins=True)
+                       for mixed in MIXED]
         for candidate in candidates:
             if self.budget.exhausted:
                 break
@@ -333,7 +408,7 @@ class _PatternSearch:
         for move in moves:
             if self.budget.exhausted or (patience is not None and tried >= patience):
                 return False
-            pattern = moved(self.best_modes, move)
+            pattern = moved(self.best_modes, move, self.tr.logic)
             if move[:3] in failed or _key(pattern) in self.seen:
                 continue
             result, improved = self.evaluate(pattern)
@@ -392,9 +467,9 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
     """
     started = budget.elapsed_s()
     search = _PatternSearch(tr, budget, options or SolverOptions(), log)
-    lo, hi = tr.problem.control_bounds
+    # within the bounds and any command rate limit: the rows every pattern's sub-problem inherits
     if starts is None:
-        starts = [Start(np.clip(s * lp_control, lo, hi)) for s in amplifications]
+        starts = [Start(tr.problem.admissible_command(s * lp_control)) for s in amplifications]
     starts, chain = list(starts), []  # chain: the next start, the last improved command's while they improve
     while not budget.exhausted:
         if chain:
@@ -448,7 +523,7 @@ def _as_exact(modes: list[str], group: str) -> list[str]:
     """Algorithm 1's modes per block as the exact logic's in ``group``.
 
     A surface leaving a stop starts from p~ on the limit, where the exact
-    logic's ``core`` (ε inside) does not hold: the first moving block after
+    logic's ``core`` (δ inside) does not hold: the first moving block after
     a lower stop is ``rising``, after an upper stop ``falling``.
     """
     mapped = [ALGORITHM1_AS_EXACT[m][group] for m in modes]
@@ -489,10 +564,23 @@ def saturating_actuators(problem: OptimalControlProblem, states: np.ndarray) -> 
             or reaching(lambda a: a.rate_index, lambda a: a.limits.rate_min, lambda a: a.limits.rate_max))
 
 
-def restricted(problem: OptimalControlProblem, logic: list[str]) -> OptimalControlProblem:
-    """``problem`` with saturation as logic only on the actuators ``logic``; every other one kept within
-    its limits (``saturation = "constraints"``). Its commands are commands of ``problem``; its bound is
-    no bound for it."""
-    actuators = tuple(a if a.name in logic else dataclasses.replace(a, saturation="constraints")
-                      for a in problem.actuators)
+def restricted(problem: OptimalControlProblem, logic: list[str], margins: Margins = Margins()) -> OptimalControlProblem:
+    """``problem`` with saturation as logic only on the actuators ``logic``; every other logic actuator
+    kept within its limits shrunk by ``margins`` (rad, rad/s; ``saturation = "constraints"``).
+
+    Its commands are commands of ``problem``; its bound is no bound for it.
+    A point of it with the others in their complement modes (free; the
+    exact logic's inside, mid and core) is a point of ``problem``'s MILP at
+    once, if ``margins`` are that MILP's (docs/design.md, "The margin δ"):
+    the exact logic's complement modes keep δ from the limits, which a
+    surface riding its rate limit as a state constraint would not. It costs
+    the restricted optimum at most δ.
+    """
+    def kept_inside(a):
+        lim = a.limits
+        inside = Limits(lim.position_min + margins.position, lim.position_max - margins.position,
+                        lim.rate_min + margins.rate, lim.rate_max - margins.rate)
+        return dataclasses.replace(a, saturation="constraints", limits=inside)
+
+    actuators = tuple(a if a.name in logic or a.saturation != "mld" else kept_inside(a) for a in problem.actuators)
     return dataclasses.replace(problem, actuators=actuators)

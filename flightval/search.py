@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightval.actuator_logic import Margins
 from flightval.budget import Budget
 from flightval.heuristic import Start, carried_pattern, pattern_search, restricted, saturating_actuators
 from flightval.options import SolverOptions
@@ -165,16 +166,19 @@ def guide_transcription(tr: Transcription, lp_states: np.ndarray) -> tuple[Trans
 
     The guide is Algorithm 1 with big-M (easy to complete, quick to
     re-solve) on the problem restricted to the logic actuators that the LP
-    optimum ``lp_states`` drives to a limit (:func:`flightval.heuristic.restricted`):
-    a fraction of the full problem's LP, and every command it finds is a
-    command of ``tr``. It is ``tr`` itself where that is what ``tr`` is.
+    optimum ``lp_states`` drives to a limit (:func:`flightval.heuristic.restricted`,
+    the others kept ``tr``'s margins inside their limits): a fraction of the
+    full problem's LP, and every command it finds is a command of ``tr``.
+    It is ``tr`` itself where that is what ``tr`` is.
     """
     logic = list(tr.stats["logic_actuators"])
     saturating = saturating_actuators(tr.problem, lp_states)
     keep = saturating if saturating and set(saturating) < set(logic) else logic
     if keep == logic and tr.logic.name == "algorithm1" and tr.stats["encoding"] == "big-m":
         return tr, logic
-    return transcribe(tr.problem if keep == logic else restricted(tr.problem, keep), "mld-paper"), keep
+    # the exact logic's complement modes keep its margin from the limits: so does the restriction
+    margins = tr.margins if tr.logic.rest_modes else Margins()
+    return transcribe(tr.problem if keep == logic else restricted(tr.problem, keep, margins), "mld-paper"), keep
 
 
 def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], budget: Budget,

@@ -1,11 +1,13 @@
 """The pattern heuristic on toy problems: simulated modes, neighbourhoods, the search and what it returns."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from flightval.actuator_logic import MODES, simulate
+from flightval.actuator_logic import MODES, Margins, simulate
 from flightval.budget import Budget
-from flightval.heuristic import (AMPLIFICATIONS, POINT_TOLERANCE, carried_pattern, neighbours, pattern_search,
+from flightval.heuristic import (AMPLIFICATIONS, POINT_TOLERANCE, carried_pattern, moved, neighbours, pattern_search,
                                  point_from_command, point_from_states, restricted, row_violation,
                                  saturating_actuators, simulated_block_modes, solution_block_modes)
 from flightval.options import SolverOptions
@@ -93,8 +95,9 @@ def test_pattern_search_improves_on_its_start_to_a_feasible_point_of_the_milp(fo
     objectives = [obj for _, obj in found.improvements]
     assert objectives == sorted(objectives, reverse=True) and len(set(objectives)) == len(objectives)
     assert optimum.objective - 1e-6 <= found.best.objective <= first
-    # on this toy the local optimum the search stops at is the MILP's optimum
-    assert found.best.objective == pytest.approx(optimum.objective, rel=1e-6)
+    # on this toy the local optimum the search stops at is the MILP's optimum; for the exact logic up to the
+    # margin: its moving modes core and rising share a successor but keep different margins (found 1.5e-6 off)
+    assert found.best.objective == pytest.approx(optimum.objective, rel=1e-6 if formulation == "mld-paper" else 1e-5)
     z = found.best.z
     rows = tr.A @ z
     assert np.all(rows >= tr.row_lower - 1e-7) and np.all(rows <= tr.row_upper + 1e-7)
@@ -145,9 +148,11 @@ def test_the_lp_drives_only_the_faulted_servo_to_a_position_limit_and_the_restri
 def test_the_restricted_problems_point_is_a_point_of_the_full_problem_at_once(formulation):
     # the healthy servo's travel (60 deg) is never used up: kept within its limits, it never reaches them
     problem = toy_problem([("faulted", 2 * DEG), ("healthy", 60 * DEG)], samples=20, block=5)
-    small = transcribe(restricted(problem, ["faulted"]), formulation)
-    best = solve(small, "highspy", SolverOptions(time_limit_s=60, mip_gap=1e-9))
     full = transcribe(problem, formulation)
+    # the exact logic's complement modes keep its margin from the limits: the restriction keeps it too
+    margins = full.margins if full.logic.rest_modes else Margins()
+    small = transcribe(restricted(problem, ["faulted"], margins), formulation)
+    best = solve(small, "highspy", SolverOptions(time_limit_s=60, mip_gap=1e-9))
     X, U, _ = small.unpack(best.z)
     carried = point_from_states(full, X, U, carried_pattern(small, best.z, full))
     assert carried is not None and row_violation(full, carried.z) <= POINT_TOLERANCE
@@ -208,3 +213,45 @@ def test_the_move_estimate_never_promises_less_than_the_move_gives():
         feasible += 1
         strict += moved_lp.objective > base.objective + estimate + 1e-6
     assert feasible >= 3 and strict >= 1  # a bound, and not an equality: degenerate LPs have kinks
+
+
+def test_within_the_margins_a_rate_at_its_limit_is_read_as_the_rules_own_case():
+    """A rate exactly at its limit (where Algorithm 1's optima put it) is within the margin of both
+    ``mid`` and ``high``. Under one command a healthy twin bounded as a state constraint (as in
+    fault-logic-only) has the same predicted rate, so ``high`` (v~ >= v_ub + delta) cannot be reached; the
+    rule's own case, ``mid``, can, by a command a hair weaker."""
+    faulted, healthy = faulted_toy().actuators
+    problem = dataclasses.replace(faulted_toy(), block_samples=1,
+                                  actuators=(faulted, dataclasses.replace(healthy, saturation="constraints")))
+    tr = transcribe(problem, "mld-exact")
+    v, u = problem.model.state_index("faulted_rate"), problem.model.input_index("u")
+    command = np.full(problem.samples, 0.01)
+    command[0] = faulted.limits.rate_max / problem.model.B[v, u]  # from rest: v~(0) = v_ub
+    X, _ = problem.simulate(command)
+    (a, _) = problem.simulated_actuators()
+    assert tr.valid_modes_along(a, X, command)[0]["rate_clip"] == []  # within the margin of both
+    near = tr.valid_modes_along(a, X, command, reachable=True)[0]["rate_clip"]
+    assert {"mid", "high"} <= set(near)
+    pattern = simulated_block_modes(tr, command, "majority", within_margins=True)
+    assert pattern["faulted"]["rate_clip"][0] == "mid"
+    options = SolverOptions(time_limit_s=60)
+    assert solve(tr.fixed_modes(pattern), "highspy", options).status == "optimal"
+    pattern["faulted"]["rate_clip"][0], pattern["faulted"]["stop"][0] = "high", "rising"
+    assert solve(tr.fixed_modes(pattern), "highspy", options).status == "infeasible"
+
+
+def test_a_move_into_a_stop_takes_the_clip_cases_along():
+    """With the margins a stop (p~ >= p_ub + delta) and an unclipped position (p~ <= p_ub) exclude each other:
+    a move of the stop group alone could never hold. The block's clip cases follow: unused in a stop, the
+    complement when it leaves one."""
+    problem = toy_problem([("servo", 2 * DEG)], samples=20, block=5)
+    tr = transcribe(problem, "mld-exact")
+    pattern = {"servo": {"position_clip": ["inside"] * 4, "rate_clip": ["mid"] * 4,
+                         "stop": ["core", "core", "upper_stop", "upper_stop"]}}
+    pattern["servo"]["position_clip"][2:] = pattern["servo"]["rate_clip"][2:] = ["unused", "unused"]
+    into = moved(pattern, ("servo", "stop", 1, "upper_stop"), tr.logic)["servo"]
+    assert [into[g][1] for g in ("position_clip", "rate_clip", "stop")] == ["unused", "unused", "upper_stop"]
+    out = moved(pattern, ("servo", "stop", 2, "falling"), tr.logic)["servo"]
+    assert [out[g][2] for g in ("position_clip", "rate_clip", "stop")] == ["inside", "mid", "falling"]
+    assert moved(pattern, ("servo", "stop", 1, "upper_stop"))["servo"]["position_clip"][1] == "inside"  # unlinked
+    assert pattern["servo"]["stop"] == ["core", "core", "upper_stop", "upper_stop"]  # not modified
