@@ -27,8 +27,9 @@ from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.pipeline import linearize_at
-from flightval.runfolder import SUMMARY_FILE, new_run_dir, newest_run_folder, read_run, save_model, write_json
-from flightval.scenario import load_scenario
+from flightval.runfolder import (SUMMARY_FILE, new_run_dir, newest_run_folder, read_run, refined_from, save_model,
+                                 write_json)
+from flightval.scenario import DEFAULT_REFINE_ITERATIONS, load_scenario
 from flightval.trim import trim
 
 DEFAULT_AIRCRAFT = "twin_turboprop"
@@ -151,7 +152,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     from flightval.optimize import run_optimize
 
     scenario = load_scenario(args.scenario).with_overrides(
-        aircraft=args.aircraft, time_limit_s=args.time_limit, backend=args.solver, encoding=args.encoding)
+        aircraft=args.aircraft, time_limit_s=args.time_limit, backend=args.solver, encoding=args.encoding,
+        refine_iterations=args.refine, refine_time_limit_s=args.refine_time_limit)
     scenario = _threads_of_this_machine(scenario)
     run = run_optimize(scenario, [args.formulation], out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
@@ -169,27 +171,15 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
             nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
             errors += validation.errors
     table = {name: {**row, "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, row in run.summaries().items()}
+    refined = {name: refinement.summary() for name, refinement in run.refinements.items()}
     stopped = _optimize_interrupted(run, validation, args.no_validate) if interrupt.requested() else None
     if args.json:
-        _print_json({"run_dir": str(run.run_dir), **{name: {k: row[k] for k in (
+        _print_json({"run_dir": str(run.run_dir), **{name: {**{k: row[k] for k in (
             "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
-            "dual_bound_deg")} for name, row in table.items()}, "errors": errors, "interrupted": stopped})
+            "dual_bound_deg")}, **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
+            for name, row in table.items()}, "errors": errors, "interrupted": stopped})
     else:
-        print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
-              f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
-              f"{scenario.horizon.discretization}, solver {scenario.solver.backend}, "
-              f"encoding {scenario.solver.encoding}")
-        print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'nonlinear':>11s}{'time s':>9s}  "
-              f"{'status':<11s}{'gap':>9s}")
-        for name, row in table.items():
-            gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
-            print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
-                  f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{_num(row['solve_time_s'], '9.1f')}  "
-                  f"{row['status']:<11s}{gap:>9s}")
-        print("  simulated: the same command through the exact discrete actuator rule")
-        print("  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)" if nonlinear else
-              "  nonlinear: not flown (Ctrl-C)" if stopped else
-              "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it")
+        _print_optimize_table(scenario, table, refined, "flown" if nonlinear else "stopped" if stopped else None)
         print(f"  wrote {run.run_dir}")
     for message in errors:
         print(f"flightval optimize: error: {message}", file=sys.stderr)
@@ -199,6 +189,51 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
+#: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
+_REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "refine_iterations", "refine_converged",
+                "refine_message")
+
+
+def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | None) -> None:
+    """optimize's table: one row per formulation; the refined columns where refinement ran.
+
+    ``flown`` says whether the commands were flown in JSBSim: "flown", "stopped" (Ctrl-C) or None (--no-validate).
+    """
+    print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
+          f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
+          f"{scenario.horizon.discretization}, solver {scenario.solver.backend}, "
+          f"encoding {scenario.solver.encoding}")
+    extra = f"{'refined':>10s}{'ref. flown':>11s}" if refined else ""
+    print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'nonlinear':>11s}{extra}{'time s':>9s}  "
+          f"{'status':<11s}{'gap':>9s}")
+    for name, row in table.items():
+        gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
+        columns = (f"{_num(refined[name]['psi_tf_refined_deg'], '10.3f')}"
+                   f"{_num(refined[name]['psi_tf_refined_nonlinear_deg'], '11.3f')}") if name in refined else ""
+        print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
+              f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{columns}{_num(row['solve_time_s'], '9.1f')}  "
+              f"{row['status']:<11s}{gap:>9s}")
+    print("  simulated: the same command through the exact discrete actuator rule")
+    print({"flown": "  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)",
+           "stopped": "  nonlinear: not flown (Ctrl-C)"}.get(
+        flown, "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it"))
+    if refined:
+        print("  refined: the command refined on JSBSim (README, \"Refine\"), its prediction; ref. flown: its flight")
+        for name, summary in refined.items():
+            print(f"  {_refine_line(name, summary)}")
+
+
+def _refine_line(name: str, summary: dict) -> str:
+    """How a formulation's refinement ended, in one line."""
+    if summary["refine_message"]:
+        return summary["refine_message"]
+    if summary["refine_iterations"] == 0:
+        return f"{name}: the linear optimum flies within {summary['tolerance_deg']:g} deg of its prediction; nothing refined"
+    count = summary["refine_iterations"]
+    return (f"{name}: refinement converged after {count} iteration{'s' if count > 1 else ''} (JSBSim within "
+            f"{summary['tolerance_deg']:g} deg of the prediction)")
+
+
 def _optimize_interrupted(run, validation, no_validate: bool) -> str:
     """The one line optimize prints after Ctrl-C: when it came, what was kept, what the run folder says."""
     if run.interrupted_run:
@@ -206,6 +241,8 @@ def _optimize_interrupted(run, validation, no_validate: bool) -> str:
                 if r.solve.has_solution]
         return (f"interrupted (Ctrl-C) during {run.interrupted}; kept {', '.join(kept) or 'no solution'}"
                 + (f"; not run: {', '.join(run.not_run)}" if run.not_run else "")
+                + "".join(f"; {r.message}" for r in run.refinements.values() if r.interrupted)
+                + (f"; not refined: {', '.join(run.not_refined)}" if run.not_refined else "")
                 + f"; {run.run_dir / SUMMARY_FILE} marks the run interrupted")
     if validation is None:
         return (f"interrupted (Ctrl-C) after the last solve; {run.run_dir} is complete"
@@ -266,15 +303,18 @@ def _cmd_validate(args: argparse.Namespace) -> int:
                                                            if differs else "identical to the run's copy"))
         print(f"Replay in JSBSim of {validation.run.path}: {aircraft}, full 6-DoF, from the trim, "
               "the scenario's actuator limits")
-        print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
+        width = max(13, *(len(name) + 1 for name in table))  # a refined entry's name is longer
+        print(f"  {'formulation':<{width}s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
               f"{'altitude m':>12s}{'airspeed m/s':>15s}  status")
         for name, row in table.items():
             ok = row["status"] == "ok"
             airspeed = "{:.1f} to {:.1f}".format(*row["airspeed_range_mps"]) if ok else "-"
-            print(f"  {name:<13s}{_num(row['psi_tf_linear_deg'], '12.3f')}{_num(row['psi_tf_nonlinear_deg'], '11.3f')}"
+            print(f"  {name:<{width}s}{_num(row['psi_tf_linear_deg'], '12.3f')}{_num(row['psi_tf_nonlinear_deg'], '11.3f')}"
                   f"{_num(row.get('psi_tf_difference_deg'), '+12.3f')}{_num(row.get('altitude_change_tf_m'), '+12.1f')}"
                   f"{airspeed:>15s}  {row['status']}")
         print("  psi(tf): the optimizer's (linear) heading change; nonlinear: the same command in JSBSim;")
+        if any(refined_from(name) for name in table):
+            print("  <formulation>-refined: the command refined on JSBSim; its psi(tf) is the refined model's prediction")
         print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
         print(f"  wrote {', '.join(Path(r.files['nonlinear_csv']).name for r in validation.results.values())}, "
               f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ into {validation.folder}")
@@ -284,6 +324,17 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         print(f"flightval validate: {stopped}", file=sys.stderr)
         return interrupt.EXIT_STATUS
     return 1 if validation.errors else 0
+
+
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -383,6 +434,13 @@ def _add_optimize_command(commands) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--no-validate", action="store_true",
                    help="do not fly the optimal commands in JSBSim afterwards (see the validate command)")
+    p.add_argument("--refine", type=_positive_int, nargs="?", const=DEFAULT_REFINE_ITERATIONS, default=None,
+                   metavar="N",
+                   help="refine each optimal command on the nonlinear aircraft, at most N iterations (default "
+                        f"{DEFAULT_REFINE_ITERATIONS}; the scenario's [refine] otherwise)")
+    p.add_argument("--refine-time-limit", type=float, default=None, metavar="S",
+                   help="seconds the refinement of one formulation may take (default: the scenario's "
+                        "[refine] time_limit_s, else the MILP time limit per iteration)")
     _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the scenario's "
                                    "aircraft key (checked against the scenario as a file would be)")
     p.set_defaults(handler=_cmd_optimize)

@@ -120,12 +120,17 @@ class OptimizeRun:
     results: dict[str, FormulationResult]
     run_dir: Path
     errors: list[str] = field(default_factory=list)
+    #: formulation -> its refinement on the nonlinear aircraft (flightval.refine.Refinement), with [refine]
+    refinements: dict = field(default_factory=dict)
     not_run: list[str] = field(default_factory=list)
     interrupted: str | None = None
+    #: formulations solved whose refinement Ctrl-C kept from starting
+    not_refined: list[str] = field(default_factory=list)
 
     @property
     def interrupted_run(self) -> bool:
-        return bool(self.not_run) or any(r.solve.status == "interrupted" for r in self.results.values())
+        return (bool(self.not_run) or any(r.solve.status == "interrupted" for r in self.results.values())
+                or any(r.interrupted for r in self.refinements.values()) or bool(self.not_refined))
 
     def summaries(self) -> dict[str, dict]:
         """Every formulation asked for, in order: its :meth:`FormulationResult.summary` or :func:`not_run_summary`."""
@@ -139,7 +144,7 @@ def _log(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
 
 
-def _replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> tuple[np.ndarray, dict]:
+def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> tuple[np.ndarray, dict]:
     """The command of ``result`` replayed through the discrete model, with the exact rule and with its modes.
 
     Returns the states by the exact rule (N+1 x n, deviations, SI) and the
@@ -340,7 +345,7 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
                                timeline=found.timeline, guide=Guide(found.transcription, found.points))
     if found.solve.has_solution:
         result.states, result.control, result.modes = found.transcription.unpack(found.solve.z)
-        result.simulated_states, result.checks = _replay_checks(problem, result)
+        result.simulated_states, result.checks = replay_checks(problem, result)
     result.total_time_s = budget.elapsed_s()
     if log:
         log(_outcome(result, is_milp, budget.limit_s))
@@ -494,9 +499,19 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
             histories[name] = runfolder.write_formulation(run_dir, name, problem, point, result)
     if histories and not run.interrupted_run:  # after Ctrl-C, only what is needed to read the results back
         runfolder.write_figures(run_dir, "optimize", plots.optimize_figures(histories, scenario, point))
+    formulations = run.summaries()
+    if scenario.refine is not None and histories and not run.interrupted_run:
+        from flightval import refine
+
+        run.refinements = refine.refine_run(setup, {n: run.results[n] for n in histories}, run_dir,
+                                            _log if progress else None)
+        run.not_refined = [name for name in histories if name not in run.refinements]
+        stopped = [name for name, r in run.refinements.items() if r.interrupted] + run.not_refined[:1]
+        run.interrupted = f"the refinement of {stopped[0]}" if stopped else None
+        formulations, histories = refine.with_refined(formulations, list(histories), run.refinements)
     runfolder.write_summary(run_dir, {
         "run_dir": str(run_dir), "versions": runfolder.versions(), "scenario": scenario.to_dict(),
-        "trim": point.to_dict(), "formulations": run.summaries(),
+        "trim": point.to_dict(), "formulations": formulations,
         "errors": run.errors,
         "notes": {"objective": f"{scenario.objective.sense} {scenario.objective.state}(tf); JSBSim heading "
                                "is clockwise positive, so minimizing psi is a turn to the left"}},

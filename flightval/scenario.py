@@ -95,6 +95,10 @@ _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
 _SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
+#: The optional [refine] table: ``iterations`` required, ``time_limit_s`` optional.
+_REFINE_KEYS = ("iterations", "time_limit_s")
+#: Iterations of refinement when ``--refine`` is given without a number.
+DEFAULT_REFINE_ITERATIONS = 5
 #: Keys a [solver] table may leave out, with the value it then gets.
 _SOLVER_DEFAULTS = {"lp_time_limit_s": SolverOptions.lp_time_limit_s, "heuristic_share": HEURISTIC_SHARE}
 
@@ -196,11 +200,22 @@ class ActuatorLimits:
 
 
 @dataclass(frozen=True)
+class RefineSettings:
+    """Refinement of each formulation's command on the nonlinear aircraft (docs/design.md, "Refining on the
+    nonlinear aircraft"): at most ``iterations`` iterations, all of them within ``time_limit_s`` seconds
+    per formulation (None: the solver's time limit per iteration, see :attr:`Scenario.refine_time_limit_s`)."""
+
+    iterations: int
+    time_limit_s: float | None = None
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One optimal-control problem, in SI units and radians.
 
     ``terminal`` maps a state name (see :data:`STATE_UNITS`) to its required
     final value in SI; ``controls`` and ``actuators`` map names to limits.
+    ``refine`` is the optional ``[refine]`` table (None without one).
     ``source`` is the file it was read from (not part of equality).
     Build one with :func:`load_scenario`, :meth:`from_dict` or
     :meth:`with_overrides`, which validate it; not by hand.
@@ -217,12 +232,24 @@ class Scenario:
     objective: Objective
     actuators: dict[str, ActuatorLimits]
     solver: SolverOptions
+    refine: RefineSettings | None = None  # the [refine] table; None: no refinement
     source: str | None = field(default=None, compare=False, repr=False)
 
     @property
     def dt_s(self) -> float:
         """Sample time of the horizon, s."""
         return self.horizon.dt_s
+
+    @property
+    def refine_time_limit_s(self) -> float | None:
+        """Seconds the refinement of one formulation may take: ``[refine] time_limit_s``, else the solver's
+        time limit for each iteration (``iterations`` times ``solver.time_limit_s``). None without refinement.
+        """
+        if self.refine is None:
+            return None
+        if self.refine.time_limit_s is not None:
+            return self.refine.time_limit_s
+        return self.refine.iterations * self.solver.time_limit_s
 
     def to_dict(self) -> dict:
         """The scenario in its file's layout and units (degrees, g, the unit in every key), for JSON.
@@ -254,6 +281,9 @@ class Scenario:
                        "threads": self.solver.threads, "backend": self.solver.backend,
                        "encoding": self.solver.encoding, "lp_time_limit_s": self.solver.lp_time_limit_s,
                        "heuristic_share": self.solver.heuristic_share},
+            **({} if self.refine is None else {"refine": {
+                "iterations": self.refine.iterations,
+                **({} if self.refine.time_limit_s is None else {"time_limit_s": self.refine.time_limit_s})}}),
         }
 
     @classmethod
@@ -291,7 +321,8 @@ class Scenario:
                        time_limit_s: float | None = None, mip_gap: float | None = None,
                        threads: int | None = None, backend: str | None = None,
                        encoding: str | None = None, lp_time_limit_s: float | None = None,
-                       heuristic_share: float | None = None) -> Scenario:
+                       heuristic_share: float | None = None, refine_iterations: int | None = None,
+                       refine_time_limit_s: float | None = None) -> Scenario:
         """A copy with some values replaced, validated as a file would be.
 
         Parameters
@@ -308,6 +339,8 @@ class Scenario:
             ``"euler"`` or ``"zoh"``.
         time_limit_s, mip_gap, threads, backend, encoding, lp_time_limit_s, heuristic_share : optional
             Solver options, as in :class:`SolverOptions`.
+        refine_iterations, refine_time_limit_s : optional
+            The ``[refine]`` table's keys (either creates the table; see :class:`RefineSettings`).
 
         Returns
         -------
@@ -331,6 +364,10 @@ class Scenario:
         data = self.to_dict()
         if aircraft is not None:
             data["aircraft"] = aircraft
+        refine = {"iterations": refine_iterations, "time_limit_s": refine_time_limit_s}
+        if any(value is not None for value in refine.values()):
+            overrides["refine"] = refine
+            data.setdefault("refine", {"iterations": DEFAULT_REFINE_ITERATIONS})
         for table, values in overrides.items():
             data[table].update({key: value for key, value in values.items() if value is not None})
         # through the file layout, so an override passes exactly the checks a file does
@@ -417,9 +454,29 @@ def load_scenario(path: str | os.PathLike | None = None) -> Scenario:
 def _parse(data: dict, label: str) -> Scenario:
     """Validate the parsed layout of a scenario file and build the Scenario."""
     try:
-        return _build(Table(data, "", _TOP_KEYS))
+        if not isinstance(data, dict):
+            raise Invalid(f"a scenario must be a table, got {describe(data)}")
+        required = {key: value for key, value in data.items() if key != "refine"}
+        return replace(_build(Table(required, "", _TOP_KEYS)), refine=_refine(data.get("refine")))
     except Invalid as issue:
         raise FlightvalError(f"scenario {label}: {issue}") from None
+
+
+def _refine(data) -> RefineSettings | None:
+    """The optional [refine] table: ``iterations`` (at least 1), optionally ``time_limit_s`` (positive)."""
+    if data is None:
+        return None
+    present = tuple(key for key in _REFINE_KEYS if key == "iterations" or (isinstance(data, dict) and key in data))
+    unknown = [key for key in (data if isinstance(data, dict) else ()) if key not in _REFINE_KEYS]
+    if unknown:
+        raise Invalid(f"unknown key 'refine.{unknown[0]}' (known: {', '.join(_REFINE_KEYS)}; "
+                      "time_limit_s is optional)")
+    if isinstance(data, dict) and "iterations" not in data:
+        raise Invalid("missing key 'refine.iterations' (a [refine] table needs it; time_limit_s is optional)")
+    r = Table(data, "refine", present)
+    limit = (_within(r, "time_limit_s", r.positive("time_limit_s"), (0.0, MAX_TIME_LIMIT_S),
+                     "a week at most, as for solver.time_limit_s", " s") if "time_limit_s" in present else None)
+    return RefineSettings(iterations=r.integer("iterations"), time_limit_s=limit)
 
 
 def _within(table: Table, key: str, value: float, bounds: tuple[float, float], why: str, unit: str = "") -> float:
@@ -588,6 +645,9 @@ _KEY_COMMENTS = {
     "backend": one_of(BACKENDS),
     "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
     "heuristic_share": "of a MILP's time, for the pattern heuristic before branch and bound",
+    "iterations": "refinement on the nonlinear aircraft, at most this many iterations",
+    # a key of the same name in another table: its table's path first
+    "refine.time_limit_s": "all iterations of one formulation (optional; default iterations x solver's)",
 }
 
 
@@ -627,7 +687,7 @@ def _toml_lines(table: dict, path: tuple[str, ...]) -> list[str]:
         lines += [f"[{'.'.join(path)}]"]
     for key, value in values.items():
         line = f"{key} = {_toml_value(value)}"
-        comment = _KEY_COMMENTS.get(key)
+        comment = _KEY_COMMENTS.get(".".join(path + (key,)), _KEY_COMMENTS.get(key))
         lines.append(f"{line:<30} # {comment}" if comment else line)
     if lines:
         lines.append("")

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from flightval import interrupt, runfolder
-from flightval.aircraft import AircraftSpec, Simulation, load_spec, position_state, rate_state
+from flightval.aircraft import AircraftSpec, SavedState, Simulation, load_spec, position_state, rate_state
 from flightval.errors import FlightvalError
 from flightval.pipeline import held_commands
 from flightval.runfolder import RunFolder, TimeHistory
@@ -124,6 +124,8 @@ class Replay:
     start: TrimPoint
     diverged: str | None = None
     interrupted: bool = False
+    #: JSBSim's full state at every sample flown, when :func:`fly` was asked to save it
+    saved_states: tuple[SavedState, ...] = ()
 
     @property
     def status(self) -> str:
@@ -329,7 +331,7 @@ def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
 
 
 def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.ndarray,
-        envelope: Envelope = DEFAULT_ENVELOPE) -> Replay:
+        envelope: Envelope = DEFAULT_ENVELOPE, save_states: bool = False) -> Replay:
     """Fly a command profile open loop in JSBSim from the trim, zero-order hold at the scenario's dt.
 
     Parameters
@@ -344,6 +346,9 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
         The absolute command of each sample, rad (N values).
     envelope : Envelope
         Where the replay stops.
+    save_states : bool
+        Also keep JSBSim's full state at every sample (``Replay.saved_states``),
+        what :func:`flightval.linearize.linearize_along` restores.
 
     Returns
     -------
@@ -358,6 +363,7 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     frames = frames_per_sample(scenario, sim)
     (control,) = scenario.controls
     rows = [_sample(sim, None)]
+    saved = [sim.save_state()] if save_states else []
     diverged = None
     for k, command in enumerate(command_rad):
         if interrupt.requested():
@@ -365,6 +371,7 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
         sim.set_command(control, float(command))
         sim.step(frames)
         rows.append(_sample(sim, rows[-1]["psi"]))
+        saved += [sim.save_state()] if save_states else []
         why = envelope.violation(rows[-1], start)
         if why is not None:
             diverged = f"at t = {(k + 1) * scenario.dt_s:.2f} s: {why}"
@@ -375,7 +382,8 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
                f"{control}_cmd": np.asarray(command_rad, dtype=float)[np.minimum(np.arange(len(rows)),
                                                                                  len(command_rad) - 1)]}
     signals.update({name: np.array([row[name] for row in rows]) for name in units if name not in signals})
-    return Replay(signals, units, start, diverged, interrupted=len(rows) <= len(command_rad) and not diverged)
+    return Replay(signals, units, start, diverged, interrupted=len(rows) <= len(command_rad) and not diverged,
+                  saved_states=tuple(saved))
 
 
 # --- the stage ---------------------------------------------------------------
