@@ -148,6 +148,9 @@ class Logic:
     rest_modes: tuple = ()
     near_surface_order: tuple = ()
     per_sample_bounds: bool = False
+    #: Whether every trajectory within the limits is one of the logic's with each group in its complement
+    #: mode (Algorithm 1's ``free`` holds anywhere; the exact rule's ``core`` only a margin inside).
+    complement_fits_within_limits: bool = False
 
     def valid_modes(self, p_pred: float, v_pred: float, limits: Limits, tolerance: float = 1e-9,
                     margins: Margins = Margins()) -> dict[str, list[str]]:

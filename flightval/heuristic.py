@@ -512,10 +512,8 @@ def carried_pattern(source: Transcription, z: np.ndarray, tr: Transcription) -> 
                 pattern[name][group] = [mode_names[0]] * tr.problem.blocks
             elif source.logic.name == tr.logic.name:
                 pattern[name][group] = list(blocks[group])
-            elif tr.logic.name == "exact":
-                pattern[name][group] = _as_exact(blocks["mode"], group)
             else:
-                pattern[name][group] = [_as_algorithm1({g: blocks[g][b] for g in blocks}) for b in range(tr.problem.blocks)]
+                pattern[name][group] = _CARRIED[source.logic.name, tr.logic.name](blocks, group)
     return pattern
 
 
@@ -537,6 +535,15 @@ def _as_algorithm1(exact_modes: dict[str, str]) -> str:
     """The Algorithm 1 mode of one block's exact-logic modes (a stop, else the rate clip's mode)."""
     stop = {"lower_stop": "lower_position", "upper_stop": "upper_position"}.get(exact_modes["stop"])
     return stop or {"low": "lower_rate", "high": "upper_rate"}.get(exact_modes["rate_clip"], "free")
+
+
+#: (source logic, target logic) -> the target's modes of one group per block from the source's per block
+#: and group: how a point of one logic becomes a pattern of another (a logic without an entry is not carried).
+_CARRIED = {
+    ("algorithm1", "exact"): lambda blocks, group: _as_exact(blocks["mode"], group),
+    ("exact", "algorithm1"): lambda blocks, group: [_as_algorithm1({g: modes[b] for g, modes in blocks.items()})
+                                                    for b in range(len(blocks["stop"]))],
+}
 
 
 def saturating_actuators(problem: OptimalControlProblem, states: np.ndarray) -> list[str]:

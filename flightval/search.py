@@ -52,6 +52,8 @@ from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem, Transcription, transcribe
 from flightval.solve import ProgressPrinter, SolveResult, relative_gap, solve
 
+#: The guide of every MLD formulation's heuristic: Algorithm 1 with big-M, easy to complete and quick to re-solve.
+GUIDE_FORMULATION, GUIDE_ENCODING = "mld-paper", "big-m"
 #: Share of the heuristic's time for the guide's search when the guide is not the MILP itself (the
 #: rest carries its commands over and searches the MILP's own neighbourhood).
 GUIDE_SHARE = 0.5
@@ -174,11 +176,12 @@ def guide_transcription(tr: Transcription, lp_states: np.ndarray) -> tuple[Trans
     logic = list(tr.stats["logic_actuators"])
     saturating = saturating_actuators(tr.problem, lp_states)
     keep = saturating if saturating and set(saturating) < set(logic) else logic
-    if keep == logic and tr.logic.name == "algorithm1" and tr.stats["encoding"] == "big-m":
+    if keep == logic and tr.formulation == GUIDE_FORMULATION and tr.stats["encoding"] == GUIDE_ENCODING:
         return tr, logic
     # the exact logic's complement modes keep its margin from the limits: so does the restriction
     margins = tr.margins if tr.logic.rest_modes else Margins()
-    return transcribe(tr.problem if keep == logic else restricted(tr.problem, keep, margins), "mld-paper"), keep
+    return transcribe(tr.problem if keep == logic else restricted(tr.problem, keep, margins), GUIDE_FORMULATION,
+                      encoding=GUIDE_ENCODING), keep
 
 
 def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], budget: Budget,
@@ -241,7 +244,7 @@ def mip_start(tr: Transcription, best: SolveResult | None, lp_optimum: tuple[np.
     if best is not None:
         return best.z
     X, U = lp_optimum
-    scale = 1.0 if tr.logic.name == "algorithm1" else 1.0 - LP_START_MARGIN
+    scale = 1.0 if tr.logic.complement_fits_within_limits else 1.0 - LP_START_MARGIN
     return tr.mip_start(scale * X, scale * U)
 
 

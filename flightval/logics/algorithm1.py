@@ -74,4 +74,4 @@ def _successor(modes: dict[str, str], p_pred: float, v_pred: float, limits: Limi
 
 
 ALGORITHM1 = Logic("algorithm1", (("mode", MODES),), aux=(), disjunctions=_disjunctions, successor=_successor,
-                   rule_mode=lambda modes: modes["mode"])
+                   rule_mode=lambda modes: modes["mode"], complement_fits_within_limits=True)
