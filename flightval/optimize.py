@@ -241,8 +241,9 @@ def margin_depths(problem: OptimalControlProblem, X: np.ndarray, control: np.nda
     for a in problem.simulated_actuators():
         if a.name in actuators:
             margins = trajectory_margins(problem, a, X, MARGINS)
-            depths[a.name] = min(depth_in_margins(predicted[k, a.position_index], predicted[k, a.rate_index],
-                                                  a.limits, margins[k]) for k in range(problem.samples))
+            # 0.0 + : a trajectory on a surface (Algorithm 1's) is at depth 0, not -0
+            depths[a.name] = 0.0 + min(depth_in_margins(predicted[k, a.position_index], predicted[k, a.rate_index],
+                                                        a.limits, margins[k]) for k in range(problem.samples))
     return depths
 
 
