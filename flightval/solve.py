@@ -35,8 +35,8 @@ from flightval.problem import Transcription
 
 #: Primal and integrality feasibility tolerance given to HiGHS (its defaults are
 #: 1e-7 and 1e-6). A near-integral binary times a big M of 30 still moves a
-#: row by 3e-6, more than the exact logic's EPSILON, which is why every MIP
-#: solution is polished (see polish). Tighter (1e-8) made HiGHS 1.16's MIP
+#: row by 3e-6, a third of the exact logic's margin on positions (MARGINS), which
+#: is why every MIP solution is polished (see polish). Tighter (1e-8) made HiGHS 1.16's MIP
 #: presolve declare feasible fixed-command instances infeasible.
 FEASIBILITY_TOLERANCE = 1e-7
 #: Share of a MILP solve's time kept for its polish (an LP of the same size, solved cold).
@@ -214,8 +214,8 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
     """The MIP solution ``result`` re-solved as an LP with its binaries fixed to their rounded values.
 
     A MIP solver accepts binaries within its integrality tolerance of 0 or 1,
-    and a big-M row then moves by M times that: enough to cross the exact
-    logic's separation (HiGHS returns the binaries rounded, the continuous
+    and a big-M row then moves by M times that: a good part of the exact
+    logic's margin δ (HiGHS returns the binaries rounded, the continuous
     values as they were). With the binaries exactly integral the active
     disjuncts hold to the LP's feasibility tolerance.
 
@@ -237,10 +237,7 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
         dual bound), or ``result`` itself where rounding gave a worse
         pattern or the LP did not finish.
     """
-    rounded = np.round(result.z[tr.integer])
-    lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
-    lower[tr.integer] = upper[tr.integer] = rounded
-    fixed = dataclasses.replace(tr, col_lower=lower, col_upper=upper, integer=np.zeros_like(tr.integer))
+    fixed = tr.fixed_binaries(np.round(result.z[tr.integer]))
     run = _solve_highspy if backend == "highspy" else _solve_casadi
     lp = run(fixed, highs_options(options, extra=highs), None, None)
     if lp.status != "optimal" or lp.objective > result.objective + 1e-3 * max(1.0, abs(result.objective)):
