@@ -509,14 +509,10 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
     iterations = [Iteration(0, None, "open loop", result.control + refiner.offset, math.radians(result.psi_tf_deg),
                             accepted=True, predicted_terminal_error=dict(result.checks["terminal_error"]))]
     refiner.flight = refiner.fly(iterations[0])
-    if refiner.flight.interrupted:
-        return Refinement(name, iterations, 0, False, message=f"{name}: not refined: Ctrl-C during the flight of "
-                                                              "its open-loop command", interrupted=True)
-    if iterations[0].flown_psi_tf_rad is None:
-        return Refinement(name, iterations, 0, False, message=(
-            f"{name}: not refined: its open-loop command leaves the envelope in JSBSim {iterations[0].diverged}"))
-    if agrees(iterations[0]):  # the linear optimum already flies as predicted
-        return Refinement(name, iterations, 0, True, time_s=refiner.budget.elapsed_s())
+    unrefined = _not_to_refine(name, iterations[0], refiner.flight.interrupted)
+    if unrefined is not None:
+        unrefined.time_s = refiner.budget.elapsed_s()
+        return unrefined
     refiner.allowance = TerminalAllowance(iterations[0].flown_terminal_error, refiner.units)
     kept, kept_result, kept_problem, converged, interrupted = 0, None, None, False, False
     radius, widest = INITIAL_RADIUS_RAD, float(np.diff(refiner.template.control_bounds)[0])
@@ -545,6 +541,20 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
                                                     refiner.budget.exhausted, interrupted)
     return Refinement(name, iterations, kept, converged, kept_result, kept_problem, message,
                       refiner.budget.elapsed_s(), interrupted)
+
+
+def _not_to_refine(name: str, open_loop: Iteration, interrupted: bool) -> Refinement | None:
+    """The refinement that ends with the open-loop flight ``open_loop``, if it does: cut short by Ctrl-C,
+    left the envelope, or already flew within the tolerance of its prediction (converged); else None."""
+    if interrupted:
+        return Refinement(name, [open_loop], 0, False, interrupted=True,
+                          message=f"{name}: not refined: Ctrl-C during the flight of its open-loop command")
+    if open_loop.flown_psi_tf_rad is None:
+        return Refinement(name, [open_loop], 0, False, message=(
+            f"{name}: not refined: its open-loop command leaves the envelope in JSBSim {open_loop.diverged}"))
+    if agrees(open_loop):  # the linear optimum already flies as predicted
+        return Refinement(name, [open_loop], 0, True)
+    return None
 
 
 def _iteration_line(iteration: Iteration) -> str:

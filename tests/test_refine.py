@@ -3,6 +3,7 @@ flight, the time-varying model at zero deviation, and the refinement loop on a s
 "Refining on the nonlinear aircraft").
 """
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -16,7 +17,7 @@ import pytest
 from flightval import plots
 from flightval.actuator_logic import Limits, exact_successor
 from flightval.aircraft import rate_state
-from flightval.cli import _print_optimize_table
+from flightval.cli import _print_optimize_table, _refine_line
 from flightval.errors import FlightvalError
 from flightval.heuristic import simulated_block_modes
 from flightval.linearize import linearize_along, state_vector
@@ -378,21 +379,40 @@ def test_the_optimize_table_has_the_refined_columns(refined_run, capsys):
 def test_ctrl_c_during_refinement_keeps_the_iterations_done_and_says_so(tmp_path):
     from test_interrupt import INTERRUPTED_LINE, interrupted, one_interrupted_line, summary_of
 
-    # sent as soon as the LP's first refined command has flown: iteration 2 is under way (a solve and a flight)
-    stopped = interrupted(["optimize", "--scenario", SHORT, "--time-limit", 2, "--out", tmp_path],
-                          r"\[constraints\] refine 1 within")
+    # sent at the first line of the pattern search in Algorithm 1's first refinement iteration, which then has
+    # seconds of its search and HiGHS to go; the LP's refinement is finished, mld-exact's not started
+    stopped = interrupted(["optimize", "--scenario", SHORT, "--formulation", "all", "--time-limit", 2, "--out",
+                           tmp_path], r"\[mld-paper\] refine heuristic")
     assert stopped.returncode == 130
     line = one_interrupted_line(stopped)
     run_dir, summary = summary_of(stopped)
     assert (summary["complete"], summary["interrupted"]) == (False, True)
-    assert summary["interrupted_during"] == "the refinement of constraints"
-    refine = summary["formulations"]["constraints"]["refine"]
-    assert (refine["refine_interrupted"], refine["refine_converged"], refine["refine_iterations"]) == (True, False, 1)
-    assert [row["iteration"] for row in read_refinement(run_dir, "constraints")] == [0, 1]
-    assert "(Ctrl-C after 1 iteration done)" in refine["refine_message"]
-    assert "refine" not in summary["formulations"]["mld-paper"]  # never started
-    assert line.startswith(f"{INTERRUPTED_LINE}during the refinement of constraints; kept constraints optimal"), line
-    assert line.endswith(f"; {refine['refine_message']}; not refined: mld-paper; {run_dir / 'summary.json'} "
+    assert summary["interrupted_during"] == "the refinement of mld-paper"
+    formulations = summary["formulations"]
+    assert formulations["constraints"]["refine"]["refine_interrupted"] is False
+    refine = formulations["mld-paper"]["refine"]
+    assert (refine["refine_interrupted"], refine["refine_converged"], refine["refine_iterations"]) == (True, False, 0)
+    assert [row["iteration"] for row in read_refinement(run_dir, "mld-paper")] == [0]  # iteration 1 dropped
+    assert "(Ctrl-C after 0 iterations done)" in refine["refine_message"]
+    assert "keeping iteration 0's command" in refine["refine_message"]
+    assert "refine" not in formulations["mld-exact"]  # never started
+    assert line.startswith(f"{INTERRUPTED_LINE}during the refinement of mld-paper; kept constraints optimal"), line
+    assert line.endswith(f"; {refine['refine_message']}; not refined: mld-exact; {run_dir / 'summary.json'} "
                          "marks the run interrupted"), line
-    # the linear optima and the kept command are whole: validate flies them
-    assert read_run(run_dir).solved[:2] == ("constraints", "mld-paper")
+    # the linear optima and the LP's refined command are whole: validate flies them
+    assert read_run(run_dir).solved[:3] == ("constraints", "mld-paper", "mld-exact")
+
+
+def test_a_command_that_flies_as_predicted_is_not_refined():
+    """Wings level at the trim: JSBSim flies the prediction (no turn) within the tolerance, so iteration 0 is all."""
+    scenario = load_scenario(SHORT)
+    setup = build_problem(scenario)
+    optimum = solve_formulation(setup.problem, "constraints", scenario.solver, progress=False)
+    level = dataclasses.replace(optimum, control=np.zeros_like(optimum.control), states=np.zeros_like(optimum.states))
+    refinement = refine_formulation(setup, level)
+    assert refinement.converged and refinement.kept == 0 and refinement.result is None
+    assert [i.number for i in refinement.iterations] == [0]
+    assert abs(refinement.iterations[0].flown_psi_tf_rad) < TOLERANCE_RAD
+    summary = refinement.summary()
+    assert (summary["refine_iterations"], summary["psi_tf_refined_deg"]) == (0, 0.0)
+    assert _refine_line("constraints", summary).endswith("of its prediction; nothing refined")
