@@ -47,7 +47,8 @@ import numpy as np
 
 from flightval.actuator_logic import Margins
 from flightval.budget import Budget
-from flightval.heuristic import Start, carried_pattern, pattern_search, restricted, saturating_actuators
+from flightval.heuristic import (POINT_TOLERANCE, Start, carried_pattern, pattern_search, restricted, row_violation,
+                                 saturating_actuators)
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem, Transcription, transcribe
 from flightval.solve import ProgressPrinter, SolveResult, relative_gap, solve
@@ -233,19 +234,24 @@ def carried_starts(guide: Guide, tr: Transcription) -> list[Start]:
 
 
 def mip_start(tr: Transcription, best: SolveResult | None, lp_optimum: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """The point HiGHS starts from: the heuristic's ``best``, else a feasible point made from the LP optimum.
+    """The point HiGHS starts from: the better of the heuristic's ``best`` and a point made from the LP optimum.
 
     The LP's own trajectory with every binary zero ("free") is feasible for
     Algorithm 1. The exact logic puts a surface that touches its limit in a
     stop, which blocking may not allow there; the LP's trajectory scaled by
     1 - :data:`LP_START_MARGIN` keeps every surface strictly inside its
     limits (the model is linear from a zero deviation), so every block is "core".
+    A heuristic stopped early by its budget can hold a point worse than that
+    one (a 2 s horizon on a loaded machine: -0.140 deg against -0.167), and
+    the start is what HiGHS ends on when it has no time to improve it.
     """
-    if best is not None:
-        return best.z
     X, U = lp_optimum
     scale = 1.0 if tr.logic.complement_fits_within_limits else 1.0 - LP_START_MARGIN
-    return tr.mip_start(scale * X, scale * U)
+    fallback = tr.mip_start(scale * X, scale * U)
+    if best is None:
+        return fallback
+    fallback_is_better = float(tr.c @ fallback) + tr.offset < best.objective - 1e-9
+    return fallback if fallback_is_better and row_violation(tr, fallback) <= POINT_TOLERANCE else best.z
 
 
 def keep_heuristic_incumbent(result: SolveResult, best: SolveResult | None) -> SolveResult:

@@ -135,8 +135,11 @@ def test_the_fallback_mip_start_from_the_lp_optimum_is_feasible(toy, lp_optimum,
     assert np.all(rows >= tr.row_lower - 1e-9) and np.all(rows <= tr.row_upper + 1e-9)
     assert np.all(z >= tr.col_lower - 1e-12) and np.all(z <= tr.col_upper + 1e-12)
     assert np.array_equal(tr.unpack(z)[1], scale * lp_optimum[1])
-    heuristic_point = _result(-1.0)
-    assert mip_start(tr, heuristic_point, lp_optimum) is heuristic_point.z
+    fallback_objective = float(tr.c @ z) + tr.offset
+    better = _result(fallback_objective - 1.0)
+    assert mip_start(tr, better, lp_optimum) is better.z
+    # a heuristic stopped early may hold a worse point: HiGHS then starts from the LP's
+    assert np.array_equal(mip_start(tr, _result(fallback_objective + 1.0), lp_optimum), z)
 
 
 def _result(objective, has_solution=True, dual_bound=-10.0):
