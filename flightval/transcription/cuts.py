@@ -9,7 +9,8 @@ surface at rest on its limit (v+ = 0), which both shipped logics do:
   with v = 0, so the next block's first prediction is p~ = p_lb: the
   surface stays on the stop or rises (Algorithm 1: neither ``lower_rate``
   nor ``upper_position``; exact logic: ``lower_stop`` or ``rising``), and
-  mirrored at the upper stop;
+  mirrored at the upper stop; Algorithm 1's ``lower_rate`` is excluded only
+  in blocks of two samples or more (one sample of it on the limit is feasible);
 - *travel*: a block slewing at its rate limit moves the surface by at least
   (L - 1) c |v_lim|; where that exceeds the travel, no block can (the
   faulted aileron of the reference: 7.2 deg against 4 deg), except, in the
@@ -31,14 +32,17 @@ from flightval.transcription.rows import SparseRows
 from flightval.transcription.tighten import euler_step
 
 #: Per logic: the stop modes (group, lower, upper); the modes that may follow a lower (upper) stop
-#: besides itself, complement modes written as None; the rate-limit modes (group, modes) that the
-#: travel cut forbids, and the stop modes in which they stay allowed.
+#: besides itself, complement modes written as None, and those that may follow it only in a block of
+#: one sample; the rate-limit modes (group, modes) that the travel cut forbids, and the stop modes in
+#: which they stay allowed.
 _SEQUENCES = {
     "algorithm1": {"stop": ("mode", "lower_position", "upper_position"),
                    "after_lower": (None, "upper_rate"), "after_upper": (None, "lower_rate"),
+                   "after_lower_in_one_sample": ("lower_rate",), "after_upper_in_one_sample": ("upper_rate",),
                    "slewing": ("mode", ("lower_rate", "upper_rate")), "slewing_allowed_in": ()},
     "exact": {"stop": ("stop", "lower_stop", "upper_stop"),
               "after_lower": ("rising",), "after_upper": ("falling",),
+              "after_lower_in_one_sample": (), "after_upper_in_one_sample": (),
               "slewing": ("rate_clip", ("low", "high")), "slewing_allowed_in": ("lower_stop", "upper_stop")},
 }
 
@@ -69,7 +73,9 @@ def mode_sequence_rows(tr: Transcription) -> tuple[sp.csr_matrix, np.ndarray, np
             return d[group][block, groups[group].index(mode) - 1]
 
         stop_group, lower_stop, upper_stop = rules["stop"]
-        for stop, allowed in ((lower_stop, rules["after_lower"]), (upper_stop, rules["after_upper"])):
+        for stop, side in ((lower_stop, "after_lower"), (upper_stop, "after_upper")):
+            # a rate mode into the stop puts p+ = p~ on the limit once; its next sample would pass it
+            allowed = rules[side] + (rules[f"{side}_in_one_sample"] if L < 2 else ())
             counts["leaving_stop"] += _leaving_rows(rows, d, groups, column, stop_group, stop, allowed)
         step = euler_step(tr.problem, a)
         lim = a.limits
