@@ -10,6 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from flightval.actuator_logic import Margins
 from flightval.heuristic import point_from_command, simulated_block_modes, solution_block_modes
 from flightval.options import SolverOptions
 from flightval.problem import transcribe
@@ -87,7 +88,9 @@ def test_exact_rule_simulations_satisfy_the_leaving_stop_cuts():
     cut's allowed transition) and held (its other one), never anything else.
     """
     problem = toy_problem([("faulted", 2 * DEG), ("healthy", 20 * DEG)], samples=60, block=1)
-    tr = transcribe(problem, "mld-exact")
+    # the exact rule's own regions (no margin δ): a bang-bang simulation touches a stop within δ of its
+    # boundary at some sample, which the MILP's margins refuse, and the cuts are argued for the rule itself
+    tr = transcribe(problem, "mld-exact", margins=Margins())
     A, lower, upper, counts = mode_sequence_rows(tr)
     assert counts == {"leaving_stop": 2 * 2 * (problem.blocks - 1), "travel": 0}  # no travel cut: L - 1 = 0
     seen = set()
