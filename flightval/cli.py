@@ -228,7 +228,8 @@ def _refine_line(name: str, summary: dict) -> str:
     if summary["refine_message"]:
         return summary["refine_message"]
     if summary["refine_iterations"] == 0:
-        return f"{name}: the linear optimum flies within {summary['tolerance_deg']:g} deg of its prediction; nothing refined"
+        return (f"{name}: the linear optimum flies within {summary['tolerance_deg']:g} deg of its prediction; "
+                "nothing refined")
     count = summary["refine_iterations"]
     return (f"{name}: refinement converged after {count} iteration{'s' if count > 1 else ''} (JSBSim within "
             f"{summary['tolerance_deg']:g} deg of the prediction)")

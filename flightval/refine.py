@@ -29,11 +29,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightval.actuator_logic import Limits
+from flightval.actuator_logic import Limits, Margins
 from flightval.budget import Budget
 from flightval.formulations import formulation as find_formulation
 from flightval.heuristic import pattern_search, simulated_block_modes
 from flightval.linearize import TrajectoryLinearization, discrete_matrices, linearize_along
+from flightval.logics.exact import MARGINS
 from flightval.optimize import FormulationResult, replay_checks
 from flightval.options import SolverOptions
 from flightval.pipeline import ProblemSetup, problem_from_scenario
@@ -51,9 +52,10 @@ from flightval.validate import fly
 DISCRETIZATION = "zoh"
 #: Converged: the flown heading change at tf within this of the prediction (0.1 deg), rad.
 TOLERANCE_RAD = math.radians(0.1)
-#: Where the flown surface is saturated, the nominal prediction is put at least this far
-#: beyond the limit (rad, rad/s), so that rounding in c_k cannot release a stop.
-SATURATION_MARGIN = 1e-6
+#: How far inside the region of its mode the prediction along a flight is put (rad on p~, rad/s on v~):
+#: twice the margin delta the exact logic's MILP keeps (flightval.logics.exact.MARGINS), so that zero
+#: deviation from the flight is a point of that MILP even after the rounding in c_k.
+TARGET_MARGINS = Margins(2 * MARGINS.position, 2 * MARGINS.rate)
 #: Trust region of the first iteration: how far the command may move from the one refined around, rad.
 INITIAL_RADIUS_RAD = math.radians(5.0)
 #: Factors by which the trust region shrinks and grows.
@@ -74,8 +76,8 @@ def _at(value: np.ndarray, limit: float) -> np.ndarray:
 
 
 def saturated_predictions(taylor: np.ndarray, flown: np.ndarray, limits: Limits,
-                          margin: float = SATURATION_MARGIN) -> np.ndarray:
-    """The prediction (p~, v~) of one actuator at every sample that the exact rule maps onto the flown successor.
+                          margins: Margins = TARGET_MARGINS) -> tuple[np.ndarray, np.ndarray]:
+    """The prediction (p~, v~) of one actuator at every sample whose successor is the flown one, and that successor.
 
     Parameters
     ----------
@@ -87,31 +89,49 @@ def saturated_predictions(taylor: np.ndarray, flown: np.ndarray, limits: Limits,
         (N x 2) the flown successor (p+, v+) of each sample.
     limits : Limits
         The actuator's limits, in the same coordinates.
+    margins : Margins
+        How far inside its region each prediction must lie (``position``
+        rad, ``rate`` rad/s).
 
     Returns
     -------
-    ndarray
-        (N x 2): resting on a stop (p+ at a limit, v+ = 0), the Taylor
-        prediction pushed at least ``margin`` into the stop; else p~ = p+ and,
-        where the rate is at its limit, v~ the Taylor rate at least ``margin``
-        beyond it, otherwise v~ = v+. Each is the point of the region whose
-        successor is the flown one (docs/design.md, "The exact discrete
-        actuator rule") nearest the Taylor prediction, up to the margin.
+    (ndarray, ndarray)
+        The predictions (N x 2): resting on a stop (p+ at a limit, v+ = 0),
+        the Taylor prediction pushed at least the margins into the stop;
+        else p~ = p+ and, where the rate is at its limit, v~ the Taylor rate
+        at least the margin beyond it, otherwise v~ = v+; a free v~ is kept
+        the margin inside the rate limits, and p~ the margin below the upper
+        limit unless falling, above the lower one unless rising (the moving
+        regions of :func:`flightval.logics.exact.exact_regions`). Each is the point of the
+        region whose successor is the flown one (docs/design.md, "The exact
+        discrete actuator rule") nearest the Taylor prediction, up to the
+        margins. Then their successors by the exact rule (N x 2): the flown
+        ones, but where the flight passed within the margins of a limit
+        without reaching it, which move onto the margin's edge.
     """
     p_hat, v_hat = taylor[:, 0], taylor[:, 1]
     p_next, v_next = flown[:, 0], flown[:, 1]
+    mp, mv = margins.position, margins.rate
+    lo, hi = limits.position_min, limits.position_max
     resting = np.abs(v_next) <= AT_LIMIT
-    upper, lower = resting & _at(p_next, limits.position_max), resting & _at(p_next, limits.position_min)
-    p_pred = np.where(upper, np.maximum(p_hat, limits.position_max + margin),
-                      np.where(lower, np.minimum(p_hat, limits.position_min - margin), p_next))
-    v_pred = np.where(_at(v_next, limits.rate_max), np.maximum(v_hat, limits.rate_max + margin),
-                      np.where(_at(v_next, limits.rate_min), np.minimum(v_hat, limits.rate_min - margin), v_next))
-    v_pred = np.where(upper, np.maximum(v_hat, margin), np.where(lower, np.minimum(v_hat, -margin), v_pred))
-    return np.column_stack([p_pred, v_pred])
+    upper, lower = resting & _at(p_next, hi), resting & _at(p_next, lo)
+    on_stop = upper | lower
+    free = np.clip(v_next, limits.rate_min + mv, limits.rate_max - mv)
+    v_pred = np.where(_at(v_next, limits.rate_max), np.maximum(v_hat, limits.rate_max + mv),
+                      np.where(_at(v_next, limits.rate_min), np.minimum(v_hat, limits.rate_min - mv), free))
+    v_pred = np.where(upper, np.maximum(v_hat, mv), np.where(lower, np.minimum(v_hat, -mv), v_pred))
+    # moving: rising (v~ >= m) may reach the lower limit and falling the upper one, otherwise m inside both
+    rising, falling = v_pred >= mv, v_pred <= -mv
+    moving = np.clip(p_next, np.where(rising, lo, lo + mp), np.where(falling, hi, hi - mp))
+    p_pred = np.where(upper, np.maximum(p_hat, hi + mp), np.where(lower, np.minimum(p_hat, lo - mp), moving))
+    successor = np.column_stack([np.where(on_stop, p_next, p_pred),
+                                 np.where(on_stop, 0.0, np.clip(v_pred, limits.rate_min, limits.rate_max))])
+    return np.column_stack([p_pred, v_pred]), successor
 
 
 def time_varying_problem(template: OptimalControlProblem, flight: TrajectoryLinearization, trim: TrimPoint,
-                         logic: set[str], discretization: str = DISCRETIZATION) -> tuple[OptimalControlProblem, np.ndarray]:
+                         logic: set[str],
+                         discretization: str = DISCRETIZATION) -> tuple[OptimalControlProblem, np.ndarray]:
     """The problem ``template`` on the model linearized along ``flight``; and the flight, in its coordinates.
 
     Coordinates stay deviations from the trim, so limits, terminal values
@@ -129,7 +149,10 @@ def time_varying_problem(template: OptimalControlProblem, flight: TrajectoryLine
     Returns
     -------
     (OptimalControlProblem, ndarray)
-        The problem, and the flight's states (N+1 x n, deviations from the trim).
+        The problem, and the flight in it (N+1 x n, deviations from the
+        trim), which it reproduces at zero deviation: the flown states, but
+        where a logic actuator passed within the margins of a limit without
+        reaching it (moved onto the margin's edge, :func:`saturated_predictions`).
     """
     model = template.model
     if flight.state_names != model.state_names:
@@ -146,17 +169,18 @@ def time_varying_problem(template: OptimalControlProblem, flight: TrajectoryLine
         A[k], held = discrete_matrices(flight.A[k], np.column_stack([flight.B[k], affine]), template.dt_s,
                                        discretization)
         B[k], taylor_offset[k] = held[:, :m], held[:, m]
-    linear = np.einsum("kij,kj->ki", A, x[:-1]) + np.einsum("kij,kj->ki", B, u)
-    target = x[1:].copy()
+    taylor = np.einsum("kij,kj->ki", A, x[:-1]) + np.einsum("kij,kj->ki", B, u) + taylor_offset
+    target, reference = x[1:].copy(), x.copy()
     for a in template.simulated_actuators():
         if a.name in logic:
             columns = [a.position_index, a.rate_index]
-            target[:, columns] = saturated_predictions((linear + taylor_offset)[:, columns], x[1:, columns],
-                                                       a.limits)
+            target[:, columns], reference[1:, columns] = saturated_predictions(taylor[:, columns], x[1:, columns],
+                                                                               a.limits)
+    linear = np.einsum("kij,kj->ki", A, reference[:-1]) + np.einsum("kij,kj->ki", B, u)
     initial = {s.name: float(value) for s, value in zip(model.states, x[0]) if value != 0.0}
     problem = dataclasses.replace(template, time_varying=TimeVaryingModel(A, B, target - linear),
                                   initial_state=initial)
-    return problem, x
+    return problem, reference
 
 
 def terminal_within(tr: Transcription, allowed: dict[str, float]) -> Transcription:
@@ -416,7 +440,8 @@ class _Refiner:
         return self.model
 
     def solve(self, number: int, best: Iteration, radius_rad: float, budget: Budget):
-        """Iteration ``number``'s command, refined around ``best`` within ``radius_rad``: (Iteration, result or None)."""
+        """Iteration ``number``'s command, refined around ``best`` within ``radius_rad``: (Iteration, result or
+        None)."""
         problem, _ = self.linearized()
         tr, solved = solve_in_trust_region(problem, self.formulation, best.command_rad - self.offset, radius_rad,
                                            self.allowance.predicted(best.flown_terminal_error), self.options, budget,

@@ -21,10 +21,11 @@ from flightval.cli import _print_optimize_table, _refine_line
 from flightval.errors import FlightvalError
 from flightval.heuristic import simulated_block_modes
 from flightval.linearize import linearize_along, state_vector
+from flightval.logics.exact import MARGINS, depth_in_margins
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe
-from flightval.refine import (INITIAL_RADIUS_RAD, SATURATION_MARGIN, SHRINK, TOLERANCE_RAD, Iteration, Refinement,
+from flightval.refine import (INITIAL_RADIUS_RAD, SHRINK, TARGET_MARGINS, TOLERANCE_RAD, Iteration, Refinement,
                               logic_actuators, next_radius, refine_formulation, refine_template, saturated_predictions,
                               terminal_within, time_varying_problem, trust_region)
 from flightval.runfolder import read_refinement, read_run, read_time_history
@@ -97,12 +98,46 @@ def test_zero_deviation_reproduces_the_flight_and_is_a_point_of_the_milp(saturat
     assert len(problem.model.states) == 21
     assert np.max(np.abs(simulated - x)) < 1e-9
     # the MILP at zero deviation: every row and bound holds, the command fixed by a trust region of zero
-    allowed = {s: abs(x[-1, problem.model.state_index(s)] - v) for s, v in problem.terminal.items()}
+    assert _holds_every_row_at_zero_deviation(problem, formulation, x, command) < 1e-9
+
+
+def _holds_every_row_at_zero_deviation(problem, formulation, states, command) -> float:
+    """The largest violation of a row or bound of ``formulation`` on ``problem`` at (``states``, ``command``)
+    and the exact rule's modes, the command fixed by a trust region of zero and the terminal states allowed
+    where ``states`` end."""
+    allowed = {s: abs(states[-1, problem.model.state_index(s)] - v) for s, v in problem.terminal.items()}
     tr = trust_region(terminal_within(transcribe(problem, formulation), allowed), command, 0.0)
-    z = tr.mip_start(x, command, simulated_block_modes(tr, command, "complement") if tr.d_index else None)
+    z = tr.mip_start(states, command, simulated_block_modes(tr, command, "complement"))
     rows = tr.A @ z
-    assert np.max(np.maximum(tr.row_lower - rows, rows - tr.row_upper)) < 1e-9
-    assert np.max(np.maximum(tr.col_lower - z, z - tr.col_upper)) <= 0.0
+    return float(max(np.max(np.maximum(tr.row_lower - rows, rows - tr.row_upper)),
+                     np.max(np.maximum(tr.col_lower - z, z - tr.col_upper))))
+
+
+def test_zero_deviation_keeps_the_exact_milps_margins_where_the_flight_passes_within_them(saturating, along):
+    """The flight edited at two samples of the rudder (free in it): its rate 3e-5 rad/s short of its limit, then
+    its position 1e-6 rad short of its stop at 2e-5 rad/s. The exact MILP keeps every prediction its margin delta
+    inside its region (1e-5 rad, 1e-4 rad/s), where no point has these successors: the model's flight moves them
+    onto the margin's edge, and zero deviation from it is a point of the MILP."""
+    setup, command, _ = saturating
+    flight, template = along
+    rudder = next(a for a in template.simulated_actuators() if a.name == "rudder")
+    p, v, limits = rudder.position_index, rudder.rate_index, rudder.limits
+    offset = setup.trim.value(template.model.states[p].name)
+    x = flight.x.copy()
+    assert np.max(np.abs(x[1:, v])) < 0.5 * limits.rate_max
+    assert np.max(np.abs(x[1:, p] - offset)) < 0.5 * limits.position_max
+    x[31, v] = limits.rate_max - 3e-5
+    x[61, p], x[61, v] = offset + limits.position_max - 1e-6, 2e-5
+    edited = dataclasses.replace(flight, x=x)
+    problem, reference = time_varying_problem(template, edited, setup.trim, logic_actuators(template, "mld-exact"))
+    flown = x - np.array([setup.trim.value(s.name) for s in template.model.states])
+    assert np.argwhere(reference != flown).tolist() == [[31, v], [61, p]]
+    assert 0.0 < flown[31, v] - reference[31, v] < TARGET_MARGINS.rate
+    assert 0.0 < flown[61, p] - reference[61, p] < TARGET_MARGINS.position
+    assert np.max(np.abs(problem.simulate(command)[0] - reference)) < 1e-9
+    assert _holds_every_row_at_zero_deviation(problem, "mld-exact", reference, command) < 1e-9
+    # the flight itself, as it was, is not a point of it
+    assert _holds_every_row_at_zero_deviation(problem, "mld-exact", flown, command) > 1e-6
 
 
 def test_a_surface_on_its_stop_stays_there_for_a_small_change_as_in_jsbsim(saturating, along):
@@ -139,17 +174,43 @@ def test_a_surface_on_its_stop_stays_there_for_a_small_change_as_in_jsbsim(satur
 
 def test_saturated_predictions_map_onto_the_flown_successor_and_keep_the_push():
     limits = Limits(-0.1, 0.1, -0.7, 0.7)
-    # (Taylor p~, v~) and the flown successor (p+, v+): resting on either stop, slewing, free, touching and leaving
-    taylor = np.array([[0.1, 3.0], [-0.1, -2.0], [0.05, 0.9], [0.02, 0.3], [0.11, -0.2], [0.099, 0.01]])
-    flown = np.array([[0.1, 0.0], [-0.1, 0.0], [0.049, 0.7], [0.021, 0.31], [0.1, -0.2], [0.1, 0.0]])
-    predicted = saturated_predictions(taylor, flown, limits)
+    mp, mv = TARGET_MARGINS.position, TARGET_MARGINS.rate
+    # (Taylor p~, v~) and the flown successor (p+, v+): resting on either stop, slewing, free, falling from the upper
+    # limit, arrived on the stop; then pushed onto the stop or beyond the rate limit by less than the margin
+    taylor = np.array([[0.1, 3.0], [-0.1, -2.0], [0.05, 0.9], [0.02, 0.3], [0.11, -0.2], [0.099, 0.01],
+                       [0.1 + 1e-7, 1e-7], [0.05, 0.7 + 1e-7]])
+    flown = np.array([[0.1, 0.0], [-0.1, 0.0], [0.049, 0.7], [0.021, 0.31], [0.1, -0.2], [0.1, 0.0],
+                      [0.1, 0.0], [0.05, 0.7]])
+    predicted, successor = saturated_predictions(taylor, flown, limits)
+    assert successor.tolist() == flown.tolist()
     for (p, v), (p_next, v_next) in zip(predicted, flown):
         assert exact_successor(p, v, limits)[:2] == (p_next, v_next)
-    assert predicted[0].tolist() == [0.1 + SATURATION_MARGIN, 3.0]      # the push into the stop is kept
-    assert predicted[1].tolist() == [-0.1 - SATURATION_MARGIN, -2.0]
-    assert predicted[2].tolist() == [0.049, 0.9]                         # beyond the rate limit by the Taylor rate
-    assert predicted[3].tolist() == [0.021, 0.31]                        # free: the flown successor itself
-    assert predicted[5].tolist() == [0.1 + SATURATION_MARGIN, 0.01]      # arrived on the stop: pushed by the margin
+        # at least the exact MILP's margin delta inside the region it takes (with the margin to spare)
+        assert depth_in_margins(p, v, limits, MARGINS) >= 2.0 - 1e-9
+    assert predicted[0].tolist() == [0.1 + mp, 3.0]      # the push into the stop is kept
+    assert predicted[1].tolist() == [-0.1 - mp, -2.0]
+    assert predicted[2].tolist() == [0.049, 0.9]         # beyond the rate limit by the Taylor rate
+    assert predicted[3].tolist() == [0.021, 0.31]        # free: the flown successor itself
+    assert predicted[4].tolist() == [0.1, -0.2]          # falling: may start from the upper limit
+    assert predicted[5].tolist() == [0.1 + mp, 0.01]     # arrived on the stop: pushed by the margin
+    assert predicted[6].tolist() == [0.1 + mp, mv]
+    assert predicted[7].tolist() == [0.05, 0.7 + mv]
+
+
+def test_a_flight_within_the_margin_of_a_limit_moves_onto_the_margins_edge():
+    """A rate just below its limit, a slow surface just short of its stop: no point of the exact MILP's regions
+    has that successor, so the prediction moves the margin inside and the successor with it, by less than 2 delta."""
+    limits = Limits(-0.1, 0.1, -0.7, 0.7)
+    mp, mv = TARGET_MARGINS.position, TARGET_MARGINS.rate
+    taylor = np.array([[0.05, 0.7 - 3e-5], [0.1 - 1e-6, 2e-5], [-0.1 + 1e-6, 0.3]])
+    flown = np.array([[0.05, 0.7 - 3e-5], [0.1 - 1e-6, 2e-5], [-0.1 + 1e-6, 0.3]])
+    predicted, successor = saturated_predictions(taylor, flown, limits)
+    assert predicted.tolist() == [[0.05, 0.7 - mv], [0.1 - mp, 2e-5], [-0.1 + 1e-6, 0.3]]  # the last: rising
+    for (p, v), moved in zip(predicted, successor):
+        assert depth_in_margins(p, v, limits, MARGINS) >= 2.0 - 1e-9
+        assert exact_successor(p, v, limits)[:2] == tuple(moved)
+    assert np.all(np.max(np.abs(successor - flown), axis=0) <= [mp, mv])
+    assert np.array_equal(successor[2], flown[2])
 
 
 def test_the_time_varying_model_predicts_a_perturbed_flight_better_than_the_trim_model():
@@ -233,7 +294,8 @@ def test_a_refinement_that_does_not_converge_says_so_and_keeps_the_open_loop():
     assert not first.accepted and "terminal phi" in first.rejected
     assert "did not converge" in refinement.message and "keeping iteration 0's command" in refinement.message
     assert f"predicted {math.degrees(first.predicted_psi_tf_rad):.3f}" in refinement.message
-    assert refinement.summary()["psi_tf_refined_nonlinear_deg"] == math.degrees(refinement.iterations[0].flown_psi_tf_rad)
+    open_loop_flown_deg = math.degrees(refinement.iterations[0].flown_psi_tf_rad)
+    assert refinement.summary()["psi_tf_refined_nonlinear_deg"] == open_loop_flown_deg
 
 
 @pytest.fixture(scope="module")
