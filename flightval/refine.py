@@ -424,7 +424,11 @@ class _Refiner:
 
     def judge(self, iteration: Iteration, best: Iteration) -> None:
         """Accept ``iteration`` if it flew at least as well as ``best`` within the terminal allowance; else say why."""
-        if iteration.flown_psi_tf_rad is None:
+        if iteration.step_rad is not None and iteration.step_rad <= NO_STEP_RAD:
+            # the solve ended on the command it started from (out of time): its prediction is that very
+            # flight, so it "agrees" without being refined at all
+            iteration.rejected = "no other command found within the iteration's time"
+        elif iteration.flown_psi_tf_rad is None:
             iteration.rejected = f"left the envelope {iteration.diverged}"
         elif self.sense * iteration.flown_psi_tf_rad > self.sense * best.flown_psi_tf_rad:
             iteration.rejected = f"turned less than iteration {best.number}"
@@ -475,6 +479,10 @@ class _Refiner:
             self.judge(iteration, best)
         iteration.time_s = self.budget.elapsed_s()
         return iteration, candidate, replay
+
+
+#: A refined command that moves no sample by more than this (rad) is the command it was refined around.
+NO_STEP_RAD = 1e-9
 
 
 def agrees(iteration: Iteration) -> bool:

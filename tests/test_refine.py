@@ -256,7 +256,7 @@ def test_the_trust_region_shrinks_where_flight_and_prediction_disagree():
 
 def test_the_refine_key_is_read_checked_and_written():
     scenario = load_scenario(SHORT)
-    assert (scenario.refine.iterations, scenario.refine.time_limit_s) == (5, 60.0)
+    assert (scenario.refine.iterations, scenario.refine.time_limit_s) == (5, 150.0)
     assert load_scenario().refine is None
     written = scenario.to_toml()
     assert "[refine]" in written and Scenario.from_dict(scenario.to_dict()) == scenario
