@@ -153,7 +153,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario).with_overrides(
         aircraft=args.aircraft, time_limit_s=args.time_limit, backend=args.solver, encoding=args.encoding,
-        refine_iterations=args.refine, refine_time_limit_s=args.refine_time_limit)
+        refine_iterations=args.refine, refine_time_limit_s=args.refine_time_limit, work_limit=args.work_limit,
+        refine_work_limit=args.refine_work_limit)
     scenario = _threads_of_this_machine(scenario)
     run = run_optimize(scenario, [args.formulation], out=args.out, aircraft_dir=args.aircraft_dir,
                        progress=not args.quiet)
@@ -176,7 +177,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     if args.json:
         _print_json({"run_dir": str(run.run_dir), **{name: {**{k: row[k] for k in (
             "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
-            "dual_bound_deg")}, **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
+            "dual_bound_deg", "limit_hit", "work", "work_limit")}, **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
             for name, row in table.items()}, "errors": errors, "interrupted": stopped})
     else:
         _print_optimize_table(scenario, table, refined, "flown" if nonlinear else "stopped" if stopped else None)
@@ -189,6 +190,8 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
+#: How the table names what stopped a search (the summary's ``limit_hit``).
+_LIMIT_WORDS = {None: "none (it ended)", "work": "work (reproducible)", "time": "clock (not reproducible)"}
 #: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
 _REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "refine_iterations", "refine_converged",
                 "refine_message")
@@ -205,14 +208,23 @@ def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | Non
           f"encoding {scenario.solver.encoding}")
     extra = f"{'refined':>10s}{'ref. flown':>11s}" if refined else ""
     print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'nonlinear':>11s}{extra}{'time s':>9s}  "
-          f"{'status':<11s}{'gap':>9s}")
+          f"{'status':<11s}{'gap':>11s}{'work':>10s}  limit")
     for name, row in table.items():
         gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
         columns = (f"{_num(refined[name]['psi_tf_refined_deg'], '10.3f')}"
                    f"{_num(refined[name]['psi_tf_refined_nonlinear_deg'], '11.3f')}") if name in refined else ""
         print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
               f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{columns}{_num(row['solve_time_s'], '9.1f')}  "
-              f"{row['status']:<11s}{gap:>9s}")
+              f"{row['status']:<11s}{gap:>11s}{row['work']:>10d}  {_LIMIT_WORDS[row['limit_hit']]}")
+    print("  work: work units spent (one per LP iteration; README, \"Same inputs, same answer\"); limit: what "
+          "stopped the search")
+    if any(row["limit_hit"] == "time" for row in table.values()):
+        print("  the clock stopped a search: that answer depends on the machine's speed and load (give the scenario "
+              "a solver.work_limit, or raise its time_limit_s, the safety cap)")
+    gaps = [f"{name} {100 * row['gap']:.0f} %" for name, row in table.items() if row["gap"] is not None]
+    print("  quality: " + (f"HiGHS's bound leaves a gap of {', '.join(gaps)}" if gaps else "no bound was computed")
+          + "; on the instances HiGHS closes, the search's distance to the certified optimum is measured by "
+          "benchmarks/certified.py (README, \"How good the answer is\")")
     print("  simulated: the same command through the exact discrete actuator rule")
     print({"flown": "  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)",
            "stopped": "  nonlinear: not flown (Ctrl-C)"}.get(
@@ -424,7 +436,10 @@ def _add_optimize_command(commands) -> None:
                    help="which problem to solve (default: both; mld is the paper's Algorithm 1)")
     p.add_argument("--time-limit", type=float, default=None,
                    help="MILP time limit, s (default: the scenario's solver.time_limit_s; the LP has its own, "
-                        "solver.lp_time_limit_s)")
+                        "solver.lp_time_limit_s); with a work limit, a safety cap")
+    p.add_argument("--work-limit", type=_positive_int, default=None, metavar="UNITS",
+                   help="MILP work limit in work units, one per LP iteration (default: the scenario's "
+                        "solver.work_limit): the same answer on any machine, idle or loaded")
     p.add_argument("--solver", default=None, choices=("highspy", "casadi"),
                    help="HiGHS through highspy (MIP start) or through CasADi (default: the scenario's)")
     p.add_argument("--encoding", default=None, choices=ENCODINGS,
@@ -442,6 +457,9 @@ def _add_optimize_command(commands) -> None:
     p.add_argument("--refine-time-limit", type=float, default=None, metavar="S",
                    help="seconds the refinement of one formulation may take (default: the scenario's "
                         "[refine] time_limit_s, else the MILP time limit per iteration)")
+    p.add_argument("--refine-work-limit", type=_positive_int, default=None, metavar="UNITS",
+                   help="work units the refinement of one formulation may take (default: the scenario's "
+                        "[refine] work_limit, else the MILP work limit per iteration)")
     _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the scenario's "
                                    "aircraft key (checked against the scenario as a file would be)")
     p.set_defaults(handler=_cmd_optimize)

@@ -37,19 +37,24 @@ from flightval.actuator_logic import Limits, Logic, Margins
 from flightval.budget import Budget
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem, Transcription
-from flightval.solve import FixedBinaryLP, SolveResult, solve
+from flightval.solve import BRANCH_AND_BOUND_NODE_WORK, FixedBinaryLP, SolveResult, row_violation, solve
 
 #: Amplifications of the LP's command tried as starting points, in this order (README, "Solving":
 #: the stronger commands start nearer the stops the optimum rests on).
 AMPLIFICATIONS = (5.0, 3.0, 10.0, 2.0, 1.5, 1.0)
-#: Time limit of one pattern's LP, s.
+#: Time limit of one pattern's LP, s; counted in work, a safety cap that says when it bit. HiGHS's
+#: dual simplex can lose its way on an infeasible pattern (status "Unknown", primal infeasibilities
+#: of 1e12): on the reference's 2 s horizon one such LP ran 40 s for 504 iterations, a work no
+#: iteration limit bounds, so the clock does, and the run reports it (limit "time").
 PATTERN_TIME_LIMIT_S = 10.0
 #: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
 #: to 1100 and a cold solve about 6300; a time cap instead (the cold solve's time) cut off, on a
 #: loaded machine, the very LPs that improved.
 WARM_ITERATION_LIMIT = 3000
-#: Time limit of a pattern's sub-MILP (some blocks left to the solver), s.
+#: Time limit of a pattern's sub-MILP (some blocks left to the solver), s; counted in work, its work
+#: (flightval.budget.WORK_UNIT): a few nodes of branch and bound.
 SUB_MILP_TIME_LIMIT_S = 2.0
+SUB_MILP_WORK = 5 * BRANCH_AND_BOUND_NODE_WORK
 #: A point built from a simulation must hold every row of the MILP to this (the solver's units).
 POINT_TOLERANCE = 1e-9
 #: A position or rate within this of its limit counts as at the limit (rad, rad/s).
@@ -78,10 +83,11 @@ class HeuristicResult:
     block_modes: dict[str, list[str]] | None
     tried: list[dict]
     time_s: float
-    improvements: list = dataclasses.field(default_factory=list)  # (s since the budget began, objective)
+    improvements: list = dataclasses.field(default_factory=list)  # (s, work, objective) since the budget began
     commands: list = dataclasses.field(default_factory=list)      # the improving commands, best last
     points: list = dataclasses.field(default_factory=list)        # the improving points (z), best last
     cold_lp_s: float | None = None  # how long the first (cold) pattern LP took, s; None if none ran
+    cold_lp_work: int | None = None  # and its work units
 
 
 def simulated_block_modes(tr: Transcription, control: np.ndarray, mixed: str = "free",
@@ -160,13 +166,6 @@ def _joint_modes(logic, valid: list[dict], preferred: dict[str, tuple[str, ...]]
         return dict.fromkeys(names), 0
     best = max(counts, key=lambda c: (counts[c], [-preferred[g].index(m) for g, m in zip(names, c)]))
     return dict(zip(names, best)), counts[best]
-
-
-def row_violation(tr: Transcription, z: np.ndarray) -> float:
-    """How far ``z`` is from satisfying every row and column bound of ``tr`` (0 when it does)."""
-    rows = tr.A @ z
-    return float(max(np.max(tr.row_lower - rows, initial=0.0), np.max(rows - tr.row_upper, initial=0.0),
-                     np.max(tr.col_lower - z, initial=0.0), np.max(z - tr.col_upper, initial=0.0)))
 
 
 def point_from_command(tr: Transcription, control: np.ndarray) -> SolveResult | None:
@@ -312,7 +311,7 @@ class _PatternSearch:
         self.best: SolveResult | None = None
         self.best_modes = self.best_reduced_costs = None
         self.tried, self.seen, self.improvements, self.commands, self.points = [], set(), [], [], []
-        self.cold_lp_s = None
+        self.cold_lp_s = self.cold_lp_work = None
 
     def offer(self, result: SolveResult, modes: Pattern, reduced_costs: np.ndarray | None = None) -> bool:
         """Keep ``result`` (a point with ``modes``) if it beats the best; returns whether it did.
@@ -328,11 +327,12 @@ class _PatternSearch:
                 self.best, self.best_reduced_costs = result, reduced_costs
             return False
         self.best, self.best_modes, self.best_reduced_costs = result, modes, reduced_costs
-        self.improvements.append((self.budget.elapsed_s(), result.objective))
+        self.improvements.append((self.budget.elapsed_s(), self.budget.work_spent(), result.objective))
         self.commands.append(self.tr.unpack(result.z)[1])
         self.points.append(result.z)
         if self.log:
-            self.log(f"{result.objective:.3f} after {self.budget.elapsed_s():.1f} s ({len(self.tried)} patterns)")
+            self.log(f"{result.objective:.3f} after {self.budget.elapsed_s():.1f} s, {self.budget.work_spent()} work "
+                     f"units ({len(self.tried)} patterns)")
         return True
 
     def evaluate(self, pattern: Pattern) -> tuple[SolveResult, bool]:
@@ -344,14 +344,16 @@ class _PatternSearch:
         # one sub-problem may not eat the budget: the next pattern may be better
         if free_blocks:
             result = solve(fixed, "highspy", self.options,
-                           budget=self.budget.phase("pattern", at_most_s=SUB_MILP_TIME_LIMIT_S))
+                           budget=self.budget.phase("pattern", at_most_s=SUB_MILP_TIME_LIMIT_S,
+                                                    at_most_work=SUB_MILP_WORK))
         else:
             # a warm solve is cut off by its simplex iterations, which do not depend on the machine's load
-            iterations = None if self.cold_lp_s is None else WARM_ITERATION_LIMIT
-            result = self.fixed_lp.solve(fixed.col_lower[tr.integer],
-                                         self.budget.grant("pattern", at_most_s=PATTERN_TIME_LIMIT_S), iterations)
+            allowance = self.budget.grant("pattern", at_most_s=PATTERN_TIME_LIMIT_S,
+                                          at_most_work=None if self.cold_lp_s is None else WARM_ITERATION_LIMIT)
+            result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work)
+            self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" else None)
             if self.cold_lp_s is None:
-                self.cold_lp_s = result.solve_time_s
+                self.cold_lp_s, self.cold_lp_work = result.solve_time_s, result.work
         self.tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s,
                            "free_blocks": free_blocks, "iterations": None if free_blocks else self.fixed_lp.iterations})
         if not result.has_solution:
@@ -490,7 +492,8 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
         if search.as_it_stands(start):
             break
     return HeuristicResult(search.best, search.best_modes, search.tried, budget.elapsed_s() - started,
-                           search.improvements, search.commands, search.points, search.cold_lp_s)
+                           search.improvements, search.commands, search.points, search.cold_lp_s,
+                           search.cold_lp_work)
 
 
 def carried_pattern(source: Transcription, z: np.ndarray, tr: Transcription) -> Pattern:

@@ -143,6 +143,6 @@ def diagnose(problem: OptimalControlProblem, scenario: Scenario, options: Solver
     for relaxation in relaxations(problem, scenario):
         verdict = "undecided" if budget.exhausted else feasibility(
             with_conditions_of(lp, relaxation.problem), options,
-            budget.grant("relaxation", at_most_s=VARIANT_TIME_LIMIT_S))
+            budget.grant("relaxation", at_most_s=VARIANT_TIME_LIMIT_S).seconds)
         verdicts[verdict].append(relaxation.what)
     return Diagnosis(*(tuple(verdicts[v]) for v in ("feasible", "infeasible", "undecided")))

@@ -64,6 +64,10 @@ class FormulationResult:
     total_time_s: float = 0.0
     timeline: list = field(default_factory=list)
     guide: Guide | None = None  # its points, for another formulation's heuristic
+    #: what stopped the search: "time" (the clock: not reproducible), "work" (its work limit), None (it ended)
+    limit_hit: str | None = None
+    work: int = 0               # work units spent (flightval.budget.WORK_UNIT)
+    work_limit: int | None = None  # the work it could spend (None: counted in seconds)
 
     def value(self, state: str, simulated: bool = False) -> np.ndarray:
         X = self.simulated_states if simulated else self.states
@@ -89,7 +93,8 @@ class FormulationResult:
     def summary(self) -> dict:
         return {"formulation": self.name, "psi_tf_deg": self.psi_tf_deg,
                 "psi_tf_simulated_deg": self.psi_tf_simulated_deg, "status": self.solve.status,
-                "solve_time_s": self.total_time_s, "gap": self.solve.gap,
+                "solve_time_s": self.total_time_s, "gap": self.solve.gap, "limit_hit": self.limit_hit,
+                "work": self.work, "work_limit": self.work_limit,
                 "objective_deg": self.solve.objective, "dual_bound_deg": self.solve.dual_bound,
                 "solver": self.solve.to_dict(), "size": self.transcription.stats,
                 "actuator_models": self.actuator_models(),
@@ -99,7 +104,7 @@ class FormulationResult:
 def not_run_summary(name: str) -> dict:
     """The summary of a formulation that was never started: :meth:`FormulationResult.summary`'s keys, no values."""
     return {"formulation": name, "psi_tf_deg": None, "psi_tf_simulated_deg": None, "status": NOT_RUN,
-            "solve_time_s": 0.0, "gap": None, "objective_deg": None, "dual_bound_deg": None, "solver": None,
+            "solve_time_s": 0.0, "gap": None, "limit_hit": None, "work": 0, "work_limit": None, "objective_deg": None, "dual_bound_deg": None, "solver": None,
             "size": None, "actuator_models": None, "checks": {}, "heuristic": None}
 
 
@@ -334,7 +339,10 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
         ``timeline`` lists (seconds since the start, incumbent in deg) as better commands were found.
     """
     is_milp = formulation(name).is_milp
-    budget = budget if budget is not None else Budget(options.time_limit_s if is_milp else options.lp_time_limit_s)
+    if budget is None:
+        # an LP is solved to its optimum, the same on any machine: only a MILP's search draws from a work limit
+        budget = (Budget(options.time_limit_s, work_limit=options.work_limit) if is_milp
+                  else Budget(options.lp_time_limit_s))
     lp = None if lp_result is None or lp_result.control is None else (lp_result.states, lp_result.control)
     log = _log if progress else None
     found = search(problem, name, options, budget, lp_optimum=lp, transcription_options=transcription_options,
@@ -348,8 +356,10 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
         result.states, result.control, result.modes = found.transcription.unpack(found.solve.z)
         result.simulated_states, result.checks = replay_checks(problem, result)
     result.total_time_s = budget.elapsed_s()
+    result.limit_hit = budget.limit_hit
+    result.work, result.work_limit = budget.work_spent(), budget.work_limit
     if log:
-        log(_outcome(result, is_milp, budget.limit_s))
+        log(_outcome(result, is_milp, budget))
     return result
 
 
@@ -367,15 +377,21 @@ def _by_interior_point(found, options: SolverOptions, budget: Budget) -> SolveRe
                                               "point", solve_time_s=first.solve_time_s + again.solve_time_s)
 
 
-def _outcome(result: FormulationResult, is_milp: bool, limit_s: float) -> str:
-    """The progress line that ends a formulation: status, objective (and bound and gap), time against its limit."""
+def _outcome(result: FormulationResult, is_milp: bool, budget: Budget) -> str:
+    """The progress line that ends a formulation: status, objective (and bound and gap), time and work
+    against their limits, and which limit stopped it."""
     s = result.solve
     text = f"{result.name}: {s.status}"
     text += f", objective {s.objective:.3f} deg" if s.has_solution else ", no solution"
     if is_milp:
         bound = f"{s.dual_bound:.3f} deg" if s.dual_bound is not None else "none"
         text += f", bound {bound}, gap " + (f"{100 * s.gap:.2f} %" if s.gap is not None else "-")
-    return text + f", after {result.total_time_s:.1f} s of its {limit_s:g} s"
+    text += f", after {result.total_time_s:.1f} s of its {budget.limit_s:g} s"
+    if budget.in_work:
+        text += f", {result.work} of {budget.work_limit} work units"
+    if result.limit_hit == "time":
+        text += "; stopped by the clock: not reproducible" + ("" if budget.in_work else " (no work limit)")
+    return text
 
 
 class _Diagnosis:
@@ -419,11 +435,20 @@ def failure(result: FormulationResult, options: SolverOptions, lp: SolveResult |
     if s.status == "time_limit" and not is_milp:
         return (f"{name}: the LP was not solved within its time limit of {options.lp_time_limit_s:g} s; raise "
                 "solver.lp_time_limit_s in the scenario")
-    if s.status == "time_limit":
-        return (f"{name}: no feasible command found within the time limit of {options.time_limit_s:g} s, and no "
-                f"proof that none exists ({_why_no_start(lp, diagnosis)}); raise --time-limit")
+    if s.status in ("time_limit", "work_limit"):
+        return (f"{name}: no feasible command found within {_which_limit(result, options)}, and no "
+                f"proof that none exists ({_why_no_start(lp, diagnosis)}); raise "
+                + ("--work-limit" if result.limit_hit == "work" else "--time-limit"))
     return (f"{name}: HiGHS ended without a solution and without a verdict on feasibility (HiGHS: {s.message}); "
             "this is numerical trouble in HiGHS, not a property of the problem")
+
+
+def _which_limit(result: FormulationResult, options: SolverOptions) -> str:
+    """The limit that stopped a MILP's search, in words: its work limit, or its time limit (the safety cap)."""
+    if result.limit_hit == "work":
+        return f"the work limit of {result.work_limit} work units"
+    cap = " (the safety cap of its work limit)" if result.work_limit is not None else ""
+    return f"the time limit of {options.time_limit_s:g} s{cap}"
 
 
 def _what_the_lp_says(result: FormulationResult, lp: SolveResult | None, diagnosis) -> str:

@@ -17,7 +17,7 @@ HEURISTIC_SHARE = 0.5
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Time limits (s), relative MIP gap, HiGHS threads, backend, the MLD logic's encoding, heuristic share.
+    """Time and work limits, relative MIP gap, HiGHS threads, backend, the MLD logic's encoding, heuristic share.
 
     ``time_limit_s`` is a MILP's (heuristic, branch and bound, polish),
     ``lp_time_limit_s`` the LP formulation's. ``encoding`` names how the
@@ -26,7 +26,10 @@ class SolverOptions:
     option for LPs (``"choose"``: its dual simplex; ``"ipm"``: interior point).
     ``heuristic_share`` is the share of a MILP's time (after its
     transcription) that the pattern heuristic gets before branch and bound
-    (:mod:`flightval.search`).
+    (:mod:`flightval.search`). ``work_limit`` is a MILP's work, in work units
+    (:data:`flightval.budget.WORK_UNIT`): given, every phase draws from it and
+    the same inputs give the same answer on any machine, ``time_limit_s``
+    being a safety cap; None counts the MILP's budget in seconds.
     """
 
     time_limit_s: float = 120.0
@@ -37,3 +40,4 @@ class SolverOptions:
     lp_time_limit_s: float = 600.0
     lp_method: str = "choose"
     heuristic_share: float = HEURISTIC_SHARE
+    work_limit: int | None = None

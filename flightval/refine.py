@@ -398,7 +398,7 @@ class _Refiner:
         self.setup, self.template, self.formulation, self.log = setup, template, formulation, log
         scenario = setup.scenario
         self.sense = 1.0 if scenario.objective.sense == "minimize" else -1.0
-        self.budget = Budget(scenario.refine_time_limit_s)
+        self.budget = Budget(scenario.refine_time_limit_s, work_limit=scenario.refine_work_limit)
         # the LPs of these problems are solved cold a few times each: the interior point is the quicker
         self.options = dataclasses.replace(scenario.solver, lp_method="ipm")
         self.offset = setup.trim.value(template.control)

@@ -61,6 +61,15 @@ says per formulation whether it was ``solved``: that, not the presence of a
 CSV, decides what validate replays, and a solved formulation without its CSV
 is refused too.
 
+**What stopped a search.** Each formulation's summary has ``"limit_hit"``:
+``"work"`` (its work limit, ``solver.work_limit``: the same scenario,
+versions and thread count give the same answer on any machine), ``"time"``
+(the clock stopped a phase, the time limit being the budget or its safety
+cap: that answer is not reproducible) or null (every phase ended by itself),
+with ``"work"`` (work units spent) and ``"work_limit"`` (null: the budget was
+counted in seconds). A branch and bound stopped by its work ends with status
+``"work_limit"``.
+
 **Interrupted runs.** Ctrl-C (:mod:`flightval.interrupt`) stops a run, which
 then still writes summary.json last, every file it lists whole, but with
 ``"complete": false``, ``"interrupted": true`` and ``"interrupted_during"``

@@ -95,8 +95,8 @@ _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
 _SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
-#: The optional [refine] table: ``iterations`` required, ``time_limit_s`` optional.
-_REFINE_KEYS = ("iterations", "time_limit_s")
+#: The optional [refine] table: ``iterations`` required, ``time_limit_s`` and ``work_limit`` optional.
+_REFINE_KEYS = ("iterations", "time_limit_s", "work_limit")
 #: Iterations of refinement when ``--refine`` is given without a number.
 DEFAULT_REFINE_ITERATIONS = 5
 #: Keys a [solver] table may leave out, with the value it then gets.
@@ -113,6 +113,11 @@ MAX_FINAL_TIME_S = 3600.0
 MAX_ANGLE_DEG = 180.0
 #: A week; a solve that long is a cluster job's, not flightval's.
 MAX_TIME_LIMIT_S = 7 * 86400.0
+#: The largest work limit accepted (work units, flightval.budget.WORK_UNIT): a week of this
+#: 2-core machine's LP iterations, at about 1 ms each on the reference, is under 1e9.
+MAX_WORK_LIMIT = 10**9
+#: The [solver] table's optional work limit (work units); without it a MILP's budget is counted in seconds.
+_SOLVER_WORK_KEY = "work_limit"
 #: HiGHS threads a file may ask for; optimize uses at most the machine's processors (and says so).
 MAX_THREADS = 256
 
@@ -203,10 +208,12 @@ class ActuatorLimits:
 class RefineSettings:
     """Refinement of each formulation's command on the nonlinear aircraft (docs/design.md, "Refining on the
     nonlinear aircraft"): at most ``iterations`` iterations, all of them within ``time_limit_s`` seconds
-    per formulation (None: the solver's time limit per iteration, see :attr:`Scenario.refine_time_limit_s`)."""
+    and ``work_limit`` work units per formulation (None: the solver's limit per iteration, see
+    :attr:`Scenario.refine_time_limit_s` and :attr:`Scenario.refine_work_limit`)."""
 
     iterations: int
     time_limit_s: float | None = None
+    work_limit: int | None = None
 
 
 @dataclass(frozen=True)
@@ -251,6 +258,17 @@ class Scenario:
             return self.refine.time_limit_s
         return self.refine.iterations * self.solver.time_limit_s
 
+    @property
+    def refine_work_limit(self) -> int | None:
+        """Work units the refinement of one formulation may take: ``[refine] work_limit``, else the solver's
+        work limit for each iteration. None without refinement, or without a work limit (counted in seconds).
+        """
+        if self.refine is None:
+            return None
+        if self.refine.work_limit is not None:
+            return self.refine.work_limit
+        return None if self.solver.work_limit is None else self.refine.iterations * self.solver.work_limit
+
     def to_dict(self) -> dict:
         """The scenario in its file's layout and units (degrees, g, the unit in every key), for JSON.
 
@@ -280,10 +298,12 @@ class Scenario:
             "solver": {"time_limit_s": self.solver.time_limit_s, "mip_gap": self.solver.mip_gap,
                        "threads": self.solver.threads, "backend": self.solver.backend,
                        "encoding": self.solver.encoding, "lp_time_limit_s": self.solver.lp_time_limit_s,
-                       "heuristic_share": self.solver.heuristic_share},
+                       "heuristic_share": self.solver.heuristic_share,
+                       **({} if self.solver.work_limit is None else {"work_limit": self.solver.work_limit})},
             **({} if self.refine is None else {"refine": {
                 "iterations": self.refine.iterations,
-                **({} if self.refine.time_limit_s is None else {"time_limit_s": self.refine.time_limit_s})}}),
+                **({} if self.refine.time_limit_s is None else {"time_limit_s": self.refine.time_limit_s}),
+                **({} if self.refine.work_limit is None else {"work_limit": self.refine.work_limit})}}),
         }
 
     @classmethod
@@ -322,7 +342,8 @@ class Scenario:
                        threads: int | None = None, backend: str | None = None,
                        encoding: str | None = None, lp_time_limit_s: float | None = None,
                        heuristic_share: float | None = None, refine_iterations: int | None = None,
-                       refine_time_limit_s: float | None = None) -> Scenario:
+                       refine_time_limit_s: float | None = None, work_limit: int | None = None,
+                       refine_work_limit: int | None = None) -> Scenario:
         """A copy with some values replaced, validated as a file would be.
 
         Parameters
@@ -337,9 +358,9 @@ class Scenario:
             Horizon samples and the length of a binary block, in samples.
         discretization : str, optional
             ``"euler"`` or ``"zoh"``.
-        time_limit_s, mip_gap, threads, backend, encoding, lp_time_limit_s, heuristic_share : optional
+        time_limit_s, mip_gap, threads, backend, encoding, lp_time_limit_s, heuristic_share, work_limit : optional
             Solver options, as in :class:`SolverOptions`.
-        refine_iterations, refine_time_limit_s : optional
+        refine_iterations, refine_time_limit_s, refine_work_limit : optional
             The ``[refine]`` table's keys (either creates the table; see :class:`RefineSettings`).
 
         Returns
@@ -359,12 +380,13 @@ class Scenario:
                         "binary_block_samples": binary_block_samples, "discretization": discretization},
             "solver": {"time_limit_s": time_limit_s, "mip_gap": mip_gap, "threads": threads,
                        "backend": backend, "encoding": encoding, "lp_time_limit_s": lp_time_limit_s,
-                       "heuristic_share": heuristic_share},
+                       "heuristic_share": heuristic_share, "work_limit": work_limit},
         }
         data = self.to_dict()
         if aircraft is not None:
             data["aircraft"] = aircraft
-        refine = {"iterations": refine_iterations, "time_limit_s": refine_time_limit_s}
+        refine = {"iterations": refine_iterations, "time_limit_s": refine_time_limit_s,
+                  "work_limit": refine_work_limit}
         if any(value is not None for value in refine.values()):
             overrides["refine"] = refine
             data.setdefault("refine", {"iterations": DEFAULT_REFINE_ITERATIONS})
@@ -470,13 +492,21 @@ def _refine(data) -> RefineSettings | None:
     unknown = [key for key in (data if isinstance(data, dict) else ()) if key not in _REFINE_KEYS]
     if unknown:
         raise Invalid(f"unknown key 'refine.{unknown[0]}' (known: {', '.join(_REFINE_KEYS)}; "
-                      "time_limit_s is optional)")
+                      "time_limit_s and work_limit are optional)")
     if isinstance(data, dict) and "iterations" not in data:
-        raise Invalid("missing key 'refine.iterations' (a [refine] table needs it; time_limit_s is optional)")
+        raise Invalid("missing key 'refine.iterations' (a [refine] table needs it; time_limit_s and work_limit "
+                      "are optional)")
     r = Table(data, "refine", present)
     limit = (_within(r, "time_limit_s", r.positive("time_limit_s"), (0.0, MAX_TIME_LIMIT_S),
                      "a week at most, as for solver.time_limit_s", " s") if "time_limit_s" in present else None)
-    return RefineSettings(iterations=r.integer("iterations"), time_limit_s=limit)
+    work = _work_limit(r) if "work_limit" in present else None
+    return RefineSettings(iterations=r.integer("iterations"), time_limit_s=limit, work_limit=work)
+
+
+def _work_limit(table: Table) -> int:
+    """A table's ``work_limit``: a whole number of work units, at least 1."""
+    return _within(table, "work_limit", table.integer("work_limit"), (1, MAX_WORK_LIMIT),
+                   "work units (one per LP iteration): a week of this machine's iterations is fewer")
 
 
 def _within(table: Table, key: str, value: float, bounds: tuple[float, float], why: str, unit: str = "") -> float:
@@ -553,7 +583,7 @@ def _build(top: Table) -> Scenario:
         rate = t.limits_rad("rate_limit_deg_s", contains_zero="a surface at rest has zero rate")
         actuators[actuator] = ActuatorLimits(*position, *rate, saturation=t.choice("saturation", SATURATIONS))
 
-    solver = _solver(top.table("solver", _SOLVER_KEYS, optional=tuple(_SOLVER_DEFAULTS)))
+    solver = _solver(top.table("solver", _SOLVER_KEYS, optional=(*_SOLVER_DEFAULTS, _SOLVER_WORK_KEY)))
 
     return Scenario(name=name, description=description, aircraft=aircraft,
                     flight_condition=flight_condition, horizon=horizon, controls=controls,
@@ -603,8 +633,9 @@ def _solver(s: Table) -> SolverOptions:
     if not 0.0 <= heuristic_share <= 1.0:
         raise Invalid(f"solver.heuristic_share must be in [0, 1] (the heuristic's share of a MILP's time), "
                       f"got {s.data['heuristic_share']}")
+    work_limit = _work_limit(s) if _SOLVER_WORK_KEY in s.data else None
     return SolverOptions(time_limit_s=time_limit_s, lp_time_limit_s=lp_time_limit_s, mip_gap=mip_gap,
-                         heuristic_share=heuristic_share,
+                         heuristic_share=heuristic_share, work_limit=work_limit,
                          threads=_within(s, "threads", s.integer("threads"), (1, MAX_THREADS),
                                          "optimize uses at most the processors of the machine it runs on"),
                          backend=s.choice("backend", BACKENDS), encoding=s.choice("encoding", ENCODINGS))
@@ -640,7 +671,8 @@ _KEY_COMMENTS = {
     "state": "final value of this state",
     "saturation": '"mld" (saturates as logic) or "constraints" (must never saturate)',
     "mip_gap": "relative",
-    "time_limit_s": "the MILPs' (heuristic, branch and bound, polish)",
+    "time_limit_s": "the MILPs' (heuristic, branch and bound, polish); with work_limit, a safety cap",
+    "work_limit": "work units per MILP (one per LP iteration): the same answer on any machine (optional)",
     "lp_time_limit_s": "the LP's (optional, default 600)",
     "backend": one_of(BACKENDS),
     "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
@@ -648,6 +680,7 @@ _KEY_COMMENTS = {
     "iterations": "refinement on the nonlinear aircraft, at most this many iterations",
     # a key of the same name in another table: its table's path first
     "refine.time_limit_s": "all iterations of one formulation (optional; default iterations x solver's)",
+    "refine.work_limit": "work units of all iterations of one formulation (optional; default iterations x solver's)",
 }
 
 

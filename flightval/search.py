@@ -72,8 +72,9 @@ Log = Callable[[str], None]
 class SearchResult:
     """One formulation solved: its transcription, the final solve, the heuristic's record, the timeline.
 
-    ``timeline`` lists (seconds since the budget began, objective in deg)
-    as better points of this MILP were found (heuristic, then HiGHS);
+    ``timeline`` lists (seconds and work units since the budget began,
+    objective in deg) as better points of this MILP were found (heuristic,
+    then HiGHS; work None within branch and bound, which reports none);
     ``heuristic`` is None where no heuristic ran (an LP, no LP optimum);
     ``points`` are its improving points (z of ``transcription``), best
     last: what another formulation's heuristic may start from
@@ -96,6 +97,7 @@ class HeuristicOutcome:
     timeline: list
     points: list = field(default_factory=list)
     cold_lp_s: float | None = None  # the MILP's first pattern LP, s: what HiGHS's setup on it is estimated by
+    cold_lp_work: int | None = None  # and its work units
 
 
 @dataclass
@@ -148,17 +150,21 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
         start = mip_start(tr, heuristic.best, lp_optimum)
     solve_started_s = budget.elapsed_s()
     printer = ProgressPrinter(formulation) if log and is_mip else None
-    # HiGHS's presolve and first factorization do not look at the clock; a cold LP of the same
-    # matrix is what that setup is measured by (README, "Solving")
+    # counted in seconds: HiGHS's presolve and first factorization do not look at the clock; a cold
+    # LP of the same matrix is what that setup is measured by (README, "Solving")
+    # counted in work, the root node's LP is bounded by no node limit: the same cold LP is its estimate
     setup_s = heuristic.cold_lp_s if heuristic is not None and heuristic.cold_lp_s is not None else 0.0
-    result = solve(tr, options.backend, options, progress=printer, mip_start=start, budget=budget, setup_s=setup_s)
+    setup_work = heuristic.cold_lp_work if heuristic is not None and heuristic.cold_lp_work is not None else 0
+    result = solve(tr, options.backend, options, progress=printer, mip_start=start, budget=budget, setup_s=setup_s,
+                   setup_work=setup_work)
     timeline = list(heuristic.timeline) if heuristic else []
-    timeline += [(solve_started_s + t, incumbent) for t, incumbent, _ in result.history or [] if incumbent is not None]
+    timeline += [(solve_started_s + t, None, incumbent) for t, incumbent, _ in result.history or []
+                 if incumbent is not None]
     points = list(heuristic.points) if heuristic else []
     if heuristic is not None:
         result = keep_heuristic_incumbent(result, heuristic.best)
     if result.has_solution:
-        timeline.append((budget.elapsed_s(), result.objective))
+        timeline.append((budget.elapsed_s(), budget.work_spent(), result.objective))
         if heuristic is None or heuristic.best is None or result.objective < heuristic.best.objective - 1e-9:
             points.append(result.z)
     return SearchResult(tr, result, heuristic.summary if heuristic else None, timeline, points)
@@ -223,7 +229,8 @@ def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], 
                                 starts=carried_starts(guide, tr), restarts=False)
     summary.update({"time_s": budget.spent_s(), "patterns_tried": len(native.tried),
                     "best_deg": native.best.objective if native.best else None, "cold_lp_s": native.cold_lp_s})
-    return HeuristicOutcome(native.best, summary, list(native.improvements), list(native.points), native.cold_lp_s)
+    return HeuristicOutcome(native.best, summary, list(native.improvements), list(native.points), native.cold_lp_s,
+                            native.cold_lp_work)
 
 
 def carried_starts(guide: Guide, tr: Transcription) -> list[Start]:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 import sys
 import tempfile
 import threading
@@ -27,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from flightval import interrupt
-from flightval.budget import MINIMUM_SOLVE_S, Budget
+from flightval.budget import MINIMUM_SOLVE_S, MINIMUM_SOLVE_WORK, Allowance, Budget
 from flightval.console import c_stdout_to
 from flightval.errors import FlightvalError
 from flightval.options import BACKENDS, SolverOptions
@@ -39,8 +38,25 @@ from flightval.problem import Transcription
 #: is why every MIP solution is polished (see polish). Tighter (1e-8) made HiGHS 1.16's MIP
 #: presolve declare feasible fixed-command instances infeasible.
 FEASIBILITY_TOLERANCE = 1e-7
-#: Share of a MILP solve's time kept for its polish (an LP of the same size, solved cold).
+#: Share of a MILP solve's time (or work) kept for its polish (an LP of the same size, solved cold).
 POLISH_SHARE = 0.1
+#: Work units a branch-and-bound node is granted for. Counted in work, branch and bound is stopped
+#: by HiGHS's own node limit (``mip_max_nodes``), the one limit of its tree search that stops it the
+#: same way on every machine: its MIP callback reports no LP iterations, and it calls back at
+#: moments that depend on its log's clock. A node of the reference's 2 s horizon took about 1600 LP
+#: iterations, most in strong branching (39 nodes, 61324 iterations); each run is charged the LP
+#: iterations HiGHS reports. The root node, before the first branching, is bounded by no node
+#: limit: README, "Same inputs, same answer".
+BRANCH_AND_BOUND_NODE_WORK = 2000
+#: Work units of one interior-point iteration: a factorization, where a simplex iteration is an
+#: update. On the reference's pattern LP a cold interior-point solve with crossover took 1.3 s of CPU
+#: for about 30 iterations, the dual simplex 2.0 s for about 6000 (solve.FixedBinaryLP): one
+#: interior-point iteration is worth about 100 simplex ones.
+IPM_ITERATION_WORK = 100
+#: A point that holds every row and bound of its MILP to this is taken as a MIP start as it is
+#: (HiGHS's primal feasibility tolerance, :data:`FEASIBILITY_TOLERANCE`); else its binaries are
+#: completed by the LP with them fixed, as HiGHS would (:func:`completed_start`).
+START_TOLERANCE = 1e-7
 
 
 @dataclass
@@ -59,7 +75,8 @@ class SolveResult:
     message: str
     solver_version: str
     history: list = None   # (elapsed s, incumbent, dual bound) as the MIP progressed
-    start_objective: float | None = None  # what HiGHS said the MIP start it accepted is worth (None: none, or refused)
+    start_objective: float | None = None  # what the MIP start HiGHS was given is worth (None: none, or none completes)
+    work: int = 0          # work units this solve spent (flightval.budget.WORK_UNIT)
 
     def incumbent_at(self, seconds: float) -> float | None:
         """The incumbent objective reached within ``seconds`` (from ``history``)."""
@@ -70,7 +87,8 @@ class SolveResult:
         return {"backend": self.backend, "status": self.status, "has_solution": self.has_solution,
                 "objective": self.objective, "dual_bound": self.dual_bound, "gap": self.gap,
                 "solve_time_s": self.solve_time_s, "nodes": self.nodes, "message": self.message,
-                "solver_version": self.solver_version, "start_objective": self.start_objective}
+                "solver_version": self.solver_version, "start_objective": self.start_objective,
+                "work": self.work}
 
 
 def _finite_or_none(value) -> float | None:
@@ -136,72 +154,182 @@ def highs_options(options: SolverOptions, *, mip_start: bool = False, extra: dic
 
 def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: ProgressPrinter | None = None,
           mip_start: np.ndarray | None = None, budget: Budget | None = None,
-          highs: dict | None = None, setup_s: float = 0.0) -> SolveResult:
+          highs: dict | None = None, setup_s: float = 0.0, setup_work: int = 0) -> SolveResult:
     """Solve ``tr`` with ``backend`` ("highspy" or "casadi"); a MILP's solution is then polished.
 
-    The whole call, polish included, stays within its time: HiGHS gets
+    The whole call, polish included, stays within its allowance: HiGHS gets
     1 - :data:`POLISH_SHARE` of it for a MILP, the polish what is left. A
     MILP that ends no better than its ``mip_start`` returns that point as
-    given (it needs no polish).
+    given (it needs no polish). A budget counted in work bounds the LPs by
+    their iterations and branch and bound by its nodes
+    (:data:`BRANCH_AND_BOUND_NODE_WORK`), the clock being a cap; the work
+    spent is charged to the budget.
 
     Parameters
     ----------
     options : SolverOptions
-        Time limit (s, unless ``budget`` is given), relative MIP gap, threads.
+        Time limit (s) and work limit (work units, None: counted in
+        seconds), unless ``budget`` is given; relative MIP gap, threads.
     progress : ProgressPrinter, optional
         Called during a MIP with elapsed time, incumbent and dual bound
         (highspy; CasADi's HiGHS prints its own log instead).
     mip_start : array, optional
-        A feasible z to start a MILP from (both backends; ignored for an LP).
+        A z to start a MILP from (both backends; ignored for an LP). Its
+        binaries are completed first (:func:`completed_start`), and what
+        that gives is ``start_objective``.
     budget : Budget, optional
-        The time this call may spend, drawn as "branch and bound" and
-        "polish" (by default, ``options.time_limit_s`` from now).
+        What this call may spend, drawn as "branch and bound" and
+        "polish" (by default, the options' limits from now).
     highs : dict, optional
         Further HiGHS options by name (:func:`highs_options`).
     setup_s : float
-        The caller's estimate of how long HiGHS runs on ``tr`` before it
-        first looks at its clock (presolve, the first factorization), s. A
-        MILP with a ``mip_start`` and less time than that returns the start
-        without branch and bound, and a solution is not polished in less.
+        Counted in seconds only: the caller's estimate of how long HiGHS
+        runs on ``tr`` before it first looks at its clock (presolve, the first
+        factorization), s. A MILP with a ``mip_start`` and less time than that
+        returns the start without branch and bound, and a solution is not
+        polished in less.
+    setup_work : int
+        Counted in work only: the caller's estimate of the work of HiGHS's root LP on ``tr`` (which no
+        node limit bounds), work units. A MILP with a ``mip_start`` and less work than that (or than
+        :data:`BRANCH_AND_BOUND_NODE_WORK`) returns the start without branch and bound.
     """
     if backend not in BACKENDS:
         raise FlightvalError(f"unknown solver backend '{backend}' (known: {', '.join(BACKENDS)})")
-    budget = budget if budget is not None else Budget(options.time_limit_s)
+    budget = budget if budget is not None else Budget(options.time_limit_s, work_limit=options.work_limit)
     is_mip = bool(tr.integer.any())
     if interrupt.requested():  # Ctrl-C: start nothing (HiGHS's presolve would not call back to be stopped)
         return SolveResult(backend, "interrupted", False, None, None, None, None, 0.0, None,
                            "not started: interrupted", "")
-    start = mip_start if is_mip else None
-    limit_s = budget.grant("branch and bound" if is_mip else "lp", share=1.0 - POLISH_SHARE if is_mip else 1.0)
-    if start is not None and limit_s < max(setup_s, MINIMUM_SOLVE_S):
-        # HiGHS would overrun: its presolve and first factorization do not look at the clock
-        return start_result(tr, backend, start, f"no branch and bound: {limit_s:.1f} s left, HiGHS runs about "
-                                                f"{max(setup_s, MINIMUM_SOLVE_S):.1f} s before it looks at its clock")
+    start, start_objective, start_work = None, None, 0
+    if is_mip and mip_start is not None:
+        completed = completed_start(tr, mip_start, options)
+        start_work = completed.work
+        if completed.has_solution:
+            start, start_objective = completed.z, completed.objective
+    allowance = budget.grant("branch and bound" if is_mip else "lp", share=1.0 - POLISH_SHARE if is_mip else 1.0)
+    too_little, status = _too_little(allowance, setup_s, is_mip, setup_work)
+    if start is not None and too_little:
+        budget.charge(start_work, stopped_by=_stopped_by(status))
+        return dataclasses.replace(start_result(tr, backend, start, f"no branch and bound: {too_little}", status),
+                                   start_objective=start_objective, work=start_work)
     extra = dict(highs or {})
     if not is_mip and options.lp_method != "choose":
         extra.setdefault("solver", options.lp_method)
-    values = highs_options(dataclasses.replace(options, time_limit_s=limit_s), mip_start=start is not None,
+    extra = {**_work_options(allowance, is_mip, backend), **extra}
+    values = highs_options(dataclasses.replace(options, time_limit_s=allowance.seconds), mip_start=start is not None,
                            extra=extra)
     run = _solve_highspy if backend == "highspy" else _solve_casadi
     result = run(tr, values, progress, start)
+    result = dataclasses.replace(result, start_objective=start_objective, work=result.work + start_work)
+    budget.charge(result.work, stopped_by=_stopped_by(result.status))
     if not (is_mip and result.has_solution) or result.status == "interrupted":
         return result
     if start is not None:
-        start_value = float(tr.c @ start) + tr.offset
-        if result.objective >= start_value - _NO_BETTER * max(1.0, abs(start_value)):
-            return dataclasses.replace(result, z=np.asarray(start, dtype=float), objective=start_value,
-                                       gap=relative_gap(start_value, result.dual_bound),
+        if result.objective >= start_objective - _NO_BETTER * max(1.0, abs(start_objective)):
+            return dataclasses.replace(result, z=np.asarray(start, dtype=float), objective=start_objective,
+                                       gap=relative_gap(start_objective, result.dual_bound),
                                        message=result.message + "; ended on the MIP start")
-    polish_s = budget.grant("polish")
-    if polish_s < setup_s:
-        return dataclasses.replace(result, message=result.message + f"; not polished ({polish_s:.1f} s left)")
-    return polish(tr, backend, dataclasses.replace(options, time_limit_s=polish_s), result, highs=highs)
+    allowance = budget.grant("polish")
+    too_little, _ = _too_little(allowance, setup_s, is_mip=False)
+    if too_little:
+        return dataclasses.replace(result, message=result.message + f"; not polished: {too_little}")
+    polished = polish(tr, backend, dataclasses.replace(options, time_limit_s=allowance.seconds), result, highs=highs,
+                      work=allowance.work)
+    budget.charge(polished.work - result.work, stopped_by=None)
+    return polished
 
 
-def start_result(tr: Transcription, backend: str, z: np.ndarray, message: str) -> SolveResult:
-    """The MIP start ``z`` (a feasible point of ``tr``) as the answer of a solve that did not run."""
+def _too_little(allowance: Allowance, setup_s: float, is_mip: bool, setup_work: int = 0) -> tuple[str | None, str]:
+    """Why ``allowance`` is too little to start HiGHS on (None: it is enough), and the status that says
+    which limit it is ("work_limit" or "time_limit")."""
+    if allowance.work is not None and allowance.seconds >= MINIMUM_SOLVE_S:
+        needed = max(BRANCH_AND_BOUND_NODE_WORK, setup_work) if is_mip else MINIMUM_SOLVE_WORK
+        enough = allowance.work >= needed
+        return (None if enough else f"{allowance.work} work units left, {needed} needed"), "work_limit"
+    # counted in seconds, HiGHS would overrun: its presolve and first factorization do not look at the
+    # clock; counted in work, the clock's cap is what is short
+    needed_s = max(setup_s if allowance.work is None else 0.0, MINIMUM_SOLVE_S)
+    if allowance.seconds >= needed_s:
+        return None, "time_limit"
+    return (f"{allowance.seconds:.1f} s left, HiGHS runs about {needed_s:.1f} s before it looks at its clock",
+            "time_limit")
+
+
+def _nodes(allowance: Allowance) -> int:
+    """The nodes branch and bound may explore within ``allowance`` (counted in work)."""
+    return max(allowance.work // BRANCH_AND_BOUND_NODE_WORK, 1)
+
+
+#: HiGHS's primal heuristics, off in a branch and bound counted in work: their sub-MIPs ran minutes
+#: on the reference without one limit check (152 s of a 200 s run, after 48 s of root rounds), so
+#: only the clock could stop them. The pattern heuristic gives the start, and branch and bound is
+#: kept for what it does best here, the bound (README, "Same inputs, same answer").
+_NO_SUB_MIPS = {"mip_heuristic_effort": 0.0, "mip_heuristic_run_root_reduced_cost": False,
+                "mip_heuristic_run_rens": False, "mip_heuristic_run_rins": False}
+
+
+def _work_options(allowance: Allowance, is_mip: bool, backend: str) -> dict:
+    """HiGHS's own limits for a solve counted in work (none counted in seconds): an LP's iterations; a
+    branch and bound's nodes (:data:`BRANCH_AND_BOUND_NODE_WORK`), without its sub-MIPs."""
+    if allowance.work is None:
+        return {}
+    if not is_mip:
+        return {"simplex_iteration_limit": allowance.work,
+                "ipm_iteration_limit": max(allowance.work // IPM_ITERATION_WORK, 1)}
+    return {**_NO_SUB_MIPS, "mip_max_nodes": _nodes(allowance)}
+
+
+def _stopped_by(status: str) -> str | None:
+    """Which limit a solve's ``status`` says stopped it: "time", "work" or None."""
+    return {"time_limit": "time", "work_limit": "work", "iteration_limit": "work"}.get(status)
+
+
+def work_done(info) -> int:
+    """The work units (:data:`flightval.budget.WORK_UNIT`) of a HiGHS run, from its info (iterations of
+    every kind HiGHS counts, an interior-point one as :data:`IPM_ITERATION_WORK`; -1, HiGHS's "not run",
+    counts nothing)."""
+    return iteration_work(info.simplex_iteration_count, info.ipm_iteration_count, info.crossover_iteration_count)
+
+
+def iteration_work(simplex: int | None, ipm: int | None, crossover: int | None) -> int:
+    """Work units of a run's simplex, interior-point and crossover iterations (None or negative: none)."""
+    def count(value):
+        return max(int(value or 0), 0)
+    return count(simplex) + IPM_ITERATION_WORK * count(ipm) + count(crossover)
+
+
+def row_violation(tr: Transcription, z: np.ndarray) -> float:
+    """How far ``z`` is from satisfying every row and column bound of ``tr`` (0 when it does)."""
+    rows = tr.A @ z
+    return float(max(np.max(tr.row_lower - rows, initial=0.0), np.max(rows - tr.row_upper, initial=0.0),
+                     np.max(tr.col_lower - z, initial=0.0), np.max(z - tr.col_upper, initial=0.0)))
+
+
+def completed_start(tr: Transcription, z: np.ndarray, options: SolverOptions) -> SolveResult:
+    """The MIP start HiGHS gets for ``z``: ``z`` with its binaries rounded, if that holds every row and
+    bound of ``tr`` to :data:`START_TOLERANCE`, else the best point with those binaries (their LP).
+
+    This is what HiGHS itself does with a start (1.13 and 1.16 alike); done here, the start, its value
+    and whether there is one are known from flightval's own evaluation, the same for both backends,
+    not read from a solver's log. ``has_solution`` False: no point has these binaries.
+    """
+    z = np.asarray(z, dtype=float).copy()
+    z[tr.integer] = np.round(z[tr.integer])
+    if row_violation(tr, z) <= START_TOLERANCE:
+        return SolveResult("flightval", "feasible", True, z, float(tr.c @ z) + tr.offset, None, None, 0.0, None,
+                           "the MIP start as given", "none")
+    fixed = tr.fixed_binaries(z[tr.integer])
+    lp = _solve_highspy(fixed, highs_options(options), None, None)
+    if lp.status != "optimal":
+        return dataclasses.replace(lp, has_solution=False, z=None, objective=None)
+    return lp
+
+
+def start_result(tr: Transcription, backend: str, z: np.ndarray, message: str,
+                 status: str = "time_limit") -> SolveResult:
+    """The MIP start ``z`` (a feasible point of ``tr``) as the answer of a solve that did not run (its limit: ``status``)."""
     value = float(tr.c @ z) + tr.offset
-    return SolveResult(backend, "time_limit", True, np.asarray(z, dtype=float), value, None, None, 0.0, 0, message,
+    return SolveResult(backend, status, True, np.asarray(z, dtype=float), value, None, None, 0.0, 0, message,
                        "HiGHS (not run)", [], None)
 
 
@@ -210,7 +338,7 @@ _NO_BETTER = 1e-9
 
 
 def polish(tr: Transcription, backend: str, options: SolverOptions, result: SolveResult, *,
-           highs: dict | None = None) -> SolveResult:
+           highs: dict | None = None, work: int | None = None) -> SolveResult:
     """The MIP solution ``result`` re-solved as an LP with its binaries fixed to their rounded values.
 
     A MIP solver accepts binaries within its integrality tolerance of 0 or 1,
@@ -229,6 +357,8 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
         Its time limit (s) bounds the LP; a polish that does not finish keeps the MIP point.
     highs : dict, optional
         Further HiGHS options by name (:func:`highs_options`).
+    work : int, optional
+        Work units the LP may spend (None: not counted in work).
 
     Returns
     -------
@@ -239,13 +369,14 @@ def polish(tr: Transcription, backend: str, options: SolverOptions, result: Solv
     """
     fixed = tr.fixed_binaries(np.round(result.z[tr.integer]))
     run = _solve_highspy if backend == "highspy" else _solve_casadi
-    lp = run(fixed, highs_options(options, extra=highs), None, None)
+    limits = _work_options(Allowance(options.time_limit_s, work), False, backend)
+    lp = run(fixed, highs_options(options, extra={**limits, **(highs or {})}), None, None)
+    spent = dataclasses.replace(result, work=result.work + lp.work, solve_time_s=result.solve_time_s + lp.solve_time_s)
     if lp.status != "optimal" or lp.objective > result.objective + 1e-3 * max(1.0, abs(result.objective)):
         # rounding moved it to another, worse pattern (not a tolerance-sized difference): keep the MIP point
-        return result
+        return spent
     gap = relative_gap(lp.objective, result.dual_bound) if result.gap is not None else None
-    return dataclasses.replace(result, z=lp.z, objective=lp.objective, gap=gap,
-                               solve_time_s=result.solve_time_s + lp.solve_time_s,
+    return dataclasses.replace(spent, z=lp.z, objective=lp.objective, gap=gap,
                                message=result.message + "; polished with the binaries fixed")
 
 
@@ -253,6 +384,8 @@ _HIGHS_STATUS = {
     "Optimal": "optimal", "Time limit reached": "time_limit", "Infeasible": "infeasible",
     "Primal infeasible or unbounded": "infeasible", "Unbounded": "unbounded",
     "Iteration limit reached": "iteration_limit", "Interrupted by user": "interrupted",
+    # HiGHS's status for its node limit, which only a budget counted in work sets (CasADi's branch and bound)
+    "Solution limit reached": "work_limit",
 }
 
 
@@ -346,8 +479,8 @@ def interruptible(h, on_mip=None, on_log=None) -> None:
     interior point iterations and between MIP nodes; a stopped run ends with
     status "interrupted" and keeps its incumbent and bound as they were.
     ``on_mip(data_out)``, if given, also gets every MIP callback's output
-    (progress); ``on_log(message)`` every line of HiGHS's log (which needs
-    ``output_flag`` on).
+    (progress), and stops the run where it returns True;
+    ``on_log(message)`` every line of HiGHS's log (which needs ``output_flag`` on).
     """
     import highspy
 
@@ -359,8 +492,8 @@ def interruptible(h, on_mip=None, on_log=None) -> None:
             on_log(message)
         elif interrupt.requested():
             data_in.user_interrupt = True  # and no more progress: the command prints one line when it stops
-        elif on_mip is not None and callback_type == mip:
-            on_mip(data_out)
+        elif on_mip is not None and callback_type == mip and on_mip(data_out):
+            data_in.user_interrupt = True
 
     h.setCallback(callback, None)
     for kind in (kinds.kCallbackSimplexInterrupt, kinds.kCallbackIpmInterrupt, mip):
@@ -385,7 +518,7 @@ class FixedBinaryLP:
         #: changing a binary would do, which ranks a pattern search's neighbours.
         self.reduced_costs: np.ndarray | None = None
         self._basis = None
-        self.iterations = 0  # simplex iterations of the last solve
+        self.iterations = 0  # work units (iterations of every kind) of the last solve
         # the first solve is cold: interior point with crossover took 1.3 s of CPU against dual
         # simplex's 2.0 s on the reference's pattern LP, and leaves the basis the warm solves start from
         self.highs.setOptionValue("solver", "ipm")
@@ -393,14 +526,17 @@ class FixedBinaryLP:
     def solve(self, binaries: np.ndarray, time_limit_s: float, iteration_limit: int | None = None) -> SolveResult:
         """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``.
 
-        ``time_limit_s`` bounds this solve; ``iteration_limit`` (simplex
-        iterations of this solve) too, if given: unlike time, it does not
-        depend on how loaded the machine is.
+        ``time_limit_s`` bounds this solve; ``iteration_limit`` (work units:
+        simplex iterations, and interior-point ones at :data:`IPM_ITERATION_WORK`
+        each) too, if given: unlike time, it does not depend on how loaded the
+        machine is.
         """
         h = self.highs
         # HiGHS holds its time limit against the run time summed over every run of this model
         h.setOptionValue("time_limit", h.getRunTime() + float(time_limit_s))
-        h.setOptionValue("simplex_iteration_limit", int(iteration_limit) if iteration_limit is not None else 2**31 - 1)
+        limit = int(iteration_limit) if iteration_limit is not None else 2**31 - 1
+        h.setOptionValue("simplex_iteration_limit", limit)
+        h.setOptionValue("ipm_iteration_limit", max(limit // IPM_ITERATION_WORK, 1))
         values = np.asarray(binaries, dtype=float)
         h.changeColsBounds(len(self.columns), self.columns, values, values)
         started = time.perf_counter()
@@ -409,7 +545,7 @@ class FixedBinaryLP:
         status_text = h.modelStatusToString(h.getModelStatus())
         status = _HIGHS_STATUS.get(status_text, "error")
         has_solution = status == "optimal"
-        self.iterations = int(h.getInfo().simplex_iteration_count)
+        self.iterations = work_done(h.getInfo())
         solution = h.getSolution()
         z = np.array(solution.col_value) if has_solution else None
         objective = float(h.getInfo().objective_function_value) if has_solution else None
@@ -424,30 +560,19 @@ class FixedBinaryLP:
             # cold start after each infeasible pattern cost up to 5 s on fault-logic-only)
             h.setBasis(self._basis)
         return SolveResult("highspy", status, has_solution, z, objective, objective, None, elapsed, None,
-                           status_text, f"HiGHS {h.version()}")
+                           status_text, f"HiGHS {h.version()}", work=self.iterations)
 
 
-_START_ACCEPTED = re.compile(r"MIP start solution is feasible[,:] objective value is (\S+)")
-
-
-def parse_highs_log(text: str) -> tuple[float | None, list]:
-    """What a HiGHS log says: the objective of the MIP start it accepted, and the MIP's progress.
-
-    Parameters
-    ----------
-    text : str
-        A HiGHS log (``log_file``), HiGHS 1.13 or 1.16.
+def parse_highs_log(text: str) -> list:
+    """The MIP's progress in a HiGHS log (``log_file``, HiGHS 1.13 or 1.16): what CasADi's HiGHS, which
+    calls nothing back, shows of its branch and bound. For display only: nothing is decided by it.
 
     Returns
     -------
-    start_objective : float or None
-        The objective HiGHS reports for the MIP start it found feasible
-        (None: no start, or one it refused).
-    history : list
+    list
         (run time s, incumbent, dual bound) per line of the branch-and-bound
         table, None where HiGHS shows no finite value.
     """
-    accepted = _START_ACCEPTED.search(text)
     history = []
     for line in text.splitlines():
         tokens = line.split()
@@ -463,7 +588,7 @@ def parse_highs_log(text: str) -> tuple[float | None, list]:
         entry = (seconds, _finite_or_none(incumbent), _finite_or_none(bound))
         if not history or history[-1][1:] != entry[1:]:
             history.append(entry)
-    return (float(accepted.group(1)) if accepted else None), history
+    return history
 
 
 def write_highs_start(path: Path, z: np.ndarray, tr: Transcription) -> Path:
@@ -481,6 +606,7 @@ def write_highs_start(path: Path, z: np.ndarray, tr: Transcription) -> Path:
 
 
 def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> SolveResult:
+    """``tr`` solved by highspy's HiGHS with the options ``values`` (a node limit ends it with status "work_limit")."""
     import highspy
 
     is_mip = bool(tr.integer.any())
@@ -490,26 +616,29 @@ def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> Solv
         start.col_value = list(mip_start)
         start.value_valid = True
         h.setSolution(start)
-    history, log = [], []
+    history = []
     if is_mip:
-        # the log, not on the console, only to read whether HiGHS accepted the start
+        # HiGHS's MIP calls back far more often with its log on (into nothing here): progress and Ctrl-C
         h.setOptionValue("output_flag", True)
         h.setOptionValue("log_to_console", False)
 
-        def report(data_out):
+        def report(data_out) -> bool:
             primal = _finite_or_none(data_out.mip_primal_bound)
             dual = _finite_or_none(data_out.mip_dual_bound)
             if not history or history[-1][1:] != (primal, dual):
                 history.append((data_out.running_time, primal, dual))
             if progress is not None:
                 progress(data_out.running_time, primal, dual)
+            return False
 
-        interruptible(h, on_mip=report, on_log=log.append)
+        interruptible(h, on_mip=report)
     start_time = time.perf_counter()
     run_highs(h)
     elapsed = time.perf_counter() - start_time
     status_text = h.modelStatusToString(h.getModelStatus())
     status = _HIGHS_STATUS.get(status_text, "error")
+    if status == "work_limit":
+        status_text = f"work limit reached ({int(h.getInfo().mip_node_count)} nodes)"
     info = h.getInfo()
     solution = h.getSolution()
     has_solution = bool(info.primal_solution_status == 2) or (status == "optimal")
@@ -519,12 +648,13 @@ def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> Solv
     gap = (_finite_or_none(info.mip_gap) if has_solution else None) if is_mip else None
     nodes = int(info.mip_node_count) if is_mip else None
     version = f"HiGHS {h.version()}" if hasattr(h, "version") else "HiGHS (highspy)"
-    start_objective = parse_highs_log("".join(log))[0] if mip_start is not None else None
+    work = work_done(info)
     return SolveResult("highspy", status, has_solution, z, objective, dual, gap, elapsed, nodes,
-                       status_text, version, history, start_objective)
+                       status_text, version, history, work=work)
 
 
 def _solve_casadi(tr: Transcription, values: dict, progress, mip_start) -> SolveResult:
+    """``tr`` solved by CasADi's HiGHS with the options ``values`` (a node limit ends it with status "work_limit")."""
     import casadi as ca
 
     is_mip = bool(tr.integer.any())
@@ -545,10 +675,11 @@ def _solve_casadi(tr: Transcription, values: dict, progress, mip_start) -> Solve
             result = in_worker_thread(lambda: solver(g=tr.c, a=ca.DM(a_sparsity, A.data), lba=tr.row_lower,
                                                      uba=tr.row_upper, lbx=tr.col_lower, ubx=tr.col_upper))
         elapsed = time.perf_counter() - start_time
-        start_objective, history = parse_highs_log(log_path.read_text() if log_path.exists() else "")
+        history = parse_highs_log(log_path.read_text() if log_path.exists() else "")
     stats = solver.stats()
     status_text = stats.get("return_status", "unknown")
     status = _HIGHS_STATUS.get(status_text, "error")
+    nodes = stats.get("mip_node_count")
     has_solution = stats.get("primal_solution_status") == "Feasible"
     z = np.array(result["x"]).ravel() if has_solution else None
     objective = float(result["cost"]) + tr.offset if has_solution else None
@@ -558,7 +689,7 @@ def _solve_casadi(tr: Transcription, values: dict, progress, mip_start) -> Solve
     gap = (_finite_or_none(stats.get("mip_gap")) if has_solution else None) if is_mip else None
     history = [(t, None if inc is None else inc + tr.offset, None if bnd is None else bnd + tr.offset)
                for t, inc, bnd in history] if is_mip else []
-    if start_objective is not None:
-        start_objective += tr.offset
-    return SolveResult("casadi", status, has_solution, z, objective, dual, gap, elapsed, None, status_text,
-                       f"HiGHS (CasADi {ca.__version__})", history, start_objective)
+    work = iteration_work(*(stats.get(f"{kind}_iteration_count") for kind in ("simplex", "ipm", "crossover")))
+    return SolveResult("casadi", status, has_solution, z, objective, dual, gap, elapsed,
+                       None if nodes is None else int(nodes), status_text, f"HiGHS (CasADi {ca.__version__})",
+                       history, work=work)

@@ -361,7 +361,7 @@ def case_task(task: dict) -> dict:
                            aircraft_dir=aircraft_dir, progress=False)
         optimized = time.perf_counter()
         numbers = {name: {key: r.summary()[key] for key in ("psi_tf_deg", "psi_tf_simulated_deg", "status", "gap",
-                                                            "solve_time_s", "dual_bound_deg")}
+                                                            "solve_time_s", "dual_bound_deg", "limit_hit", "work")}
                    for name, r in run.results.items()}
         errors, commands = list(run.errors), {}
         if any((run.run_dir / f"{name}.csv").is_file() for name in run.results):
@@ -796,7 +796,7 @@ def case_rows(run: SweepRun) -> list[dict]:
         for name in run.spec.formulations:
             numbers = record["formulations"].get(name, {})
             for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg",
-                        "status", "gap", "dual_bound_deg", "solve_time_s", "replay"):
+                        "status", "gap", "dual_bound_deg", "solve_time_s", "limit_hit", "work", "replay"):
                 row[f"{name}_{key}"] = numbers.get(key)
         row["task_time_s"] = record.get("task", {}).get("task_s")
         rows.append(row)

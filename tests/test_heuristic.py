@@ -92,7 +92,7 @@ def test_pattern_search_improves_on_its_start_to_a_feasible_point_of_the_milp(fo
     assert optimum.status == "optimal"
     found = pattern_search(tr, _lp_control(problem), Budget(60.0))
     first = next(t["objective"] for t in found.tried if t["objective"] is not None)
-    objectives = [obj for _, obj in found.improvements]
+    objectives = [obj for _, _, obj in found.improvements]
     assert objectives == sorted(objectives, reverse=True) and len(set(objectives)) == len(objectives)
     assert optimum.objective - 1e-6 <= found.best.objective <= first
     # on this toy the local optimum the search stops at is the MILP's optimum; for the exact logic up to the

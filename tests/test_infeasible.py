@@ -8,6 +8,8 @@ its interior point method. The LP has its own time limit, apart from the
 MILP's. Horizons of 2 s (100 samples).
 """
 
+import dataclasses
+import types
 import math
 
 import pytest
@@ -23,10 +25,16 @@ SHORT = dict(final_time_s=2.0, samples=100)
 NO_OTHER = "relaxing any other one terminal condition or limit alone does not make it feasible"
 
 
-def short(time_limit_s: float = 3.0, backend: str = "highspy", **terminal) -> Scenario:
-    """The reference on a 2 s horizon, with the terminal values ``terminal`` (file keys, e.g. phi_deg=80)."""
+def short(time_limit_s: float = 300.0, backend: str = "highspy", work_limit: int | None = 20_000,
+          **terminal) -> Scenario:
+    """The reference on a 2 s horizon, with the terminal values ``terminal`` (file keys, e.g. phi_deg=80);
+    ``work_limit`` None counts the MILP's budget in seconds."""
     data = load_scenario().with_overrides(**SHORT, time_limit_s=time_limit_s, backend=backend).to_dict()
     data["terminal"].update(terminal)
+    if work_limit is None:
+        del data["solver"]["work_limit"]
+    else:
+        data["solver"]["work_limit"] = work_limit
     return Scenario.from_dict(data, "short")
 
 
@@ -38,10 +46,9 @@ def roll_80(tmp_path_factory):
 
 def test_an_unreachable_bank_angle_is_infeasible_in_the_lp_with_the_condition_named(roll_80):
     lp = roll_80.results["constraints"].solve
-    # was "the solver stopped without a solution (HiGHS: Solve error)": the dual simplex gives no verdict,
-    # its interior point method proves the LP infeasible
+    # HiGHS's dual simplex proves it, or ends without a verdict and its interior point method proves it
+    # (which one depends on the processor's arithmetic; the fallback is tested on its own below)
     assert lp.status == "infeasible" and not lp.has_solution
-    assert lp.message.endswith(" by dual simplex, then Infeasible by interior point"), lp.message
     assert roll_80.errors[0] == (
         "constraints: infeasible: no command within the scenario's limits meets its terminal conditions "
         f"(HiGHS: {lp.message}); it becomes feasible without terminal.phi_deg = 80; {NO_OTHER}")
@@ -59,16 +66,20 @@ def test_an_unreachable_bank_angle_is_infeasible_in_the_milp_with_the_lps_analys
 
 
 @pytest.mark.parametrize("backend", ["highspy", "casadi"])
-def test_no_command_within_the_time_limit_says_why_and_gives_advice_that_fits(tmp_path, backend):
-    run = run_optimize(short(time_limit_s=3.0, beta_deg=20.0, backend=backend), ["mld"], out=tmp_path,
-                       progress=False)
+@pytest.mark.parametrize("work_limit, limit, advice", [
+    (3000, "the work limit of 3000 work units", "--work-limit"),
+    (None, "the time limit of 3 s", "--time-limit")], ids=["work", "seconds"])
+def test_no_command_within_the_limit_says_why_and_gives_advice_that_fits(tmp_path, backend, work_limit, limit,
+                                                                         advice):
+    run = run_optimize(short(time_limit_s=3.0 if work_limit is None else 300.0, beta_deg=20.0, backend=backend,
+                             work_limit=work_limit), ["mld"], out=tmp_path, progress=False)
     (error,) = run.errors
     # was "... raise --time-limit, or use --solver highspy" although highspy was in use; both backends now run
     # the heuristic and start HiGHS from its point, so the advice is the same for both
     assert error == (
-        "mld-paper: no feasible command found within the time limit of 3 s, and no proof that none exists (the "
+        f"mld-paper: no feasible command found within {limit}, and no proof that none exists (the "
         "heuristic could not run: it starts from the LP's optimum, and the LP is infeasible: it becomes feasible "
-        f"without terminal.beta_deg = 20; {NO_OTHER}); raise --time-limit")
+        f"without terminal.beta_deg = 20; {NO_OTHER}); raise {advice}")
 
 
 def test_each_terminal_condition_and_limit_is_relaxed_once():
@@ -136,3 +147,16 @@ def test_the_lp_has_a_time_limit_of_its_own(tmp_path):
                           "solver.lp_time_limit_s in the scenario"]
     # the key is written into the run's scenario.toml and read back
     assert load_scenario(run.run_dir / "scenario.toml").solver.lp_time_limit_s == 0.001
+
+
+def test_an_lp_the_dual_simplex_gives_no_verdict_on_is_decided_by_the_interior_point(roll_80):
+    """What a processor whose dual simplex loses its way on this LP gets (the verdict comes from the IPM)."""
+    from flightval.budget import Budget
+    from flightval.optimize import _by_interior_point
+
+    found = roll_80.results["constraints"]
+    lost = dataclasses.replace(found.solve, status="error", message="Solve error")
+    again = _by_interior_point(types.SimpleNamespace(solve=lost, transcription=found.transcription),
+                               short(phi_deg=80.0).solver, Budget(600.0))
+    assert again.status == "infeasible" and not again.has_solution
+    assert again.message == "Solve error by dual simplex, then Infeasible by interior point"

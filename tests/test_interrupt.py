@@ -33,7 +33,7 @@ from flightval.runfolder import read_run, read_time_history
 from flightval.scenario import load_scenario
 from flightval.solve import ProgressPrinter
 
-SHORT = dict(final_time_s=2.0, samples=100, time_limit_s=6.0)
+SHORT = dict(final_time_s=2.0, samples=100, work_limit=20000, time_limit_s=120.0)
 INTERRUPTED_LINE = "flightval optimize: interrupted (Ctrl-C) "
 
 
@@ -320,7 +320,8 @@ def test_progress_has_the_lp_start_and_end_no_banner_and_no_line_twice(short_sce
     assert all(b - a >= ProgressPrinter("x").every_s for a, b in zip(times, times[1:])), times
     assert len(lines) == len(set(lines)), lines
     milp = re.fullmatch(r"mld-paper: (\w+), objective (-?[0-9.]+) deg, bound (\S+)( deg)?, gap (.+), after "
-                        r"([0-9.]+) s of its 6 s", lines[-1])
+                        r"([0-9.]+) s of its 120 s, \d+ of 20000 work units(; stopped by the clock: not "
+                        r"reproducible)?", lines[-1])
     assert milp, lines[-1]
     summary = json.loads(next(tmp_path.glob("*/summary.json")).read_text())["formulations"]["mld-paper"]
     assert milp[1] == summary["status"] and float(milp[2]) == pytest.approx(summary["objective_deg"], abs=5e-4)

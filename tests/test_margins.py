@@ -200,11 +200,12 @@ def test_a_command_on_a_stops_boundary_is_no_longer_accepted():
 SHORT = dict(final_time_s=3.0, samples=150)
 
 
-@pytest.fixture(scope="module", params=[("reference", 10.0), ("fault-logic-only", 6.0)],
-                ids=lambda p: f"{p[0]}-{p[1]:g}s")
+@pytest.fixture(scope="module", params=[("reference", 5000), ("fault-logic-only", 10000)],
+                ids=lambda p: f"{p[0]}-{p[1]}-work")
 def exact_run(request, tmp_path_factory):
-    name, limit = request.param
-    scenario = load_scenario(name).with_overrides(time_limit_s=limit, **SHORT)
+    name, work_limit = request.param
+    # work limits, not seconds: the answer (and so whether the aileron reaches both stops) is the machine's no more
+    scenario = load_scenario(name).with_overrides(work_limit=work_limit, time_limit_s=600.0, **SHORT)
     return run_optimize(scenario, ["mld-paper", "mld-exact"], out=tmp_path_factory.mktemp("runs"), progress=False)
 
 

@@ -142,16 +142,19 @@ def _cli(*args, cwd=None):
 
 @pytest.mark.slow
 def test_optimize_reference_end_to_end(tmp_path):
-    result = _cli("optimize", "--time-limit", "90", "--out", str(tmp_path), "--json", "--quiet")
+    result = _cli("optimize", "--work-limit", "20000", "--out", str(tmp_path), "--json", "--quiet")
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
     lp, mld = data["constraints"], data["mld-paper"]
     assert lp["status"] == "optimal" and lp["gap"] is None
-    assert mld["psi_tf_deg"] < lp["psi_tf_deg"] - 1.0  # strictly better, by more than noise
-    assert mld["solve_time_s"] <= 90.0 + 3.0
-    # Algorithm 1's relaxation is weak: its root LP (done about 15 s into HiGHS's share of the 90 s) bounds
-    # psi(tf) far below the incumbent, and the gap is HiGHS's |incumbent - bound| / |incumbent|
-    assert mld["status"] == "time_limit"
+    # the MLD command turns more than three times as far as the LP's (-12.48 deg) with the jammed aileron
+    assert mld["psi_tf_deg"] < 3.0 * lp["psi_tf_deg"]
+    # the search of a 10 s horizon does not end by itself within 20000 work units: a limit stopped it and the
+    # JSON says which (the work limit, or a pattern LP's 10 s safety cap on a slow machine)
+    assert mld["work_limit"] == 20000 and mld["limit_hit"] is not None and lp["limit_hit"] is None
+    # Algorithm 1's relaxation is weak: its root LP bounds psi(tf) far below the incumbent, and the gap
+    # is HiGHS's |incumbent - bound| / |incumbent|
+    assert mld["status"] == "work_limit"
     assert mld["dual_bound_deg"] < mld["psi_tf_deg"] - 10.0
     assert mld["gap"] == pytest.approx((mld["psi_tf_deg"] - mld["dual_bound_deg"]) / abs(mld["psi_tf_deg"]), rel=1e-6)
     run = tmp_path / next(p.name for p in tmp_path.iterdir())

@@ -57,7 +57,7 @@ def test_reference_has_the_design_values_in_si(spec):
     assert s.actuators["rudder"].position_min_rad == math.radians(-25.0)
     assert s.actuators["elevator"].saturation == "constraints"
     assert all(a.rate_max_rad_s == pytest.approx(0.6981317) for a in s.actuators.values())
-    assert s.solver.time_limit_s == 120.0
+    assert s.solver.time_limit_s == 600.0 and s.solver.work_limit == 100000
     assert s.solver.mip_gap == 1e-4
     assert s.solver.threads == 2
     assert s.solver.backend == "highspy"
@@ -141,7 +141,7 @@ def test_with_overrides_replaces_only_what_is_given():
     assert changed.solver.mip_gap == reference.solver.mip_gap
     assert changed.actuators == reference.actuators
     assert changed.source == reference.source
-    assert reference.solver.time_limit_s == 120.0  # the original is untouched
+    assert reference.solver.time_limit_s == 600.0  # the original is untouched
     assert replace(changed, solver=reference.solver, horizon=reference.horizon) == reference
     assert reference.with_overrides() == reference
 
@@ -171,9 +171,9 @@ rate_limit_deg_s = [-40.0, 40.0]
 
 BAD_INPUTS = {
     "unknown solver key": (
-        [("time_limit_s = 120.0", "time_limit = 120.0")],
+        [("time_limit_s = 600.0", "time_limit = 600.0")],
         "unknown key 'solver.time_limit' (known: time_limit_s, mip_gap, threads, backend, encoding, "
-        "lp_time_limit_s, heuristic_share)"),
+        "lp_time_limit_s, heuristic_share, work_limit)"),
     "unknown top-level key": (
         [('aircraft = "twin_turboprop"', 'aircraft = "twin_turboprop"\ncolour = "red"')],
         "unknown key 'colour' (known: name, description, aircraft,"),
@@ -182,7 +182,7 @@ BAD_INPUTS = {
         "unknown key 'actuators.rudder.backlash_deg' "
         "(known: position_limit_deg, rate_limit_deg_s, saturation)"),
     "missing key": (
-        [('threads = 2                    # both cores of the machine the 120 s are measured on\n', "")],
+        [('threads = 2                    # both cores of the machine the work limit is calibrated on\n', "")],
         "missing key 'solver.threads' (required: time_limit_s, mip_gap, threads, backend, encoding)"),
     "missing table": (
         [("[flight_condition]\naltitude_m = 2500.0\nairspeed_mps = 67.0\n", "")],
@@ -294,7 +294,7 @@ BAD_INPUTS = {
         [("threads = 2", "threads = 0")],
         "solver.threads must be at least 1, got 0"),
     "time limit negative": (
-        [("time_limit_s = 120.0", "time_limit_s = -1")],
+        [("time_limit_s = 600.0", "time_limit_s = -1")],
         "solver.time_limit_s must be positive, got -1"),
     "LP time limit negative": (
         [('encoding = "big-m"', 'encoding = "big-m"\nlp_time_limit_s = -5')],
@@ -324,7 +324,7 @@ BAD_INPUTS = {
         "solver.threads must be within 1 to 256 (optimize uses at most the processors of the machine it runs on), "
         "got 512"),
     "time limit of 1e9 s": (
-        [("time_limit_s = 120.0", "time_limit_s = 1e9")],
+        [("time_limit_s = 600.0", "time_limit_s = 1e9")],
         "solver.time_limit_s must be within 0 to 604800 s (a week at most), got 1000000000.0"),
     "LP time limit of 1e9 s": (
         [('encoding = "big-m"', 'encoding = "big-m"\nlp_time_limit_s = 1e9')],
@@ -416,3 +416,32 @@ def test_heuristic_share_is_read_written_back_and_defaults_for_files_without_it(
     again = load_scenario(write(tmp_path, scenario.to_toml(), "again.toml"))
     assert again.solver.heuristic_share == 0.25 and again == scenario
     assert scenario.with_overrides(heuristic_share=0.9).solver.heuristic_share == 0.9
+
+
+def test_a_work_limit_is_read_written_back_and_absent_means_counted_in_seconds(tmp_path):
+    without = "\n".join(line for line in REFERENCE_TEXT.splitlines() if not line.startswith("work_limit"))
+    assert load_scenario(write(tmp_path, without, "old.toml")).solver.work_limit is None
+    given = without.replace("mip_gap = 1e-4", "mip_gap = 1e-4\nwork_limit = 123456")
+    scenario = load_scenario(write(tmp_path, given, "given.toml"))
+    assert scenario.solver.work_limit == 123456
+    again = load_scenario(write(tmp_path, scenario.to_toml(), "again.toml"))
+    assert again.solver.work_limit == 123456 and again == scenario
+    assert scenario.with_overrides(work_limit=7).solver.work_limit == 7
+    # refinement's work: its own key, else the solver's per iteration
+    refined = scenario.with_overrides(refine_iterations=3)
+    assert refined.refine_work_limit == 3 * 123456
+    assert refined.with_overrides(refine_work_limit=99).refine_work_limit == 99
+
+
+@pytest.mark.parametrize("value, message", [
+    ("0", "solver.work_limit must be at least 1, got 0"),
+    ("2.5", "solver.work_limit must be an integer, got 2.5"),
+    ('"lots"', 'solver.work_limit must be an integer, got a string ("lots")'),
+    ("10000000000", "solver.work_limit must be within 1 to 1e+09"),
+])
+def test_a_bad_work_limit_names_file_and_key(tmp_path, value, message):
+    text = "\n".join(line for line in REFERENCE_TEXT.splitlines() if not line.startswith("work_limit"))
+    path = write(tmp_path, text.replace("mip_gap = 1e-4", f"mip_gap = 1e-4\nwork_limit = {value}"), "bad.toml")
+    with pytest.raises(FlightvalError) as error:
+        load_scenario(path)
+    assert str(error.value).startswith(f"scenario {path}: ") and message in str(error.value)

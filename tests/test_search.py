@@ -1,5 +1,6 @@
 """The search strategy: one budget every phase draws from, the MIP starts, the repair of the incumbent."""
 
+import dataclasses
 import numpy as np
 import pytest
 
@@ -15,31 +16,22 @@ from flightval.options import HEURISTIC_SHARE
 from flightval.heuristic import AMPLIFICATIONS, POINT_TOLERANCE, restricted, row_violation
 from flightval.search import (GUIDE_SHARE, LP_START_MARGIN, Guide, guide_transcription, keep_heuristic_incumbent,
                               mip_start, search)
-from flightval.solve import POLISH_SHARE, SolveResult, solve
+from flightval.solve import POLISH_SHARE, SolveResult
 
-from toy_problems import faulted_toy
-
-
-class ManualClock:
-    """A clock that moves only when told to."""
-
-    def __init__(self):
-        self.now_s = 100.0
-
-    def __call__(self):
-        return self.now_s
+from toy_problems import ManualClock, faulted_toy, lp_optimum_of
 
 
 def test_a_grant_is_a_share_of_what_is_left_and_never_more():
     clock = ManualClock()
     budget = Budget(10.0, clock)
     clock.now_s += 4.0
-    assert budget.grant("half", share=0.5) == 3.0
-    assert budget.grant("capped", at_most_s=1.0) == 1.0
+    assert budget.grant("half", share=0.5).seconds == 3.0
+    assert budget.grant("capped", at_most_s=1.0).seconds == 1.0
     assert budget.left_s() == 6.0 and not budget.exhausted
     clock.now_s += 7.0
-    assert budget.grant("late") == 0.0 and budget.left_s() == 0.0 and budget.exhausted
+    assert budget.grant("late").seconds == 0.0 and budget.left_s() == 0.0 and budget.exhausted
     assert budget.grants == [Grant("half", 3.0, 4.0, 6.0), Grant("capped", 1.0, 4.0, 6.0), Grant("late", 0.0, 11.0, 0.0)]
+    assert budget.limit_hit == "time"
 
 
 def test_a_phase_ends_no_later_than_its_budget_and_records_into_it():
@@ -71,9 +63,7 @@ def toy():
 
 @pytest.fixture(scope="module")
 def lp_optimum(toy):
-    tr = transcribe(toy, "constraints")
-    X, U, _ = tr.unpack(solve(tr, "highspy", SolverOptions(time_limit_s=60)).z)
-    return X, U
+    return lp_optimum_of(toy)
 
 
 @pytest.fixture
@@ -102,6 +92,7 @@ def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_t
     assert "branch and bound" in phases and phases[-1] in ("branch and bound", "polish")
     for g in grants:
         assert g.seconds <= g.left_s and g.elapsed_s + g.seconds <= budget.limit_s, g
+    assert budget.limit_hit == "time"
     by_phase = {g.phase: g for g in grants}  # the last grant of each
     assert grants[0].seconds == HEURISTIC_SHARE * grants[0].left_s
     assert grants[1].seconds == GUIDE_SHARE * grants[0].seconds
@@ -164,16 +155,18 @@ def test_the_heuristics_point_replaces_a_lost_or_worse_incumbent_and_only_that()
 def test_the_time_limit_holds_from_the_transcription_to_the_polished_answer():
     """The reference on a 2 s horizon: mld-exact took 23 s of a 5 s limit (24 s of 8 s) before its phases shared one budget."""
     scenario = load_scenario().with_overrides(final_time_s=2.0, samples=100, time_limit_s=8.0)
+    options = dataclasses.replace(scenario.solver, work_limit=None)  # counted in seconds, as it was then
     problem = build_problem(scenario).problem
-    lp = solve_formulation(problem, "constraints", scenario.solver, progress=False)
-    result = solve_formulation(problem, "mld-exact", scenario.solver, lp_result=lp, progress=False)
-    assert result.total_time_s <= scenario.solver.time_limit_s + 3.0
-    assert result.heuristic["time_s"] <= HEURISTIC_SHARE * scenario.solver.time_limit_s
+    lp = solve_formulation(problem, "constraints", options, progress=False)
+    result = solve_formulation(problem, "mld-exact", options, lp_result=lp, progress=False)
+    assert result.total_time_s <= options.time_limit_s + 3.0
+    assert result.heuristic["time_s"] <= HEURISTIC_SHARE * options.time_limit_s
+    assert result.limit_hit == "time" and result.work_limit is None
     # at least the fallback start's heading (the LP's command scaled by 1 - LP_START_MARGIN)
     assert result.psi_tf_deg <= (1.0 - LP_START_MARGIN) * lp.psi_tf_deg + 1e-9
-    times = [t for t, _ in result.timeline]
+    times = [t for t, _, _ in result.timeline]
     assert times == sorted(times) and times[-1] <= result.total_time_s
-    assert result.timeline[-1][1] == pytest.approx(result.solve.objective, rel=1e-12)
+    assert result.timeline[-1][-1] == pytest.approx(result.solve.objective, rel=1e-12)
 
 
 def test_both_backends_run_the_heuristic_and_end_at_least_at_its_point(toy, lp_optimum):
@@ -184,7 +177,7 @@ def test_both_backends_run_the_heuristic_and_end_at_least_at_its_point(toy, lp_o
         assert result.heuristic is not None and result.heuristic["best_deg"] is not None
         assert result.solve.backend == backend and result.solve.has_solution
         assert result.solve.objective <= result.heuristic["best_deg"] + 1e-9
-        # HiGHS said it took the heuristic's point as its start
+        # HiGHS was started from the heuristic's point, as flightval evaluated it
         assert result.solve.start_objective == pytest.approx(result.heuristic["best_deg"], rel=1e-9)
         found[backend] = result.solve.objective
     assert found["casadi"] == pytest.approx(found["highspy"], rel=1e-6)

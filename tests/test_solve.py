@@ -92,7 +92,8 @@ def test_polish_gives_integral_binaries_and_a_point_that_holds_every_row(exact_o
 def test_a_polish_without_time_keeps_the_mip_point(exact_optimum):
     tr, optimum = exact_optimum
     nudged = _nudged(tr, optimum)
-    assert polish(tr, "highspy", dataclasses.replace(OPTIONS, time_limit_s=0.0), nudged) is nudged
+    unfinished = polish(tr, "highspy", dataclasses.replace(OPTIONS, time_limit_s=0.0), nudged)
+    assert np.array_equal(unfinished.z, nudged.z) and unfinished.objective == nudged.objective
 
 
 def test_casadi_solves_the_milp_to_the_optimum_highspy_finds(toy):
@@ -139,9 +140,16 @@ def test_both_backends_take_the_mip_start_report_it_feasible_and_end_at_least_th
     assert result.start_objective == pytest.approx(start.objective, rel=1e-9)
     assert result.has_solution and result.objective <= start.objective + 1e-9
     assert result.objective == pytest.approx(optimum.objective, rel=1e-6)
-    assert result.history and result.history[0][1] == pytest.approx(start.objective, rel=1e-9)
     # without a start HiGHS reports none
     assert solve(tr, backend, OPTIONS).start_objective is None
+
+
+def test_highspy_reports_the_start_as_its_first_incumbent(toy):
+    """highspy's callbacks (CasADi's HiGHS calls nothing back: its log is shown, never read for a result)."""
+    tr = transcribe(toy, "mld-paper")
+    start = _worse_point(tr)
+    result = solve(tr, "highspy", OPTIONS, mip_start=start.z)
+    assert result.history and result.history[0][1] == pytest.approx(start.objective, rel=1e-9)
 
 
 @pytest.mark.parametrize("backend", ["casadi", "highspy"])
@@ -189,14 +197,11 @@ Src  Proc. InQueue |  Leaves   Expl. | BestBound       BestSol              Gap 
  J       0       0         0   0.00%   -inf            -2                 Large        0      0      0         0     0.0s
          1       0         1 100.00%   -2.5            -2                25.00%        0      0      0         0     0.3s
 """
-    start, history = parse_highs_log(log_113)
-    assert start == -1.0
-    assert history == [(0.0, -2.0, None), (0.3, -2.0, -2.5)]
-    start, history = parse_highs_log("MIP start solution is feasible: objective value is -3.056\n"
-                                     "         0       0         0   0.00%   -inf            inf                  inf"
-                                     "        0      0      0         0     3.2s\n")
-    assert start == -3.056 and history == [(3.2, None, None)]
-    assert parse_highs_log("MIP start solution is infeasible\n") == (None, [])
+    assert parse_highs_log(log_113) == [(0.0, -2.0, None), (0.3, -2.0, -2.5)]
+    assert parse_highs_log("MIP start solution is feasible: objective value is -3.056\n"
+                           "         0       0         0   0.00%   -inf            inf                  inf"
+                           "        0      0      0         0     3.2s\n") == [(3.2, None, None)]
+    assert parse_highs_log("MIP start solution is infeasible\n") == []
 
 
 def test_a_solve_shorter_than_the_setup_returns_the_start_without_branch_and_bound(toy):

@@ -37,3 +37,24 @@ def toy_problem(surfaces, samples=20, block=2, terminal=None):
 def faulted_toy():
     """A servo limited to +-2 deg beside a healthy one at +-20 deg, 20 samples in blocks of 5."""
     return toy_problem([("faulted", 2 * DEG), ("healthy", 20 * DEG)], samples=20, block=5)
+
+
+class ManualClock:
+    """A clock that moves only when told to (a Budget's, in tests)."""
+
+    def __init__(self, now_s: float = 100.0):
+        self.now_s = now_s
+
+    def __call__(self):
+        return self.now_s
+
+
+def lp_optimum_of(problem):
+    """The ``constraints`` optimum of ``problem``: (states, control), deviations (SI)."""
+    from flightval.options import SolverOptions
+    from flightval.problem import transcribe
+    from flightval.solve import solve
+
+    tr = transcribe(problem, "constraints")
+    X, U, _ = tr.unpack(solve(tr, "highspy", SolverOptions(time_limit_s=60)).z)
+    return X, U

@@ -1,0 +1,125 @@
+"""A budget counted in work: shares of the work left, the clock as a cap, and which limit stopped a phase."""
+
+import math
+import random
+import types
+
+import numpy as np
+import pytest
+
+import flightval.solve
+from flightval.budget import MINIMUM_SOLVE_WORK, Budget, Grant
+from flightval.errors import FlightvalError
+from flightval.options import SolverOptions
+from flightval.search import search
+
+from toy_problems import ManualClock, faulted_toy, lp_optimum_of
+
+
+def test_counted_in_work_a_phase_gets_a_share_of_the_work_and_all_that_is_left_of_the_clock():
+    clock = ManualClock(50.0)
+    budget = Budget(100.0, clock, work_limit=10_000)
+    clock.now_s += 30.0
+    allowance = budget.grant("heuristic", share=0.5)
+    # the share is of the work: the clock is only the safety cap, all of what is left of it, or a solve's own
+    assert allowance.seconds == 70.0 and allowance.work == 5000
+    assert budget.grant("pattern", share=0.5, at_most_s=1.0).seconds == 1.0
+    part = budget.phase("heuristic", share=0.5)
+    assert part.work_left() == 5000 and part.left_s() == 70.0
+    part.charge(4000)
+    assert part.work_left() == 1000 and budget.work_left() == 6000 and budget.work_spent() == 4000
+    assert part.grant("pattern", at_most_work=300).work == 300
+    part.charge(950)
+    assert part.exhausted and budget.limit_hit == "work" and not budget.exhausted
+    assert budget.grants[-1] == Grant("pattern", 70.0, 30.0, 70.0, 300, 4000, 1000)
+    assert [g.phase for g in budget.grants] == ["heuristic", "pattern", "heuristic", "pattern"]
+
+
+def test_the_clock_cap_is_recorded_as_what_stopped_a_budget_counted_in_work():
+    clock = ManualClock()
+    budget = Budget(10.0, clock, work_limit=10_000)
+    assert budget.limit_hit is None and not budget.exhausted
+    clock.now_s += 10.0
+    assert budget.exhausted and budget.limit_hit == "time"
+    # the clock wins over work in the record: that answer is not reproducible
+    budget.charge(10_000, stopped_by="work")
+    assert budget.limit_hit == "time"
+
+
+def test_a_budget_in_seconds_passes_a_work_cap_through_and_never_runs_out_of_work():
+    budget = Budget(10.0, work_limit=None)
+    assert not budget.in_work and budget.work_left() == math.inf
+    assert budget.grant("pattern", at_most_work=3000).work == 3000 and budget.grant("lp").work is None
+    budget.charge(10**9)
+    assert not budget.exhausted and budget.limit_hit is None
+
+
+@pytest.mark.parametrize("work_limit", [-1, 2.5, "many"])
+def test_a_bad_work_limit_is_refused(work_limit):
+    with pytest.raises(FlightvalError, match="whole number of work units"):
+        Budget(10.0, work_limit=work_limit)
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return faulted_toy()
+
+
+@pytest.fixture(scope="module")
+def lp_optimum(toy):
+    return lp_optimum_of(toy)
+
+
+class LoadedClock:
+    """A clock on a machine whose load changes all the time: every reading jumps ahead by 0 to 2 s."""
+
+    def __init__(self, seed: int):
+        self.now_s, self.random = 0.0, random.Random(seed)
+
+    def __call__(self):
+        self.now_s += 2.0 * self.random.random()
+        return self.now_s
+
+
+@pytest.mark.parametrize("formulation, backend", [("mld-paper", "highspy"), ("mld-exact", "highspy"),
+                                                  ("mld-exact", "casadi")])
+def test_counted_in_work_the_answer_is_the_same_whatever_the_clock_does(toy, lp_optimum, formulation, backend,
+                                                                         monkeypatch):
+    options = SolverOptions(backend=backend, work_limit=20_000)
+    found = []
+    for clock in (LoadedClock(1), LoadedClock(2)):
+        # the budget's clock and every solve's own timing (what estimates HiGHS's setup) jump about
+        monkeypatch.setattr(flightval.solve, "time", types.SimpleNamespace(perf_counter=clock))
+        budget = Budget(1e6, clock, work_limit=options.work_limit)
+        found.append((search(toy, formulation, options, budget, lp_optimum=lp_optimum), budget))
+    monkeypatch.undo()
+    budget = Budget(1e6, work_limit=options.work_limit)
+    found.append((search(toy, formulation, options, budget, lp_optimum=lp_optimum), budget))
+    (first, first_budget), *others = found
+    assert first.solve.has_solution and first_budget.limit_hit == "work"
+    assert 0 < first_budget.work_spent() <= options.work_limit + 10_000  # a solve may overdraw by its last step
+    for result, budget in others:
+        assert np.array_equal(result.solve.z, first.solve.z)
+        assert result.solve.objective == first.solve.objective and result.solve.status == first.solve.status
+        assert budget.work_spent() == first_budget.work_spent()
+        assert [g.work for g in budget.grants] == [g.work for g in first_budget.grants]
+        assert [entry[1:] for entry in result.timeline] == [entry[1:] for entry in first.timeline]
+
+
+def _search(toy, lp_optimum, work_limit):
+    budget = Budget(1e6, work_limit=work_limit)
+    return search(toy, "mld-paper", SolverOptions(work_limit=work_limit), budget, lp_optimum=lp_optimum), budget
+
+
+@pytest.mark.parametrize("work_limit", [0, MINIMUM_SOLVE_WORK - 1])
+def test_too_little_work_starts_no_solver_and_says_so(toy, lp_optimum, work_limit):
+    result, budget = _search(toy, lp_optimum, work_limit)
+    # no pattern LP, no HiGHS: the point is an amplified LP command's simulation, checked row by row
+    assert result.heuristic["patterns_tried"] == 0 and budget.work_spent() == 0
+    assert result.solve.status == "work_limit" and budget.limit_hit == "work" and result.solve.has_solution
+
+
+def test_more_work_never_ends_worse(toy, lp_optimum):
+    values = [_search(toy, lp_optimum, work_limit)[0].solve.objective for work_limit in (0, 5_000, 50_000)]
+    assert values[0] >= values[1] >= values[2]
+    assert values[2] < values[0] - 1e-3  # and the work was worth something
