@@ -62,14 +62,14 @@ CHECKPOINTS_S = (10.0, 30.0, 120.0)
 
 
 def incumbent_at(timeline, seconds):
-    """The best objective of ``timeline`` ((s, objective) pairs) found within ``seconds``."""
-    found = [obj for t, obj in timeline if t <= seconds]
+    """The best objective of ``timeline`` ((s, work, objective) triples) found within ``seconds``."""
+    found = [obj for t, _, obj in timeline if t <= seconds]
     return min(found) if found else None
 
 
 def time_to(timeline, target):
     """Seconds until ``timeline`` first reached ``target`` (None: never)."""
-    reached = [t for t, obj in timeline if obj <= target + 1e-9]
+    reached = [t for t, _, obj in timeline if obj <= target + 1e-9]
     return min(reached) if reached else None
 
 
@@ -118,7 +118,7 @@ def _solve(problem, formulation, switches, options, lp, guide=None):
 
 
 def _row(scenario, config, formulation, options, r, lp, targets, load, cpu_s):
-    better = [t for t, obj in r.timeline if obj < lp.solve.objective - 1e-6]
+    better = [t for t, _, obj in r.timeline if obj < lp.solve.objective - 1e-6]
     s = r.solve
     return ([scenario, config, formulation, options.backend, options.heuristic_share, options.time_limit_s,
              r.transcription.stats["binaries"], r.transcription.stats["rows"], lp.psi_tf_deg,
