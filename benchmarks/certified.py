@@ -176,7 +176,9 @@ def markdown(rows, meta):
              f"Work limit {meta['work_limit']}, search clock cap {meta['search_time_limit_s']} s, "
              f"HiGHS certification {meta['certify_time_limit_s']} s (1 thread, gap {CERTIFY_GAP:g}); "
              f"distance = (search - optimum) / |optimum|, goal <= {100 * GOAL:g} %. "
-             f"Total {meta.get('total_s', 0.0):.0f} s. Versions: {meta['versions']}.", "",
+             f"Total {meta.get('total_s', 0.0):.0f} s" + (f" (resumed after {meta['resumed_after_s']:.0f} s)"
+                                                         if meta.get("resumed_after_s") else "")
+             + f". Versions: {meta['versions']}.", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(cells(r)) + " |" for r in rows]
     return "\n".join(lines) + "\n"
