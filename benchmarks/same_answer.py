@@ -60,13 +60,13 @@ def main() -> int:
     print(f"optimize {' '.join(arguments)}: idle {idle_s:.1f} s, beside {args.burners} busy processes "
           f"{loaded_s:.1f} s")
     names = [name for name in idle if isinstance(idle[name], dict)]
-    print(f"  {'formulation':<13s}{'psi(tf) idle':>16s}{'psi(tf) loaded':>16s}{'work':>9s}  {'limit':<6s} same")
+    print(f"  {'formulation':<13s}{'psi(tf) idle':>22s}{'psi(tf) loaded':>22s}{'work':>9s}  {'limit':<6s} same")
     all_same = True
     for name in names:
         a, b = idle[name], loaded[name]
         same = all(a.get(key) == b.get(key) for key in SAME)
         all_same &= same
-        print(f"  {name:<13s}{a['psi_tf_deg']!r:>16}{b['psi_tf_deg']!r:>16}{a['work']:>9d}  {str(a['limit_hit']):<6s} "
+        print(f"  {name:<13s}{a['psi_tf_deg']!r:>22}{b['psi_tf_deg']!r:>22}{a['work']:>9d}  {str(a['limit_hit']):<6s} "
               f"{'yes' if same else 'NO: ' + ', '.join(k for k in SAME if a.get(k) != b.get(k))}")
     return 0 if all_same else 1
 
