@@ -472,15 +472,14 @@ def highs_model(tr: Transcription, values: dict, integer: bool):
     return h
 
 
-def interruptible(h, on_mip=None, on_log=None) -> None:
+def interruptible(h, on_mip=None) -> None:
     """Let Ctrl-C (:mod:`flightval.interrupt`) stop every run of the highspy.Highs ``h``, simplex, IPM or MIP.
 
     HiGHS asks its interrupt callbacks whether to stop, during simplex and
     interior point iterations and between MIP nodes; a stopped run ends with
     status "interrupted" and keeps its incumbent and bound as they were.
     ``on_mip(data_out)``, if given, also gets every MIP callback's output
-    (progress), and stops the run where it returns True;
-    ``on_log(message)`` every line of HiGHS's log (which needs ``output_flag`` on).
+    (progress).
     """
     import highspy
 
@@ -488,18 +487,14 @@ def interruptible(h, on_mip=None, on_log=None) -> None:
     mip = kinds.kCallbackMipInterrupt
 
     def callback(callback_type, message, data_out, data_in, user_data):
-        if callback_type == kinds.kCallbackLogging:
-            on_log(message)
-        elif interrupt.requested():
+        if interrupt.requested():
             data_in.user_interrupt = True  # and no more progress: the command prints one line when it stops
-        elif on_mip is not None and callback_type == mip and on_mip(data_out):
-            data_in.user_interrupt = True
+        elif on_mip is not None and callback_type == mip:
+            on_mip(data_out)
 
     h.setCallback(callback, None)
     for kind in (kinds.kCallbackSimplexInterrupt, kinds.kCallbackIpmInterrupt, mip):
         h.startCallback(kind)
-    if on_log is not None:
-        h.startCallback(kinds.kCallbackLogging)
 
 
 class FixedBinaryLP:
@@ -622,14 +617,13 @@ def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> Solv
         h.setOptionValue("output_flag", True)
         h.setOptionValue("log_to_console", False)
 
-        def report(data_out) -> bool:
+        def report(data_out):
             primal = _finite_or_none(data_out.mip_primal_bound)
             dual = _finite_or_none(data_out.mip_dual_bound)
             if not history or history[-1][1:] != (primal, dual):
                 history.append((data_out.running_time, primal, dual))
             if progress is not None:
                 progress(data_out.running_time, primal, dual)
-            return False
 
         interruptible(h, on_mip=report)
     start_time = time.perf_counter()
