@@ -47,6 +47,9 @@ AMPLIFICATIONS = (5.0, 3.0, 10.0, 2.0, 1.5, 1.0)
 #: of 1e12): on the reference's 2 s horizon one such LP ran 40 s for 504 iterations, a work no
 #: iteration limit bounds, so the clock does, and the run reports it (limit "time").
 PATTERN_TIME_LIMIT_S = 10.0
+#: The same cap for the first (cold) pattern LP, s: about 6300 iterations and 2 s on the reference
+#: when idle, so a 10 s cap would cut it, and change the answer, on a machine three times as busy.
+COLD_PATTERN_TIME_LIMIT_S = 60.0
 #: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
 #: to 1100 and a cold solve about 6300; a time cap instead (the cold solve's time) cut off, on a
 #: loaded machine, the very LPs that improved.
@@ -348,11 +351,13 @@ class _PatternSearch:
                                                     at_most_work=SUB_MILP_WORK))
         else:
             # a warm solve is cut off by its simplex iterations, which do not depend on the machine's load
-            allowance = self.budget.grant("pattern", at_most_s=PATTERN_TIME_LIMIT_S,
-                                          at_most_work=None if self.cold_lp_s is None else WARM_ITERATION_LIMIT)
+            cold = self.cold_lp_s is None
+            cap_s = COLD_PATTERN_TIME_LIMIT_S if cold else PATTERN_TIME_LIMIT_S
+            allowance = self.budget.grant("pattern", at_most_s=cap_s,
+                                          at_most_work=None if cold else WARM_ITERATION_LIMIT)
             result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work)
             self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" else None)
-            if self.cold_lp_s is None:
+            if cold:
                 self.cold_lp_s, self.cold_lp_work = result.solve_time_s, result.work
         self.tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s,
                            "free_blocks": free_blocks, "iterations": None if free_blocks else self.fixed_lp.iterations})
