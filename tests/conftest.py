@@ -3,6 +3,8 @@ import pytest
 from flightval.aircraft import Simulation, load_spec
 from flightval.trim import apply_trim, trim
 
+from toy_problems import faulted_toy, lp_optimum_of
+
 
 @pytest.fixture(scope="session")
 def spec():
@@ -20,3 +22,15 @@ def trimmed_sim(spec, reference_trim):
     sim = Simulation(spec)
     apply_trim(sim, reference_trim)
     return sim
+
+
+@pytest.fixture(scope="module")
+def faulted():
+    """The toy problem with a jammed aileron (tests/toy_problems.py), one per test module."""
+    return faulted_toy()
+
+
+@pytest.fixture(scope="module")
+def faulted_lp_optimum(faulted):
+    """The ``constraints`` optimum of :func:`faulted`: (states, control)."""
+    return lp_optimum_of(faulted)

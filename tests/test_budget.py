@@ -13,7 +13,7 @@ from flightval.errors import FlightvalError
 from flightval.options import SolverOptions
 from flightval.search import search
 
-from toy_problems import ManualClock, faulted_toy, lp_optimum_of
+from toy_problems import ManualClock
 
 
 def test_counted_in_work_a_phase_gets_a_share_of_the_work_and_all_that_is_left_of_the_clock():
@@ -60,16 +60,6 @@ def test_a_bad_work_limit_is_refused(work_limit):
         Budget(10.0, work_limit=work_limit)
 
 
-@pytest.fixture(scope="module")
-def toy():
-    return faulted_toy()
-
-
-@pytest.fixture(scope="module")
-def lp_optimum(toy):
-    return lp_optimum_of(toy)
-
-
 class LoadedClock:
     """A clock on a machine whose load changes all the time: every reading jumps ahead by 0 to 2 s."""
 
@@ -83,18 +73,18 @@ class LoadedClock:
 
 @pytest.mark.parametrize("formulation, backend", [("mld-paper", "highspy"), ("mld-exact", "highspy"),
                                                   ("mld-exact", "casadi")])
-def test_counted_in_work_the_answer_is_the_same_whatever_the_clock_does(toy, lp_optimum, formulation, backend,
-                                                                         monkeypatch):
+def test_counted_in_work_the_answer_is_the_same_whatever_the_clock_does(faulted, faulted_lp_optimum, formulation,
+                                                                         backend, monkeypatch):
     options = SolverOptions(backend=backend, work_limit=20_000)
     found = []
     for clock in (LoadedClock(1), LoadedClock(2)):
         # the budget's clock and every solve's own timing (what estimates HiGHS's setup) jump about
         monkeypatch.setattr(flightval.solve, "time", types.SimpleNamespace(perf_counter=clock))
         budget = Budget(1e6, clock, work_limit=options.work_limit)
-        found.append((search(toy, formulation, options, budget, lp_optimum=lp_optimum), budget))
+        found.append((search(faulted, formulation, options, budget, lp_optimum=faulted_lp_optimum), budget))
     monkeypatch.undo()
     budget = Budget(1e6, work_limit=options.work_limit)
-    found.append((search(toy, formulation, options, budget, lp_optimum=lp_optimum), budget))
+    found.append((search(faulted, formulation, options, budget, lp_optimum=faulted_lp_optimum), budget))
     (first, first_budget), *others = found
     assert first.solve.has_solution and first_budget.limit_hit == "work"
     assert 0 < first_budget.work_spent() <= options.work_limit + 10_000  # a solve may overdraw by its last step
@@ -106,20 +96,21 @@ def test_counted_in_work_the_answer_is_the_same_whatever_the_clock_does(toy, lp_
         assert [entry[1:] for entry in result.timeline] == [entry[1:] for entry in first.timeline]
 
 
-def _search(toy, lp_optimum, work_limit):
+def _search(faulted, faulted_lp_optimum, work_limit):
     budget = Budget(1e6, work_limit=work_limit)
-    return search(toy, "mld-paper", SolverOptions(work_limit=work_limit), budget, lp_optimum=lp_optimum), budget
+    options = SolverOptions(work_limit=work_limit)
+    return search(faulted, "mld-paper", options, budget, lp_optimum=faulted_lp_optimum), budget
 
 
 @pytest.mark.parametrize("work_limit", [0, MINIMUM_SOLVE_WORK - 1])
-def test_too_little_work_starts_no_solver_and_says_so(toy, lp_optimum, work_limit):
-    result, budget = _search(toy, lp_optimum, work_limit)
+def test_too_little_work_starts_no_solver_and_says_so(faulted, faulted_lp_optimum, work_limit):
+    result, budget = _search(faulted, faulted_lp_optimum, work_limit)
     # no pattern LP, no HiGHS: the point is an amplified LP command's simulation, checked row by row
     assert result.heuristic["patterns_tried"] == 0 and budget.work_spent() == 0
     assert result.solve.status == "work_limit" and budget.limit_hit == "work" and result.solve.has_solution
 
 
-def test_more_work_never_ends_worse(toy, lp_optimum):
-    values = [_search(toy, lp_optimum, work_limit)[0].solve.objective for work_limit in (0, 5_000, 50_000)]
+def test_more_work_never_ends_worse(faulted, faulted_lp_optimum):
+    values = [_search(faulted, faulted_lp_optimum, work_limit)[0].solve.objective for work_limit in (0, 5_000, 50_000)]
     assert values[0] >= values[1] >= values[2]
     assert values[2] < values[0] - 1e-3  # and the work was worth something

@@ -18,7 +18,7 @@ from flightval.search import (GUIDE_SHARE, LP_START_MARGIN, Guide, guide_transcr
                               mip_start, search)
 from flightval.solve import POLISH_SHARE, SolveResult
 
-from toy_problems import ManualClock, faulted_toy, lp_optimum_of
+from toy_problems import ManualClock
 
 
 def test_a_grant_is_a_share_of_what_is_left_and_never_more():
@@ -56,16 +56,6 @@ def test_a_bad_budget_or_share_is_refused(limit_s, share, says):
         Budget(limit_s).grant("phase", share=share)
 
 
-@pytest.fixture(scope="module")
-def toy():
-    return faulted_toy()
-
-
-@pytest.fixture(scope="module")
-def lp_optimum(toy):
-    return lp_optimum_of(toy)
-
-
 @pytest.fixture
 def solves_use_their_whole_limit(monkeypatch):
     """A manual clock that every HiGHS run moves by its full time limit: the slowest solves possible."""
@@ -82,12 +72,12 @@ def solves_use_their_whole_limit(monkeypatch):
 
 
 def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_takes(
-        toy, lp_optimum, solves_use_their_whole_limit):
+        faulted, faulted_lp_optimum, solves_use_their_whole_limit):
     budget = Budget(100.0, solves_use_their_whole_limit)
-    found = search(toy, "mld-exact", SolverOptions(), budget, lp_optimum=lp_optimum)
+    found = search(faulted, "mld-exact", SolverOptions(), budget, lp_optimum=faulted_lp_optimum)
     grants = budget.grants
     phases = [g.phase for g in grants]
-    # the guide (Algorithm 1 on the toy restricted to its faulted servo), then the exact logic's own search
+    # the guide (Algorithm 1 on the faulted restricted to its faulted servo), then the exact logic's own search
     assert phases[:3] == ["heuristic", "guide", "pattern"] and "native search" in phases
     assert "branch and bound" in phases and phases[-1] in ("branch and bound", "polish")
     for g in grants:
@@ -103,9 +93,9 @@ def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_t
     assert found.solve.has_solution
 
 
-def test_with_no_time_left_no_solver_runs_and_the_answer_is_a_start_as_it_stands(toy, lp_optimum):
+def test_with_no_time_left_no_solver_runs_and_the_answer_is_a_start_as_it_stands(faulted, faulted_lp_optimum):
     budget = Budget(0.0)
-    found = search(toy, "mld-paper", SolverOptions(), budget, lp_optimum=lp_optimum)
+    found = search(faulted, "mld-paper", SolverOptions(), budget, lp_optimum=faulted_lp_optimum)
     assert all(g.seconds == 0.0 for g in budget.grants)
     assert [g.phase for g in budget.grants] == ["heuristic", "guide", "native search", "branch and bound"]
     # no pattern LP, no HiGHS: an amplified LP command whose simulation is a point of the MILP, checked row by row
@@ -113,24 +103,24 @@ def test_with_no_time_left_no_solver_runs_and_the_answer_is_a_start_as_it_stands
     assert found.solve.status == "time_limit" and found.solve.message.startswith("no branch and bound")
     assert found.solve.objective == found.heuristic["best_deg"] and found.solve.dual_bound is None
     assert row_violation(found.transcription, found.solve.z) <= POINT_TOLERANCE
-    lo, hi = toy.control_bounds
+    lo, hi = faulted.control_bounds
     command = found.transcription.unpack(found.solve.z)[1]
-    assert any(np.array_equal(command, np.clip(a * lp_optimum[1], lo, hi)) for a in AMPLIFICATIONS)
+    assert any(np.array_equal(command, np.clip(a * faulted_lp_optimum[1], lo, hi)) for a in AMPLIFICATIONS)
 
 
 @pytest.mark.parametrize("formulation, scale", [("mld-paper", 1.0), ("mld-exact", 1.0 - LP_START_MARGIN)])
-def test_the_fallback_mip_start_from_the_lp_optimum_is_feasible(toy, lp_optimum, formulation, scale):
-    tr = transcribe(toy, formulation)
-    z = mip_start(tr, None, lp_optimum)
+def test_the_fallback_mip_start_from_the_lp_optimum_is_feasible(faulted, faulted_lp_optimum, formulation, scale):
+    tr = transcribe(faulted, formulation)
+    z = mip_start(tr, None, faulted_lp_optimum)
     rows = tr.A @ z
     assert np.all(rows >= tr.row_lower - 1e-9) and np.all(rows <= tr.row_upper + 1e-9)
     assert np.all(z >= tr.col_lower - 1e-12) and np.all(z <= tr.col_upper + 1e-12)
-    assert np.array_equal(tr.unpack(z)[1], scale * lp_optimum[1])
+    assert np.array_equal(tr.unpack(z)[1], scale * faulted_lp_optimum[1])
     fallback_objective = float(tr.c @ z) + tr.offset
     better = _result(fallback_objective - 1.0)
-    assert mip_start(tr, better, lp_optimum) is better.z
+    assert mip_start(tr, better, faulted_lp_optimum) is better.z
     # a heuristic stopped early may hold a worse point: HiGHS then starts from the LP's
-    assert np.array_equal(mip_start(tr, _result(fallback_objective + 1.0), lp_optimum), z)
+    assert np.array_equal(mip_start(tr, _result(fallback_objective + 1.0), faulted_lp_optimum), z)
 
 
 def _result(objective, has_solution=True, dual_bound=-10.0):
@@ -169,11 +159,11 @@ def test_the_time_limit_holds_from_the_transcription_to_the_polished_answer():
     assert result.timeline[-1][-1] == pytest.approx(result.solve.objective, rel=1e-12)
 
 
-def test_both_backends_run_the_heuristic_and_end_at_least_at_its_point(toy, lp_optimum):
+def test_both_backends_run_the_heuristic_and_end_at_least_at_its_point(faulted, faulted_lp_optimum):
     found = {}
     for backend in ("highspy", "casadi"):
-        result = search(toy, "mld-paper", SolverOptions(time_limit_s=30, backend=backend), Budget(30.0),
-                        lp_optimum=lp_optimum)
+        result = search(faulted, "mld-paper", SolverOptions(time_limit_s=30, backend=backend), Budget(30.0),
+                        lp_optimum=faulted_lp_optimum)
         assert result.heuristic is not None and result.heuristic["best_deg"] is not None
         assert result.solve.backend == backend and result.solve.has_solution
         assert result.solve.objective <= result.heuristic["best_deg"] + 1e-9
@@ -183,24 +173,24 @@ def test_both_backends_run_the_heuristic_and_end_at_least_at_its_point(toy, lp_o
     assert found["casadi"] == pytest.approx(found["highspy"], rel=1e-6)
 
 
-def test_a_formulation_given_anothers_points_starts_from_them_without_a_guide_search(toy, lp_optimum):
-    paper = search(toy, "mld-paper", SolverOptions(time_limit_s=30), Budget(30.0), lp_optimum=lp_optimum)
+def test_a_formulation_given_anothers_points_starts_from_them_without_a_guide_search(faulted, faulted_lp_optimum):
+    paper = search(faulted, "mld-paper", SolverOptions(time_limit_s=30), Budget(30.0), lp_optimum=faulted_lp_optimum)
     assert paper.points and paper.heuristic["guide_patterns_tried"] > 0
     budget = Budget(30.0)
-    exact = search(toy, "mld-exact", SolverOptions(time_limit_s=30), budget, lp_optimum=lp_optimum,
+    exact = search(faulted, "mld-exact", SolverOptions(time_limit_s=30), budget, lp_optimum=faulted_lp_optimum,
                    guide=Guide(paper.transcription, paper.points))
     assert exact.heuristic["guide"] == "mld-paper" and exact.heuristic["guide_patterns_tried"] == 0
     assert "guide" not in [g.phase for g in budget.grants]
     assert exact.solve.has_solution and exact.heuristic["best_deg"] is not None
     # the exact logic's answer is what the exact rule does with its command
     X, U, _ = exact.transcription.unpack(exact.solve.z)
-    assert np.abs(toy.simulate(U)[0] - X).max() < 1e-6
+    assert np.abs(faulted.simulate(U)[0] - X).max() < 1e-6
 
 
-def test_the_guide_is_the_problem_restricted_to_what_the_lp_saturates(toy, lp_optimum):
-    paper = transcribe(toy, "mld-paper")
-    guide, logic = guide_transcription(paper, lp_optimum[0])
+def test_the_guide_is_the_problem_restricted_to_what_the_lp_saturates(faulted, faulted_lp_optimum):
+    paper = transcribe(faulted, "mld-paper")
+    guide, logic = guide_transcription(paper, faulted_lp_optimum[0])
     assert logic == ["faulted"] and guide is not paper and guide.stats["logic_actuators"] == ["faulted"]
-    only_faulted = transcribe(restricted(toy, ["faulted"]), "mld-paper")
+    only_faulted = transcribe(restricted(faulted, ["faulted"]), "mld-paper")
     # a MILP that is its own guide: Algorithm 1 with big-M with logic on the saturating actuator only
-    assert guide_transcription(only_faulted, lp_optimum[0])[0] is only_faulted
+    assert guide_transcription(only_faulted, faulted_lp_optimum[0])[0] is only_faulted
