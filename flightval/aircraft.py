@@ -39,7 +39,9 @@ LB_TO_KG = 0.45359237
 
 #: Where the shipped aircraft live; ``FLIGHTVAL_AIRCRAFT_DIR`` or an explicit
 #: ``aircraft_dir`` argument points flightval at a user's own folder instead.
-SHIPPED_AIRCRAFT_DIR = Path(__file__).resolve().parent.parent / "aircraft"
+#: In a checkout it is a symlink to the top-level ``aircraft/``, so a checkout,
+#: an editable install and a wheel (which holds copies) all find them here.
+SHIPPED_AIRCRAFT_DIR = Path(__file__).resolve().parent / "shipped_aircraft"
 
 #: Rigid-body derivative properties JSBSim computes, with the SI factor that
 #: converts each to m/s^2, rad/s^2, rad/s or m/s.
