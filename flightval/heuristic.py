@@ -29,6 +29,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,20 +43,20 @@ from flightval.solve import BRANCH_AND_BOUND_NODE_WORK, FixedBinaryLP, SolveResu
 #: Amplifications of the LP's command tried as starting points, in this order (README, "Solving":
 #: the stronger commands start nearer the stops the optimum rests on).
 AMPLIFICATIONS = (5.0, 3.0, 10.0, 2.0, 1.5, 1.0)
-#: Time limit of one pattern's LP, s; counted in work, a safety cap that says when it bit. HiGHS's
-#: dual simplex can lose its way on an infeasible pattern (status "Unknown", primal infeasibilities
-#: of 1e12): on the reference's 2 s horizon one such LP ran 40 s for 504 iterations, a work no
-#: iteration limit bounds, so the clock does, and the run reports it (limit "time").
+#: Time limit of one pattern's LP, s, counted in seconds. Counted in work, a pattern's solve has no
+#: clock of its own (only the budget's, the safety cap): its iterations bound it. A 10 s cap cut, at
+#: a load average of 6 on 2 cores, warm LPs of 500 to 1350 iterations that ended by themselves in 3
+#: to 14 s without it, and changed the answer (-45.118 and -45.243 deg instead of -45.259 on the
+#: reference with 20000 units). HiGHS's dual simplex can lose its way on an infeasible pattern
+#: (status "Unknown", primal infeasibilities of 1e12: on the reference's 2 s horizon one such LP ran
+#: 40 s for 504 iterations); it still ends by itself, the same way idle or loaded.
 PATTERN_TIME_LIMIT_S = 10.0
-#: The same cap for the first (cold) pattern LP, s: about 6300 iterations and 2 s on the reference
-#: when idle, so a 10 s cap would cut it, and change the answer, on a machine three times as busy.
-COLD_PATTERN_TIME_LIMIT_S = 60.0
 #: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
 #: to 1100 and a cold solve about 6300; a time cap instead (the cold solve's time) cut off, on a
 #: loaded machine, the very LPs that improved.
 WARM_ITERATION_LIMIT = 3000
-#: Time limit of a pattern's sub-MILP (some blocks left to the solver), s; counted in work, its work
-#: (flightval.budget.WORK_UNIT): a few nodes of branch and bound.
+#: Time limit of a pattern's sub-MILP (some blocks left to the solver), s, counted in seconds; counted
+#: in work, its work (flightval.budget.WORK_UNIT): a few nodes of branch and bound.
 SUB_MILP_TIME_LIMIT_S = 2.0
 SUB_MILP_WORK = 5 * BRANCH_AND_BOUND_NODE_WORK
 #: A point built from a simulation must hold every row of the MILP to this (the solver's units).
@@ -344,16 +345,17 @@ class _PatternSearch:
         self.seen.add(_key(pattern))
         fixed = tr.fixed_modes(pattern)
         free_blocks = sum(m is None for groups in pattern.values() for modes in groups.values() for m in modes)
-        # one sub-problem may not eat the budget: the next pattern may be better
+        # one sub-problem may not eat the budget: the next pattern may be better. Counted in work, only
+        # work bounds it: a clock of its own would make the answer depend on the machine's load
+        in_work = self.budget.in_work
         if free_blocks:
             result = solve(fixed, "highspy", self.options,
-                           budget=self.budget.phase("pattern", at_most_s=SUB_MILP_TIME_LIMIT_S,
+                           budget=self.budget.phase("pattern", at_most_s=math.inf if in_work else SUB_MILP_TIME_LIMIT_S,
                                                     at_most_work=SUB_MILP_WORK))
         else:
             # a warm solve is cut off by its simplex iterations, which do not depend on the machine's load
             cold = self.cold_lp_s is None
-            cap_s = COLD_PATTERN_TIME_LIMIT_S if cold else PATTERN_TIME_LIMIT_S
-            allowance = self.budget.grant("pattern", at_most_s=cap_s,
+            allowance = self.budget.grant("pattern", at_most_s=math.inf if in_work else PATTERN_TIME_LIMIT_S,
                                           at_most_work=None if cold else WARM_ITERATION_LIMIT)
             result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work)
             self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" else None)

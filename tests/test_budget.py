@@ -11,6 +11,7 @@ import flightval.solve
 from flightval.budget import MINIMUM_SOLVE_WORK, Budget, Grant
 from flightval.errors import FlightvalError
 from flightval.options import SolverOptions
+from flightval.heuristic import PATTERN_TIME_LIMIT_S
 from flightval.search import search
 
 from toy_problems import ManualClock
@@ -114,3 +115,22 @@ def test_more_work_never_ends_worse(faulted, faulted_lp_optimum):
     values = [_search(faulted, faulted_lp_optimum, work_limit)[0].solve.objective for work_limit in (0, 5_000, 50_000)]
     assert values[0] >= values[1] >= values[2]
     assert values[2] < values[0] - 1e-3  # and the work was worth something
+
+
+@pytest.mark.parametrize("work_limit, cap_s", [(20_000, 1e6), (None, PATTERN_TIME_LIMIT_S)])
+def test_counted_in_work_a_pattern_lp_has_no_clock_of_its_own(faulted, faulted_lp_optimum, work_limit, cap_s,
+                                                             monkeypatch):
+    # a per-pattern clock cuts, on a loaded machine, LPs that end by themselves when idle
+    limits_s = []
+    solve_lp = flightval.solve.FixedBinaryLP.solve
+
+    def recorded(lp, binaries, time_limit_s, iteration_limit=None):
+        limits_s.append(time_limit_s)
+        return solve_lp(lp, binaries, time_limit_s, iteration_limit)
+
+    monkeypatch.setattr(flightval.solve.FixedBinaryLP, "solve", recorded)
+    budget = Budget(1e6, work_limit=work_limit)
+    search(faulted, "mld-paper", SolverOptions(work_limit=work_limit), budget, lp_optimum=faulted_lp_optimum)
+    assert len(limits_s) > 3
+    # counted in work, all that is left of the budget's clock; in seconds, the pattern's own cap
+    assert min(limits_s) == pytest.approx(cap_s, rel=1e-3) and max(limits_s) <= cap_s
