@@ -425,9 +425,10 @@ class _Refiner:
     def judge(self, iteration: Iteration, best: Iteration) -> None:
         """Accept ``iteration`` if it flew at least as well as ``best`` within the terminal allowance; else say why."""
         if iteration.step_rad is not None and iteration.step_rad <= NO_STEP_RAD:
-            # the solve ended on the command it started from (out of time): its prediction is that very
-            # flight, so it "agrees" without being refined at all
-            iteration.rejected = "no other command found within the iteration's time"
+            # the solve ended on the command it started from (out of work or time): its prediction is that
+            # very flight, so it "agrees" without being refined at all
+            limit = "work" if self.budget.in_work else "time"
+            iteration.rejected = f"no other command found within the iteration's {limit}"
         elif iteration.flown_psi_tf_rad is None:
             iteration.rejected = f"left the envelope {iteration.diverged}"
         elif self.sense * iteration.flown_psi_tf_rad > self.sense * best.flown_psi_tf_rad:

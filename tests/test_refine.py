@@ -256,7 +256,7 @@ def test_the_trust_region_shrinks_where_flight_and_prediction_disagree():
 
 def test_the_refine_key_is_read_checked_and_written():
     scenario = load_scenario(SHORT)
-    assert (scenario.refine.iterations, scenario.refine.time_limit_s) == (5, 150.0)
+    assert (scenario.refine.iterations, scenario.refine.time_limit_s, scenario.refine_work_limit) == (5, 600.0, 40000)
     assert load_scenario().refine is None
     written = scenario.to_toml()
     assert "[refine]" in written and Scenario.from_dict(scenario.to_dict()) == scenario
@@ -366,12 +366,17 @@ def test_every_iteration_is_in_the_run_folder(refined_run):
         assert open_loop["psi_tf_flown_deg"] == pytest.approx(result["psi_tf_nonlinear_deg"], abs=1e-9)
         commands = read_time_history(run.path / f"{name}_refine_commands.csv")
         assert np.array_equal(commands["roll_angle_cmd_iteration_0"], run.time_history(name)["roll_angle_cmd"])
+        center = commands["roll_angle_cmd_iteration_0"]
         for row, entry in zip(rows[1:], recorded[1:]):
             assert row["radius_deg"] > 0.0 and row["radius_deg"] == pytest.approx(entry["radius_deg"], rel=1e-12)
-            if row["psi_tf_predicted_deg"] is not None:  # a command was found: its column, its flight
-                column = commands[f"roll_angle_cmd_iteration_{int(row['iteration'])}"]
-                assert math.degrees(np.max(np.abs(column - commands["roll_angle_cmd_iteration_0"]))) > 1e-3
-                assert row["psi_tf_flown_deg"] == pytest.approx(entry["psi_tf_flown_deg"], abs=1e-9)
+            # every iteration of this run ends on a command (its column) and flies it
+            column = commands[f"roll_angle_cmd_iteration_{int(row['iteration'])}"]
+            assert row["psi_tf_flown_deg"] == pytest.approx(entry["psi_tf_flown_deg"], abs=1e-9)
+            # the step recorded is the column's distance from the command refined around, and one that did
+            # not move is refused as such
+            assert row["step_deg"] == pytest.approx(math.degrees(np.max(np.abs(column - center))), abs=1e-9)
+            assert row["step_deg"] > 1e-3 or (not row["accepted"] and row["rejected"].startswith("no other command"))
+            center = column if row["accepted"] else center
         kept = next(row for row in rows if row["kept"])
         assert kept["psi_tf_predicted_deg"] == pytest.approx(result["psi_tf_refined_deg"], abs=1e-9)
         # the refined entry's solve time is its iteration's, within the refinement's

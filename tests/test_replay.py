@@ -36,7 +36,10 @@ SCRIPT_TOLERANCE_SETTLED_DEG = 1e-6
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    run_optimize(load_scenario().with_overrides(time_limit_s=60), ["constraints", "mld"], out=out, progress=False)
+    # counted in work, the same command idle or loaded; the whole budget goes to the heuristic (which finds
+    # -45.26 deg with it), none to branch and bound's root, which alone takes about a minute
+    scenario = load_scenario().with_overrides(work_limit=20_000, heuristic_share=1.0)
+    run_optimize(scenario, ["constraints", "mld"], out=out, progress=False)
     return out
 
 
