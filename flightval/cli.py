@@ -178,7 +178,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
         _print_json({"run_dir": str(run.run_dir), **{name: {**{k: row[k] for k in (
             "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
             "dual_bound_deg", "limit_hit", "work", "work_limit")}, **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
-            for name, row in table.items()}, "errors": errors, "interrupted": stopped})
+            for name, row in table.items()}, "errors": errors, "interrupted": stopped or False})
     else:
         _print_optimize_table(scenario, table, refined, "flown" if nonlinear else "stopped" if stopped else None)
         print(f"  wrote {run.run_dir}")
@@ -308,7 +308,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     if args.json:
         _print_json({"run_dir": str(validation.run.path), "validation_dir": str(validation.folder), **table,
                      "aircraft_differs_from_run": validation.aircraft_differs, "errors": validation.errors,
-                     "interrupted": stopped})
+                     "interrupted": stopped or False})
     else:
         flown, differs = validation.aircraft, len(validation.aircraft_differs)
         aircraft = (f"{flown.name}, the run's copy" if flown.is_relative_to(validation.run.path.resolve()) else

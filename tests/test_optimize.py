@@ -237,6 +237,7 @@ def test_casadi_with_no_time_for_branch_and_bound_answers_with_the_heuristics_po
                   "--out", str(tmp_path), "--quiet", "--no-validate", "--json")
     assert result.returncode == 0, result.stderr
     printed = json.loads(result.stdout)
+    assert printed["interrupted"] is False
     summary = json.loads((Path(printed["run_dir"]) / "summary.json").read_text())["formulations"]["mld-paper"]
     # the heuristic had no time for a pattern LP: its point is the LP's command as it stands, checked by simulation
     assert summary["heuristic"]["patterns_tried"] == 0

@@ -269,7 +269,7 @@ def test_validate_cli_replays_the_newest_run_and_prints_json(validation, tmp_pat
     result = _cli("validate", "--runs-dir", str(runs), "--json")
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
-    assert data["run_dir"] == str(newest) and data["errors"] == []
+    assert data["run_dir"] == str(newest) and data["errors"] == [] and data["interrupted"] is False
     for name in validation.results:
         assert data[name]["psi_tf_linear_deg"] == pytest.approx(validation.results[name].psi_tf_linear_deg)
         assert data[name]["psi_tf_nonlinear_deg"] == pytest.approx(validation.results[name].psi_tf_nonlinear_deg)
