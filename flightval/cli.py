@@ -3,16 +3,16 @@
 Each subcommand runs one stage of the pipeline and prints a table, or with
 ``--json`` one JSON object on stdout. Errors the user can act on print one
 line on stderr and exit with status 1 (2 for malformed arguments). Every
-command runs with Ctrl-C handled by :mod:`flightval.interrupt`: the first
-stops the current solve or replay, the command writes what is finished
-(marked interrupted), prints one line and exits with status 130; a second
-ends the process at once.
+command runs with Ctrl-C, SIGTERM and SIGHUP handled by
+:mod:`flightval.interrupt`: the first prints one line at once and stops the
+current solve or replay, the command writes what is finished (marked
+interrupted), prints one line and exits with status 128 + the signal's
+number (130 for Ctrl-C, 143 for SIGTERM); a second ends the process at once.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import json
 import math
@@ -186,7 +186,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
         print(f"flightval optimize: error: {message}", file=sys.stderr)
     if stopped:
         print(f"flightval optimize: {stopped}", file=sys.stderr)
-        return interrupt.EXIT_STATUS
+        return interrupt.exit_status()
     return 1 if errors else 0
 
 
@@ -227,7 +227,7 @@ def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | Non
           "benchmarks/certified.py (README, \"How good the answer is\")")
     print("  simulated: the same command through the exact discrete actuator rule")
     print({"flown": "  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)",
-           "stopped": "  nonlinear: not flown (Ctrl-C)"}.get(
+           "stopped": f"  nonlinear: not flown ({interrupt.cause()})"}.get(
         flown, "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it"))
     if refined:
         print("  refined: the command refined on JSBSim (README, \"Refine\"), its prediction; ref. flown: its flight")
@@ -252,15 +252,16 @@ def _optimize_interrupted(run, validation, no_validate: bool) -> str:
     if run.interrupted_run:
         kept = [f"{name} {r.solve.status} {r.solve.objective:.3f} deg" for name, r in run.results.items()
                 if r.solve.has_solution]
-        return (f"interrupted (Ctrl-C) during {run.interrupted}; kept {', '.join(kept) or 'no solution'}"
+        return (f"interrupted ({interrupt.cause()}) during {run.interrupted}; "
+                f"kept {', '.join(kept) or 'no solution'}"
                 + (f"; not run: {', '.join(run.not_run)}" if run.not_run else "")
                 + "".join(f"; {r.message}" for r in run.refinements.values() if r.interrupted)
                 + (f"; not refined: {', '.join(run.not_refined)}" if run.not_refined else "")
                 + f"; {run.run_dir / SUMMARY_FILE} marks the run interrupted")
     if validation is None:
-        return (f"interrupted (Ctrl-C) after the last solve; {run.run_dir} is complete"
+        return (f"interrupted ({interrupt.cause()}) after the last solve; {run.run_dir} is complete"
                 + ("" if no_validate else f", not flown in JSBSim (`python -m flightval validate {run.run_dir}`)"))
-    return (f"interrupted (Ctrl-C) during the replay in JSBSim; {run.run_dir} is complete, "
+    return (f"interrupted ({interrupt.cause()}) during the replay in JSBSim; {run.run_dir} is complete, "
             f"{_validation_interrupted(validation)}")
 
 
@@ -304,7 +305,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
                               progress=not args.quiet)
     scenario = validation.run.scenario
     table = {name: r.summary(scenario) for name, r in validation.results.items()}
-    stopped = f"interrupted (Ctrl-C); {_validation_interrupted(validation)}" if interrupt.requested() else None
+    stopped = (f"interrupted ({interrupt.cause()}); {_validation_interrupted(validation)}" if interrupt.requested()
+               else None)
     if args.json:
         _print_json({"run_dir": str(validation.run.path), "validation_dir": str(validation.folder), **table,
                      "aircraft_differs_from_run": validation.aircraft_differs, "errors": validation.errors,
@@ -335,7 +337,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         print(f"flightval validate: error: {message}", file=sys.stderr)
     if stopped:
         print(f"flightval validate: {stopped}", file=sys.stderr)
-        return interrupt.EXIT_STATUS
+        return interrupt.exit_status()
     return 1 if validation.errors else 0
 
 
@@ -368,7 +370,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except (SweepInterrupted, KeyboardInterrupt) as stop:
         print(f"flightval sweep: {stop or 'interrupted; finished cases are kept; rerun the same command to resume'}",
               file=sys.stderr)
-        return 130
+        return interrupt.exit_status()
     if args.json:
         _print_json(summary_for_json(run))
     else:
@@ -505,8 +507,9 @@ def _add_sweep_command(commands) -> None:
     p.add_argument("--json", action="store_true", help="print sweep_dir, engine and every case as one JSON object")
     _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the base scenario's "
                                    "`aircraft` (every case is checked against it)")
-    # the sweep's client waits on Dask, which only a KeyboardInterrupt stops: it handles Ctrl-C itself
-    p.set_defaults(handler=_cmd_sweep, handles_ctrl_c=True)
+    # the sweep's client waits on Dask, which only a KeyboardInterrupt stops
+    p.set_defaults(handler=_cmd_sweep, stop_handling=dict(
+        stopping="cancelling the cases under way; the finished ones are kept", raise_keyboard_interrupt=True))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -516,16 +519,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    try:
-        with contextlib.nullcontext() if getattr(args, "handles_ctrl_c", False) else interrupt.handling():
+    with interrupt.handling(f"flightval {args.command}", **getattr(args, "stop_handling", {})):
+        try:
             return args.handler(args)
-    except interrupt.Interrupted as stopped:
-        print(f"flightval {args.command}: interrupted (Ctrl-C) {stopped}", file=sys.stderr)
-        return interrupt.EXIT_STATUS
-    except BrokenPipeError:
-        # the reader went away (``| head``): nothing is wrong with the run; silence the flush at exit
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except FlightvalError as error:
-        print(f"flightval {args.command}: error: {error}", file=sys.stderr)
-        return 1
+        except interrupt.Interrupted as stopped:  # the exit status says which signal: read it before handling ends
+            print(f"flightval {args.command}: interrupted ({interrupt.cause()}) {stopped}", file=sys.stderr)
+            return interrupt.exit_status()
+        except BrokenPipeError:
+            # the reader went away (``| head``): nothing is wrong with the run; silence the flush at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 0
+        except FlightvalError as error:
+            print(f"flightval {args.command}: error: {error}", file=sys.stderr)
+            return 1

@@ -580,8 +580,8 @@ def _not_to_refine(name: str, open_loop: Iteration, interrupted: bool) -> Refine
     """The refinement that ends with the open-loop flight ``open_loop``, if it does: cut short by Ctrl-C,
     left the envelope, or already flew within the tolerance of its prediction (converged); else None."""
     if interrupted:
-        return Refinement(name, [open_loop], 0, False, interrupted=True,
-                          message=f"{name}: not refined: Ctrl-C during the flight of its open-loop command")
+        return Refinement(name, [open_loop], 0, False, interrupted=True, message=(
+            f"{name}: not refined: {interrupt.cause()} during the flight of its open-loop command"))
     if open_loop.flown_psi_tf_rad is None:
         return Refinement(name, [open_loop], 0, False, message=(
             f"{name}: not refined: its open-loop command leaves the envelope in JSBSim {open_loop.diverged}"))
@@ -605,7 +605,7 @@ def _not_converged(name: str, iterations: list[Iteration], kept: int, asked: int
                    interrupted: bool = False) -> str:
     """The one line for a refinement that did not converge: why, the last two iterations, what is kept."""
     done = len(iterations) - 1
-    why = (f"Ctrl-C after {done} iteration{'s' if done != 1 else ''} done" if interrupted else
+    why = (f"{interrupt.cause()} after {done} iteration{'s' if done != 1 else ''} done" if interrupted else
            "its time limit ran out" if out_of_time and done < asked else f"{asked} iterations")
     last = "; ".join(_iteration_line(i) for i in iterations[-2:])
     kept_flown = _degrees_or_none(iterations[kept].flown_psi_tf_rad)

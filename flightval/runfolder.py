@@ -70,11 +70,12 @@ with ``"work"`` (work units spent) and ``"work_limit"`` (null: the budget was
 counted in seconds). A branch and bound stopped by its work ends with status
 ``"work_limit"``.
 
-**Interrupted runs.** Ctrl-C (:mod:`flightval.interrupt`) stops a run, which
-then still writes summary.json last, every file it lists whole, but with
-``"complete": false``, ``"interrupted": true`` and ``"interrupted_during"``
-(the formulation being solved). Its formulations say what became of them:
-finished (``"optimal"``, ``"time_limit"``, ...), ``"interrupted"`` (stopped
+**Interrupted runs.** Ctrl-C, SIGTERM or SIGHUP (:mod:`flightval.interrupt`)
+stops a run, which then still writes summary.json last, every file it lists
+whole, but with ``"complete": false``, ``"interrupted": true``,
+``"interrupted_during"`` (the formulation being solved) and
+``"interrupted_by"`` (the signal: ``"SIGINT"`` for Ctrl-C, ``"SIGTERM"``, ...).
+Its formulations say what became of them: finished (``"optimal"``, ``"time_limit"``, ...), ``"interrupted"`` (stopped
 with its incumbent, bound and gap as they were: ``solved`` when it had an
 incumbent, and then a CSV, a bound only where HiGHS had one), or ``"not
 run"``. :func:`read_run` accepts such a folder when at least one formulation
@@ -108,7 +109,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flightval import __version__
+from flightval import __version__, interrupt
 from flightval.actuator_logic import Limits
 from flightval.errors import FlightvalError
 from flightval.linearize import LinearModel, Signal
@@ -167,9 +168,9 @@ OPTIMIZE_FILES = {
                                  "its own in \"formulations\", replayed by validate",
     f"{FIGURES['refine']['convergence']}.png/.pdf": "with refinement: predicted and flown heading per iteration",
     SUMMARY_FILE: "written last: \"complete\": true marks a finished run, \"interrupted\": true one Ctrl-C "
-                  "stopped (its formulations then \"interrupted\" or \"not run\" where they were); per formulation "
-                  "\"solved\" says whether it has a solution (then \"time_history\" names its CSV); \"aircraft\" "
-                  "the SHA-256 of each file of the aircraft copy",
+                  "or another stop signal (\"interrupted_by\") stopped (its formulations then \"interrupted\" or "
+                  "\"not run\" where they were); per formulation \"solved\" says whether it has a solution (then "
+                  "\"time_history\" names its CSV); \"aircraft\" the SHA-256 of each file of the aircraft copy",
 }
 #: What validation.json says about the files validate adds.
 VALIDATION_FILES = {
@@ -178,8 +179,8 @@ VALIDATION_FILES = {
     JSBSIM_ROOT: "a JSBSim root: each script in jsbsim/scripts flies its formulation's command with JSBSim alone "
                  "(see the comment at the top of the script)",
     VALIDATION_FILE: "written last: \"complete\": true marks a finished validation (\"interrupted\": true one "
-                     "Ctrl-C stopped); the first validation of a run is in the run folder, each later one in a new "
-                     "validation-<n>/ (n = 2, 3, ...)",
+                     "Ctrl-C or another stop signal, \"interrupted_by\", stopped); the first validation of a run is "
+                     "in the run folder, each later one in a new validation-<n>/ (n = 2, 3, ...)",
 }
 _PACKAGES = ("jsbsim", "numpy", "scipy", "casadi", "highspy", "matplotlib")
 #: Folder names of runs (see :func:`new_run_dir`): time stamp, stage, a counter within one second.
@@ -735,7 +736,7 @@ def write_summary(run_dir: Path, summary: dict, solved: Iterable[str], interrupt
     (copy,) = (Path(run_dir) / AIRCRAFT_COPY).iterdir()
     aircraft = {"name": copy.name, "copy": copy.relative_to(run_dir).as_posix(), "sha256": file_digests(copy)}
     marks = {"complete": interrupted is None, "interrupted": interrupted is not None,
-             "interrupted_during": interrupted}
+             "interrupted_during": interrupted, "interrupted_by": interrupt.signal_name() if interrupted else None}
     return write_json(run_dir / SUMMARY_FILE, {**summary, "formulations": formulations, "aircraft": aircraft,
                                                "files": OPTIMIZE_FILES, **marks})
 
@@ -792,9 +793,9 @@ def write_nonlinear(validation_dir: Path, formulation: str, history: TimeHistory
 
 def write_validation(validation_dir: Path, validation: dict, interrupted: bool = False) -> Path:
     """Write validation.json, validate's last file: ``validation`` marked complete (or interrupted), with the notes."""
-    return write_json(Path(validation_dir) / VALIDATION_FILE, {**validation, "files": VALIDATION_FILES,
-                                                               "complete": not interrupted,
-                                                               "interrupted": interrupted})
+    return write_json(Path(validation_dir) / VALIDATION_FILE, {
+        **validation, "files": VALIDATION_FILES, "complete": not interrupted, "interrupted": interrupted,
+        "interrupted_by": interrupt.signal_name() if interrupted else None})
 
 
 # --- reading a run ---------------------------------------------------------------
@@ -901,9 +902,10 @@ def read_run(path: str | Path) -> RunFolder:
                              "rerun `python -m flightval optimize`") from None
     interrupted = summary.get("interrupted") is True
     if interrupted and not solved:
-        raise FlightvalError(f"{folder}: interrupted run folder (Ctrl-C during {summary.get('interrupted_during')}, "
-                             "before any formulation had a solution: nothing to replay); rerun "
-                             "`python -m flightval optimize`")
+        stopped_by = interrupt.describe(summary.get("interrupted_by"))
+        raise FlightvalError(f"{folder}: interrupted run folder ({stopped_by} during "
+                             f"{summary.get('interrupted_during')}, before any formulation had a solution: nothing to "
+                             "replay); rerun `python -m flightval optimize`")
     for name in solved:
         if not (folder / history_file(name)).is_file():
             raise FlightvalError(f"{folder}: {SUMMARY_FILE} says {name} was solved, but {history_file(name)} is "

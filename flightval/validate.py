@@ -552,7 +552,8 @@ def validate_run(run_dir: str | Path, aircraft: str | None = None, aircraft_dir:
               f"{', '.join(differs)}; the run's trim is "
               + (f"no longer a trim of these files ({residual})" if residual else "still a trim of these files"))
     if run.interrupted:
-        _note(f"validate: {run.path} was interrupted (Ctrl-C during {run.summary.get('interrupted_during')}); "
+        _note(f"validate: {run.path} was interrupted ({interrupt.describe(run.summary.get('interrupted_by'))} during "
+              f"{run.summary.get('interrupted_during')}); "
               f"flying what it solved: " + ", ".join(
                   f"{name} ({run.summary['formulations'][name]['status']})" for name in run.solved))
     interrupt.check("before anything was flown; nothing was written")

@@ -14,6 +14,7 @@ reference's 4 s to be caught solving.
 import json
 import math
 import os
+import queue
 import re
 import signal
 import subprocess
@@ -35,57 +36,80 @@ from flightval.solve import ProgressPrinter
 
 SHORT = dict(final_time_s=2.0, samples=100, work_limit=20000, time_limit_s=120.0)
 INTERRUPTED_LINE = "flightval optimize: interrupted (Ctrl-C) "
+#: What the first Ctrl-C prints at once, before the command stops (issue 21, item 3).
+STOPPING_LINE = ("flightval optimize: Ctrl-C: stopping after the current solve step and keeping what is finished; "
+                 "Ctrl-C again to quit now")
 
 
 @dataclass
 class Stopped:
-    """A command sent SIGINT: its exit status, stderr up to the line that timed the signal and after it, stdout."""
+    """A command sent a signal: its exit status, stderr up to the line that timed the signal and after it, stdout."""
 
     returncode: int
     before: list[str]
     after: list[str]
     stdout: str
-    ended_after_s: float  # from the last SIGINT to the end of the process
+    ended_after_s: float  # from the last signal to the end of the process
+    first_line_after_s: float | None  # from the first signal to the next line on stderr
 
     @property
     def stderr(self) -> str:
         return "\n".join(self.before + self.after)
 
 
-def interrupted(args, when: str, *, delay_s: float = 0.0, second_after_s: float | None = None) -> Stopped:
-    """Run ``python -m flightval ARGS``; send SIGINT ``delay_s`` after the first stderr line matching ``when``.
+def interrupted(args, when: str, *, delay_s: float = 0.0, second_after_s: float | None = None,
+                signum: int = signal.SIGINT) -> Stopped:
+    """Run ``python -m flightval ARGS``; send ``signum`` ``delay_s`` after the first stderr line matching ``when``.
 
-    With ``second_after_s``, a second SIGINT follows that much later.
+    With ``second_after_s``, a second one follows that much later.
     """
     process = subprocess.Popen([sys.executable, "-m", "flightval", *map(str, args)], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
     watchdog = threading.Timer(300, process.kill)
     watchdog.start()
+    lines = queue.Queue()  # (arrival, line); a thread reads stderr so that each line is timed as it comes
+
+    def read_stderr():
+        for line in process.stderr:
+            lines.put((time.perf_counter(), line.rstrip("\n")))
+        lines.put((time.perf_counter(), None))
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
     before = []
-    for line in process.stderr:
-        before.append(line.rstrip("\n"))
+    while (line := lines.get()[1]) is not None:
+        before.append(line)
         if re.search(when, line):
             break
     else:
         raise AssertionError(f"no stderr line matched {when!r}: {before}")
     time.sleep(delay_s)
-    process.send_signal(signal.SIGINT)
+    process.send_signal(signum)
+    sent = last_signal = time.perf_counter()
     if second_after_s is not None:
         time.sleep(second_after_s)
-        process.send_signal(signal.SIGINT)
-    last_signal = time.perf_counter()
-    stdout, rest = process.communicate()
+        process.send_signal(signum)
+        last_signal = time.perf_counter()
+    stdout = process.stdout.read()
+    process.wait()
     ended = time.perf_counter() - last_signal
     watchdog.cancel()
-    return Stopped(process.returncode, before, rest.splitlines(), stdout, ended)
+    reader.join()
+    after = []
+    while (item := lines.get())[1] is not None:
+        after.append(item)
+    first = next((arrival - sent for arrival, _ in after if arrival >= sent), None)
+    return Stopped(process.returncode, before, [line for _, line in after], stdout, ended, first)
 
 
-def one_interrupted_line(stopped: Stopped) -> str:
-    """The one line stderr got after the SIGINT; no traceback anywhere."""
+def one_interrupted_line(stopped: Stopped, stopping_line: str = STOPPING_LINE,
+                         interrupted_line: str = INTERRUPTED_LINE) -> str:
+    """The line stderr got at once after the signal, then the one it ended with; no traceback anywhere."""
     assert "Traceback" not in stopped.stderr and "KeyboardInterrupt" not in stopped.stderr, stopped.stderr
-    assert len(stopped.after) == 1, stopped.after
-    assert stopped.after[0].startswith(INTERRUPTED_LINE), stopped.after
-    return stopped.after[0]
+    assert stopped.after == [stopping_line, stopped.after[-1]], stopped.after
+    assert stopped.first_line_after_s < 1.0, stopped.first_line_after_s  # at once, not when the command ends
+    assert stopped.after[-1].startswith(interrupted_line), stopped.after
+    return stopped.after[-1]
 
 
 def summary_of(stopped: Stopped) -> tuple[Path, dict]:
@@ -155,6 +179,22 @@ def test_ctrl_c_during_the_heuristic_keeps_its_incumbent_with_no_bound_and_valid
     assert flown.stderr == (f"validate: {run_dir} was interrupted (Ctrl-C during mld-paper); flying what it solved: "
                             "constraints (optimal), mld-paper (interrupted)\n")
     assert read_run(run_dir).validation()["formulations"]["mld-paper"]["status"] == "ok"
+
+
+def test_sigterm_stops_optimize_as_a_first_ctrl_c_does_and_the_exit_status_says_which(tmp_path, short_scenario):
+    """What scancel, qdel or a batch system's time limit sends: the same clean stop, saying SIGTERM (issue 21)."""
+    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path],
+                          r"\[mld-paper\] heuristic -?[0-9]", signum=signal.SIGTERM)
+    assert stopped.returncode == 128 + signal.SIGTERM == 143
+    line = one_interrupted_line(stopped, "flightval optimize: SIGTERM: stopping after the current solve step and "
+                                         "keeping what is finished; a second signal quits now",
+                                "flightval optimize: interrupted (SIGTERM) during mld-paper; kept constraints optimal")
+    run_dir, summary = summary_of(stopped)
+    assert line.endswith(f"; {run_dir / 'summary.json'} marks the run interrupted"), line
+    assert (summary["complete"], summary["interrupted"], summary["interrupted_during"], summary["interrupted_by"]) \
+        == (False, True, "mld-paper", "SIGTERM")
+    assert summary["formulations"]["mld-paper"]["status"] == "interrupted"
+    assert read_run(run_dir).solved == ("constraints", "mld-paper")
 
 
 def test_ctrl_c_inside_highs_stops_branch_and_bound_with_its_incumbent_and_bound(tmp_path, short_scenario):
@@ -252,8 +292,8 @@ def test_ctrl_c_during_validate_in_a_subprocess_is_one_line_and_exit_130(solved_
     run_dir = Path(shutil.copytree(solved_run, tmp_path / "run"))
     stopped = interrupted(["validate", run_dir], r"^validate constraints: flown")
     assert stopped.returncode == 130
-    assert "Traceback" not in stopped.stderr and len(stopped.after) == 1, stopped.after
-    assert stopped.after[0].startswith("flightval validate: interrupted (Ctrl-C); flown: constraints; "), stopped.after
+    one_interrupted_line(stopped, STOPPING_LINE.replace("optimize", "validate"),
+                         "flightval validate: interrupted (Ctrl-C); flown: constraints; ")
     validation = json.loads((run_dir / "validation.json").read_text())
     assert (validation["complete"], validation["interrupted"]) == (False, True)
     assert validation["formulations"]["constraints"]["status"] == "ok"
@@ -262,18 +302,49 @@ def test_ctrl_c_during_validate_in_a_subprocess_is_one_line_and_exit_130(solved_
 
 # --- the mechanism ----------------------------------------------------------------------------
 
-def test_handling_sets_the_flag_once_gives_sigint_its_default_action_and_restores_the_handler():
+def test_handling_sets_the_flag_once_makes_the_next_signal_end_the_process_and_restores_the_handlers():
     before = signal.getsignal(signal.SIGINT)
     with interrupt.handling():
         assert not interrupt.requested()
         interrupt.check("never raised")
         os.kill(os.getpid(), signal.SIGINT)
         time.sleep(0.01)  # the handler runs at the next bytecode
-        assert interrupt.requested()
-        assert signal.getsignal(signal.SIGINT) is signal.SIG_DFL  # a second Ctrl-C ends the process
+        assert interrupt.requested() and interrupt.exit_status() == 130 and interrupt.cause() == "Ctrl-C"
+        # a second Ctrl-C, or any other stop signal, ends the process
+        assert all(signal.getsignal(s) is interrupt._quit_now for s in interrupt.STOP_SIGNALS)
         with pytest.raises(interrupt.Interrupted, match="during the test"):
             interrupt.check("during the test")
     assert not interrupt.requested() and signal.getsignal(signal.SIGINT) is before
+
+
+def test_sighup_is_a_ctrl_c_unless_ignored_before_as_nohup_does(capfd):
+    with interrupt.handling("flightval test"):
+        os.kill(os.getpid(), signal.SIGHUP)
+        time.sleep(0.01)
+        assert interrupt.requested() and interrupt.cause() == "SIGHUP" and interrupt.exit_status() == 129
+    assert capfd.readouterr().err == ("flightval test: SIGHUP: stopping after the current solve step and keeping "
+                                      "what is finished; a second signal quits now\n")
+    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with interrupt.handling():
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(0.01)
+            assert not interrupt.requested()
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, before)
+
+
+def test_a_command_waiting_on_dask_gets_a_keyboard_interrupt_at_the_first_signal_and_its_exit_status(capfd):
+    """The sweep's client, which only a KeyboardInterrupt stops waiting."""
+    with interrupt.handling("flightval sweep", "cancelling", raise_keyboard_interrupt=True):
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)
+        assert interrupt.exit_status() == 143
+    assert capfd.readouterr().err == "flightval sweep: SIGTERM: cancelling; a second signal quits now\n"
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
 def test_ctrl_c_outside_the_command_line_stops_the_solver_it_interrupts():
