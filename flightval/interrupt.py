@@ -23,10 +23,11 @@ finished, marks its run folder interrupted (:mod:`flightval.runfolder`,
 SIGTERM), as a shell reports a process that signal ended.
 
 A second stop signal ends the process at once, wherever it is (inside a
-solver that calls nothing back, too), with no traceback: the signal's
-default action ends the process, which a shell reports as 128 + its number
-too. Every file is written atomically and each completion mark last, so
-what that leaves is incomplete and never looks finished.
+solver that calls nothing back, too), with no traceback: it removes the
+folders of :func:`temporary_folder` and lets the signal's default action end
+the process, which a shell reports as 128 + its number too. Every file is
+written atomically and each completion mark last, so what that leaves is
+incomplete and never looks finished.
 
 Python runs a signal handler only when its main thread runs Python code,
 which is why solvers run in a thread of their own while the main thread
@@ -40,10 +41,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import sys
+import tempfile
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 #: Exit status of a command stopped by Ctrl-C: 128 + SIGINT, what a shell reports for a process SIGINT ended.
@@ -57,6 +61,8 @@ _stopped_by: signal.Signals | None = None
 _replaced: dict[signal.Signals, object] = {}
 _announcement = ("flightval", STOPPING)
 _raise_keyboard_interrupt = False
+#: Folders of :func:`temporary_folder` in use, which a second stop signal removes before it ends the process.
+_temporary_folders: set[str] = set()
 
 
 class Interrupted(Exception):
@@ -122,8 +128,21 @@ def _on_stop_signal(signum, frame) -> None:
 
 
 def _quit_now(signum, frame) -> None:
+    for folder in list(_temporary_folders):
+        shutil.rmtree(folder, ignore_errors=True)
     signal.signal(signum, signal.SIG_DFL)
     os.kill(os.getpid(), signum)
+
+
+@contextlib.contextmanager
+def temporary_folder(prefix: str) -> Iterator[Path]:
+    """A new folder in the system's temporary folder, removed when the block ends, or by a second stop signal."""
+    with tempfile.TemporaryDirectory(prefix=prefix) as folder:
+        _temporary_folders.add(folder)
+        try:
+            yield Path(folder)
+        finally:
+            _temporary_folders.discard(folder)
 
 
 @contextlib.contextmanager

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -655,12 +654,12 @@ def _solve_casadi(tr: Transcription, values: dict, progress, mip_start) -> Solve
     A = tr.A.tocsc()
     a_sparsity = ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist())
     n = A.shape[1]
-    with tempfile.TemporaryDirectory(prefix="flightval-highs-") as folder:
-        log_path = Path(folder) / "highs.log"
+    with interrupt.temporary_folder("flightval-highs-") as folder:
+        log_path = folder / "highs.log"
         values = dict(values, output_flag=True, log_to_console=bool(progress is not None and is_mip),
                       log_file=str(log_path))
         if mip_start is not None:
-            values["read_solution_file"] = str(write_highs_start(Path(folder) / "start.sol", mip_start, tr))
+            values["read_solution_file"] = str(write_highs_start(folder / "start.sol", mip_start, tr))
         # the matrix form both backends share; conic is what qpsol builds from a symbolic problem
         solver = ca.conic("ocp", "highs", {"a": a_sparsity, "h": ca.Sparsity(n, n)},
                           {"discrete": tr.integer.tolist(), "error_on_fail": False, "highs": values})

@@ -53,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightval import interrupt
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, payload_index, perturb
@@ -440,17 +441,22 @@ def dask_engine(workers: int | None = None, scheduler: str | None = None):
     FlightvalError
         The scheduler cannot be reached.
     """
+    import dask
     from distributed import Client, LocalCluster
 
-    cluster = None
+    cluster, scratch = None, contextlib.ExitStack()
     try:
         if scheduler is None:
             count = workers if workers is not None else os.cpu_count() or 1
-            # one thread per worker: a case is one HiGHS thread; loopback only, any free ports
-            cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address="127.0.0.1:0",
-                                   # a failed task is reported once, in one line, by the sweep itself
-                                   silence_logs=logging.CRITICAL)
+            # the cluster's scratch space, Dask's and its workers' temporary files (dask_setup), is the client's to
+            # remove after the cluster: a worker killed in the middle of a case leaves nothing behind
+            folder = scratch.enter_context(interrupt.temporary_folder("flightval-dask-"))
+            with dask.config.set({"temporary-directory": str(folder)}):
+                # one thread per worker: a case is one HiGHS thread; loopback only, any free ports
+                cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address="127.0.0.1:0", preload=[__name__],
+                                       # a failed task is reported once, in one line, by the sweep itself
+                                       silence_logs=logging.CRITICAL)
             client = Client(cluster)
         else:
             try:
@@ -462,6 +468,7 @@ def dask_engine(workers: int | None = None, scheduler: str | None = None):
     except BaseException:
         if cluster is not None:
             cluster.close()
+        scratch.close()
         raise
     try:
         dashboard = client.dashboard_link if importlib.util.find_spec("bokeh") else None
@@ -474,6 +481,16 @@ def dask_engine(workers: int | None = None, scheduler: str | None = None):
         client.close(timeout=10)
         if cluster is not None:
             cluster.close(timeout=10)
+        scratch.close()
+
+
+def dask_setup(worker) -> None:
+    """Dask's preload hook, run in each worker of :func:`dask_engine`'s local cluster, also when one restarts.
+
+    The worker's temporary files (a case's, a draw's, CasADi's HiGHS's)
+    go into its folder of the cluster's scratch space.
+    """
+    tempfile.tempdir = worker.local_directory
 
 
 # --- the sweep folder ----------------------------------------------------------

@@ -1,7 +1,26 @@
+import tempfile
+
 import pytest
 
 from flightval.aircraft import Simulation, load_spec
 from flightval.trim import apply_trim, trim
+
+
+@pytest.fixture(scope="session", autouse=True)
+def system_temporary_folder(tmp_path_factory):
+    """The system's temporary folder, fresh for the session; it fails the session if anything is left in it.
+
+    Every run, test, sweep case and solve, stopped or not, is to clean up
+    after itself (issue 21, item 3): flightval's own temporary folders, and
+    Dask's scratch space, live under TMPDIR, which subprocesses inherit.
+    """
+    folder = tmp_path_factory.mktemp("system-tmp")  # pytest's own basetemp stays where it was
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("TMPDIR", str(folder))
+        patch.setattr(tempfile, "tempdir", str(folder))
+        yield folder
+    left = sorted(path.name for path in folder.iterdir())
+    assert not left, f"left in the temporary folder {folder}: {', '.join(left)}"
 
 
 @pytest.fixture(scope="session")

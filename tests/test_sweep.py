@@ -232,11 +232,14 @@ def test_monte_carlo_draws_are_reproducible_and_their_percentiles_are_the_draws(
 
 
 def test_an_existing_scheduler_runs_the_cases(tmp_path):
+    import dask
     from distributed import LocalCluster
 
     path = sweep_file(tmp_path, "remote", jams="[[-2.0, 2.0]]", formulations='["constraints"]')
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+    # Dask's scratch space in the test's folder: the system's temporary folder is to be left as it was
+    with dask.config.set({"temporary-directory": str(tmp_path)}), \
+            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None) as cluster:
         result = sweep(path, "--scheduler", cluster.scheduler_address, "--out", tmp_path / "out", "--json")
         refused = sweep(path, "--scheduler", cluster.scheduler_address, "--workers", 2, timeout=60)
     assert result.returncode == 0, result.stderr
