@@ -215,11 +215,29 @@ def new_run_dir(parent: str | Path | None, command: str) -> Path:
     FlightvalError
         ``parent`` cannot be written (see :func:`unwritable`).
     """
-    root = Path(parent) if parent is not None else DEFAULT_RUNS_DIR
+    root = make_folder(Path(parent) if parent is not None else DEFAULT_RUNS_DIR)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
     with writing_into(root):
-        root.mkdir(parents=True, exist_ok=True)
         return _new_folder(root, f"{stamp}-{command}", first=0)
+
+
+def make_folder(folder: Path) -> Path:
+    """Create ``folder`` and its parents unless they exist: where a command writes (``--out``); returns it.
+
+    Raises
+    ------
+    FlightvalError
+        One line: a file is in the way, or the folder cannot be written (see :func:`unwritable`).
+    """
+    try:
+        with writing_into(folder):
+            folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        in_the_way = next(path for path in (folder, *folder.parents) if path.exists() and not path.is_dir())
+        raise FlightvalError(f"cannot create the folder {folder}: "
+                             + ("it" if in_the_way == folder else str(in_the_way))
+                             + " is a file; give --out a folder, new or existing") from None
+    return folder
 
 
 def _new_folder(parent: Path, stem: str, first: int) -> Path:

@@ -57,7 +57,7 @@ from flightval import interrupt
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, payload_index, perturb
-from flightval.runfolder import read_run, versions, write_json, write_text
+from flightval.runfolder import make_folder, read_run, versions, write_json, write_text
 from flightval.scenario import Scenario, load_scenario
 from flightval.units import RAD_TO_DEG
 
@@ -514,10 +514,7 @@ def prepare_sweep_dir(spec: SweepSpec, out: str | os.PathLike | None) -> Path:
         if before != spec.to_dict():
             raise FlightvalError(f"{folder} holds another sweep (its sweep.toml differs from {spec.source}); "
                                  "give another --out, or remove the folder to start again")
-    try:
-        (folder / "cases").mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise FlightvalError(f"cannot write the sweep folder {folder}: {error.strerror}") from None
+    make_folder(folder / "cases")
     write_text(used, spec.to_toml())
     return folder
 

@@ -71,3 +71,26 @@ def test_every_command_that_loads_an_aircraft_takes_the_same_pair_and_says_what_
         options = {option: action for action in parser._actions for option in action.option_strings}
         assert options["--aircraft"].metavar == "NAME" and options["--aircraft-dir"].metavar == "DIR", name
         assert "$FLIGHTVAL_AIRCRAFT_DIR" in options["--aircraft-dir"].help, name
+
+
+def one_line(result) -> str:
+    """The one line on stderr of a command refused: non-zero exit, no traceback, nothing on stdout."""
+    assert result.returncode == 1, result.stderr
+    assert "Traceback" not in result.stderr and result.stdout == ""
+    (line,) = result.stderr.splitlines()
+    return line
+
+
+@pytest.mark.parametrize("command, out, says", [
+    (("optimize", "--formulation", "constraints", "--no-validate", "--quiet"), "{file}",
+     "flightval optimize: error: cannot create the folder {file}: it is a file; give --out a folder, new or existing"),
+    (("linearize",), "{file}/sub", "flightval linearize: error: cannot create the folder {file}/sub: {file} is a "
+                                   "file; give --out a folder, new or existing"),
+    (("sweep", "example"), "{file}", "flightval sweep: error: cannot create the folder {file}/cases: {file} is a "
+                                     "file; give --out a folder, new or existing"),
+])
+def test_out_naming_a_file_is_one_line_and_the_file_is_kept(tmp_path, command, out, says):
+    file = tmp_path / "results.txt"
+    file.write_text("an earlier result\n")
+    assert one_line(run(*command, "--out", out.format(file=file))) == says.format(file=file)
+    assert file.read_text() == "an earlier result\n" and list(tmp_path.iterdir()) == [file]
