@@ -911,8 +911,14 @@ def read_run(path: str | Path) -> RunFolder:
     """
     folder = Path(path)
     if not folder.is_dir():
-        raise FlightvalError(f"{folder}: no such run folder (give a folder written by `python -m flightval optimize`)")
+        what = "a file, not a run folder" if folder.exists() else "no such run folder"
+        run = next((parent for parent in folder.parents if (parent / SCENARIO_FILE).is_file()), None)
+        raise FlightvalError(f"{folder}: {what} (give a folder written by `python -m flightval optimize`"
+                             + (f", such as {run}" if run is not None else "") + ")")
     summary = _completed(folder, SUMMARY_FILE, "the run is still going, was interrupted or failed", "optimize")
+    if "formulations" not in summary and "eigenvalues" in summary:
+        raise FlightvalError(f"{folder}: this is a linearize run folder, not an optimize one: it holds a linear "
+                             "model, no commands to fly; give a folder written by `python -m flightval optimize`")
     try:
         solved = tuple(name for name, entry in summary["formulations"].items() if entry["solved"])
     except (KeyError, TypeError, AttributeError):

@@ -94,3 +94,15 @@ def test_out_naming_a_file_is_one_line_and_the_file_is_kept(tmp_path, command, o
     file.write_text("an earlier result\n")
     assert one_line(run(*command, "--out", out.format(file=file))) == says.format(file=file)
     assert file.read_text() == "an earlier result\n" and list(tmp_path.iterdir()) == [file]
+
+
+def test_validate_says_what_it_was_given_instead_of_an_optimize_run_folder(tmp_path):
+    assert run("linearize", "--out", str(tmp_path)).returncode == 0
+    (folder,) = tmp_path.iterdir()
+    assert one_line(run("validate", str(folder))) == (
+        f"flightval validate: error: {folder}: this is a linearize run folder, not an optimize one: it holds a "
+        "linear model, no commands to fly; give a folder written by `python -m flightval optimize`")
+    summary = folder / "summary.json"
+    assert one_line(run("validate", str(summary))) == (
+        f"flightval validate: error: {summary}: a file, not a run folder (give a folder written by "
+        "`python -m flightval optimize`)")
