@@ -29,6 +29,8 @@ ANGULAR_ACCEL_TOLERANCE_RAD_S2 = 1e-4
 FCS_TOLERANCE = 1e-6
 
 ALPHA_BOUNDS_RAD = (math.radians(-10.0), math.radians(20.0))
+#: The root finder's scale of each unknown (alpha rad, throttle, elevator rad): the size of a step that matters.
+_UNKNOWN_SCALES = (0.01, 0.05, 0.01)
 #: Altitudes above sea level (m) a trim is tried at: JSBSim's standard atmosphere is the ICAO one to 15 km,
 #: well above where a propeller aircraft flies.
 ALTITUDE_RANGE_M = (0.0, 15000.0)
@@ -152,19 +154,40 @@ def _evaluate(sim: Simulation, altitude_m: float, airspeed_mps: float,
     return sim.rigid_body_derivatives(), sim.fcs_derivatives()
 
 
-def _why_not_trimmed(spec: AircraftSpec, unknowns: tuple[float, float, float],
-                     elevator_bounds: tuple[float, float], residuals: dict[str, float]) -> str:
-    """Why the trim failed: the unknowns (alpha rad, throttle, elevator rad) at a limit, else the residuals."""
-    alpha, throttle, elevator_rad = unknowns
-    at_bound = []
-    if min(abs(alpha - b) for b in ALPHA_BOUNDS_RAD) < 1e-6:
-        at_bound.append(f"alpha {math.degrees(alpha):.1f} deg")
-    if throttle > 1.0 - 1e-6 or throttle < 1e-6:
-        at_bound.append(f"throttle {throttle:.2f}")
-    if min(abs(elevator_rad - b) for b in elevator_bounds) < 1e-6:
-        at_bound.append(f"{spec.trim_elevator_surface} {math.degrees(elevator_rad):.1f} deg")
-    if at_bound:
-        return f"{', '.join(at_bound)} at its limit"
+def _scaled_residual(rigid: dict[str, float]) -> np.ndarray:
+    """u_dot, w_dot and q_dot, scaled so that one unit is one acceptance tolerance in each row."""
+    return np.array([rigid["u_dot"] / ACCEL_TOLERANCE_MPS2,
+                     rigid["w_dot"] / ACCEL_TOLERANCE_MPS2,
+                     rigid["q_dot"] / ANGULAR_ACCEL_TOLERANCE_RAD_S2])
+
+
+def _why_not_trimmed(sim: Simulation, altitude_m: float, airspeed_mps: float, found: _Candidate,
+                     elevator_bounds: tuple[float, float]) -> str:
+    """Why the trim failed: the unknowns a limit holds back, else the residuals; ``sim`` is left anywhere.
+
+    A limit holds an unknown back only when a step off it makes the residual
+    worse: an unknown the residual does not depend on (the throttle at 400
+    m/s, where it no longer changes the thrust) ends at whichever limit the
+    root finder's first steps took it to, and is not why.
+    """
+    spec = sim.spec
+    alpha, throttle, elevator_rad = found.unknowns
+    labels = (f"alpha {math.degrees(alpha):.1f} deg", f"throttle {throttle:.2f}",
+              f"{spec.trim_elevator_surface} {math.degrees(elevator_rad):.1f} deg")
+    bounds = (ALPHA_BOUNDS_RAD, (0.0, 1.0), elevator_bounds)
+    worst = np.linalg.norm(_scaled_residual(found.residuals))
+    held = []
+    for i, (value, (low, high), step) in enumerate(zip(found.unknowns, bounds, _UNKNOWN_SCALES)):
+        if min(abs(value - low), abs(value - high)) >= 1e-6:
+            continue
+        moved = list(found.unknowns)
+        moved[i] += step if abs(value - low) < 1e-6 else -step
+        rigid, _ = _evaluate(sim, altitude_m, airspeed_mps, *moved)
+        if np.linalg.norm(_scaled_residual(rigid)) > worst * (1.0 + 1e-6):
+            held.append(labels[i])
+    if held:
+        return f"{', '.join(held)} at its limit"
+    residuals = found.residuals
     return (f"residual u_dot {residuals['u_dot']:.2g} m/s2, w_dot {residuals['w_dot']:.2g} m/s2, "
             f"q_dot {residuals['q_dot']:.2g} rad/s2")
 
@@ -191,17 +214,13 @@ def _solve(sim: Simulation, altitude_m: float, airspeed_mps: float,
     """Drive u_dot, w_dot and q_dot to zero over alpha, throttle and elevator; ``sim`` is left at the answer."""
 
     def residual(x: np.ndarray) -> np.ndarray:
-        rigid, _ = _evaluate(sim, altitude_m, airspeed_mps, *x)
-        # scaled so that one unit is one acceptance tolerance in each row
-        return np.array([rigid["u_dot"] / ACCEL_TOLERANCE_MPS2,
-                         rigid["w_dot"] / ACCEL_TOLERANCE_MPS2,
-                         rigid["q_dot"] / ANGULAR_ACCEL_TOLERANCE_RAD_S2])
+        return _scaled_residual(_evaluate(sim, altitude_m, airspeed_mps, *x)[0])
 
     lower = [ALPHA_BOUNDS_RAD[0], 0.0, elevator_bounds[0]]
     upper = [ALPHA_BOUNDS_RAD[1], 1.0, elevator_bounds[1]]
     x0 = np.array([math.radians(4.0), 0.5, 0.0])
     solution = least_squares(residual, x0, bounds=(lower, upper), method="trf",
-                             x_scale=[0.01, 0.05, 0.01], diff_step=1e-7,
+                             x_scale=_UNKNOWN_SCALES, diff_step=1e-7,
                              xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
     unknowns = tuple(float(v) for v in solution.x)
     rigid, fcs = _evaluate(sim, altitude_m, airspeed_mps, *unknowns)
@@ -229,11 +248,12 @@ def _on_the_ground(sim: Simulation, altitude_m: float, airspeed_mps: float,
     try:
         in_the_air = _solve(sim, altitude_m, airspeed_mps, elevator_bounds)
         depth_m = altitude_m - moved_m - sim.gear_clearance_m()
+        why = None if in_the_air.converged else _why_not_trimmed(sim, altitude_m, airspeed_mps, in_the_air,
+                                                                 elevator_bounds)
     finally:
         sim.set_terrain_elevation_m(terrain_m)
     where = f"the landing gear is on the ground there (terrain at {terrain_m:g} m above sea level)"
-    if not in_the_air.converged:
-        why = _why_not_trimmed(sim.spec, in_the_air.unknowns, elevator_bounds, in_the_air.residuals)
+    if why is not None:
         return f"{where}, and the condition does not trim in the air either ({why})"
     # rounded up to the centimetre, so that the altitude printed does trim
     lowest_cm = math.ceil(100.0 * (terrain_m + depth_m))
@@ -287,7 +307,7 @@ def trim(spec: AircraftSpec, altitude_m: float, airspeed_mps: float,
         # ground reactions hold the aircraft up: whatever the root finder found is not flight
         raise FlightvalError(f"{failure}: {_on_the_ground(sim, altitude_m, airspeed_mps, elevator_bounds)}")
     if not found.converged:
-        why = _why_not_trimmed(spec, found.unknowns, elevator_bounds, found.residuals)
+        why = _why_not_trimmed(sim, altitude_m, airspeed_mps, found, elevator_bounds)
         raise FlightvalError(f"{failure} ({why}); the condition is outside its envelope, try another airspeed "
                              "or altitude")
     alpha, throttle, elevator_rad = found.unknowns

@@ -106,3 +106,14 @@ def test_validate_says_what_it_was_given_instead_of_an_optimize_run_folder(tmp_p
     assert one_line(run("validate", str(summary))) == (
         f"flightval validate: error: {summary}: a file, not a run folder (give a folder written by "
         "`python -m flightval optimize`)")
+
+
+@pytest.mark.parametrize("airspeed, says", [
+    ("200", " m/s (throttle 1.00 at its limit); "),
+    # the throttle no longer changes the thrust there: wherever it ends, its limit is not why
+    ("400", " m/s (residual u_dot "),
+])
+def test_a_trim_failure_names_the_limit_that_holds_it_back_or_none(airspeed, says):
+    line = one_line(run("trim", "--airspeed-mps", airspeed))
+    assert line.startswith(f"flightval trim: error: cannot trim twin_turboprop in level flight at 2500 m, {airspeed}")
+    assert says in line and line.count("throttle") == says.count("throttle"), line
