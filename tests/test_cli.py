@@ -71,3 +71,49 @@ def test_every_command_that_loads_an_aircraft_takes_the_same_pair_and_says_what_
         options = {option: action for action in parser._actions for option in action.option_strings}
         assert options["--aircraft"].metavar == "NAME" and options["--aircraft-dir"].metavar == "DIR", name
         assert "$FLIGHTVAL_AIRCRAFT_DIR" in options["--aircraft-dir"].help, name
+
+
+def one_line(result) -> str:
+    """The one line on stderr of a command refused: non-zero exit, no traceback, nothing on stdout."""
+    assert result.returncode == 1, result.stderr
+    assert "Traceback" not in result.stderr and result.stdout == ""
+    (line,) = result.stderr.splitlines()
+    return line
+
+
+@pytest.mark.parametrize("command, out, says", [
+    (("optimize", "--formulation", "constraints", "--no-validate", "--quiet"), "{file}",
+     "flightval optimize: error: cannot create the folder {file}: it is a file; give --out a folder, new or existing"),
+    (("linearize",), "{file}/sub", "flightval linearize: error: cannot create the folder {file}/sub: {file} is a "
+                                   "file; give --out a folder, new or existing"),
+    (("sweep", "example"), "{file}", "flightval sweep: error: cannot create the folder {file}/cases: {file} is a "
+                                     "file; give --out a folder, new or existing"),
+])
+def test_out_naming_a_file_is_one_line_and_the_file_is_kept(tmp_path, command, out, says):
+    file = tmp_path / "results.txt"
+    file.write_text("an earlier result\n")
+    assert one_line(run(*command, "--out", out.format(file=file))) == says.format(file=file)
+    assert file.read_text() == "an earlier result\n" and list(tmp_path.iterdir()) == [file]
+
+
+def test_validate_says_what_it_was_given_instead_of_an_optimize_run_folder(tmp_path):
+    assert run("linearize", "--out", str(tmp_path)).returncode == 0
+    (folder,) = tmp_path.iterdir()
+    assert one_line(run("validate", str(folder))) == (
+        f"flightval validate: error: {folder}: this is a linearize run folder, not an optimize one: it holds a "
+        "linear model, no commands to fly; give a folder written by `python -m flightval optimize`")
+    summary = folder / "summary.json"
+    assert one_line(run("validate", str(summary))) == (
+        f"flightval validate: error: {summary}: a file, not a run folder (give a folder written by "
+        "`python -m flightval optimize`)")
+
+
+@pytest.mark.parametrize("airspeed, says", [
+    ("200", " m/s (throttle 1.00 at its limit); "),
+    # the throttle no longer changes the thrust there: wherever it ends, its limit is not why
+    ("400", " m/s (residual u_dot "),
+])
+def test_a_trim_failure_names_the_limit_that_holds_it_back_or_none(airspeed, says):
+    line = one_line(run("trim", "--airspeed-mps", airspeed))
+    assert line.startswith(f"flightval trim: error: cannot trim twin_turboprop in level flight at 2500 m, {airspeed}")
+    assert says in line and line.count("throttle") == says.count("throttle"), line
