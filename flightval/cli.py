@@ -118,8 +118,10 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
         "states": [{"name": s.name, "unit": s.unit} for s in model.states],
         "inputs": [{"name": s.name, "unit": s.unit} for s in model.inputs],
         "outputs": [{"name": s.name, "unit": s.unit} for s in model.outputs],
-        "eigenvalues": [[lam.real, lam.imag] for lam, _ in modes],
-        "modes": [label for _, label in modes],
+        "eigenvalues": [[mode.eigenvalue.real, mode.eigenvalue.imag] for mode in modes],
+        "modes": [mode.label for mode in modes],
+        "mode_states": [dict(mode.states) for mode in modes],
+        "mode_unstable": [mode.unstable for mode in modes],
         "lateral_states": lateral.state_names,
         "lateral_neglected_coupling": lateral.notes["neglected_coupling"],
         "actuators": actuators,
@@ -132,11 +134,13 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
           f"({len(model.states)} states, {len(model.inputs)} inputs, {len(model.outputs)} outputs)")
     print("  states: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states))
     print("  inputs: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.inputs))
-    print("  eigenvalues (1/s)                          mode")
-    for lam, label in modes:
-        freq = abs(lam)
+    print("  eigenvalues (1/s)                          mode                                  lives in (share)")
+    for mode in modes:
+        lam, freq = mode.eigenvalue, abs(mode.eigenvalue)
         detail = f"wn {freq:7.3f} rad/s, zeta {-lam.real / freq:6.3f}" if abs(lam.imag) > 1e-9 else ""
-        print(f"    {lam.real:10.4f} {lam.imag:+10.4f}j   {detail:<32s} {label}")
+        states = ", ".join(f"{name} {share:.2f}" for name, share in mode.states)
+        print(f"    {lam.real:10.4f} {lam.imag:+10.4f}j   {detail:<32s} {mode.label:<37s} {states}"
+              + ("  UNSTABLE" if mode.unstable else ""))
     print("  actuators read back from the model:")
     for name, a in actuators.items():
         print(f"    {name:<14s} wn {a['natural_frequency_rad_s']:7.3f} rad/s, zeta {a['damping_ratio']:.4f}")

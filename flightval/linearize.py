@@ -421,12 +421,39 @@ def lateral_state_names(spec: AircraftSpec) -> list[str]:
     return names
 
 
-def classify_modes(model: LinearModel) -> list[tuple[complex, str]]:
+#: A state is named among those a mode lives in when its participation share is at least this.
+MODE_STATE_SHARE = 0.1
+#: A mode whose eigenvalue's real part exceeds this (1/s) grows: it is flagged unstable. The heading
+#: mode's eigenvalue is zero to round-off.
+UNSTABLE_REAL_1_S = 1e-6
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One eigenvalue of a continuous model and what it is.
+
+    ``states`` are the states it lives in, (name, participation share),
+    largest first, each at least :data:`MODE_STATE_SHARE` (the shares of all
+    states sum to 1).
+    """
+
+    eigenvalue: complex  # 1/s
+    label: str
+    states: tuple[tuple[str, float], ...]
+
+    @property
+    def unstable(self) -> bool:
+        """Whether the mode grows (real part above :data:`UNSTABLE_REAL_1_S`)."""
+        return self.eigenvalue.real > UNSTABLE_REAL_1_S
+
+
+def classify_modes(model: LinearModel) -> list[Mode]:
     """Each eigenvalue of a continuous model with the mode it belongs to, where it can be told.
 
     The mode is read off the participation factors |v_ki w_ik| (right and left
     eigenvectors), which do not depend on the states' units: the kind of
-    state that participates most names the mode.
+    state that participates most names the mode, and the states that share
+    most in it are listed with it. Sorted from the least stable.
     """
     values, right = np.linalg.eig(model.A)
     left = np.linalg.inv(right)
@@ -437,41 +464,42 @@ def classify_modes(model: LinearModel) -> list[tuple[complex, str]]:
         share = participation[:, i] / participation[:, i].sum()
         groups: dict[str, float] = {}
         for name, s in zip(names, share):
-            if name in LONGITUDINAL_STATES:
-                key = "longitudinal"
-            elif name in LATERAL_STATES:
-                key = "lateral"
-            elif surface_of_state(name) is not None:
-                key = surface_of_state(name) + " actuator"
-            else:
-                key = "controller"
-            groups[key] = groups.get(key, 0.0) + s
+            groups[_state_group(name)] = groups.get(_state_group(name), 0.0) + s
         group = max(groups, key=groups.get)
-        top = names[int(np.argmax(share))]
-        oscillatory = abs(lam.imag) > 1e-9
-        if group.endswith("actuator"):
-            label = group.replace("_", " ")
-        elif group == "controller":
-            label = f"controller ({top.replace('_', ' ')})"
-        elif group == "longitudinal":
-            if oscillatory:
-                fast = share[names.index("alpha")] + share[names.index("q")]
-                slow = share[names.index("airspeed")] + share[names.index("theta")]
-                label = "short period" if fast > slow else "phugoid"
-            else:
-                label = "altitude" if top == "altitude" else f"longitudinal ({top})"
-        else:
-            if oscillatory:
-                label = "Dutch roll"
-            elif top == "psi" and abs(lam) < 1e-6:
-                label = "heading"
-            elif abs(lam.real) > 1.0:
-                label = "roll"
-            else:
-                label = "spiral"
+        label = _mode_label(group, complex(lam), names, share)
         mixed = groups[group] < 0.6
-        result.append((complex(lam), label + (" (coupled)" if mixed else "")))
-    return sorted(result, key=lambda item: (-item[0].real, abs(item[0].imag)))
+        states = tuple((names[k], float(share[k])) for k in np.argsort(-share) if share[k] >= MODE_STATE_SHARE)
+        result.append(Mode(complex(lam), label + (" (coupled)" if mixed else ""), states))
+    return sorted(result, key=lambda mode: (-mode.eigenvalue.real, abs(mode.eigenvalue.imag)))
+
+
+def _state_group(name: str) -> str:
+    if name in LONGITUDINAL_STATES:
+        return "longitudinal"
+    if name in LATERAL_STATES:
+        return "lateral"
+    surface = surface_of_state(name)
+    return "controller" if surface is None else surface + " actuator"
+
+
+def _mode_label(group: str, lam: complex, names: list[str], share: np.ndarray) -> str:
+    top = names[int(np.argmax(share))]
+    oscillatory = abs(lam.imag) > 1e-9
+    if group.endswith("actuator"):
+        return group.replace("_", " ")
+    if group == "controller":
+        return f"controller ({top.replace('_', ' ')})"
+    if group == "longitudinal":
+        if oscillatory:
+            fast = share[names.index("alpha")] + share[names.index("q")]
+            slow = share[names.index("airspeed")] + share[names.index("theta")]
+            return "short period" if fast > slow else "phugoid"
+        return "altitude" if top == "altitude" else f"longitudinal ({top})"
+    if oscillatory:
+        return "Dutch roll"
+    if top == "psi" and abs(lam) < 1e-6:
+        return "heading"
+    return "roll" if abs(lam.real) > 1.0 else "spiral"
 
 
 def actuator_parameters(model: LinearModel, surface: str) -> tuple[float, float]:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from flightval.aircraft import Simulation
-from flightval.linearize import (RIGID_BODY_STATES, actuator_parameters, classify_modes,
+from flightval.linearize import (MODE_STATE_SHARE, RIGID_BODY_STATES, actuator_parameters, classify_modes,
                                  lateral_state_names, linearize)
 from flightval.runfolder import load_model, save_model
 from flightval.trim import apply_trim, trim
@@ -132,10 +132,19 @@ def test_discretizations(model_and_sim):
 
 def test_modes_are_named(model_and_sim):
     model, _ = model_and_sim
-    labels = [label for _, label in classify_modes(model)]
+    modes = classify_modes(model)
+    labels = [mode.label for mode in modes]
     assert sum("Dutch roll" in label for label in labels) == 2
     assert sum("short period" in label for label in labels) == 2
     assert sum("rudder actuator" in label for label in labels) == 2
+    # the closed loop's one growing mode (+0.011 1/s) comes first, flagged, with the states it lives in: the
+    # pitch attitude, alpha and the nz loop's integrator (nz is held, thrust fixed), little airspeed
+    slow, *rest = modes
+    assert slow.unstable and 0.005 < slow.eigenvalue.real < 0.02 and not any(mode.unstable for mode in rest)
+    assert [name for name, _ in slow.states][:3] == ["theta", "alpha", "normal_integrator"]
+    assert all(share >= MODE_STATE_SHARE for _, share in slow.states)
+    dutch_roll = next(mode for mode in modes if mode.label == "Dutch roll")
+    assert {"beta", "r"} <= {name for name, _ in dutch_roll.states}
 
 
 def test_model_files_round_trip(model_and_sim, tmp_path):
