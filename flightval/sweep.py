@@ -690,10 +690,31 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike | None = None, workers: in
     run = SweepRun(spec, folder, cases, records, draws, {}, reused=sorted(records))
     if run.reused:
         _log(f"{len(run.reused)} of {len(cases)} cases read back from {folder / 'cases'} (done before)")
+    if _nothing_left(run):
+        # a resume of a finished sweep only writes its outputs again: no cluster to start and wait for
+        run.engine = {"name": "dask", "version": importlib.metadata.version("distributed"), "scheduler_address": None,
+                      "cluster": "none: nothing left to compute", "workers": 0, "dashboard": None}
+        _log("nothing left to compute: no cluster started")
+    else:
+        _compute(run, workers, scheduler, aircraft)
+    run.wall_time_s = time.perf_counter() - started
+    write_outputs(run)
+    return run
+
+
+def _nothing_left(run: SweepRun) -> bool:
+    """Whether every case was read back, with its Monte Carlo draws where it has any to fly."""
+    mc = run.spec.monte_carlo
+    return len(run.records) == len(run.cases) and all(
+        mc is None or index in run.draws or not record["commands_deg"] for index, record in run.records.items())
+
+
+def _compute(run: SweepRun, workers: int | None, scheduler: str | None, aircraft: dict) -> None:
+    """Compute what ``run`` still lacks on a Dask engine; Ctrl-C keeps what finished."""
     with dask_engine(workers, scheduler) as (client, engine):
         run.engine = engine
-        _log(f"{len(cases) - len(run.reused)} cases to compute on {engine['cluster']} {engine['scheduler_address']}"
-             f" ({engine['workers']} workers, dask {engine['version']})")
+        _log(f"{len(run.cases) - len(run.reused)} cases to compute on {engine['cluster']} "
+             f"{engine['scheduler_address']} ({engine['workers']} workers, dask {engine['version']})")
         if engine["dashboard"]:
             _log(f"Dask dashboard: {engine['dashboard']}")
         tasks = _Tasks(client)
@@ -702,11 +723,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike | None = None, workers: in
         except KeyboardInterrupt:
             tasks.cancel()
             done = sum(1 for r in run.records.values() if r["status"] == "done")
-            raise SweepInterrupted(f"interrupted: {done} of {len(cases)} cases are done and kept in {folder}; "
-                                   "rerun the same command to resume") from None
-    run.wall_time_s = time.perf_counter() - started
-    write_outputs(run)
-    return run
+            raise SweepInterrupted(f"interrupted: {done} of {len(run.cases)} cases are done and kept in "
+                                   f"{run.folder}; rerun the same command to resume") from None
 
 
 def _schedule(run: SweepRun, tasks: _Tasks, aircraft: dict) -> None:

@@ -116,6 +116,9 @@ def test_a_rerun_reads_every_case_back_and_computes_none(tiny):
     assert summary["cases"]["computed"] == 0 and summary["cases"]["reused"] == [0, 1]
     assert summary["tasks"] == []
     assert json.loads(again.stdout)["cases"] == json.loads(first.stdout)["cases"]
+    # nothing to compute: no cluster is started (and waited for)
+    assert summary["engine"]["cluster"] == "none: nothing left to compute" and summary["engine"]["workers"] == 0
+    assert "nothing left to compute: no cluster started" in again.stderr and "to compute on" not in again.stderr
 
 
 def test_another_sweep_in_the_same_folder_is_refused(tiny, tmp_path):
