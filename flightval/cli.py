@@ -169,15 +169,17 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
         except interrupt.Interrupted:
             pass  # before anything was flown: the run folder is whole, only not validated
         else:
-            nonlinear = {name: r.psi_tf_nonlinear_deg for name, r in validation.results.items()}
+            nonlinear = {name: {"psi_tf_nonlinear_deg": r.psi_tf_nonlinear_deg,
+                                "objective_nonlinear": r.objective_nonlinear(scenario.objective)}
+                         for name, r in validation.results.items()}
             errors += validation.errors
-    table = {name: {**row, "psi_tf_nonlinear_deg": nonlinear.get(name)} for name, row in run.summaries().items()}
+    unflown = {"psi_tf_nonlinear_deg": None, "objective_nonlinear": None}
+    table = {name: {**row, **nonlinear.get(name, unflown)} for name, row in run.summaries().items()}
     refined = {name: refinement.summary() for name, refinement in run.refinements.items()}
     stopped = _optimize_interrupted(run, validation, args.no_validate) if interrupt.requested() else None
     if args.json:
-        _print_json({"run_dir": str(run.run_dir), **{name: {**{k: row[k] for k in (
-            "psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
-            "dual_bound_deg", "limit_hit", "work", "work_limit")}, **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
+        _print_json({"run_dir": str(run.run_dir), **{name: {**{k: row[k] for k in _OPTIMIZE_JSON_KEYS},
+                                                            **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
             for name, row in table.items()}, "errors": errors, "interrupted": stopped or False})
     else:
         _print_optimize_table(scenario, table, refined, "flown" if nonlinear else "stopped" if stopped else None)
@@ -192,6 +194,11 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
 #: How the table names what stopped a search (the summary's ``limit_hit``).
 _LIMIT_WORDS = {None: "none (it ended)", "work": "work (reproducible)", "time": "clock (not reproducible)"}
+#: What ``optimize --json`` says of each formulation: ``psi_tf_*`` are the heading change whatever the objective,
+#: ``objective_*`` and ``dual_bound`` the objective's state in its unit (``objective_unit``) and sense.
+_OPTIMIZE_JSON_KEYS = ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
+                       "dual_bound_deg", "limit_hit", "work", "work_limit", "objective_state", "objective_sense",
+                       "objective_unit", "objective_value", "objective_simulated", "objective_nonlinear", "dual_bound")
 #: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
 _REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "refine_iterations", "refine_converged",
                 "refine_message")
@@ -202,19 +209,20 @@ def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | Non
 
     ``flown`` says whether the commands were flown in JSBSim: "flown", "stopped" (Ctrl-C) or None (--no-validate).
     """
-    print(f"Scenario '{scenario.name}': {scenario.objective.sense} {scenario.objective.state}(tf) at "
+    objective = scenario.objective
+    print(f"Scenario '{scenario.name}': {objective.words} at "
           f"tf = {scenario.horizon.final_time_s:g} s, N = {scenario.horizon.samples}, "
           f"{scenario.horizon.discretization}, solver {scenario.solver.backend}, "
           f"encoding {scenario.solver.encoding}")
     extra = f"{'refined':>10s}{'ref. flown':>11s}" if refined else ""
-    print(f"  {'formulation':<13s}{'psi(tf) deg':>12s}{'simulated':>11s}{'nonlinear':>11s}{extra}{'time s':>9s}  "
+    print(f"  {'formulation':<13s}{objective.label:>14s}{'simulated':>11s}{'nonlinear':>11s}{extra}{'time s':>9s}  "
           f"{'status':<11s}{'gap':>11s}{'work':>10s}  limit")
     for name, row in table.items():
         gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
         columns = (f"{_num(refined[name]['psi_tf_refined_deg'], '10.3f')}"
                    f"{_num(refined[name]['psi_tf_refined_nonlinear_deg'], '11.3f')}") if name in refined else ""
-        print(f"  {name:<13s}{_num(row['psi_tf_deg'], '12.3f')}{_num(row['psi_tf_simulated_deg'], '11.3f')}"
-              f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}{columns}{_num(row['solve_time_s'], '9.1f')}  "
+        print(f"  {name:<13s}{_num(row['objective_value'], '14.3f')}{_num(row['objective_simulated'], '11.3f')}"
+              f"{_num(row['objective_nonlinear'], '11.3f')}{columns}{_num(row['solve_time_s'], '9.1f')}  "
               f"{row['status']:<11s}{gap:>11s}{row['work']:>10d}  {_LIMIT_WORDS[row['limit_hit']]}")
     print("  work: work units spent (one per LP iteration; README, \"Same inputs, same answer\"); limit: what "
           "stopped the search")
@@ -250,7 +258,8 @@ def _refine_line(name: str, summary: dict) -> str:
 def _optimize_interrupted(run, validation, no_validate: bool) -> str:
     """The one line optimize prints after Ctrl-C: when it came, what was kept, what the run folder says."""
     if run.interrupted_run:
-        kept = [f"{name} {r.solve.status} {r.solve.objective:.3f} deg" for name, r in run.results.items()
+        kept = [f"{name} {r.solve.status} {r.as_asked(r.solve.objective):.3f} {r.objective.displayed_unit}"
+                for name, r in run.results.items()
                 if r.solve.has_solution]
         return (f"interrupted ({interrupt.cause()}) during {run.interrupted}; "
                 f"kept {', '.join(kept) or 'no solution'}"

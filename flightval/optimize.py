@@ -33,6 +33,7 @@ from flightval.formulations import expand, formulation
 from flightval.infeasibility import ANALYSIS_TIME_LIMIT_S, diagnose
 from flightval.linearize import LinearModel
 from flightval.logics.exact import MARGINS, depth_in_margins
+from flightval.objective import Objective
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import OptimalControlProblem, Transcription, transcribe
@@ -81,6 +82,31 @@ class FormulationResult:
     def psi_tf_simulated_deg(self) -> float | None:
         return None if self.simulated_states is None else math.degrees(self.value("psi", True)[-1])
 
+    @property
+    def objective(self) -> Objective:
+        return self.transcription.problem.objective
+
+    def objective_tf(self, simulated: bool = False) -> float | None:
+        """The objective's state at tf as the CSV holds it (the trim's value plus the deviation), in the
+        objective's unit; None without a solution."""
+        X = self.simulated_states if simulated else self.states
+        if X is None:
+            return None
+        problem = self.transcription.problem
+        state = problem.objective_state
+        return float(X[-1, problem.model.state_index(state)] + problem.trim_offsets.get(state, 0.0)) * \
+            self.objective.factor
+
+    def as_asked(self, minimized: float | None) -> float | None:
+        """A value or bound the solver minimized (deg or deg/s) as the objective's state in the sense asked."""
+        problem = self.transcription.problem
+        return self.objective.as_asked(minimized, problem.trim_offsets.get(problem.objective_state, 0.0))
+
+    def objective_summary(self) -> dict:
+        """The objective's keys of :meth:`summary`: what was asked, and the values and bound in its unit and sense."""
+        return {**self.objective.summary_keys(), "objective_value": self.objective_tf(),
+                "objective_simulated": self.objective_tf(simulated=True), "dual_bound": self.as_asked(self.solve.dual_bound)}
+
     def actuator_models(self) -> dict[str, str]:
         """How each actuator's saturation was modelled: "logic" or "constraints" (must never saturate).
 
@@ -98,14 +124,15 @@ class FormulationResult:
                 "objective_deg": self.solve.objective, "dual_bound_deg": self.solve.dual_bound,
                 "solver": self.solve.to_dict(), "size": self.transcription.stats,
                 "actuator_models": self.actuator_models(),
-                "checks": self.checks, "heuristic": self.heuristic}
+                "checks": self.checks, "heuristic": self.heuristic, **self.objective_summary()}
 
 
-def not_run_summary(name: str) -> dict:
+def not_run_summary(name: str, objective: Objective) -> dict:
     """The summary of a formulation that was never started: :meth:`FormulationResult.summary`'s keys, no values."""
     return {"formulation": name, "psi_tf_deg": None, "psi_tf_simulated_deg": None, "status": NOT_RUN,
             "solve_time_s": 0.0, "gap": None, "limit_hit": None, "work": 0, "work_limit": None, "objective_deg": None, "dual_bound_deg": None, "solver": None,
-            "size": None, "actuator_models": None, "checks": {}, "heuristic": None}
+            "size": None, "actuator_models": None, "checks": {}, "heuristic": None,
+            **objective.summary_keys(), "objective_value": None, "objective_simulated": None, "dual_bound": None}
 
 
 @dataclass
@@ -140,7 +167,7 @@ class OptimizeRun:
     def summaries(self) -> dict[str, dict]:
         """Every formulation asked for, in order: its :meth:`FormulationResult.summary` or :func:`not_run_summary`."""
         found = {name: r.summary() for name, r in self.results.items()}
-        return {**found, **{name: not_run_summary(name) for name in self.not_run}}
+        return {**found, **{name: not_run_summary(name, self.scenario.objective) for name in self.not_run}}
 
 
 def _log(message: str) -> None:
@@ -380,11 +407,11 @@ def _by_interior_point(found, options: SolverOptions, budget: Budget) -> SolveRe
 def _outcome(result: FormulationResult, is_milp: bool, budget: Budget) -> str:
     """The progress line that ends a formulation: status, objective (and bound and gap), time and work
     against their limits, and which limit stopped it."""
-    s = result.solve
+    s, unit = result.solve, result.objective.displayed_unit
     text = f"{result.name}: {s.status}"
-    text += f", objective {s.objective:.3f} deg" if s.has_solution else ", no solution"
+    text += f", objective {result.as_asked(s.objective):.3f} {unit}" if s.has_solution else ", no solution"
     if is_milp:
-        bound = f"{s.dual_bound:.3f} deg" if s.dual_bound is not None else "none"
+        bound = f"{result.as_asked(s.dual_bound):.3f} {unit}" if s.dual_bound is not None else "none"
         text += f", bound {bound}, gap " + (f"{100 * s.gap:.2f} %" if s.gap is not None else "-")
     text += f", after {result.total_time_s:.1f} s of its {budget.limit_s:g} s"
     if budget.in_work:

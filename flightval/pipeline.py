@@ -141,6 +141,8 @@ def problem_from_scenario(scenario: Scenario, lateral: LinearModel, trim: TrimPo
                                  f"position {math.degrees(p0):.2f} deg is outside the position limits")
     for state in scenario.terminal:
         model.state_index(state)
+    # the objective is reported as the CSVs hold its state: the trim's value plus the deviation
+    offsets.setdefault(scenario.objective.state, trim.value(scenario.objective.state))
     return OptimalControlProblem(
         model=model, samples=scenario.horizon.samples, block_samples=scenario.horizon.binary_block_samples,
         control=control_name,

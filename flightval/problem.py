@@ -37,6 +37,7 @@ import numpy as np
 from flightval.actuator_logic import Limits, Logic, SimulatedActuator, simulate
 from flightval.errors import FlightvalError
 from flightval.linearize import LinearModel
+from flightval.objective import Objective
 # the transcription, importable from here as before it had a package of its own
 from flightval.transcription import Transcription, transcribe  # noqa: F401
 from flightval.transcription.bounds import state_bounds  # noqa: F401
@@ -127,6 +128,10 @@ class OptimalControlProblem:
         rate = self.command_rate_limit_rad_s
         if rate is not None and not (np.isfinite(rate) and rate > 0.0):
             raise FlightvalError(f"the command rate limit must be a positive number of rad/s, got {rate}")
+
+    @property
+    def objective(self) -> Objective:
+        return Objective(self.objective_sense, self.objective_state)
 
     def initial_vector(self) -> np.ndarray:
         """The initial state x_0 (deviations)."""

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 from flightval import __version__
 from flightval.transcription.encoders import ENCODINGS
 from flightval.errors import FlightvalError
+from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
 from flightval.options import BACKENDS, HEURISTIC_SHARE, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
 from flightval.trim import AIRSPEED_RANGE_MPS, ALTITUDE_RANGE_M
@@ -78,7 +79,6 @@ _UNIT_CONVERSIONS = {
 }
 
 DISCRETIZATIONS = ("euler", "zoh")
-SENSES = ("minimize", "maximize")
 #: "mld": the actuator saturates as mixed logical dynamics; "constraints":
 #: its limits are state constraints, so the optimum never saturates it.
 SATURATIONS = ("mld", "constraints")
@@ -179,14 +179,6 @@ class FixedCommands:
 
     lateral_load_factor_g: float
     normal_load_factor_g: float | None
-
-
-@dataclass(frozen=True)
-class Objective:
-    """Minimize or maximize the final value of one state."""
-
-    sense: str
-    state: str
 
 
 @dataclass(frozen=True)
@@ -567,7 +559,7 @@ def _build(top: Table) -> Scenario:
     terminal = _terminal(top.data["terminal"])
 
     o = top.table("objective", _OBJECTIVE_KEYS)
-    objective = Objective(sense=o.choice("sense", SENSES), state=o.choice("state", tuple(STATE_UNITS)))
+    objective = Objective(sense=o.choice("sense", SENSES), state=_objective_state(o))
     if objective.state in terminal:
         key = f"{objective.state}_{STATE_UNITS[objective.state]}"
         raise Invalid(f"objective.state: {objective.state} is fixed by terminal.{key}, so the "
@@ -589,6 +581,16 @@ def _build(top: Table) -> Scenario:
                     flight_condition=flight_condition, horizon=horizon, controls=controls,
                     fixed_commands=fixed, terminal=terminal, objective=objective,
                     actuators=actuators, solver=solver)
+
+
+def _objective_state(t: Table) -> str:
+    """``state`` of the [objective] table: a state of the lateral model, the only one optimize solves."""
+    state = t.data["state"]
+    if state in STATE_UNITS and state not in OBJECTIVE_STATES:
+        # a terminal condition may name it, the model the objective is built on has no such state
+        raise Invalid(f"{t.where('state')}: {state} is not a state of the lateral problem optimize solves; "
+                      f"it must be {one_of(OBJECTIVE_STATES)}")
+    return t.choice("state", OBJECTIVE_STATES)
 
 
 def _control(t: Table) -> ControlLimits:

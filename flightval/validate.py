@@ -41,6 +41,7 @@ import numpy as np
 from flightval import interrupt, runfolder
 from flightval.aircraft import AircraftSpec, SavedState, Simulation, load_spec, position_state, rate_state
 from flightval.errors import FlightvalError
+from flightval.objective import Objective
 from flightval.pipeline import held_commands
 from flightval.runfolder import RunFolder, TimeHistory
 from flightval.scenario import Scenario
@@ -171,12 +172,23 @@ class FormulationValidation:
         """Heading change at tf in JSBSim, deg; None when the replay diverged or was interrupted."""
         return None if self.replay.status != "ok" else math.degrees(self.replay.heading_change_rad[-1])
 
+    def objective_linear(self, objective: Objective) -> float:
+        """The objective's state at tf the optimizer predicted, as its CSV holds it, in the objective's unit."""
+        return float(self.linear[objective.state][-1]) * objective.factor
+
+    def objective_nonlinear(self, objective: Objective) -> float | None:
+        """The objective's state at tf in JSBSim, in its unit; None when the replay diverged or was interrupted."""
+        return None if self.replay.status != "ok" else float(self.replay.signals[objective.state][-1]) * objective.factor
+
     def summary(self, scenario: Scenario) -> dict:
-        """The comparison for validation.json and ``--json`` (degrees, m, m/s, g)."""
+        """The comparison for validation.json and ``--json`` (degrees, m, m/s, g; the objective in its unit)."""
         simulated = (math.degrees(self.linear["psi_simulated"][-1] - self.replay.start.rigid_body.psi_rad)
                      if "psi_simulated" in self.linear else None)
+        objective = scenario.objective
         out = {"psi_tf_linear_deg": self.psi_tf_linear_deg, "psi_tf_linear_simulated_deg": simulated,
                "psi_tf_nonlinear_deg": self.psi_tf_nonlinear_deg,
+               **objective.summary_keys(), "objective_linear": self.objective_linear(objective),
+               "objective_nonlinear": self.objective_nonlinear(objective),
                "status": self.replay.status, "diverged": self.replay.diverged,
                "flown_until_s": float(self.replay.time_s[-1]), "files": self.files}
         if self.replay.status != "ok":
@@ -432,8 +444,10 @@ def _fly_all(run: RunFolder, folder: Path, sim: Simulation, start: TrimPoint, en
                                                        properties, envelope)
             errors += [error] if error else []
             if progress and not interrupt.requested():
+                objective = run.scenario.objective
                 outcome = (f"left the envelope {results[name].replay.diverged}" if error else
-                           f"psi(tf) {results[name].psi_tf_nonlinear_deg:.3f} deg")
+                           f"{objective.state}(tf) {results[name].objective_nonlinear(objective):.3f} "
+                           f"{objective.displayed_unit}")
                 _note(f"validate {name}: flown in JSBSim in {time.perf_counter() - began:.1f} s, {outcome}")
         flown = {name: r for name, r in results.items() if r.replay.status == "ok"}
         stopped = bool(not_flown) or any(r.replay.interrupted for r in results.values())

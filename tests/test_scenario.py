@@ -239,8 +239,11 @@ BAD_INPUTS = {
         'objective.sense must be "minimize" or "maximize", got a string ("min")'),
     "objective state unknown": (
         [('state = "psi"', 'state = "heading"')],
-        'objective.state must be "beta", "p", "r", "phi", "psi", "airspeed", "alpha", "q", "theta" or '
-        '"altitude", got a string ("heading")'),
+        'objective.state must be "beta", "p", "r", "phi" or "psi", got a string ("heading")'),
+    "objective state of the longitudinal model": (
+        [('state = "psi"', 'state = "altitude"')],
+        'objective.state: altitude is not a state of the lateral problem optimize solves; it must be "beta", "p", '
+        '"r", "phi" or "psi"'),
     "objective on a fixed state": (
         [('state = "psi"', 'state = "phi"')],
         "objective.state: phi is fixed by terminal.phi_deg"),

@@ -91,8 +91,7 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
         stats.update(encoded.stats, binaries=int(layout.integer.sum()), encoding=encoding,
                      bounds="per sample" if per_sample else "global")
     objective = np.zeros(layout.size)
-    objective[X.index[model.state_index(problem.objective_state), N]] = (
-        (1.0 if problem.objective_sense == "minimize" else -1.0) * RAD_TO_DEG)
+    objective[X.index[model.state_index(problem.objective_state), N]] = problem.objective.sign * RAD_TO_DEG
     return _assembled(problem, found.name, logic, layout, rows, encoded, variables,
                       objective, X.index.T, U.index[0], stats, margins)
 
