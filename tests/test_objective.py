@@ -1,0 +1,108 @@
+"""The objective asked for is the objective reported (issue 21, item 1): its state, unit and sense everywhere.
+
+Each case optimizes a 1 s horizon of the reference scenario without terminal
+conditions, every formulation in one run, and flies it in JSBSim.
+"""
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from flightval import cli, plots
+from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
+from flightval.runfolder import read_time_history
+from flightval.scenario import load_scenario
+
+#: Enough for every MILP's heuristic and a little branch and bound, in a second or so each.
+WORK_LIMIT = "4000"
+
+
+@pytest.fixture(autouse=True)
+def no_figures(monkeypatch):
+    """No figures drawn: they are not the point here, and drawing them takes most of a case's time."""
+    for name in ("optimize_figures", "validation_figures"):
+        monkeypatch.setattr(plots, name, lambda *args, **kwargs: {})
+
+
+def short_scenario(folder: Path, state: str, sense: str) -> Path:
+    """The reference scenario over 1 s (50 samples), no terminal condition, the objective ``sense`` ``state``(tf)."""
+    text = load_scenario().with_overrides(final_time_s=1.0, samples=50, binary_block_samples=5).to_toml()
+    for condition in ("phi_deg = 0.0", "p_deg_s = 0.0", "r_deg_s = 0.0"):
+        assert condition in text
+        text = text.replace(condition, "")
+    text = text.replace('sense = "minimize"', f'sense = "{sense}"', 1).replace('state = "psi"', f'state = "{state}"', 1)
+    path = folder / f"{sense}-{state}.toml"
+    path.write_text(text)
+    return path
+
+
+def last_row(path: Path, column: str) -> float:
+    """The value of ``column`` in the last row of the CSV at ``path``, in the CSV's unit."""
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    return float(rows[-1][column])
+
+
+def close(first: float, second: float) -> bool:
+    return math.isclose(first, second, rel_tol=1e-9, abs_tol=1e-9)
+
+
+@pytest.mark.parametrize("sense", SENSES)
+@pytest.mark.parametrize("state", OBJECTIVE_STATES)
+def test_the_objective_asked_for_is_reported_in_its_unit_and_sense(tmp_path, capsys, state, sense):
+    objective = Objective(sense, state)
+    status = cli.main(["optimize", "--scenario", str(short_scenario(tmp_path, state, sense)), "--formulation", "all",
+                       "--work-limit", WORK_LIMIT, "--out", str(tmp_path / "runs"), "--quiet"])
+    table = capsys.readouterr().out
+    assert status == 0, table
+    assert f"{sense} {state}(tf)" in table and f" {objective.label} " in table.splitlines()[1]
+    (run,) = (tmp_path / "runs").iterdir()
+    formulations = json.loads((run / "summary.json").read_text())["formulations"]
+    flown = json.loads((run / "validation.json").read_text())["formulations"]
+    column = f"{state}_{objective.unit}"
+    if state == "beta":  # a MILP's bound from branch and bound, not only the LP's, has its sign checked
+        assert formulations["mld-exact"]["dual_bound"] is not None
+    for name, entry in formulations.items():
+        value, bound = entry["objective_value"], entry["dual_bound"]
+        assert (entry["objective_state"], entry["objective_sense"], entry["objective_unit"]) == \
+            (state, sense, objective.unit), name
+        assert close(value, last_row(run / f"{name}.csv", column)), name
+        assert close(entry["objective_simulated"], last_row(run / f"{name}.csv", f"{state}_simulated_{objective.unit}"))
+        # the solver minimizes sign * value: what it says, read in the sense asked, is the value
+        assert math.isclose(objective.sign * entry["objective_deg"], value, rel_tol=1e-6, abs_tol=1e-6), name
+        if bound is not None:
+            assert objective.sign * (value - bound) >= -1e-6 * max(1.0, abs(value)), (name, value, bound)
+        assert entry["gap"] is None or entry["gap"] >= 0.0
+        nonlinear = read_time_history(run / f"{name}_nonlinear.csv")
+        assert close(flown[name]["objective_nonlinear"], nonlinear[state][-1] * objective.factor), name
+        assert close(flown[name]["objective_linear"], value), name
+        if state == "psi":  # the heading keys keep their meaning, whatever the sense
+            assert entry["psi_tf_deg"] == pytest.approx(value, abs=1e-9)
+
+
+def test_optimize_json_has_the_objective_beside_the_heading(tmp_path, capsys):
+    status = cli.main(["optimize", "--scenario", str(short_scenario(tmp_path, "phi", "maximize")), "--formulation",
+                       "constraints", "--out", str(tmp_path / "runs"), "--quiet", "--json"])
+    printed = json.loads(capsys.readouterr().out)
+    assert status == 0, printed["errors"]
+    lp = printed["constraints"]
+    assert (lp["objective_state"], lp["objective_sense"], lp["objective_unit"]) == ("phi", "maximize", "deg")
+    # an LP's bound is its optimum, in the sense asked; the solver's own (minimized) bound is its negative
+    assert lp["objective_value"] > 0.0 and lp["dual_bound"] == pytest.approx(lp["objective_value"], abs=1e-6)
+    assert lp["dual_bound_deg"] == pytest.approx(-lp["dual_bound"], abs=1e-12)
+    assert lp["objective_nonlinear"] == pytest.approx(lp["objective_value"], abs=0.5)
+    assert lp["psi_tf_deg"] is not None and lp["psi_tf_nonlinear_deg"] is not None
+
+
+def test_an_objective_on_a_longitudinal_state_is_refused_when_the_scenario_is_read(tmp_path, capsys):
+    path = short_scenario(tmp_path, "altitude", "maximize")
+    status = cli.main(["optimize", "--scenario", str(path), "--out", str(tmp_path / "runs")])
+    out, err = capsys.readouterr()
+    assert status == 1 and out == ""
+    (line,) = err.strip().splitlines()
+    assert str(path) in line and "objective.state" in line and "altitude" in line
+    assert '"beta", "p", "r", "phi" or "psi"' in line
+    assert not (tmp_path / "runs").exists()
