@@ -178,9 +178,10 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     refined = {name: refinement.summary() for name, refinement in run.refinements.items()}
     stopped = _optimize_interrupted(run, validation, args.no_validate) if interrupt.requested() else None
     if args.json:
-        _print_json({"run_dir": str(run.run_dir), **{name: {**{k: row[k] for k in _OPTIMIZE_JSON_KEYS},
-                                                            **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
-            for name, row in table.items()}, "errors": errors, "interrupted": stopped or False})
+        formulations = {name: {**{k: row[k] for k in _OPTIMIZE_JSON_KEYS},
+                               **({k: refined[name][k] for k in _REFINE_KEYS} if name in refined else {})}
+                        for name, row in table.items()}
+        _print_json({"run_dir": str(run.run_dir), **formulations, "errors": errors, "interrupted": stopped or False})
     else:
         _print_optimize_table(scenario, table, refined, "flown" if nonlinear else "stopped" if stopped else None)
         print(f"  wrote {run.run_dir}")

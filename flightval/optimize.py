@@ -105,7 +105,8 @@ class FormulationResult:
     def objective_summary(self) -> dict:
         """The objective's keys of :meth:`summary`: what was asked, and the values and bound in its unit and sense."""
         return {**self.objective.summary_keys(), "objective_value": self.objective_tf(),
-                "objective_simulated": self.objective_tf(simulated=True), "dual_bound": self.as_asked(self.solve.dual_bound)}
+                "objective_simulated": self.objective_tf(simulated=True),
+                "dual_bound": self.as_asked(self.solve.dual_bound)}
 
     def actuator_models(self) -> dict[str, str]:
         """How each actuator's saturation was modelled: "logic" or "constraints" (must never saturate).

@@ -178,7 +178,9 @@ class FormulationValidation:
 
     def objective_nonlinear(self, objective: Objective) -> float | None:
         """The objective's state at tf in JSBSim, in its unit; None when the replay diverged or was interrupted."""
-        return None if self.replay.status != "ok" else float(self.replay.signals[objective.state][-1]) * objective.factor
+        if self.replay.status != "ok":
+            return None
+        return float(self.replay.signals[objective.state][-1]) * objective.factor
 
     def summary(self, scenario: Scenario) -> dict:
         """The comparison for validation.json and ``--json`` (degrees, m, m/s, g; the objective in its unit)."""

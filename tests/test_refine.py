@@ -429,7 +429,8 @@ def test_validate_draws_and_exports_the_refined_command_beside_the_open_loop(ref
 def test_the_optimize_table_has_the_refined_columns(refined_run, capsys):
     run = read_run(refined_run["run_dir"])
     table = {name: {**run.summary["formulations"][name],
-                    "psi_tf_nonlinear_deg": refined_run[name]["psi_tf_nonlinear_deg"]}
+                    "psi_tf_nonlinear_deg": refined_run[name]["psi_tf_nonlinear_deg"],
+                    "objective_nonlinear": refined_run[name]["objective_nonlinear"]}
              for name in ("constraints", "mld-paper")}
     refined = {name: run.summary["formulations"][name]["refine"] for name in table}
     _print_optimize_table(run.scenario, table, refined, flown="flown")
