@@ -3,6 +3,7 @@
     python benchmarks/milp.py [--scenarios reference fault-logic-only] [--configs paper exact-after-paper ...]
                               [--backends highspy casadi] [--heuristic-shares 0.5] [--time-limits 10 30 120]
                               [--targets -44.95 -45.2] [--csv benchmarks/results/milp.csv]
+    python benchmarks/milp.py --work-limits 100000 [--scenarios reference] [--targets -45.2 -45.259]
     python benchmarks/milp.py --cli [--repository PATH] [--formulation all] [--validate]
                               [--scenarios ...] [--time-limits 10 30 120] [--csv benchmarks/results/milp-cli.csv]
 
@@ -16,6 +17,10 @@ started from the points of the mld-paper run with the same settings, as
 incumbent better than the LP and to each target, the incumbent the run had
 at 10, 30 and 120 s, its answer, the exact rule's heading of that command,
 dual bound, gap, wall and CPU time, and the load average when it started.
+With ``--work-limits`` each run is counted in work (the scenario's time
+limit its safety cap) instead of one per time limit, and the work units to
+each target (the heuristic's timeline; branch and bound's incumbents carry
+no work count) are columns too: the figures that do not depend on the load.
 
 ``--cli`` runs ``python -m flightval optimize --scenario S --formulation F
 --time-limit T --json`` (``--no-validate`` unless ``--validate``) in the
@@ -73,16 +78,23 @@ def time_to(timeline, target):
     return min(reached) if reached else None
 
 
+def work_to(timeline, target):
+    """Work units until ``timeline`` first reached ``target`` (None: never, or only where no work was counted)."""
+    reached = [work for _, work, obj in timeline if work is not None and obj <= target + 1e-9]
+    return min(reached) if reached else None
+
+
 def load_1min():
     return os.getloadavg()[0]
 
 
 def in_process(args):
-    header = ["scenario", "config", "formulation", "backend", "heuristic_share", "time_limit_s", "binaries", "rows",
-              "lp_psi_deg", "first_better_than_lp_s"] + [f"time_to_{t:g}_deg_s" for t in args.targets] + [
+    header = ["scenario", "config", "formulation", "backend", "heuristic_share", "time_limit_s", "work_limit",
+              "binaries", "rows", "lp_psi_deg", "first_better_than_lp_s"] + [
+              f"time_to_{t:g}_deg_s" for t in args.targets] + [f"work_to_{t:g}_deg" for t in args.targets] + [
               f"incumbent_{c:g}s_deg" for c in CHECKPOINTS_S] + [
               "final_psi_deg", "simulated_psi_deg", "dual_bound_deg", "gap", "status", "nodes", "total_s", "cpu_s",
-              "load_1min"]
+              "load_1min", "work", "limit_hit"]
     rows = []
     for name in args.scenarios:
         scenario = load_scenario(name)
@@ -91,9 +103,10 @@ def in_process(args):
                                progress=False)
         for backend in args.backends:
             for share in args.heuristic_shares:
-                for limit_s in args.time_limits:
-                    options = dataclasses.replace(scenario.solver, time_limit_s=limit_s, backend=backend,
-                                                  heuristic_share=share)
+                for limit in args.work_limits or args.time_limits:
+                    counted = {"work_limit": int(limit)} if args.work_limits else {"time_limit_s": limit,
+                                                                                     "work_limit": None}
+                    options = dataclasses.replace(scenario.solver, backend=backend, heuristic_share=share, **counted)
                     solved = {}
                     for config in args.configs:
                         formulation, switches = CONFIGS[config]
@@ -121,11 +134,12 @@ def _row(scenario, config, formulation, options, r, lp, targets, load, cpu_s):
     better = [t for t, _, obj in r.timeline if obj < lp.solve.objective - 1e-6]
     s = r.solve
     return ([scenario, config, formulation, options.backend, options.heuristic_share, options.time_limit_s,
-             r.transcription.stats["binaries"], r.transcription.stats["rows"], lp.psi_tf_deg,
+             options.work_limit, r.transcription.stats["binaries"], r.transcription.stats["rows"], lp.psi_tf_deg,
              min(better) if better else None] + [time_to(r.timeline, t) for t in targets]
+            + [work_to(r.timeline, t) for t in targets]
             + [incumbent_at(r.timeline, c) if c <= options.time_limit_s else None for c in CHECKPOINTS_S]
             + [r.psi_tf_deg, r.psi_tf_simulated_deg, s.dual_bound, s.gap, s.status, s.nodes, r.total_time_s, cpu_s,
-               load])
+               load, r.work, r.limit_hit])
 
 
 def cli(args):
@@ -164,6 +178,8 @@ def main():
     parser.add_argument("--backends", nargs="+", default=["highspy"], choices=("highspy", "casadi"))
     parser.add_argument("--heuristic-shares", nargs="+", type=float, default=[0.5])
     parser.add_argument("--time-limits", nargs="+", type=float, default=[10.0, 30.0, 120.0])
+    parser.add_argument("--work-limits", nargs="+", type=int, default=None,
+                        help="count each run in work units instead (the scenario's time limit is the cap)")
     parser.add_argument("--targets", nargs="+", type=float, default=[-44.95, -45.2])
     parser.add_argument("--cli", action="store_true", help="time `python -m flightval optimize` runs instead")
     parser.add_argument("--repository", default=str(Path(__file__).resolve().parent.parent))

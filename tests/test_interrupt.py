@@ -49,8 +49,6 @@ class Stopped:
     before: list[str]
     after: list[str]
     stdout: str
-    ended_after_s: float  # from the last signal to the end of the process
-    first_line_after_s: float | None  # from the first signal to the next line on stderr
 
     @property
     def stderr(self) -> str:
@@ -67,17 +65,17 @@ def interrupted(args, when: str, *, delay_s: float = 0.0, second_after_s: float 
                                stderr=subprocess.PIPE, text=True)
     watchdog = threading.Timer(300, process.kill)
     watchdog.start()
-    lines = queue.Queue()  # (arrival, line); a thread reads stderr so that each line is timed as it comes
+    lines = queue.Queue()  # a thread reads stderr, so that the signal follows the line it is timed by at once
 
     def read_stderr():
         for line in process.stderr:
-            lines.put((time.perf_counter(), line.rstrip("\n")))
-        lines.put((time.perf_counter(), None))
+            lines.put(line.rstrip("\n"))
+        lines.put(None)
 
     reader = threading.Thread(target=read_stderr, daemon=True)
     reader.start()
     before = []
-    while (line := lines.get()[1]) is not None:
+    while (line := lines.get()) is not None:
         before.append(line)
         if re.search(when, line):
             break
@@ -85,21 +83,17 @@ def interrupted(args, when: str, *, delay_s: float = 0.0, second_after_s: float 
         raise AssertionError(f"no stderr line matched {when!r}: {before}")
     time.sleep(delay_s)
     process.send_signal(signum)
-    sent = last_signal = time.perf_counter()
     if second_after_s is not None:
         time.sleep(second_after_s)
         process.send_signal(signum)
-        last_signal = time.perf_counter()
     stdout = process.stdout.read()
     process.wait()
-    ended = time.perf_counter() - last_signal
     watchdog.cancel()
     reader.join()
     after = []
-    while (item := lines.get())[1] is not None:
-        after.append(item)
-    first = next((arrival - sent for arrival, _ in after if arrival >= sent), None)
-    return Stopped(process.returncode, before, [line for _, line in after], stdout, ended, first)
+    while (line := lines.get()) is not None:
+        after.append(line)
+    return Stopped(process.returncode, before, after, stdout)
 
 
 def one_interrupted_line(stopped: Stopped, stopping_line: str = STOPPING_LINE,
@@ -107,7 +101,7 @@ def one_interrupted_line(stopped: Stopped, stopping_line: str = STOPPING_LINE,
     """The line stderr got at once after the signal, then the one it ended with; no traceback anywhere."""
     assert "Traceback" not in stopped.stderr and "KeyboardInterrupt" not in stopped.stderr, stopped.stderr
     assert stopped.after == [stopping_line, stopped.after[-1]], stopped.after
-    assert stopped.first_line_after_s < 1.0, stopped.first_line_after_s  # at once, not when the command ends
+    # the signal handler itself writes the first line (test_handling_...): it comes at once, whatever the load
     assert stopped.after[-1].startswith(interrupted_line), stopped.after
     return stopped.after[-1]
 
@@ -225,8 +219,8 @@ def test_second_ctrl_c_ends_at_once_while_the_solver_computes_and_leaves_nothing
     # log line, after the heuristic) before its limit; the second ends it all
     stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--solver", "casadi",
                            "--formulation", "mld"], r"^Solving MIP model with:", delay_s=0.2, second_after_s=0.5)
-    assert stopped.returncode == -signal.SIGINT  # ended by the signal itself, as a shell shows it: 130
-    assert stopped.ended_after_s < 2.0  # while the MILP had 5 s of its limit left
+    # ended by the signal's own default action (as a shell shows it: 130), not by the MILP's limit
+    assert stopped.returncode == -signal.SIGINT
     assert "Traceback" not in stopped.stderr and "KeyboardInterrupt" not in stopped.stderr
     assert not any(line.startswith(INTERRUPTED_LINE) for line in stopped.after)
     run_dir = Path(re.search(r"run folder (\S+)", stopped.before[0])[1])
@@ -302,7 +296,7 @@ def test_ctrl_c_during_validate_in_a_subprocess_is_one_line_and_exit_130(solved_
 
 # --- the mechanism ----------------------------------------------------------------------------
 
-def test_handling_sets_the_flag_once_makes_the_next_signal_end_the_process_and_restores_the_handlers():
+def test_handling_sets_the_flag_once_makes_the_next_signal_end_the_process_and_restores_the_handlers(capfd):
     before = signal.getsignal(signal.SIGINT)
     with interrupt.handling():
         assert not interrupt.requested()
@@ -310,6 +304,8 @@ def test_handling_sets_the_flag_once_makes_the_next_signal_end_the_process_and_r
         os.kill(os.getpid(), signal.SIGINT)
         time.sleep(0.01)  # the handler runs at the next bytecode
         assert interrupt.requested() and interrupt.exit_status() == 130 and interrupt.cause() == "Ctrl-C"
+        # the handler itself has written the line: a user sees it at once, not when the step ends
+        assert capfd.readouterr().err == f"flightval: Ctrl-C: {interrupt.STOPPING}; Ctrl-C again to quit now\n"
         # a second Ctrl-C, or any other stop signal, ends the process
         assert all(signal.getsignal(s) is interrupt._quit_now for s in interrupt.STOP_SIGNALS)
         with pytest.raises(interrupt.Interrupted, match="during the test"):
