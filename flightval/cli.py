@@ -26,6 +26,7 @@ from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
+from flightval.objective import Objective
 from flightval.pipeline import linearize_at
 from flightval.runfolder import (SUMMARY_FILE, new_run_dir, newest_run_folder, read_run, refined_from, save_model,
                                  write_json)
@@ -205,7 +206,8 @@ _OPTIMIZE_JSON_KEYS = ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_d
                        "dual_bound_deg", "limit_hit", "work", "work_limit", "objective_state", "objective_sense",
                        "objective_unit", "objective_value", "objective_simulated", "objective_nonlinear", "dual_bound")
 #: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
-_REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "refine_iterations", "refine_converged",
+_REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "objective_refined", "objective_refined_nonlinear",
+                "refine_iterations", "refine_converged",
                 "refine_message")
 
 
@@ -224,8 +226,8 @@ def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | Non
           f"{'status':<11s}{'gap':>11s}{'work':>10s}  limit")
     for name, row in table.items():
         gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
-        columns = (f"{_num(refined[name]['psi_tf_refined_deg'], '10.3f')}"
-                   f"{_num(refined[name]['psi_tf_refined_nonlinear_deg'], '11.3f')}") if name in refined else ""
+        columns = (f"{_num(refined[name]['objective_refined'], '10.3f')}"
+                   f"{_num(refined[name]['objective_refined_nonlinear'], '11.3f')}") if name in refined else ""
         print(f"  {name:<13s}{_num(row['objective_value'], '14.3f')}{_num(row['objective_simulated'], '11.3f')}"
               f"{_num(row['objective_nonlinear'], '11.3f')}{columns}{_num(row['solve_time_s'], '9.1f')}  "
               f"{row['status']:<11s}{gap:>11s}{row['work']:>10d}  {_LIMIT_WORDS[row['limit_hit']]}")
@@ -252,12 +254,12 @@ def _refine_line(name: str, summary: dict) -> str:
     """How a formulation's refinement ended, in one line."""
     if summary["refine_message"]:
         return summary["refine_message"]
+    within = f"{summary['tolerance']:g} {Objective.of(summary).displayed_unit} of"
     if summary["refine_iterations"] == 0:
-        return (f"{name}: the linear optimum flies within {summary['tolerance_deg']:g} deg of its prediction; "
-                "nothing refined")
+        return f"{name}: the linear optimum flies within {within} its prediction; nothing refined"
     count = summary["refine_iterations"]
     return (f"{name}: refinement converged after {count} iteration{'s' if count > 1 else ''} (JSBSim within "
-            f"{summary['tolerance_deg']:g} deg of the prediction)")
+            f"{within} the prediction)")
 
 
 def _optimize_interrupted(run, validation, no_validate: bool) -> str:

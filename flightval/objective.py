@@ -59,6 +59,11 @@ class Objective:
         return f"{self.state}(tf) {self.displayed_unit}"
 
     @property
+    def axis_label(self) -> str:
+        """The objective as a figure's axis names it, e.g. ``"phi(tf) (deg), maximized"``."""
+        return f"{self.state}(tf) ({self.displayed_unit}), {self.sense}d"
+
+    @property
     def words(self) -> str:
         """E.g. ``"maximize phi(tf)"``."""
         return f"{self.sense} {self.state}(tf)"
@@ -67,6 +72,15 @@ class Objective:
         """A value or bound the solver minimized (a deviation, in :attr:`unit`) as the state's value in the
         sense asked, the trim's value ``trim_si`` (SI) added; None stays None."""
         return None if minimized is None else self.sign * minimized + trim_si * self.factor
+
+    def final_value(self, signals: dict) -> float:
+        """The state's last sample in ``signals`` (SI, as a flight records it) in :attr:`unit`."""
+        return float(signals[self.state][-1]) * self.factor
+
+    @classmethod
+    def of(cls, summary: dict) -> Objective:
+        """The objective a summary's :meth:`summary_keys` name."""
+        return cls(summary["objective_sense"], summary["objective_state"])
 
     def summary_keys(self) -> dict:
         """What a summary says of the objective asked for; its values are in ``objective_unit``."""

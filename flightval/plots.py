@@ -11,7 +11,6 @@ values, SI units and radians; the heading is drawn as its change from the trim.
 
 from __future__ import annotations
 
-import math
 
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
@@ -148,47 +147,47 @@ def validation_figures(linear: dict, nonlinear: dict, scenario: Scenario, trim: 
 
 def refine_figures(refinements: dict) -> dict[str, Figure]:
     """The convergence of refinement on the nonlinear aircraft: per formulation and iteration, the predicted
-    and the flown heading change at tf, and how far apart they are.
+    and the flown objective (its state at tf, in its unit), and how far apart they are.
 
     Parameters
     ----------
     refinements : dict
-        Formulation name -> :class:`flightval.refine.Refinement` (``iterations``,
-        each with ``number``, ``predicted_psi_tf_rad``, ``flown_psi_tf_rad``,
-        ``accepted``, ``disagreement_rad``; ``kept``; ``tolerance_rad``).
+        Formulation name -> :class:`flightval.refine.Refinement` (``objective``;
+        ``iterations``, each with ``number``, ``predicted_objective``,
+        ``flown_objective``, ``accepted``, ``disagreement``; ``kept``; ``tolerance``).
 
     Returns
     -------
     dict
-        ``convergence``: heading change at tf against iteration (predicted
+        ``convergence``: the objective against iteration (predicted
         dashed, flown solid; a filled marker where an iteration was
         accepted, a ring around the kept one), and below it |flown -
         predicted| on a log scale with the tolerance.
     """
     fig = Figure(figsize=(7, 6), layout="tight")
     heading, difference = fig.subplots(2, 1, sharex=True)
-    tolerance_deg = None
+    tolerance, objective = None, None
     for name, refinement in refinements.items():
-        line, tolerance_deg = style(name), math.degrees(refinement.tolerance_rad)
-        flown = [(i.number, math.degrees(i.flown_psi_tf_rad), i.accepted) for i in refinement.iterations
-                 if i.flown_psi_tf_rad is not None]
-        predicted = [(i.number, math.degrees(i.predicted_psi_tf_rad)) for i in refinement.iterations
-                     if i.predicted_psi_tf_rad is not None]
+        line, tolerance, objective = style(name), refinement.tolerance, refinement.objective
+        flown = [(i.number, i.flown_objective, i.accepted) for i in refinement.iterations
+                 if i.flown_objective is not None]
+        predicted = [(i.number, i.predicted_objective) for i in refinement.iterations
+                     if i.predicted_objective is not None]
         heading.plot(*zip(*predicted), ls="--", marker="o", mfc="none", label=f"{label(name)}, predicted", **line)
         heading.plot([k for k, _, _ in flown], [v for _, v, _ in flown], marker="s", mfc="none",
                      label=f"{label(name)}, JSBSim", **line)
         accepted = [(k, v) for k, v, ok in flown if ok]
         heading.plot(*zip(*accepted), ls="none", marker="s", **line)
         kept = refinement.iterations[refinement.kept]
-        heading.plot([kept.number], [math.degrees(kept.flown_psi_tf_rad)], ls="none", marker="o", ms=14, mfc="none",
+        heading.plot([kept.number], [kept.flown_objective], ls="none", marker="o", ms=14, mfc="none",
                      mew=1.5, **line)
-        apart = [(i.number, max(math.degrees(i.disagreement_rad), 1e-6)) for i in refinement.iterations
-                 if i.disagreement_rad is not None]
+        apart = [(i.number, max(i.disagreement, 1e-6)) for i in refinement.iterations
+                 if i.disagreement is not None]
         difference.semilogy(*zip(*apart), marker="o", label=label(name), **line)
-    if tolerance_deg is not None:
-        difference.axhline(tolerance_deg, color="k", lw=0.8, ls="--", label="tolerance")
-    heading.set_ylabel("heading change Ψ(tf) (deg)")
-    difference.set_ylabel("|JSBSim − predicted| (deg)")
+    if tolerance is not None:
+        difference.axhline(tolerance, color="k", lw=0.8, ls="--", label="tolerance")
+        heading.set_ylabel(objective.axis_label)
+        difference.set_ylabel(f"|JSBSim − predicted| ({objective.displayed_unit})")
     difference.set_xlabel("iteration (0: the linear optimum, open loop)")
     for ax in (heading, difference):
         ax.grid(True, alpha=0.3)

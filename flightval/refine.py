@@ -14,11 +14,12 @@ formulation's command:
    inside a trust region |u_k - u_k,flown| <= radius, starting from the
    flown command and its modes (:func:`solve_in_trust_region`);
 4. fly the new command. It is accepted only if JSBSim flies it at least as
-   well as the best command so far, so refinement can only improve the
-   flown heading; the trust region shrinks where flight and prediction
+   well as the best command so far, judged by the scenario's objective (its
+   state's final value, in its sense), so refinement can only improve the
+   flown objective; the trust region shrinks where flight and prediction
    disagree. It stops when an accepted command's flight agrees with its
-   prediction within :data:`TOLERANCE_RAD`, after the iterations asked
-   for, or when its time budget is spent.
+   prediction within :data:`TOLERANCE` (the objective's unit), after the
+   iterations asked for, or when its time budget is spent.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from flightval.formulations import formulation as find_formulation
 from flightval.heuristic import pattern_search, simulated_block_modes
 from flightval.linearize import TrajectoryLinearization, discrete_matrices, linearize_along
 from flightval.logics.exact import MARGINS
+from flightval.objective import Objective
 from flightval.optimize import FormulationResult, replay_checks
 from flightval.options import SolverOptions
 from flightval.pipeline import ProblemSetup, problem_from_scenario
@@ -50,8 +52,8 @@ from flightval.validate import fly
 #: How the model along a flight is sampled: zero-order hold, exact for deviations of the linearized
 #: dynamics over a held command; forward Euler turns the servo's fast mode (40 rad/s) too fast.
 DISCRETIZATION = "zoh"
-#: Converged: the flown heading change at tf within this of the prediction (0.1 deg), rad.
-TOLERANCE_RAD = math.radians(0.1)
+#: Converged: the flown objective within this of the prediction, in the objective's unit (deg or deg/s).
+TOLERANCE = 0.1
 #: How far inside the region of its mode the prediction along a flight is put (rad on p~, rad/s on v~):
 #: twice the margin delta the exact logic's MILP keeps (flightval.logics.exact.MARGINS), so that zero
 #: deviation from the flight is a point of that MILP even after the rounding in c_k.
@@ -285,13 +287,16 @@ def solve_in_trust_region(problem: OptimalControlProblem, formulation: str, cent
 
 @dataclass
 class Iteration:
-    """One iteration: the command tried, what its model predicted and what JSBSim flew (heading changes, rad).
+    """One iteration: the command tried, what its model predicted and what JSBSim flew.
 
+    The heading changes at tf are in rad; ``predicted_objective`` and
+    ``flown_objective`` are the objective's state at tf as the CSVs hold it,
+    in the objective's unit (:attr:`flightval.objective.Objective.unit`).
     Iteration 0 is the open-loop command, the linear optimum, predicted by
     the trim's model. ``radius_rad`` is the trust region the command was
     solved in and ``step_rad`` its largest change from the command refined
     around; ``accepted`` says whether it became the best. A solve without
-    a command leaves ``command_rad`` and both headings None.
+    a command leaves ``command_rad``, the headings and the objective None.
     """
 
     number: int
@@ -307,6 +312,8 @@ class Iteration:
     diverged: str | None = None
     rejected: str | None = None   # why it was not accepted (None: accepted, or never flown)
     time_s: float = 0.0
+    predicted_objective: float | None = None
+    flown_objective: float | None = None
 
     @property
     def disagreement_rad(self) -> float | None:
@@ -315,12 +322,21 @@ class Iteration:
             return None
         return abs(self.flown_psi_tf_rad - self.predicted_psi_tf_rad)
 
+    @property
+    def disagreement(self) -> float | None:
+        """|flown - predicted| objective at tf, in its unit (None without both): what convergence is judged by."""
+        if self.predicted_objective is None or self.flown_objective is None:
+            return None
+        return abs(self.flown_objective - self.predicted_objective)
+
     def to_dict(self) -> dict:
-        """The iteration for summary.json (degrees; the command is in the CSV files)."""
+        """The iteration for summary.json (degrees; the objective in its unit; the command is in the CSV files)."""
         deg = _degrees_or_none
         return {"iteration": self.number, "status": self.status, "radius_deg": deg(self.radius_rad),
                 "psi_tf_predicted_deg": deg(self.predicted_psi_tf_rad), "psi_tf_flown_deg": deg(self.flown_psi_tf_rad),
-                "difference_deg": deg(self.disagreement_rad), "accepted": self.accepted,
+                "difference_deg": deg(self.disagreement_rad), "objective_predicted": self.predicted_objective,
+                "objective_flown": self.flown_objective, "objective_difference": self.disagreement,
+                "accepted": self.accepted,
                 "step_deg": deg(self.step_rad), "rejected": self.rejected,
                 "predicted_terminal_error": self.predicted_terminal_error,
                 "flown_terminal_error": self.flown_terminal_error, "diverged": self.diverged, "time_s": self.time_s}
@@ -342,6 +358,7 @@ class Refinement:
     """
 
     formulation: str
+    objective: Objective
     iterations: list[Iteration]
     kept: int
     converged: bool
@@ -357,19 +374,22 @@ class Refinement:
         return self.iterations[self.kept]
 
     @property
-    def tolerance_rad(self) -> float:
-        """The agreement that counts as converged, rad (:data:`TOLERANCE_RAD`)."""
-        return TOLERANCE_RAD
+    def tolerance(self) -> float:
+        """The agreement that counts as converged, in the objective's unit (:data:`TOLERANCE`)."""
+        return TOLERANCE
 
     def summary(self) -> dict:
-        """For summary.json and ``--json`` (degrees): the kept command's prediction and flight, every iteration."""
+        """For summary.json and ``--json`` (degrees; ``objective_*`` and ``tolerance`` in ``objective_unit``): the
+        kept command's prediction and flight, every iteration."""
         best = self.best
         return {"psi_tf_refined_deg": _degrees_or_none(best.predicted_psi_tf_rad),
                 "psi_tf_refined_nonlinear_deg": _degrees_or_none(best.flown_psi_tf_rad),
+                **self.objective.summary_keys(), "objective_refined": best.predicted_objective,
+                "objective_refined_nonlinear": best.flown_objective,
                 "refine_iterations": len(self.iterations) - 1, "kept_iteration": self.kept,
                 "refine_converged": self.converged, "refine_message": self.message,
                 "refine_interrupted": self.interrupted, "time_s": self.time_s,
-                "tolerance_deg": math.degrees(TOLERANCE_RAD),
+                "tolerance": TOLERANCE,
                 "iterations": [iteration.to_dict() for iteration in self.iterations]}
 
 
@@ -397,7 +417,7 @@ class _Refiner:
     def __init__(self, setup: ProblemSetup, template: OptimalControlProblem, formulation: str, log=None):
         self.setup, self.template, self.formulation, self.log = setup, template, formulation, log
         scenario = setup.scenario
-        self.sense = 1.0 if scenario.objective.sense == "minimize" else -1.0
+        self.objective = scenario.objective
         self.budget = Budget(scenario.refine_time_limit_s, work_limit=scenario.refine_work_limit)
         # the LPs of these problems are solved cold a few times each: the interior point is the quicker
         self.options = dataclasses.replace(scenario.solver, lp_method="ipm")
@@ -412,27 +432,31 @@ class _Refiner:
         self.heuristic_log = (lambda line: log(f"  [{formulation}] refine heuristic {line}")) if log else None
 
     def fly(self, iteration: Iteration):
-        """Fly ``iteration``'s command and fill in its flight (heading change, terminal errors); the replay."""
+        """Fly ``iteration``'s command and fill in its flight (heading change, objective, terminal errors); the
+        replay."""
         setup = self.setup
         replay = fly(setup.linearization.sim, setup.trim, setup.scenario, iteration.command_rad, save_states=True)
         iteration.diverged = replay.diverged
         if replay.status == "ok":  # neither diverged nor cut short by Ctrl-C
             iteration.flown_psi_tf_rad = float(replay.heading_change_rad[-1])
+            iteration.flown_objective = self.objective.final_value(replay.signals)
             iteration.flown_terminal_error = {state: float(replay.signals[state][-1] - value)
                                               for state, value in setup.scenario.terminal.items()}
         return replay
 
     def judge(self, iteration: Iteration, best: Iteration) -> None:
-        """Accept ``iteration`` if it flew at least as well as ``best`` within the terminal allowance; else say why."""
+        """Accept ``iteration`` if it flew the objective at least as well as ``best`` within the terminal allowance;
+        else say why."""
         if iteration.step_rad is not None and iteration.step_rad <= NO_STEP_RAD:
             # the solve ended on the command it started from (out of work or time): its prediction is that
             # very flight, so it "agrees" without being refined at all
             limit = "work" if self.budget.in_work else "time"
             iteration.rejected = f"no other command found within the iteration's {limit}"
-        elif iteration.flown_psi_tf_rad is None:
+        elif iteration.flown_objective is None:
             iteration.rejected = f"left the envelope {iteration.diverged}"
-        elif self.sense * iteration.flown_psi_tf_rad > self.sense * best.flown_psi_tf_rad:
-            iteration.rejected = f"turned less than iteration {best.number}"
+        elif self.objective.sign * (iteration.flown_objective - best.flown_objective) > 0.0:
+            side = "above" if self.objective.sign > 0 else "below"
+            iteration.rejected = f"flew {self.objective.state}(tf) {side} iteration {best.number}'s"
         else:
             iteration.rejected = self.allowance.violation(iteration.flown_terminal_error)
         iteration.accepted = iteration.rejected is None
@@ -462,7 +486,8 @@ class _Refiner:
         iteration = Iteration(number, radius_rad, solved.status, command,
                               float(result.states[-1, problem.model.state_index("psi")]),
                               step_rad=float(np.max(np.abs(command - best.command_rad))),
-                              predicted_terminal_error=terminal_error(problem, result.states))
+                              predicted_terminal_error=terminal_error(problem, result.states),
+                              predicted_objective=result.objective_tf())
         return iteration, result
 
 
@@ -487,29 +512,29 @@ NO_STEP_RAD = 1e-9
 
 
 def agrees(iteration: Iteration) -> bool:
-    """Whether ``iteration`` converged: its flight within :data:`TOLERANCE_RAD` of its prediction."""
-    difference = iteration.disagreement_rad
-    return difference is not None and difference <= TOLERANCE_RAD
+    """Whether ``iteration`` converged: its flown objective within :data:`TOLERANCE` of its prediction."""
+    difference = iteration.disagreement
+    return difference is not None and difference <= TOLERANCE
 
 
 def next_radius(radius_rad: float, iteration: Iteration, best: Iteration, widest_rad: float) -> float:
     """The trust region after ``iteration``, refined around ``best``.
 
-    The flight's gain over ``best`` against the predicted gain: where they
+    The flown objective's gain over ``best`` against the predicted gain: where they
     differ by more than :data:`POOR_AGREEMENT` of the predicted gain (or the
     flight was rejected) the model is not to be trusted that far and the
     region shrinks; where they agree to within :data:`GOOD_AGREEMENT` of it
     and the step used the whole region, it grows (to at most ``widest_rad``).
-    A disagreement within :data:`TOLERANCE_RAD` never shrinks it. A solve
+    A disagreement within :data:`TOLERANCE` never shrinks it. A solve
     that found no command leaves it as it was.
     """
     if iteration.command_rad is None:
         return radius_rad
     if not iteration.accepted:
         return radius_rad * SHRINK
-    predicted_gain = abs(best.flown_psi_tf_rad - iteration.predicted_psi_tf_rad)
-    relative = iteration.disagreement_rad / max(predicted_gain, TOLERANCE_RAD)
-    if relative > POOR_AGREEMENT and iteration.disagreement_rad > TOLERANCE_RAD:
+    predicted_gain = abs(best.flown_objective - iteration.predicted_objective)
+    relative = iteration.disagreement / max(predicted_gain, TOLERANCE)
+    if relative > POOR_AGREEMENT and iteration.disagreement > TOLERANCE:
         return radius_rad * SHRINK
     if relative < GOOD_AGREEMENT and iteration.step_rad >= 0.9 * radius_rad:
         return min(radius_rad * GROW, widest_rad)
@@ -541,9 +566,10 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
     settings, name = setup.scenario.refine, result.name
     refiner = _Refiner(setup, template or refine_template(setup), name, log)
     iterations = [Iteration(0, None, "open loop", result.control + refiner.offset, math.radians(result.psi_tf_deg),
-                            accepted=True, predicted_terminal_error=dict(result.checks["terminal_error"]))]
+                            accepted=True, predicted_terminal_error=dict(result.checks["terminal_error"]),
+                            predicted_objective=result.objective_tf())]
     refiner.flight = refiner.fly(iterations[0])
-    unrefined = _not_to_refine(name, iterations[0], refiner.flight.interrupted)
+    unrefined = _not_to_refine(name, refiner.objective, iterations[0], refiner.flight.interrupted)
     if unrefined is not None:
         unrefined.time_s = refiner.budget.elapsed_s()
         return unrefined
@@ -571,47 +597,48 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
             if agrees(iteration):
                 converged = True
                 break
-    message = None if converged else _not_converged(name, iterations, kept, settings.iterations,
+    message = None if converged else _not_converged(name, refiner.objective, iterations, kept, settings.iterations,
                                                     refiner.budget.exhausted, interrupted)
-    return Refinement(name, iterations, kept, converged, kept_result, kept_problem, message,
+    return Refinement(name, refiner.objective, iterations, kept, converged, kept_result, kept_problem, message,
                       refiner.budget.elapsed_s(), interrupted)
 
 
-def _not_to_refine(name: str, open_loop: Iteration, interrupted: bool) -> Refinement | None:
+def _not_to_refine(name: str, objective: Objective, open_loop: Iteration, interrupted: bool) -> Refinement | None:
     """The refinement that ends with the open-loop flight ``open_loop``, if it does: cut short by Ctrl-C,
     left the envelope, or already flew within the tolerance of its prediction (converged); else None."""
     if interrupted:
-        return Refinement(name, [open_loop], 0, False, interrupted=True, message=(
+        return Refinement(name, objective, [open_loop], 0, False, interrupted=True, message=(
             f"{name}: not refined: {interrupt.cause()} during the flight of its open-loop command"))
-    if open_loop.flown_psi_tf_rad is None:
-        return Refinement(name, [open_loop], 0, False, message=(
+    if open_loop.flown_objective is None:
+        return Refinement(name, objective, [open_loop], 0, False, message=(
             f"{name}: not refined: its open-loop command leaves the envelope in JSBSim {open_loop.diverged}"))
     if agrees(open_loop):  # the linear optimum already flies as predicted
-        return Refinement(name, [open_loop], 0, True)
+        return Refinement(name, objective, [open_loop], 0, True)
     return None
 
 
 def _iteration_line(iteration: Iteration) -> str:
-    """Iteration k: radius, predicted and flown heading change (deg), accepted or not."""
+    """Iteration k: radius (deg), predicted and flown objective (its unit), accepted or not."""
     deg = _degrees_or_none
     if iteration.command_rad is None:
         return f"{iteration.number}: no command ({iteration.status}) within {deg(iteration.radius_rad):.3g} deg"
-    flown = "diverged" if iteration.flown_psi_tf_rad is None else f"flew {deg(iteration.flown_psi_tf_rad):.3f}"
+    flown = "diverged" if iteration.flown_objective is None else f"flew {iteration.flown_objective:.3f}"
     radius = "" if iteration.radius_rad is None else f" within {deg(iteration.radius_rad):.3g} deg"
     verdict = "accepted" if iteration.accepted else f"rejected ({iteration.rejected})"
-    return f"{iteration.number}{radius}: predicted {deg(iteration.predicted_psi_tf_rad):.3f}, {flown}, {verdict}"
+    return f"{iteration.number}{radius}: predicted {iteration.predicted_objective:.3f}, {flown}, {verdict}"
 
 
-def _not_converged(name: str, iterations: list[Iteration], kept: int, asked: int, out_of_time: bool,
-                   interrupted: bool = False) -> str:
+def _not_converged(name: str, objective: Objective, iterations: list[Iteration], kept: int, asked: int,
+                   out_of_time: bool, interrupted: bool = False) -> str:
     """The one line for a refinement that did not converge: why, the last two iterations, what is kept."""
     done = len(iterations) - 1
     why = (f"{interrupt.cause()} after {done} iteration{'s' if done != 1 else ''} done" if interrupted else
            "its time limit ran out" if out_of_time and done < asked else f"{asked} iterations")
     last = "; ".join(_iteration_line(i) for i in iterations[-2:])
-    kept_flown = _degrees_or_none(iterations[kept].flown_psi_tf_rad)
-    return (f"{name}: refinement did not converge within {math.degrees(TOLERANCE_RAD):g} deg ({why}): iteration "
-            f"{last}; keeping iteration {kept}'s command, which flew {kept_flown:.3f} deg")
+    unit = objective.displayed_unit
+    return (f"{name}: refinement did not converge within {TOLERANCE:g} {unit} of {objective.state}(tf) ({why}): "
+            f"iteration {last}; keeping iteration {kept}'s command, which flew {iterations[kept].flown_objective:.3f} "
+            f"{unit}")
 
 
 # --- a run's refinements ---------------------------------------------------------

@@ -624,9 +624,11 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
     Parameters
     ----------
     refinement : flightval.refine.Refinement
-        ``iterations`` (each with number, status, radius_rad, predicted and
-        flown psi_tf_rad, accepted, step_rad, terminal errors in SI, time_s,
-        diverged, command_rad) and ``kept``.
+        ``objective``, ``iterations`` (each with number, status, radius_rad,
+        predicted and flown psi_tf_rad, accepted, step_rad, terminal errors
+        in SI, time_s, diverged, command_rad; predicted and flown objective
+        and their disagreement, in the objective's unit, in the columns
+        ``objective_{predicted,flown,difference}_<unit>``) and ``kept``.
     control : str
         The command's name (its column ``<control>_cmd_iteration_<k>_deg``).
     time_s : ndarray
@@ -638,7 +640,8 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
     suffix = {state: file_unit(unit) for state, unit in state_units.items()}
     header = (["iteration", "status", "radius_deg", "psi_tf_predicted_deg", "psi_tf_flown_deg", "difference_deg",
                "step_deg", "accepted", "rejected", "kept", "time_s", "diverged"]
-              + [f"{state}_tf_{what}_error_{suffix[state][0]}" for what in ("predicted", "flown") for state in terminal])
+              + [f"{state}_tf_{what}_error_{suffix[state][0]}" for what in ("predicted", "flown") for state in terminal]
+              + [f"objective_{what}_{refinement.objective.unit}" for what in ("predicted", "flown", "difference")])
 
     def cell(value, factor=FILE_UNITS["rad"][1]):
         return "" if value is None else _number(value * factor)
@@ -649,7 +652,8 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
                      cell(it.flown_psi_tf_rad), cell(it.disagreement_rad), cell(it.step_rad), it.accepted,
                      it.rejected or "", it.number == refinement.kept, _number(it.time_s), it.diverged or ""]
                     + [cell(errors.get(state), suffix[state][1])
-                       for errors in (it.predicted_terminal_error, it.flown_terminal_error) for state in terminal])
+                       for errors in (it.predicted_terminal_error, it.flown_terminal_error) for state in terminal]
+                    + [cell(value, 1.0) for value in (it.predicted_objective, it.flown_objective, it.disagreement)])
     table = write_table(Path(run_dir) / refine_file(formulation), header, rows)
     held = np.minimum(np.arange(len(time_s)), len(time_s) - 2)
     signals, units = {"time": np.asarray(time_s, dtype=float)}, {"time": "s"}

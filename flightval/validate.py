@@ -180,7 +180,7 @@ class FormulationValidation:
         """The objective's state at tf in JSBSim, in its unit; None when the replay diverged or was interrupted."""
         if self.replay.status != "ok":
             return None
-        return float(self.replay.signals[objective.state][-1]) * objective.factor
+        return objective.final_value(self.replay.signals)
 
     def summary(self, scenario: Scenario) -> dict:
         """The comparison for validation.json and ``--json`` (degrees, m, m/s, g; the objective in its unit)."""

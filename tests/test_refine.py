@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flightval import plots
+from flightval import cli, plots
 from flightval.actuator_logic import Limits, exact_successor
 from flightval.aircraft import rate_state
 from flightval.cli import _print_optimize_table, _refine_line
@@ -25,7 +25,8 @@ from flightval.logics.exact import MARGINS, depth_in_margins
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe
-from flightval.refine import (INITIAL_RADIUS_RAD, SHRINK, TARGET_MARGINS, TOLERANCE_RAD, Iteration, Refinement,
+from flightval.objective import Objective
+from flightval.refine import (INITIAL_RADIUS_RAD, SHRINK, TARGET_MARGINS, TOLERANCE, Iteration, Refinement,
                               logic_actuators, next_radius, refine_formulation, refine_template, saturated_predictions,
                               terminal_within, time_varying_problem, trust_region)
 from flightval.runfolder import read_refinement, read_run, read_time_history
@@ -237,8 +238,10 @@ def test_the_time_varying_model_predicts_a_perturbed_flight_better_than_the_trim
 
 
 def _iteration(number, predicted_deg, flown_deg, accepted=True, step_deg=5.0, radius_deg=5.0):
+    """An iteration of a psi objective: its heading change and objective the same numbers."""
     return Iteration(number, math.radians(radius_deg), "optimal", np.zeros(3), math.radians(predicted_deg),
-                     math.radians(flown_deg), accepted, math.radians(step_deg))
+                     math.radians(flown_deg), accepted, math.radians(step_deg), predicted_objective=predicted_deg,
+                     flown_objective=flown_deg)
 
 
 def test_the_trust_region_shrinks_where_flight_and_prediction_disagree():
@@ -250,7 +253,7 @@ def test_the_trust_region_shrinks_where_flight_and_prediction_disagree():
     assert next_radius(radius, _iteration(1, -39.5, -39.45), best, widest) > radius
     assert next_radius(radius, _iteration(1, -39.5, -39.45, step_deg=2.0), best, widest) == radius
     # within the tolerance it never shrinks, however small the predicted gain
-    assert next_radius(radius, _iteration(1, -37.51, -37.51 - 0.8 * math.degrees(TOLERANCE_RAD), step_deg=1.0),
+    assert next_radius(radius, _iteration(1, -37.51, -37.51 - 0.8 * TOLERANCE, step_deg=1.0),
                        best, widest) == radius
 
 
@@ -314,7 +317,7 @@ def test_refinement_converges_and_flies_the_prediction(refined_run, formulation)
     before = abs(result["psi_tf_deg"] - result["psi_tf_nonlinear_deg"])
     after = abs(result["psi_tf_refined_deg"] - result["psi_tf_refined_nonlinear_deg"])
     assert result["refine_converged"] and result["refine_iterations"] >= 1
-    assert after <= math.degrees(TOLERANCE_RAD) and after < before
+    assert after <= TOLERANCE and after < before
     assert result["psi_tf_refined_nonlinear_deg"] <= result["psi_tf_nonlinear_deg"]  # turns at least as far left
     rows = read_refinement(refined_run["run_dir"], formulation)
     kept = next(row for row in rows if row["kept"])
@@ -388,7 +391,8 @@ def test_the_convergence_figure_draws_every_iteration_predicted_and_flown():
     iterations = [_iteration(0, -43.9, -37.5), _iteration(1, -41.0, -38.9), _iteration(2, -40.0, -39.5, False),
                   _iteration(3, -39.2, -39.15)]
     iterations[0].radius_rad = None
-    figure = plots.refine_figures({"mld-paper": Refinement("mld-paper", iterations, kept=3, converged=True)})
+    figure = plots.refine_figures({"mld-paper": Refinement("mld-paper", Objective("minimize", "psi"), iterations, kept=3,
+                                                                       converged=True)})
     heading, difference = figure["convergence"].axes
     lines = {line.get_label(): line for line in heading.get_lines()}
     predicted, flown = lines["MLD, Algorithm 1 (MILP), predicted"], lines["MLD, Algorithm 1 (MILP), JSBSim"]
@@ -398,7 +402,8 @@ def test_the_convergence_figure_draws_every_iteration_predicted_and_flown():
     apart = next(line for line in difference.get_lines() if line.get_label() == "MLD, Algorithm 1 (MILP)")
     assert apart.get_ydata() == pytest.approx([6.4, 2.1, 0.5, 0.05])
     tolerance = next(line for line in difference.get_lines() if line.get_label() == "tolerance")
-    assert tolerance.get_ydata()[0] == pytest.approx(math.degrees(TOLERANCE_RAD))
+    assert tolerance.get_ydata()[0] == pytest.approx(TOLERANCE)
+    assert (heading.get_ylabel(), difference.get_ylabel()) == ("psi(tf) (deg), minimized", "|JSBSim − predicted| (deg)")
 
 
 def test_validate_draws_and_exports_the_refined_command_beside_the_open_loop(refined_run, monkeypatch):
@@ -440,7 +445,7 @@ def test_the_optimize_table_has_the_refined_columns(refined_run, capsys):
     for name in table:
         row = next(line.split() for line in lines if line.split()[:1] == [name])
         assert row[3:6] == [f"{refined_run[name][key]:.3f}" for key in
-                            ("psi_tf_nonlinear_deg", "psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg")]
+                            ("objective_nonlinear", "objective_refined", "objective_refined_nonlinear")]
         assert any(line.strip().startswith(f"{name}: refinement converged after") for line in lines)
 
 
@@ -480,7 +485,44 @@ def test_a_command_that_flies_as_predicted_is_not_refined():
     refinement = refine_formulation(setup, level)
     assert refinement.converged and refinement.kept == 0 and refinement.result is None
     assert [i.number for i in refinement.iterations] == [0]
-    assert abs(refinement.iterations[0].flown_psi_tf_rad) < TOLERANCE_RAD
+    assert abs(refinement.iterations[0].flown_psi_tf_rad) < math.radians(TOLERANCE)
     summary = refinement.summary()
     assert (summary["refine_iterations"], summary["psi_tf_refined_deg"]) == (0, 0.0)
     assert _refine_line("constraints", summary).endswith("of its prediction; nothing refined")
+
+
+def test_refinement_judges_by_the_objective_asked_for_not_the_heading(tmp_path, monkeypatch, capsys):
+    """Maximize p(tf) over 2 s, no terminal condition, one LP iteration: the refined command rolls faster at tf in
+    JSBSim but turns further left, so it is accepted as judged by p(tf) (a judge by the heading, in the sense
+    asked, refused it: measured p 36.52 -> 36.79 deg/s, psi -1.42 -> -1.78 deg)."""
+    text = load_scenario(SHORT).with_overrides(final_time_s=2.0, samples=100).to_toml()
+    assert "phi_deg = 0.0" in text and 'state = "psi"' in text
+    text = text.replace("phi_deg = 0.0", "").replace('sense = "minimize"', 'sense = "maximize"', 1)
+    scenario = tmp_path / "p.toml"
+    scenario.write_text(text.replace('state = "psi"', 'state = "p"', 1))
+    drawn, refine_figures = {}, plots.refine_figures
+    for name in ("optimize_figures", "validation_figures"):
+        monkeypatch.setattr(plots, name, lambda *args, **kwargs: {})
+    monkeypatch.setattr(plots, "refine_figures", lambda refinements: drawn.update(refinements) or {})
+    status = cli.main(["optimize", "--scenario", str(scenario), "--formulation", "constraints", "--refine", "1",
+                       "--out", str(tmp_path / "runs"), "--quiet", "--json"])
+    printed = json.loads(capsys.readouterr().out)
+    assert status == 0, printed["errors"]
+    lp = printed["constraints"]
+    open_loop, refined = drawn["constraints"].iterations
+    assert refined.accepted and drawn["constraints"].kept == 1
+    assert refined.flown_objective > open_loop.flown_objective
+    assert refined.flown_psi_tf_rad < open_loop.flown_psi_tf_rad  # worse for a heading maximized
+    assert (lp["objective_refined"], lp["objective_refined_nonlinear"]) == (refined.predicted_objective,
+                                                                           refined.flown_objective)
+    assert lp["psi_tf_refined_nonlinear_deg"] == pytest.approx(math.degrees(refined.flown_psi_tf_rad), abs=1e-9)
+    # the refined command as validate flew it: its p(tf) in JSBSim is the one refinement judged it by
+    flown = json.loads((Path(printed["run_dir"]) / "validation.json").read_text())["formulations"]
+    assert flown["constraints-refined"]["objective_nonlinear"] == pytest.approx(refined.flown_objective, abs=1e-9)
+    rows = read_refinement(printed["run_dir"], "constraints")
+    assert [row["objective_flown_deg_s"] for row in rows] == pytest.approx([open_loop.flown_objective,
+                                                                            refined.flown_objective], abs=1e-9)
+    assert rows[1]["objective_difference_deg_s"] == pytest.approx(refined.disagreement, abs=1e-9)
+    heading, difference = refine_figures(drawn)["convergence"].axes
+    assert (heading.get_ylabel(), difference.get_ylabel()) == ("p(tf) (deg/s), maximized",
+                                                               "|JSBSim − predicted| (deg/s)")
