@@ -335,7 +335,7 @@ class _PatternSearch:
         self.commands.append(self.tr.unpack(result.z)[1])
         self.points.append(result.z)
         if self.log:
-            self.log(f"{result.objective:.3f} after {self.budget.elapsed_s():.1f} s, {self.budget.work_spent()} work "
+            self.log(f"{self.tr.problem.as_asked(result.objective):.3f} after {self.budget.elapsed_s():.1f} s, {self.budget.work_spent()} work "
                      f"units ({len(self.tried)} patterns)")
         return True
 

@@ -99,8 +99,7 @@ class FormulationResult:
 
     def as_asked(self, minimized: float | None) -> float | None:
         """A value or bound the solver minimized (deg or deg/s) as the objective's state in the sense asked."""
-        problem = self.transcription.problem
-        return self.objective.as_asked(minimized, problem.trim_offsets.get(problem.objective_state, 0.0))
+        return self.transcription.problem.as_asked(minimized)
 
     def objective_summary(self) -> dict:
         """The objective's keys of :meth:`summary`: what was asked, and the values and bound in its unit and sense."""

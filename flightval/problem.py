@@ -133,6 +133,11 @@ class OptimalControlProblem:
     def objective(self) -> Objective:
         return Objective(self.objective_sense, self.objective_state)
 
+    def as_asked(self, minimized: float | None) -> float | None:
+        """A value or bound the solver minimized as the objective's state in the sense asked, its unit
+        (:meth:`Objective.as_asked` from the trim's value)."""
+        return self.objective.as_asked(minimized, self.trim_offsets.get(self.objective_state, 0.0))
+
     def initial_vector(self) -> np.ndarray:
         """The initial state x_0 (deviations)."""
         x0 = np.zeros(len(self.model.states))

@@ -149,7 +149,7 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
                                   guide)
         start = mip_start(tr, heuristic.best, lp_optimum)
     solve_started_s = budget.elapsed_s()
-    printer = ProgressPrinter(formulation) if log and is_mip else None
+    printer = ProgressPrinter(formulation, as_asked=problem.as_asked) if log and is_mip else None
     # counted in seconds: HiGHS's presolve and first factorization do not look at the clock; a cold
     # LP of the same matrix is what that setup is measured by (README, "Solving")
     # counted in work, the root node's LP is bounded by no node limit: the same cold LP is its estimate

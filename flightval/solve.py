@@ -102,10 +102,11 @@ def relative_gap(primal: float | None, dual: float | None) -> float | None:
 
 
 class ProgressPrinter:
-    """Prints elapsed time, incumbent, bound and gap at most every ``every_s`` seconds (to stderr)."""
+    """Prints elapsed time, incumbent, bound and gap at most every ``every_s`` seconds (to stderr); ``as_asked``
+    turns the minimized incumbent and bound into the objective as the scenario asked it."""
 
-    def __init__(self, label: str, every_s: float = 2.0, stream=None):
-        self.label, self.every_s = label, every_s
+    def __init__(self, label: str, every_s: float = 2.0, stream=None, as_asked=lambda minimized: minimized):
+        self.label, self.every_s, self.as_asked = label, every_s, as_asked
         self.stream = stream if stream is not None else sys.stderr
         self.last = -math.inf
 
@@ -113,8 +114,8 @@ class ProgressPrinter:
         if elapsed_s - self.last < self.every_s:
             return
         self.last = elapsed_s
-        inc = f"{incumbent:9.3f}" if incumbent is not None else "     none"
-        bnd = f"{bound:9.3f}" if bound is not None else "     none"
+        inc = f"{self.as_asked(incumbent):9.3f}" if incumbent is not None else "     none"
+        bnd = f"{self.as_asked(bound):9.3f}" if bound is not None else "     none"
         gap = relative_gap(incumbent, bound)
         gap_text = f"{100 * gap:7.2f} %" if gap is not None else "      - "
         print(f"  [{self.label}] {elapsed_s:7.1f} s  incumbent {inc}  bound {bnd}  gap {gap_text}",

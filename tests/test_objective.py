@@ -5,6 +5,7 @@ conditions, every formulation in one run, and flies it in JSBSim.
 """
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
@@ -14,6 +15,7 @@ import pytest
 from flightval import cli, plots
 from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
 from flightval.runfolder import read_time_history
+from flightval.solve import ProgressPrinter
 from flightval.scenario import load_scenario
 
 #: Enough for every MILP's heuristic and a little branch and bound, in a second or so each.
@@ -106,3 +108,20 @@ def test_an_objective_on_a_longitudinal_state_is_refused_when_the_scenario_is_re
     assert str(path) in line and "objective.state" in line and "altitude" in line
     assert '"beta", "p", "r", "phi" or "psi"' in line
     assert not (tmp_path / "runs").exists()
+
+
+def test_progress_lines_print_the_objective_as_asked(tmp_path, capsys):
+    """Maximize phi(tf): the heuristic's improvements and branch and bound's incumbent and bound are printed as
+    phi(tf) in deg (positive, rising), not as the minimized -phi(tf)."""
+    status = cli.main(["optimize", "--scenario", str(short_scenario(tmp_path, "phi", "maximize")), "--formulation",
+                       "mld-paper", "--work-limit", WORK_LIMIT, "--out", str(tmp_path / "runs"), "--no-validate"])
+    out, err = capsys.readouterr()
+    assert status == 0, err
+    found = [float(line.split("heuristic ")[1].split()[0]) for line in err.splitlines() if "[mld-paper] heuristic " in line
+             and " after " in line]
+    (run,) = (tmp_path / "runs").iterdir()
+    value = json.loads((run / "summary.json").read_text())["formulations"]["mld-paper"]["objective_value"]
+    assert found and found == sorted(found) and 0.0 < found[-1] <= value + 1e-9, (found, value)
+    stream = io.StringIO()
+    ProgressPrinter("mld-paper", stream=stream, as_asked=Objective("maximize", "phi").as_asked)(5.0, -30.0, -31.0)
+    assert stream.getvalue().split()[3:7] == ["incumbent", "30.000", "bound", "31.000"]
