@@ -56,6 +56,7 @@ import numpy as np
 from flightval import interrupt
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
+from flightval.objective import Objective
 from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, payload_index, perturb
 from flightval.runfolder import make_folder, read_run, versions, write_json, write_text
 from flightval.scenario import Scenario, load_scenario
@@ -341,7 +342,8 @@ def case_task(task: dict) -> dict:
     dict
         ``files`` (the run folder, relative path -> bytes), ``formulations``
         (name -> Ψ(tf) linear, exact-rule and flown in deg, terminal bank angle
-        flown, solver status, gap, times), ``errors``, ``trim`` and
+        flown, the objective predicted and flown (:data:`OBJECTIVE_KEYS`, in
+        ``objective_unit``), solver status, gap, times), ``errors``, ``trim`` and
         ``commands_deg`` (the absolute command of each solved formulation,
         for the Monte Carlo draws), ``times`` (s) and ``worker``.
 
@@ -362,7 +364,8 @@ def case_task(task: dict) -> dict:
                            aircraft_dir=aircraft_dir, progress=False)
         optimized = time.perf_counter()
         numbers = {name: {key: r.summary()[key] for key in ("psi_tf_deg", "psi_tf_simulated_deg", "status", "gap",
-                                                            "solve_time_s", "dual_bound_deg", "limit_hit", "work")}
+                                                            "solve_time_s", "dual_bound_deg", "limit_hit", "work",
+                                                            *OBJECTIVE_KEYS[:-1])}
                    for name, r in run.results.items()}
         errors, commands = list(run.errors), {}
         if any((run.run_dir / f"{name}.csv").is_file() for name in run.results):
@@ -371,6 +374,7 @@ def case_task(task: dict) -> dict:
             for name, flown in validation.results.items():
                 replay = flown.replay
                 numbers[name].update(psi_tf_nonlinear_deg=flown.psi_tf_nonlinear_deg,
+                                     objective_nonlinear=flown.objective_nonlinear(scenario.objective),
                                      phi_tf_nonlinear_deg=None if replay.diverged
                                      else float(replay.signals["phi"][-1] * RAD_TO_DEG),
                                      replay="diverged" if replay.diverged else "ok")
@@ -776,10 +780,11 @@ def _case_finished(run: SweepRun, case: Case, result: dict | None, error: str | 
         return
     record = write_case(run.folder, case, result, attempts)
     run.records[case.index] = record
-    numbers = ", ".join(f"{name} {_deg(f['psi_tf_deg'])} (flown {_deg(f.get('psi_tf_nonlinear_deg'))})"
+    objective = case.scenario.objective
+    numbers = ", ".join(f"{name} {_deg(f.get('objective_value'))} (flown {_deg(f.get('objective_nonlinear'))})"
                         for name, f in record["formulations"].items())
     _log(f"case {case.index} done, {done} of {len(run.cases)}, in {result['times']['task_s']:.1f} s on "
-         f"{result['worker']}: {case.label}: psi(tf) {numbers} deg")
+         f"{result['worker']}: {case.label}: {objective.state}(tf) {numbers} {objective.displayed_unit}")
 
 
 def _deg(value) -> str:
@@ -828,7 +833,8 @@ def case_rows(run: SweepRun) -> list[dict]:
         for name in run.spec.formulations:
             numbers = record["formulations"].get(name, {})
             for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg",
-                        "status", "gap", "dual_bound_deg", "solve_time_s", "limit_hit", "work", "replay"):
+                        "status", "gap", "dual_bound_deg", "solve_time_s", "limit_hit", "work", "replay",
+                        *OBJECTIVE_KEYS):
                 row[f"{name}_{key}"] = numbers.get(key)
         row["task_time_s"] = record.get("task", {}).get("task_s")
         rows.append(row)
@@ -870,7 +876,9 @@ def write_outputs(run: SweepRun) -> None:
     _write_csv(run.folder / "cases.csv", rows)
     keys = [key for key, values in run.spec.vary.items() if len(values) > 1] or list(run.spec.vary)
     done = [row for row in rows if row["status"] == "done"]
-    figures = sweep_plots.plot_envelope(run.folder, done, keys, run.spec.formulations) if done and keys else []
+    objective = sweep_objective(run.cases)
+    y_label = objective.axis_label if objective else MIXED_OBJECTIVES
+    figures = sweep_plots.plot_envelope(run.folder, done, keys, run.spec.formulations, y_label) if done and keys else []
     percentiles = [row for i in sorted(run.draws) for row in draw_percentiles(i, run.draws[i])]
     if run.spec.monte_carlo is not None and run.draws:
         _write_csv(run.folder / "draws.csv", draw_rows(run))
@@ -906,22 +914,39 @@ def summary_for_json(run: SweepRun) -> dict:
         cases.append({"index": case.index, "folder": f"cases/{case.folder_name}", "parameters": case.parameters,
                       "status": record["status"], "error": record.get("error"),
                       **{key: {name: numbers[name].get(key) for name in numbers}
-                         for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg")}})
+                         for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", *OBJECTIVE_KEYS)}})
     return {"sweep_dir": str(run.folder), "engine": run.engine, "cases": cases,
             "wall_time_s": run.wall_time_s, "reused": run.reused}
 
 
 
+#: Each formulation's objective in a case's numbers, cases.csv and ``sweep --json``: what was asked (in that case's
+#: scenario) and its state at tf predicted and flown, in ``objective_unit``.
+OBJECTIVE_KEYS = ("objective_state", "objective_sense", "objective_unit", "objective_value", "objective_nonlinear")
+
+
+def sweep_objective(cases: list[Case]) -> Objective | None:
+    """The objective every case asks for; None when a ``[vary]`` key makes it differ between cases."""
+    objectives = {case.scenario.objective for case in cases}
+    return objectives.pop() if len(objectives) == 1 else None
+
+
+#: What the table and the envelope figure name where the cases' objectives differ.
+MIXED_OBJECTIVES = "each case's objective at tf, in its unit"
+
+
 def format_table(run: SweepRun) -> list[str]:
-    """The sweep as text: one line per case with Ψ(tf) predicted and flown per formulation, then the folder."""
-    names = run.spec.formulations
+    """The sweep as text: one line per case with the objective predicted and flown per formulation, then the
+    folder."""
+    names, objective = run.spec.formulations, sweep_objective(run.cases)
     lines = [f"Sweep '{run.spec.name}': {len(run.cases)} cases of scenario '{run.spec.base.name}' on "
              f"{run.engine['name']} {run.engine['version']} ({run.engine['workers']} workers), "
-             f"{run.wall_time_s:.1f} s; psi(tf) in deg, predicted / flown in JSBSim",
+             f"{run.wall_time_s:.1f} s; {objective.label if objective else MIXED_OBJECTIVES}, predicted / flown "
+             "in JSBSim",
              "  case  " + "".join(f"{name:>22s}" for name in names) + "  status  parameters"]
     for case in run.cases:
         record = run.records.get(case.index, {"status": "not run", "formulations": {}})
-        cells = "".join(f"{_deg(f.get('psi_tf_deg')):>11s} /{_deg(f.get('psi_tf_nonlinear_deg')):>8s}  "
+        cells = "".join(f"{_deg(f.get('objective_value')):>11s} /{_deg(f.get('objective_nonlinear')):>8s}  "
                         for f in (record["formulations"].get(name, {}) for name in names))
         lines.append(f"  {case.index:4d}  {cells}  {record['status']:<6s}  {case.label}")
     for row in (row for i in sorted(run.draws) for row in draw_percentiles(i, run.draws[i])):

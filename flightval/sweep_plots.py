@@ -1,4 +1,4 @@
-"""Figures of a sweep: the envelope of Ψ(tf) over the grid, and the Monte Carlo spread of the flown Ψ(tf).
+"""Figures of a sweep: the envelope of the objective over the grid, and the Monte Carlo spread of the flown Ψ(tf).
 
 Drawn with matplotlib's object-oriented :class:`~matplotlib.figure.Figure`
 (no pyplot, no global state), written as PNG (200 dpi) and PDF.
@@ -38,8 +38,8 @@ def axis_value(value) -> float | None:
     return None
 
 
-def plot_envelope(folder: Path, rows: list[dict], keys: list[str], formulations) -> list[Path]:
-    """Ψ(tf) against the first varied key: per formulation predicted (solid) and flown (dashed).
+def plot_envelope(folder: Path, rows: list[dict], keys: list[str], formulations, y_label: str) -> list[Path]:
+    """The objective against the first varied key: per formulation predicted (solid) and flown (dashed).
 
     Parameters
     ----------
@@ -47,13 +47,15 @@ def plot_envelope(folder: Path, rows: list[dict], keys: list[str], formulations)
         Where ``envelope.png`` and ``envelope.pdf`` go.
     rows : list of dict
         The rows of cases.csv (:func:`flightval.sweep.case_rows`): the varied
-        values as JSON text, ``<formulation>_psi_tf_deg`` and
-        ``<formulation>_psi_tf_nonlinear_deg``.
+        values as JSON text, ``<formulation>_objective_value`` and
+        ``<formulation>_objective_nonlinear``.
     keys : list of str
         The varied keys; the first is the x axis, each combination of the
         others is one line (one marker).
     formulations : sequence of str
         Formulation names (colours of :mod:`flightval.formulations`).
+    y_label : str
+        The objective, as the y axis names it (:attr:`flightval.objective.Objective.axis_label`).
     """
     x_key, others = keys[0], keys[1:]
     values = [json.loads(row[x_key]) for row in rows]
@@ -66,7 +68,7 @@ def plot_envelope(folder: Path, rows: list[dict], keys: list[str], formulations)
         xs = [axis_value(values[i]) if numeric else i for i, _ in members]
         suffix = ", ".join(f"{k.rsplit('.', 1)[-1]} {row_value}" for k, row_value in zip(others, group))
         color = formulation(name).color
-        for column, style, what in (("psi_tf_deg", "-", "predicted"), ("psi_tf_nonlinear_deg", "--", "flown")):
+        for column, style, what in (("objective_value", "-", "predicted"), ("objective_nonlinear", "--", "flown")):
             points = [(x, row[f"{name}_{column}"]) for x, (_, row) in zip(xs, members)
                       if row[f"{name}_{column}"] is not None]
             if points:
@@ -81,7 +83,7 @@ def plot_envelope(folder: Path, rows: list[dict], keys: list[str], formulations)
     else:
         ax.set_xticks(range(len(rows)), [json.dumps(v) for v in values], rotation=30, fontsize=7)
         ax.set_xlabel(x_key)
-    ax.set_ylabel("heading change Ψ(tf) (deg)")
+    ax.set_ylabel(y_label)
     ax.set_title("Sweep envelope: predicted by the optimizer (solid) and flown in JSBSim (dashed)", fontsize=9)
     ax.grid(True, alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="best")

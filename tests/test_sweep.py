@@ -251,3 +251,40 @@ def test_an_existing_scheduler_runs_the_cases(tmp_path):
     assert data["engine"]["cluster"] == "existing scheduler" and data["engine"]["workers"] == 1
     assert data["cases"][0]["status"] == "done"
     assert refused.returncode == 1 and "give one of the two" in error_lines(refused)[0]
+
+
+def test_a_sweep_reports_the_objective_asked_for(tmp_path, monkeypatch, capsys):
+    """Maximize phi(tf), no terminal condition, one LP case: cases.csv, --json, the table and the envelope's axis
+    say phi(tf) in deg as the case's run folder holds it, the heading columns beside it."""
+    from flightval import cli, sweep_plots
+
+    text = load_scenario().with_overrides(final_time_s=1.0, samples=50).to_toml()
+    for condition in ("phi_deg = 0.0", "p_deg_s = 0.0", "r_deg_s = 0.0"):
+        text = text.replace(condition, "")
+    text = text.replace('sense = "minimize"', 'sense = "maximize"', 1).replace('state = "psi"', 'state = "phi"', 1)
+    (tmp_path / "phi.toml").write_text(text)
+    path, out = tmp_path / "phi-sweep.toml", tmp_path / "out"
+    path.write_text('scenario = "phi.toml"\nformulations = ["constraints"]\n\n[solver]\ntime_limit_s = 5.0\n\n'
+                    '[vary]\n"flight_condition.airspeed_mps" = [67.0]\n')
+    result = sweep(path, "--workers", 1, "--out", out, "--json")
+    assert result.returncode == 0, result.stderr
+    (case,) = json.loads(result.stdout)["cases"]
+    (row,) = list(csv.DictReader((out / "cases.csv").open()))
+    run_dir = out / row["folder"]
+    optimized = json.loads((run_dir / "summary.json").read_text())["formulations"]["constraints"]
+    flown = json.loads((run_dir / "validation.json").read_text())["formulations"]["constraints"]
+    asked = {"objective_state": "phi", "objective_sense": "maximize", "objective_unit": "deg"}
+    for key, value in {**asked, "objective_value": optimized["objective_value"],
+                       "objective_nonlinear": flown["objective_nonlinear"]}.items():
+        assert case[key] == {"constraints": value}, key
+        assert row[f"constraints_{key}"] == (value if isinstance(value, str) else f"{value:.9g}"), key
+    assert optimized["objective_value"] > 0.0 and row["constraints_psi_tf_deg"] != ""
+    # read back (nothing to compute): the table and the envelope figure of the same sweep, drawn here
+    drawn = {}
+    monkeypatch.setattr(sweep_plots, "_save", lambda fig, folder, stem: drawn.setdefault(stem, fig) and [])
+    assert cli.main(["sweep", str(path), "--out", str(out)]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[0].endswith("; phi(tf) deg, predicted / flown in JSBSim")
+    assert table[2].split()[:4] == ["0", f"{optimized['objective_value']:.2f}", "/",
+                                    f"{flown['objective_nonlinear']:.2f}"]
+    assert drawn["envelope"].axes[0].get_ylabel() == "phi(tf) (deg), maximized"
