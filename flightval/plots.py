@@ -22,6 +22,8 @@ from flightval.trim import TrimPoint
 from flightval.units import RAD_TO_DEG
 
 _ATTITUDE = (("psi", "heading change Ψ (deg)"), ("phi", "roll angle Φ (deg)"), ("beta", "sideslip β (deg)"))
+#: The objective's other states: drawn below the attitude when the objective is one of them.
+_RATES = {"p": "roll rate p (deg/s)", "r": "yaw rate r (deg/s)"}
 
 
 def style(name: str) -> dict:
@@ -38,25 +40,36 @@ def entry_label(name: str) -> str:
     return label(name) if base is None else f"{label(base)}, refined on JSBSim"
 
 
+def _attitude_panels(objective) -> list[tuple[str, str]]:
+    """(state, axis label) of the attitude figure's panels: Ψ, Φ, β and the objective's state if another, the
+    objective's label saying it is the objective and its sense."""
+    panels = list(_ATTITUDE) + ([(objective.state, _RATES[objective.state])] if objective.state in _RATES else [])
+    return [(state, f"{text}\n{objective.sense}d at tf" if state == objective.state else text)
+            for state, text in panels]
+
+
 def _attitude_figure(lines: list, commands: list, scenario: Scenario, trim: TrimPoint) -> Figure:
-    """Ψ, Φ, β of every line and the command of every entry of ``commands``, with the command's limits.
+    """Ψ, Φ, β (and the objective's state, :func:`_attitude_panels`) of every line and the command of every entry
+    of ``commands``, with the command's limits.
 
     ``lines`` and ``commands`` hold (signals, legend label, line style); the
     heading is drawn relative to the trim's.
     """
     (control, limits), = scenario.controls.items()
     heading0 = trim.rigid_body.psi_rad
-    fig = Figure(figsize=(7, 8.5), layout="tight")
-    axes = fig.subplots(4, 1, sharex=True)
+    panels = _attitude_panels(scenario.objective)
+    fig = Figure(figsize=(7, 2.1 * (len(panels) + 1)), layout="tight")
+    axes = fig.subplots(len(panels) + 1, 1, sharex=True)
+    fig.suptitle(f"objective: {scenario.objective.words}", fontsize=9)
     for signals, text, line in lines:
-        for ax, (state, _) in zip(axes, _ATTITUDE):
+        for ax, (state, _) in zip(axes, panels):
             offset = heading0 if state == "psi" else 0.0
             ax.plot(signals["time"], (signals[state] - offset) * RAD_TO_DEG, label=text, **line)
     for signals, text, line in commands:
-        axes[3].step(signals["time"], signals[f"{control}_cmd"] * RAD_TO_DEG, where="post", label=text, **line)
+        axes[-1].step(signals["time"], signals[f"{control}_cmd"] * RAD_TO_DEG, where="post", label=text, **line)
     for bound in (limits.min_rad, limits.max_rad):
-        axes[3].axhline(bound * RAD_TO_DEG, color="k", lw=0.8, ls="--")
-    for ax, text in zip(axes, [text for _, text in _ATTITUDE] + ["roll command Φc (deg)"]):
+        axes[-1].axhline(bound * RAD_TO_DEG, color="k", lw=0.8, ls="--")
+    for ax, text in zip(axes, [text for _, text in panels] + ["roll command Φc (deg)"]):
         ax.set_ylabel(text)
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best", fontsize=7)

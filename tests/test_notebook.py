@@ -37,3 +37,4 @@ def test_the_notebook_runs_headless_and_saves_its_heading_figure(tmp_path, monke
         assert (folder / f"{stem}{suffix}").stat().st_size > 10_000
     text = _outputs(notebook)
     assert "Ψ(tf) JSBSim" in text and "saturation as constraints" in text and "Against the paper" in text
+    assert "The objective asked for, minimize psi(tf):" in text and "| psi(tf) deg JSBSim |" in text

@@ -9,7 +9,9 @@ import io
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from flightval import cli, plots
@@ -18,6 +20,8 @@ from flightval.runfolder import read_time_history
 from flightval.solve import ProgressPrinter
 from flightval.scenario import load_scenario
 
+#: The figures as drawn, for the test of the figures themselves (the others replace them).
+OPTIMIZE_FIGURES = plots.optimize_figures
 #: Enough for every MILP's heuristic and a little branch and bound, in a second or so each.
 WORK_LIMIT = "4000"
 
@@ -125,3 +129,18 @@ def test_progress_lines_print_the_objective_as_asked(tmp_path, capsys):
     stream = io.StringIO()
     ProgressPrinter("mld-paper", stream=stream, as_asked=Objective("maximize", "phi").as_asked)(5.0, -30.0, -31.0)
     assert stream.getvalue().split()[3:7] == ["incumbent", "30.000", "bound", "31.000"]
+
+
+def test_the_attitude_figure_draws_and_names_the_objective(tmp_path):
+    """A p(tf) objective: its state gets a panel of its own (the attitude has none), named with the sense."""
+    scenario = load_scenario(short_scenario(tmp_path, "p", "maximize"))
+    time = np.linspace(0.0, 1.0, 51)
+    history = {"time": time, "roll_angle_cmd": 0.1 * time, "aileron_left_position": 0.0 * time,
+               "aileron_left_rate": 0.0 * time, **{state: 0.01 * time for state in OBJECTIVE_STATES}}
+    trim = SimpleNamespace(rigid_body=SimpleNamespace(psi_rad=0.0))
+    figure = OPTIMIZE_FIGURES({"constraints": history}, scenario, trim)["attitude"]
+    labels = [ax.get_ylabel() for ax in figure.axes]
+    assert labels == ["heading change Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",
+                      "roll rate p (deg/s)\nmaximized at tf", "roll command Φc (deg)"]
+    assert figure.axes[3].get_lines()[0].get_ydata()[-1] == pytest.approx(math.degrees(0.01))
+    assert figure.get_suptitle() == "objective: maximize p(tf)"
