@@ -17,7 +17,7 @@ file                               written by  content
 ``<formulation>_refine_commands``  optimize    with refinement: every iteration's command, one column each
 ``<formulation>-refined.csv``      optimize    with refinement: the kept refined command's time history, an entry
                                                of its own (:func:`refined_name`) that validate replays too
-``refine_convergence.png`` / .pdf  optimize    with refinement: predicted and flown heading per iteration
+``refine_convergence.png`` / .pdf  optimize    with refinement: predicted and flown objective per iteration
 ``summary.json``                   optimize    solver results, the aircraft copy's SHA-256; written last, ``"complete": true``
 ``<formulation>_nonlinear.csv``    validate    the same command flown in JSBSim (columns below)
 ``validation_*.png`` / ``.pdf``    validate    figures (:data:`FIGURES`)
@@ -160,13 +160,15 @@ OPTIMIZE_FILES = {
     f"{AIRCRAFT_COPY}/<name>/": "a copy of the aircraft trimmed (model, systems, manifest); validate flies it",
     "<formulation>_refine.csv": "with refinement on the nonlinear aircraft: one row per iteration (0: the "
                                 "open-loop command), trust radius, predicted and flown heading change at tf, "
-                                "whether it was accepted and kept, terminal errors predicted and flown",
+                                "whether it was accepted and kept, terminal errors predicted and flown, the "
+                                "objective's state at tf predicted and flown (objective_*_<unit>), by which "
+                                "an iteration is accepted",
     "<formulation>_refine_commands.csv": f"with refinement: every iteration's command, one column each "
                                          f"(<control>_cmd_iteration_<k>_deg); {_CSV_COLUMNS}",
     "<formulation>-refined.csv": "with refinement: the kept refined command's time history on the model "
                                  "linearized along the flight it was refined around (every state); an entry of "
                                  "its own in \"formulations\", replayed by validate",
-    f"{FIGURES['refine']['convergence']}.png/.pdf": "with refinement: predicted and flown heading per iteration",
+    f"{FIGURES['refine']['convergence']}.png/.pdf": "with refinement: predicted and flown objective per iteration",
     SUMMARY_FILE: "written last: \"complete\": true marks a finished run, \"interrupted\": true one Ctrl-C "
                   "or another stop signal (\"interrupted_by\") stopped (its formulations then \"interrupted\" or "
                   "\"not run\" where they were); per formulation \"solved\" says whether it has a solution (then "
