@@ -11,7 +11,6 @@ values, SI units and radians; the heading is drawn as its change from the trim.
 
 from __future__ import annotations
 
-import math
 
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
@@ -23,6 +22,8 @@ from flightval.trim import TrimPoint
 from flightval.units import RAD_TO_DEG
 
 _ATTITUDE = (("psi", "heading change Ψ (deg)"), ("phi", "roll angle Φ (deg)"), ("beta", "sideslip β (deg)"))
+#: The objective's other states: drawn below the attitude when the objective is one of them.
+_RATES = {"p": "roll rate p (deg/s)", "r": "yaw rate r (deg/s)"}
 
 
 def style(name: str) -> dict:
@@ -39,25 +40,36 @@ def entry_label(name: str) -> str:
     return label(name) if base is None else f"{label(base)}, refined on JSBSim"
 
 
+def _attitude_panels(objective) -> list[tuple[str, str]]:
+    """(state, axis label) of the attitude figure's panels: Ψ, Φ, β and the objective's state if another, the
+    objective's label saying it is the objective and its sense."""
+    panels = list(_ATTITUDE) + ([(objective.state, _RATES[objective.state])] if objective.state in _RATES else [])
+    return [(state, f"{text}\n{objective.sense}d at tf" if state == objective.state else text)
+            for state, text in panels]
+
+
 def _attitude_figure(lines: list, commands: list, scenario: Scenario, trim: TrimPoint) -> Figure:
-    """Ψ, Φ, β of every line and the command of every entry of ``commands``, with the command's limits.
+    """Ψ, Φ, β (and the objective's state, :func:`_attitude_panels`) of every line and the command of every entry
+    of ``commands``, with the command's limits.
 
     ``lines`` and ``commands`` hold (signals, legend label, line style); the
     heading is drawn relative to the trim's.
     """
     (control, limits), = scenario.controls.items()
     heading0 = trim.rigid_body.psi_rad
-    fig = Figure(figsize=(7, 8.5), layout="tight")
-    axes = fig.subplots(4, 1, sharex=True)
+    panels = _attitude_panels(scenario.objective)
+    fig = Figure(figsize=(7, 2.1 * (len(panels) + 1)), layout="tight")
+    axes = fig.subplots(len(panels) + 1, 1, sharex=True)
+    fig.suptitle(f"objective: {scenario.objective.words}", fontsize=9)
     for signals, text, line in lines:
-        for ax, (state, _) in zip(axes, _ATTITUDE):
+        for ax, (state, _) in zip(axes, panels):
             offset = heading0 if state == "psi" else 0.0
             ax.plot(signals["time"], (signals[state] - offset) * RAD_TO_DEG, label=text, **line)
     for signals, text, line in commands:
-        axes[3].step(signals["time"], signals[f"{control}_cmd"] * RAD_TO_DEG, where="post", label=text, **line)
+        axes[-1].step(signals["time"], signals[f"{control}_cmd"] * RAD_TO_DEG, where="post", label=text, **line)
     for bound in (limits.min_rad, limits.max_rad):
-        axes[3].axhline(bound * RAD_TO_DEG, color="k", lw=0.8, ls="--")
-    for ax, text in zip(axes, [text for _, text in _ATTITUDE] + ["roll command Φc (deg)"]):
+        axes[-1].axhline(bound * RAD_TO_DEG, color="k", lw=0.8, ls="--")
+    for ax, text in zip(axes, [text for _, text in panels] + ["roll command Φc (deg)"]):
         ax.set_ylabel(text)
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best", fontsize=7)
@@ -148,47 +160,47 @@ def validation_figures(linear: dict, nonlinear: dict, scenario: Scenario, trim: 
 
 def refine_figures(refinements: dict) -> dict[str, Figure]:
     """The convergence of refinement on the nonlinear aircraft: per formulation and iteration, the predicted
-    and the flown heading change at tf, and how far apart they are.
+    and the flown objective (its state at tf, in its unit), and how far apart they are.
 
     Parameters
     ----------
     refinements : dict
-        Formulation name -> :class:`flightval.refine.Refinement` (``iterations``,
-        each with ``number``, ``predicted_psi_tf_rad``, ``flown_psi_tf_rad``,
-        ``accepted``, ``disagreement_rad``; ``kept``; ``tolerance_rad``).
+        Formulation name -> :class:`flightval.refine.Refinement` (``objective``;
+        ``iterations``, each with ``number``, ``predicted_objective``,
+        ``flown_objective``, ``accepted``, ``disagreement``; ``kept``; ``tolerance``).
 
     Returns
     -------
     dict
-        ``convergence``: heading change at tf against iteration (predicted
+        ``convergence``: the objective against iteration (predicted
         dashed, flown solid; a filled marker where an iteration was
         accepted, a ring around the kept one), and below it |flown -
         predicted| on a log scale with the tolerance.
     """
     fig = Figure(figsize=(7, 6), layout="tight")
     heading, difference = fig.subplots(2, 1, sharex=True)
-    tolerance_deg = None
+    tolerance, objective = None, None
     for name, refinement in refinements.items():
-        line, tolerance_deg = style(name), math.degrees(refinement.tolerance_rad)
-        flown = [(i.number, math.degrees(i.flown_psi_tf_rad), i.accepted) for i in refinement.iterations
-                 if i.flown_psi_tf_rad is not None]
-        predicted = [(i.number, math.degrees(i.predicted_psi_tf_rad)) for i in refinement.iterations
-                     if i.predicted_psi_tf_rad is not None]
+        line, tolerance, objective = style(name), refinement.tolerance, refinement.objective
+        flown = [(i.number, i.flown_objective, i.accepted) for i in refinement.iterations
+                 if i.flown_objective is not None]
+        predicted = [(i.number, i.predicted_objective) for i in refinement.iterations
+                     if i.predicted_objective is not None]
         heading.plot(*zip(*predicted), ls="--", marker="o", mfc="none", label=f"{label(name)}, predicted", **line)
         heading.plot([k for k, _, _ in flown], [v for _, v, _ in flown], marker="s", mfc="none",
                      label=f"{label(name)}, JSBSim", **line)
         accepted = [(k, v) for k, v, ok in flown if ok]
         heading.plot(*zip(*accepted), ls="none", marker="s", **line)
         kept = refinement.iterations[refinement.kept]
-        heading.plot([kept.number], [math.degrees(kept.flown_psi_tf_rad)], ls="none", marker="o", ms=14, mfc="none",
+        heading.plot([kept.number], [kept.flown_objective], ls="none", marker="o", ms=14, mfc="none",
                      mew=1.5, **line)
-        apart = [(i.number, max(math.degrees(i.disagreement_rad), 1e-6)) for i in refinement.iterations
-                 if i.disagreement_rad is not None]
+        apart = [(i.number, max(i.disagreement, 1e-6)) for i in refinement.iterations
+                 if i.disagreement is not None]
         difference.semilogy(*zip(*apart), marker="o", label=label(name), **line)
-    if tolerance_deg is not None:
-        difference.axhline(tolerance_deg, color="k", lw=0.8, ls="--", label="tolerance")
-    heading.set_ylabel("heading change Ψ(tf) (deg)")
-    difference.set_ylabel("|JSBSim − predicted| (deg)")
+    if tolerance is not None:
+        difference.axhline(tolerance, color="k", lw=0.8, ls="--", label="tolerance")
+        heading.set_ylabel(objective.axis_label)
+        difference.set_ylabel(f"|JSBSim − predicted| ({objective.displayed_unit})")
     difference.set_xlabel("iteration (0: the linear optimum, open loop)")
     for ax in (heading, difference):
         ax.grid(True, alpha=0.3)

@@ -17,7 +17,7 @@ file                               written by  content
 ``<formulation>_refine_commands``  optimize    with refinement: every iteration's command, one column each
 ``<formulation>-refined.csv``      optimize    with refinement: the kept refined command's time history, an entry
                                                of its own (:func:`refined_name`) that validate replays too
-``refine_convergence.png`` / .pdf  optimize    with refinement: predicted and flown heading per iteration
+``refine_convergence.png`` / .pdf  optimize    with refinement: predicted and flown objective per iteration
 ``summary.json``                   optimize    solver results, the aircraft copy's SHA-256; written last, ``"complete": true``
 ``<formulation>_nonlinear.csv``    validate    the same command flown in JSBSim (columns below)
 ``validation_*.png`` / ``.pdf``    validate    figures (:data:`FIGURES`)
@@ -160,13 +160,15 @@ OPTIMIZE_FILES = {
     f"{AIRCRAFT_COPY}/<name>/": "a copy of the aircraft trimmed (model, systems, manifest); validate flies it",
     "<formulation>_refine.csv": "with refinement on the nonlinear aircraft: one row per iteration (0: the "
                                 "open-loop command), trust radius, predicted and flown heading change at tf, "
-                                "whether it was accepted and kept, terminal errors predicted and flown",
+                                "whether it was accepted and kept, terminal errors predicted and flown, the "
+                                "objective's state at tf predicted and flown (objective_*_<unit>), by which "
+                                "an iteration is accepted",
     "<formulation>_refine_commands.csv": f"with refinement: every iteration's command, one column each "
                                          f"(<control>_cmd_iteration_<k>_deg); {_CSV_COLUMNS}",
     "<formulation>-refined.csv": "with refinement: the kept refined command's time history on the model "
                                  "linearized along the flight it was refined around (every state); an entry of "
                                  "its own in \"formulations\", replayed by validate",
-    f"{FIGURES['refine']['convergence']}.png/.pdf": "with refinement: predicted and flown heading per iteration",
+    f"{FIGURES['refine']['convergence']}.png/.pdf": "with refinement: predicted and flown objective per iteration",
     SUMMARY_FILE: "written last: \"complete\": true marks a finished run, \"interrupted\": true one Ctrl-C "
                   "or another stop signal (\"interrupted_by\") stopped (its formulations then \"interrupted\" or "
                   "\"not run\" where they were); per formulation \"solved\" says whether it has a solution (then "
@@ -624,9 +626,11 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
     Parameters
     ----------
     refinement : flightval.refine.Refinement
-        ``iterations`` (each with number, status, radius_rad, predicted and
-        flown psi_tf_rad, accepted, step_rad, terminal errors in SI, time_s,
-        diverged, command_rad) and ``kept``.
+        ``objective``, ``iterations`` (each with number, status, radius_rad,
+        predicted and flown psi_tf_rad, accepted, step_rad, terminal errors
+        in SI, time_s, diverged, command_rad; predicted and flown objective
+        and their disagreement, in the objective's unit, in the columns
+        ``objective_{predicted,flown,difference}_<unit>``) and ``kept``.
     control : str
         The command's name (its column ``<control>_cmd_iteration_<k>_deg``).
     time_s : ndarray
@@ -638,7 +642,8 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
     suffix = {state: file_unit(unit) for state, unit in state_units.items()}
     header = (["iteration", "status", "radius_deg", "psi_tf_predicted_deg", "psi_tf_flown_deg", "difference_deg",
                "step_deg", "accepted", "rejected", "kept", "time_s", "diverged"]
-              + [f"{state}_tf_{what}_error_{suffix[state][0]}" for what in ("predicted", "flown") for state in terminal])
+              + [f"{state}_tf_{what}_error_{suffix[state][0]}" for what in ("predicted", "flown") for state in terminal]
+              + [f"objective_{what}_{refinement.objective.unit}" for what in ("predicted", "flown", "difference")])
 
     def cell(value, factor=FILE_UNITS["rad"][1]):
         return "" if value is None else _number(value * factor)
@@ -649,7 +654,8 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
                      cell(it.flown_psi_tf_rad), cell(it.disagreement_rad), cell(it.step_rad), it.accepted,
                      it.rejected or "", it.number == refinement.kept, _number(it.time_s), it.diverged or ""]
                     + [cell(errors.get(state), suffix[state][1])
-                       for errors in (it.predicted_terminal_error, it.flown_terminal_error) for state in terminal])
+                       for errors in (it.predicted_terminal_error, it.flown_terminal_error) for state in terminal]
+                    + [cell(value, 1.0) for value in (it.predicted_objective, it.flown_objective, it.disagreement)])
     table = write_table(Path(run_dir) / refine_file(formulation), header, rows)
     held = np.minimum(np.arange(len(time_s)), len(time_s) - 2)
     signals, units = {"time": np.asarray(time_s, dtype=float)}, {"time": "s"}

@@ -5,17 +5,23 @@ conditions, every formulation in one run, and flies it in JSBSim.
 """
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from flightval import cli, plots
 from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
 from flightval.runfolder import read_time_history
+from flightval.solve import ProgressPrinter
 from flightval.scenario import load_scenario
 
+#: The figures as drawn, for the test of the figures themselves (the others replace them).
+OPTIMIZE_FIGURES = plots.optimize_figures
 #: Enough for every MILP's heuristic and a little branch and bound, in a second or so each.
 WORK_LIMIT = "4000"
 
@@ -106,3 +112,35 @@ def test_an_objective_on_a_longitudinal_state_is_refused_when_the_scenario_is_re
     assert str(path) in line and "objective.state" in line and "altitude" in line
     assert '"beta", "p", "r", "phi" or "psi"' in line
     assert not (tmp_path / "runs").exists()
+
+
+def test_progress_lines_print_the_objective_as_asked(tmp_path, capsys):
+    """Maximize phi(tf): the heuristic's improvements and branch and bound's incumbent and bound are printed as
+    phi(tf) in deg (positive, rising), not as the minimized -phi(tf)."""
+    status = cli.main(["optimize", "--scenario", str(short_scenario(tmp_path, "phi", "maximize")), "--formulation",
+                       "mld-paper", "--work-limit", WORK_LIMIT, "--out", str(tmp_path / "runs"), "--no-validate"])
+    out, err = capsys.readouterr()
+    assert status == 0, err
+    found = [float(line.split("heuristic ")[1].split()[0]) for line in err.splitlines() if "[mld-paper] heuristic " in line
+             and " after " in line]
+    (run,) = (tmp_path / "runs").iterdir()
+    value = json.loads((run / "summary.json").read_text())["formulations"]["mld-paper"]["objective_value"]
+    assert found and found == sorted(found) and 0.0 < found[-1] <= value + 1e-9, (found, value)
+    stream = io.StringIO()
+    ProgressPrinter("mld-paper", stream=stream, as_asked=Objective("maximize", "phi").as_asked)(5.0, -30.0, -31.0)
+    assert stream.getvalue().split()[3:7] == ["incumbent", "30.000", "bound", "31.000"]
+
+
+def test_the_attitude_figure_draws_and_names_the_objective(tmp_path):
+    """A p(tf) objective: its state gets a panel of its own (the attitude has none), named with the sense."""
+    scenario = load_scenario(short_scenario(tmp_path, "p", "maximize"))
+    time = np.linspace(0.0, 1.0, 51)
+    history = {"time": time, "roll_angle_cmd": 0.1 * time, "aileron_left_position": 0.0 * time,
+               "aileron_left_rate": 0.0 * time, **{state: 0.01 * time for state in OBJECTIVE_STATES}}
+    trim = SimpleNamespace(rigid_body=SimpleNamespace(psi_rad=0.0))
+    figure = OPTIMIZE_FIGURES({"constraints": history}, scenario, trim)["attitude"]
+    labels = [ax.get_ylabel() for ax in figure.axes]
+    assert labels == ["heading change Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",
+                      "roll rate p (deg/s)\nmaximized at tf", "roll command Φc (deg)"]
+    assert figure.axes[3].get_lines()[0].get_ydata()[-1] == pytest.approx(math.degrees(0.01))
+    assert figure.get_suptitle() == "objective: maximize p(tf)"
