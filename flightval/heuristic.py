@@ -43,14 +43,20 @@ from flightval.solve import BRANCH_AND_BOUND_NODE_WORK, FixedBinaryLP, SolveResu
 #: Amplifications of the LP's command tried as starting points, in this order (README, "Solving":
 #: the stronger commands start nearer the stops the optimum rests on).
 AMPLIFICATIONS = (5.0, 3.0, 10.0, 2.0, 1.5, 1.0)
-#: Time limit of one pattern's LP, s, counted in seconds. Counted in work, a pattern's solve has no
-#: clock of its own (only the budget's, the safety cap): its iterations bound it. A 10 s cap cut, at
-#: a load average of 6 on 2 cores, warm LPs of 500 to 1350 iterations that ended by themselves in 3
-#: to 14 s without it, and changed the answer (-45.118 and -45.243 deg instead of -45.259 on the
-#: reference with 20000 units). HiGHS's dual simplex can lose its way on an infeasible pattern
-#: (status "Unknown", primal infeasibilities of 1e12: on the reference's 2 s horizon one such LP ran
-#: 40 s for 504 iterations); it still ends by itself, the same way idle or loaded.
+#: Time limit of one pattern's LP, s, counted in seconds; counted in work, the least cap of a warm one.
 PATTERN_TIME_LIMIT_S = 10.0
+#: Counted in work, a warm pattern LP's clock cap is this many times what the cold one took (at least
+#: PATTERN_TIME_LIMIT_S): it scales with the machine's speed at the time. A fixed 10 s cap cut, at a
+#: load average of 6 on 2 cores, warm LPs of 500 to 1350 iterations that ended by themselves in 3 to
+#: 14 s without it, and made the reference's answer with 20000 units -45.118 or -45.243 deg instead of
+#: -45.259. No cap at all let an LP on which HiGHS's dual simplex lost its way (status "Unknown",
+#: primal infeasibilities of 1e12 after it proved the pattern infeasible with perturbed costs; no
+#: simplex callback either) run 100 s for 369 iterations, to the whole budget's clock.
+WARM_CAP_COLD_LPS = 10.0
+#: A warm pattern LP the cap stops having done fewer work units per second than the cold LP divided
+#: by this has lost its way (legitimate ones ran at 0.4 to 1.3 times the cold rate, idle or loaded;
+#: the lost one at 1/360): it is refuted, as it would be idle, and is not a limit the clock decided.
+LOST_RATE_FACTOR = 10.0
 #: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
 #: to 1100 and a cold solve about 6300; a time cap instead (the cold solve's time) cut off, on a
 #: loaded machine, the very LPs that improved.
@@ -345,29 +351,45 @@ class _PatternSearch:
         self.seen.add(_key(pattern))
         fixed = tr.fixed_modes(pattern)
         free_blocks = sum(m is None for groups in pattern.values() for modes in groups.values() for m in modes)
-        # one sub-problem may not eat the budget: the next pattern may be better. Counted in work, only
-        # work bounds it: a clock of its own would make the answer depend on the machine's load
-        in_work = self.budget.in_work
+        # one sub-problem may not eat the budget: the next pattern may be better. Counted in work, its work
+        # bounds it, and a warm LP's clock cap scales with the machine's speed (_pattern_cap_s)
+        in_work, lost = self.budget.in_work, False
         if free_blocks:
             result = solve(fixed, "highspy", self.options,
-                           budget=self.budget.phase("pattern", at_most_s=math.inf if in_work else SUB_MILP_TIME_LIMIT_S,
+                           budget=self.budget.phase("pattern", at_most_s=self._pattern_cap_s(SUB_MILP_TIME_LIMIT_S),
                                                     at_most_work=SUB_MILP_WORK))
         else:
             # a warm solve is cut off by its simplex iterations, which do not depend on the machine's load
             cold = self.cold_lp_s is None
-            allowance = self.budget.grant("pattern", at_most_s=math.inf if in_work else PATTERN_TIME_LIMIT_S,
+            allowance = self.budget.grant("pattern", at_most_s=self._pattern_cap_s(PATTERN_TIME_LIMIT_S),
                                           at_most_work=None if cold else WARM_ITERATION_LIMIT)
             result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work)
-            self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" else None)
+            lost = in_work and not cold and result.status == "time_limit" and self._lost_its_way(result)
+            self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" and not lost else None)
             if cold:
                 self.cold_lp_s, self.cold_lp_work = result.solve_time_s, result.work
-        self.tried.append({"status": result.status, "objective": result.objective, "time_s": result.solve_time_s,
+        # "lost": a warm LP the clock stopped after its dual simplex lost its way (_lost_its_way)
+        self.tried.append({"status": "lost" if lost else result.status, "objective": result.objective,
+                           "time_s": result.solve_time_s,
                            "free_blocks": free_blocks, "iterations": None if free_blocks else self.fixed_lp.iterations})
         if not result.has_solution:
             return result, False
         # the modes the sub-problem chose for blocks it was left free are the ones to move from
         modes = solution_block_modes(tr, result.z) if free_blocks else pattern
         return result, self.offer(result, modes, None if free_blocks else self.fixed_lp.reduced_costs)
+
+    def _pattern_cap_s(self, in_seconds_s: float) -> float:
+        """The clock cap of the next pattern's solve, s: counted in seconds ``in_seconds_s``; counted in work,
+        none for the cold LP, then :data:`WARM_CAP_COLD_LPS` cold LPs, at least :data:`PATTERN_TIME_LIMIT_S`
+        (a sub-MILP's root node, like a lost LP, is bounded by nothing else)."""
+        if not self.budget.in_work:
+            return in_seconds_s
+        return math.inf if self.cold_lp_s is None else max(PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS * self.cold_lp_s)
+
+    def _lost_its_way(self, result: SolveResult) -> bool:
+        """Whether a pattern LP the clock stopped had gone far slower than the cold one (:data:`LOST_RATE_FACTOR`)."""
+        cold_rate = self.cold_lp_work / max(self.cold_lp_s, 1e-9)
+        return result.work / max(result.solve_time_s, 1e-9) < cold_rate / LOST_RATE_FACTOR
 
     def started(self, start: Start) -> bool:
         """Try ``start``'s point (its trajectory and pattern, or its command's simulation), then its

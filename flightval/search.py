@@ -227,7 +227,8 @@ def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], 
     else:
         native = pattern_search(tr, None, budget.phase("native search"), options=options, log=log,
                                 starts=carried_starts(guide, tr), restarts=False)
-    summary.update({"time_s": budget.spent_s(), "patterns_tried": len(native.tried),
+    lost = sum(t["status"] == "lost" for t in native.tried + ([] if found is None or found is native else found.tried))
+    summary.update({"time_s": budget.spent_s(), "patterns_tried": len(native.tried), "pattern_lps_lost": lost,
                     "best_deg": native.best.objective if native.best else None, "cold_lp_s": native.cold_lp_s})
     return HeuristicOutcome(native.best, summary, list(native.improvements), list(native.points), native.cold_lp_s,
                             native.cold_lp_work)

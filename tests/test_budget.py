@@ -11,7 +11,7 @@ import flightval.solve
 from flightval.budget import MINIMUM_SOLVE_WORK, Budget, Grant
 from flightval.errors import FlightvalError
 from flightval.options import SolverOptions
-from flightval.heuristic import PATTERN_TIME_LIMIT_S
+from flightval.heuristic import PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS
 from flightval.search import search
 
 from toy_problems import ManualClock
@@ -117,20 +117,26 @@ def test_more_work_never_ends_worse(faulted, faulted_lp_optimum):
     assert values[2] < values[0] - 1e-3  # and the work was worth something
 
 
-@pytest.mark.parametrize("work_limit, cap_s", [(20_000, 1e6), (None, PATTERN_TIME_LIMIT_S)])
-def test_counted_in_work_a_pattern_lp_has_no_clock_of_its_own(faulted, faulted_lp_optimum, work_limit, cap_s,
-                                                             monkeypatch):
-    # a per-pattern clock cuts, on a loaded machine, LPs that end by themselves when idle
-    limits_s = []
+@pytest.mark.parametrize("work_limit", [20_000, None])
+def test_counted_in_work_a_pattern_lps_clock_cap_scales_with_the_cold_lps_time(faulted, faulted_lp_optimum,
+                                                                              work_limit, monkeypatch):
+    # a fixed per-pattern clock cut, on a loaded machine, LPs that end by themselves when idle
+    calls = {}  # per pattern search (its FixedBinaryLP): (cap, result) of each of its LPs
     solve_lp = flightval.solve.FixedBinaryLP.solve
 
     def recorded(lp, binaries, time_limit_s, iteration_limit=None):
-        limits_s.append(time_limit_s)
-        return solve_lp(lp, binaries, time_limit_s, iteration_limit)
+        result = solve_lp(lp, binaries, time_limit_s, iteration_limit)
+        calls.setdefault(id(lp), []).append((time_limit_s, result))
+        return result
 
     monkeypatch.setattr(flightval.solve.FixedBinaryLP, "solve", recorded)
     budget = Budget(1e6, work_limit=work_limit)
     search(faulted, "mld-paper", SolverOptions(work_limit=work_limit), budget, lp_optimum=faulted_lp_optimum)
-    assert len(limits_s) > 3
-    # counted in work, all that is left of the budget's clock; in seconds, the pattern's own cap
-    assert min(limits_s) == pytest.approx(cap_s, rel=1e-3) and max(limits_s) <= cap_s
+    assert sum(len(lps) for lps in calls.values()) > 3
+    for (cold_cap_s, cold), *warm in calls.values():
+        if work_limit is None:  # counted in seconds, every pattern LP has the same fixed cap
+            expected_s = [PATTERN_TIME_LIMIT_S] * (len(warm) + 1)
+        else:  # the cold LP all that is left of the budget's clock, a warm one ten cold LPs (at least 10 s)
+            warm_cap_s = max(PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS * cold.solve_time_s)
+            expected_s = [budget.limit_s] + [warm_cap_s] * len(warm)
+        assert [cold_cap_s] + [cap_s for cap_s, _ in warm] == pytest.approx(expected_s, rel=1e-3)
