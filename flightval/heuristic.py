@@ -316,9 +316,12 @@ class _PatternSearch:
         self.best_modes = self.best_reduced_costs = None
         self.tried, self.seen, self.improvements, self.commands, self.points = [], set(), [], [], []
         self.cold_lp_s = self.cold_lp_work = None
+        self.logged = None  # the last value logged, as printed
 
-    def offer(self, result: SolveResult, modes: Pattern, reduced_costs: np.ndarray | None = None) -> bool:
-        """Keep ``result`` (a point with ``modes``) if it beats the best; returns whether it did.
+    def offer(self, result: SolveResult, modes: Pattern, reduced_costs: np.ndarray | None = None,
+              found_by: str = "") -> bool:
+        """Keep ``result`` (a point with ``modes``, ``found_by`` what, for the log) if it beats the best;
+        returns whether it did.
 
         The same pattern's LP at least as good as the best replaces it
         without counting as an improvement: it brings the reduced costs.
@@ -334,9 +337,11 @@ class _PatternSearch:
         self.improvements.append((self.budget.elapsed_s(), self.budget.work_spent(), result.objective))
         self.commands.append(self.tr.unpack(result.z)[1])
         self.points.append(result.z)
-        if self.log:
-            self.log(f"{result.objective:.3f} after {self.budget.elapsed_s():.1f} s, {self.budget.work_spent()} work "
-                     f"units ({len(self.tried)} patterns)")
+        value = f"{result.objective:.3f}"
+        # an improvement the printed digits do not show would read as a line repeating the last
+        if self.log and value != self.logged:
+            self.logged = value
+            self.log(f"{value} ({found_by or f'pattern {len(self.tried)}'}, {self.budget.work_spent()} work units)")
         return True
 
     def evaluate(self, pattern: Pattern) -> tuple[SolveResult, bool]:
@@ -396,7 +401,8 @@ class _PatternSearch:
         no solver run; returns whether the best improved."""
         direct = (point_from_command(self.tr, start.control) if start.states is None
                   else point_from_states(self.tr, start.states, start.control, start.pattern))
-        return direct is not None and self.offer(direct, solution_block_modes(self.tr, direct.z))
+        found_by = "a simulated command as it stands" if start.states is None else "a carried point as it stands"
+        return direct is not None and self.offer(direct, solution_block_modes(self.tr, direct.z), found_by=found_by)
 
     def neighbourhood(self, patience: int | None = None) -> bool:
         """Try the best pattern's neighbours, most promising first, until one improves on it.
@@ -466,7 +472,8 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
         Take a pattern as a local optimum once this many of its neighbours
         (most promising first) did not improve on it; None tries them all.
     log : callable, optional
-        Called with a one-line message per improvement.
+        Called with a one-line message per improvement its printed value shows: the value, what found
+        it, the work spent (the caller's clock leads the line).
 
     Returns
     -------

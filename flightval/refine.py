@@ -408,8 +408,9 @@ class _Refiner:
         self.allowance: TerminalAllowance | None = None  # set once the open loop has flown
         self.flight = None       # the best command's flight, with JSBSim's state at every sample
         self.model = None        # (problem, flown states) linearized along self.flight, made when needed
-        # the pattern search's lines, named as the search's are (its own lines carry no formulation)
-        self.heuristic_log = (lambda line: log(f"  [{formulation}] refine heuristic {line}")) if log else None
+        # the pattern search's lines, named as the search's are (its own lines carry no formulation, no clock)
+        self.heuristic_log = (lambda line: log(f"  [{formulation}] refine heuristic {line} after "
+                                               f"{self.budget.elapsed_s():.1f} s")) if log else None
 
     def fly(self, iteration: Iteration):
         """Fly ``iteration``'s command and fill in its flight (heading change, terminal errors); the replay."""

@@ -143,13 +143,13 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
     is_mip = bool(tr.integer.any())
     share = options.heuristic_share if heuristic_share is None else heuristic_share
     heuristic, start = None, None
+    # every line of one formulation on one clock: HiGHS's own restarts at 0 after the heuristic
+    printer = ProgressPrinter(formulation, clock=budget.elapsed_s) if log and is_mip else None
     if is_mip and lp_optimum is not None:
-        heuristic_log = (lambda m: log(f"  [{formulation}] heuristic {m}")) if log else None
-        heuristic = run_heuristic(tr, lp_optimum, budget.phase("heuristic", share=share), options, heuristic_log,
-                                  guide)
+        heuristic = run_heuristic(tr, lp_optimum, budget.phase("heuristic", share=share), options,
+                                  printer.line if printer else None, guide)
         start = mip_start(tr, heuristic.best, lp_optimum)
     solve_started_s = budget.elapsed_s()
-    printer = ProgressPrinter(formulation) if log and is_mip else None
     # counted in seconds: HiGHS's presolve and first factorization do not look at the clock; a cold
     # LP of the same matrix is what that setup is measured by (README, "Solving")
     # counted in work, the root node's LP is bounded by no node limit: the same cold LP is its estimate
@@ -205,32 +205,49 @@ def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], 
     ----------
     lp_optimum : (states, control)
         The ``constraints`` optimum: (N+1) x n deviations (SI), and the command, rad per sample.
+    log : callable, optional
+        Gets the progress lines (the formulation's label and clock are the caller's to add).
     guide : Guide, optional
         Points found before on this problem, best last.
     """
     lp_states, lp_control = lp_optimum
+    heuristic_log = (lambda m: log(f"heuristic {m}")) if log else None
     summary = {"guide": None, "guide_logic": None, "guide_best_deg": None, "guide_patterns_tried": 0}
     found = None
     if guide is None:
         guide_tr, summary["guide_logic"] = guide_transcription(tr, lp_states)
         # a guide that is not tr ends at its first local optimum, as soon as it looks like one: tr's own
-        # search is what follows
+        # search is what follows. Its improvements are its own problem's, not tr's: one line says where it ended
         own = guide_tr is tr
         found = pattern_search(guide_tr, lp_control, budget.phase("guide", share=1.0 if own else GUIDE_SHARE),
-                               options=options, log=log, restarts=own, patience=None if own else GUIDE_PATIENCE)
+                               options=options, log=heuristic_log if own else None, restarts=own,
+                               patience=None if own else GUIDE_PATIENCE)
         summary.update(guide_best_deg=found.best.objective if found.best else None,
                        guide_patterns_tried=len(found.tried))
+        if log and not own:
+            log(_guide_ended(tr, summary["guide_logic"], found, budget))
         guide = Guide(guide_tr, found.points)
     summary["guide"] = guide.transcription.formulation
     if guide.transcription is tr and found is not None:
         native = found
     else:
-        native = pattern_search(tr, None, budget.phase("native search"), options=options, log=log,
+        native = pattern_search(tr, None, budget.phase("native search"), options=options, log=heuristic_log,
                                 starts=carried_starts(guide, tr), restarts=False)
     summary.update({"time_s": budget.spent_s(), "patterns_tried": len(native.tried),
                     "best_deg": native.best.objective if native.best else None, "cold_lp_s": native.cold_lp_s})
     return HeuristicOutcome(native.best, summary, list(native.improvements), list(native.points), native.cold_lp_s,
                             native.cold_lp_work)
+
+
+def _guide_ended(tr: Transcription, guide_logic: list[str], found, budget: Budget) -> str:
+    """The progress line of a guide that is not ``tr`` (its problem and best), as it ends."""
+    restriction = ("" if set(guide_logic) == set(tr.stats["logic_actuators"])
+                   else f", logic only on {', '.join(guide_logic)}")
+    best = f"{found.best.objective:.3f} on its own problem" if found.best is not None else "no point"
+    tried = len(found.tried)
+    patterns = f"{tried} pattern{'s' * (tried != 1)}, " if tried else ""
+    return (f"heuristic's guide ({GUIDE_FORMULATION}, {GUIDE_ENCODING}{restriction}): {best} "
+            f"({patterns}{budget.work_spent()} work units)")
 
 
 def carried_starts(guide: Guide, tr: Transcription) -> list[Start]:

@@ -102,23 +102,37 @@ def relative_gap(primal: float | None, dual: float | None) -> float | None:
 
 
 class ProgressPrinter:
-    """Prints elapsed time, incumbent, bound and gap at most every ``every_s`` seconds (to stderr)."""
+    """One formulation's progress lines on stderr, each led by the seconds on ``clock``.
 
-    def __init__(self, label: str, every_s: float = 2.0, stream=None):
-        self.label, self.every_s = label, every_s
+    HiGHS's incumbent, bound and gap come at most every ``every_s`` seconds;
+    :meth:`line` prints any other (the heuristic's, a phase starting).
+    ``clock`` is the formulation's (its budget's ``elapsed_s``): HiGHS's
+    own running time restarts at 0 after the heuristic. Without one, the
+    time HiGHS reports is printed.
+    """
+
+    def __init__(self, label: str, every_s: float = 2.0, stream=None, clock=None):
+        self.label, self.every_s, self.clock = label, every_s, clock
         self.stream = stream if stream is not None else sys.stderr
         self.last = -math.inf
 
     def __call__(self, elapsed_s: float, incumbent: float | None, bound: float | None):
-        if elapsed_s - self.last < self.every_s:
+        now_s = self.clock() if self.clock is not None else elapsed_s
+        if now_s - self.last < self.every_s:
             return
-        self.last = elapsed_s
+        self.last = now_s
         inc = f"{incumbent:9.3f}" if incumbent is not None else "     none"
         bnd = f"{bound:9.3f}" if bound is not None else "     none"
         gap = relative_gap(incumbent, bound)
         gap_text = f"{100 * gap:7.2f} %" if gap is not None else "      - "
-        print(f"  [{self.label}] {elapsed_s:7.1f} s  incumbent {inc}  bound {bnd}  gap {gap_text}",
-              file=self.stream, flush=True)
+        self._print(now_s, f"incumbent {inc}  bound {bnd}  gap {gap_text}")
+
+    def line(self, text: str) -> None:
+        """Print ``text`` now, led by the formulation's label and clock."""
+        self._print(self.clock() if self.clock is not None else 0.0, text)
+
+    def _print(self, now_s: float, text: str) -> None:
+        print(f"  [{self.label}] {now_s:7.1f} s  {text}", file=self.stream, flush=True)
 
 
 def highs_options(options: SolverOptions, *, mip_start: bool = False, extra: dict | None = None) -> dict:
@@ -218,6 +232,8 @@ def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: 
     values = highs_options(dataclasses.replace(options, time_limit_s=allowance.seconds), mip_start=start is not None,
                            extra=extra)
     run = _solve_highspy if backend == "highspy" else _solve_casadi
+    if progress is not None and is_mip:
+        progress.line(_branch_and_bound_line(start is not None, allowance))
     result = run(tr, values, progress, start)
     result = dataclasses.replace(result, start_objective=start_objective, work=result.work + start_work)
     budget.charge(result.work, stopped_by=_stopped_by(result.status))
@@ -236,6 +252,12 @@ def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: 
                       work=allowance.work)
     budget.charge(polished.work - result.work, stopped_by=None)
     return polished
+
+
+def _branch_and_bound_line(from_start: bool, allowance: Allowance) -> str:
+    """What starts now: HiGHS's presolve and root node call nothing back, for minutes on a loaded machine."""
+    given = f"{allowance.work} work units" if allowance.work is not None else f"{allowance.seconds:.1f} s"
+    return f"branch and bound (HiGHS){' from the MIP start' if from_start else ''}, {given}"
 
 
 def _too_little(allowance: Allowance, setup_s: float, is_mip: bool, setup_work: int = 0) -> tuple[str | None, str]:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from flightval import cli, interrupt
+from flightval import cli, interrupt, plots
 from flightval.aircraft import Simulation
 from flightval.errors import FlightvalError
 from flightval.optimize import run_optimize
@@ -39,6 +39,10 @@ INTERRUPTED_LINE = "flightval optimize: interrupted (Ctrl-C) "
 #: What the first Ctrl-C prints at once, before the command stops (issue 21, item 3).
 STOPPING_LINE = ("flightval optimize: Ctrl-C: stopping after the current solve step and keeping what is finished; "
                  "Ctrl-C again to quit now")
+
+
+#: A progress line of mld-paper's heuristic with a point of the MILP (not its guide's).
+HEURISTIC_LINE = r"\[mld-paper\] +[0-9.]+ s  heuristic -?[0-9]"
 
 
 @dataclass
@@ -152,7 +156,7 @@ def test_ctrl_c_during_the_lp_keeps_the_inputs_marks_the_run_and_validate_refuse
 def test_ctrl_c_during_the_heuristic_keeps_its_incumbent_with_no_bound_and_validate_flies_it(tmp_path,
                                                                                                short_scenario):
     stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--json"],
-                          r"\[mld-paper\] heuristic -?[0-9]")
+                          HEURISTIC_LINE)
     assert stopped.returncode == 130
     line = one_interrupted_line(stopped)
     run_dir, summary = summary_of(stopped)
@@ -184,7 +188,7 @@ def test_ctrl_c_during_the_heuristic_keeps_its_incumbent_with_no_bound_and_valid
 def test_sigterm_stops_optimize_as_a_first_ctrl_c_does_and_the_exit_status_says_which(tmp_path, short_scenario):
     """What scancel, qdel or a batch system's time limit sends: the same clean stop, saying SIGTERM (issue 21)."""
     stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path],
-                          r"\[mld-paper\] heuristic -?[0-9]", signum=signal.SIGTERM)
+                          HEURISTIC_LINE, signum=signal.SIGTERM)
     assert stopped.returncode == 128 + signal.SIGTERM == 143
     line = one_interrupted_line(stopped, "flightval optimize: SIGTERM: stopping after the current solve step and "
                                          "keeping what is finished; a second signal quits now",
@@ -386,7 +390,8 @@ def test_progress_has_the_lp_start_and_end_no_banner_and_no_line_twice(short_sce
     assert float(end[1]) == pytest.approx(json.loads(next(tmp_path.glob("*/summary.json")).read_text())
                                           ["formulations"]["constraints"]["objective_deg"], abs=5e-4)
     # branch and bound: one line at most every ProgressPrinter.every_s (the last one was printed again at its end)
-    times = [float(m[1]) for m in (re.match(r"  \[mld-paper\] +([0-9.]+) s", line) for line in lines) if m]
+    times = [float(m[1]) for m in (re.match(r"  \[mld-paper\] +([0-9.]+) s  incumbent", line) for line in lines)
+             if m]
     assert times, lines
     assert all(b - a >= ProgressPrinter("x").every_s for a, b in zip(times, times[1:])), times
     assert len(lines) == len(set(lines)), lines
@@ -398,3 +403,29 @@ def test_progress_has_the_lp_start_and_end_no_banner_and_no_line_twice(short_sce
     assert milp[1] == summary["status"] and float(milp[2]) == pytest.approx(summary["objective_deg"], abs=5e-4)
     assert milp[5] == (f"{100 * summary['gap']:.2f} %" if summary["gap"] is not None else "-")
     assert math.isfinite(float(milp[6]))
+
+
+def test_progress_of_a_formulation_is_on_its_clock_and_its_heuristic_lines_only_improve(tmp_path, capsys,
+                                                                                         monkeypatch):
+    """Issue 21, item 5: HiGHS's lines went back to 0.1 s after the heuristic's, which repeated a value and
+    printed "(0 patterns)"; the guide's best, on a problem of its own, is named as the guide's."""
+    monkeypatch.setattr(plots, "optimize_figures", lambda *args, **kwargs: {})
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(load_scenario().with_overrides(final_time_s=1.0, samples=50, binary_block_samples=5)
+                        .to_toml())
+    status = cli.main(["optimize", "--scenario", str(scenario), "--formulation", "mld-paper", "--work-limit", "6000",
+                       "--out", str(tmp_path / "runs"), "--no-validate"])
+    lines = capsys.readouterr().err.splitlines()
+    assert status == 0, lines
+    built = next(i for i, line in enumerate(lines) if line.startswith("mld-paper: ") and " built in " in line)
+    progress = [line for line in lines if line.startswith("  [mld-paper]")]
+    times = [float(t) for t in re.findall(r"built in ([0-9.]+) s", lines[built])]
+    times += [float(re.search(r"([0-9]+\.[0-9]) s\b", line)[1]) for line in progress]
+    assert times == sorted(times), progress
+    heuristic = [float(m[1]) for m in (re.search(r"\] .*heuristic (-?[0-9.]+)", line) for line in progress) if m]
+    assert heuristic and all(b < a for a, b in zip(heuristic, heuristic[1:])), progress
+    assert not any(re.search(r"\b0 patterns?\b", line) for line in progress), progress
+    laid_out = [re.fullmatch(r"  \[mld-paper\] +([0-9]+\.[0-9]) s  (.+)", line) for line in progress]
+    assert all(laid_out), progress  # the time first, where HiGHS's lines have it
+    assert any("heuristic's guide (mld-paper, big-m" in m[2] for m in laid_out), progress
+    assert any(m[2].startswith("incumbent ") for m in laid_out), progress  # HiGHS's, on the same clock
