@@ -31,6 +31,7 @@ from flightval.runfolder import (SUMMARY_FILE, new_run_dir, newest_run_folder, r
                                  write_json)
 from flightval.scenario import DEFAULT_REFINE_ITERATIONS, load_scenario
 from flightval.trim import trim
+from flightval.validate import FINAL_STATES, final_state_key
 
 DEFAULT_AIRCRAFT = "twin_turboprop"
 
@@ -174,10 +175,11 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
             pass  # before anything was flown: the run folder is whole, only not validated
         else:
             nonlinear = {name: {"psi_tf_nonlinear_deg": r.psi_tf_nonlinear_deg,
-                                "objective_nonlinear": r.objective_nonlinear(scenario.objective)}
+                                "objective_nonlinear": r.objective_nonlinear(scenario.objective),
+                                **{key: r.final_states()[key] for key in _FLOWN_FINAL_KEYS}}
                          for name, r in validation.results.items()}
             errors += validation.errors
-    unflown = {"psi_tf_nonlinear_deg": None, "objective_nonlinear": None}
+    unflown = dict.fromkeys(("psi_tf_nonlinear_deg", "objective_nonlinear", *_FLOWN_FINAL_KEYS))
     table = {name: {**row, **nonlinear.get(name, unflown)} for name, row in run.summaries().items()}
     refined = {name: refinement.summary() for name, refinement in run.refinements.items()}
     stopped = _optimize_interrupted(run, validation, args.no_validate) if interrupt.requested() else None
@@ -199,11 +201,14 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
 #: How the table names what stopped a search (the summary's ``limit_hit``).
 _LIMIT_WORDS = {None: "none (it ended)", "work": "work (reproducible)", "time": "clock (not reproducible)"}
+#: The roll-out's states at tf as JSBSim flew them: optimize's table and ``--json`` show them.
+_FLOWN_FINAL_KEYS = tuple(final_state_key(state, "nonlinear") for state in FINAL_STATES)
 #: What ``optimize --json`` says of each formulation: ``psi_tf_*`` are the heading change whatever the objective,
 #: ``objective_*`` and ``dual_bound`` the objective's state in its unit (``objective_unit``) and sense.
 _OPTIMIZE_JSON_KEYS = ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
                        "dual_bound_deg", "limit_hit", "work", "work_limit", "objective_state", "objective_sense",
-                       "objective_unit", "objective_value", "objective_simulated", "objective_nonlinear", "dual_bound")
+                       "objective_unit", "objective_value", "objective_simulated", "objective_nonlinear", "dual_bound",
+                       *_FLOWN_FINAL_KEYS)
 #: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
 _REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "refine_iterations", "refine_converged",
                 "refine_message")
@@ -220,14 +225,15 @@ def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | Non
           f"{scenario.horizon.discretization}, solver {scenario.solver.backend}, "
           f"encoding {scenario.solver.encoding}")
     extra = f"{'refined':>10s}{'ref. flown':>11s}" if refined else ""
-    print(f"  {'formulation':<13s}{objective.label:>14s}{'simulated':>11s}{'nonlinear':>11s}{extra}{'time s':>9s}  "
-          f"{'status':<11s}{'gap':>11s}{'work':>10s}  limit")
+    print(f"  {'formulation':<13s}{objective.label:>14s}{'simulated':>11s}{'nonlinear':>11s}{extra}"
+          f"{_final_headers(('',))}{'time s':>9s}  {'status':<11s}{'gap':>11s}{'work':>10s}  limit")
     for name, row in table.items():
         gap = f"{100 * row['gap']:.2f} %" if row["gap"] is not None else "-"
         columns = (f"{_num(refined[name]['psi_tf_refined_deg'], '10.3f')}"
                    f"{_num(refined[name]['psi_tf_refined_nonlinear_deg'], '11.3f')}") if name in refined else ""
         print(f"  {name:<13s}{_num(row['objective_value'], '14.3f')}{_num(row['objective_simulated'], '11.3f')}"
-              f"{_num(row['objective_nonlinear'], '11.3f')}{columns}{_num(row['solve_time_s'], '9.1f')}  "
+              f"{_num(row['objective_nonlinear'], '11.3f')}{columns}{_final_columns(row, ('nonlinear',))}"
+              f"{_num(row['solve_time_s'], '9.1f')}  "
               f"{row['status']:<11s}{gap:>11s}{row['work']:>10d}  {_LIMIT_WORDS[row['limit_hit']]}")
     print("  work: work units spent (one per LP iteration; README, \"Same inputs, same answer\"); limit: what "
           "stopped the search")
@@ -239,6 +245,7 @@ def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | Non
           + "; on the instances HiGHS closes, the search's distance to the certified optimum is measured by "
           "benchmarks/certified.py (README, \"How good the answer is\")")
     print("  simulated: the same command through the exact discrete actuator rule")
+    print(f"  {_FINAL_LEGEND}: flown in JSBSim (the terminal conditions hold them on the linear model)")
     print({"flown": "  nonlinear: the same command flown in JSBSim (full 6-DoF, actuators saturating)",
            "stopped": f"  nonlinear: not flown ({interrupt.cause()})"}.get(
         flown, "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it"))
@@ -305,6 +312,20 @@ def _threads_of_this_machine(scenario):
     return scenario.with_overrides(threads=processors)
 
 
+#: What the final-state columns' headers name, and in which units.
+_FINAL_LEGEND = "phi(tf) deg, p(tf), r(tf) deg/s"
+
+
+def _final_headers(kinds: tuple[str, ...]) -> str:
+    """The headers of :data:`flightval.validate.FINAL_STATES` at tf, one per state and kind ('' or 'flown')."""
+    return "".join(f"{kind or f'{state}(tf)':>9s}" for state in FINAL_STATES for kind in kinds)
+
+
+def _final_columns(row: dict, kinds: tuple[str, ...]) -> str:
+    """A row's :data:`flightval.validate.FINAL_STATES` at tf, per state and kind ("linear", "nonlinear")."""
+    return "".join(_num(row.get(final_state_key(state, kind)), "9.3f") for state in FINAL_STATES for kind in kinds)
+
+
 def _num(value: float | None, fmt: str) -> str:
     """``value`` formatted, or a right-aligned "-" of the same width for no value."""
     width = int(fmt.lstrip("+").split(".")[0])
@@ -334,17 +355,19 @@ def _cmd_validate(args: argparse.Namespace) -> int:
               "the scenario's actuator limits")
         width = max(13, *(len(name) + 1 for name in table))  # a refined entry's name is longer
         print(f"  {'formulation':<{width}s}{'psi(tf) deg':>12s}{'nonlinear':>11s}{'difference':>12s}"
-              f"{'altitude m':>12s}{'airspeed m/s':>15s}  status")
+              f"{_final_headers(('', 'flown'))}{'altitude m':>12s}{'airspeed m/s':>15s}  status")
         for name, row in table.items():
             ok = row["status"] == "ok"
             airspeed = "{:.1f} to {:.1f}".format(*row["airspeed_range_mps"]) if ok else "-"
             print(f"  {name:<{width}s}{_num(row['psi_tf_linear_deg'], '12.3f')}{_num(row['psi_tf_nonlinear_deg'], '11.3f')}"
-                  f"{_num(row.get('psi_tf_difference_deg'), '+12.3f')}{_num(row.get('altitude_change_tf_m'), '+12.1f')}"
+                  f"{_num(row.get('psi_tf_difference_deg'), '+12.3f')}{_final_columns(row, ('linear', 'nonlinear'))}"
+                  f"{_num(row.get('altitude_change_tf_m'), '+12.1f')}"
                   f"{airspeed:>15s}  {row['status']}")
         print("  psi(tf): the optimizer's (linear) heading change; nonlinear: the same command in JSBSim;")
         if any(refined_from(name) for name in table):
             print("  <formulation>-refined: the command refined on JSBSim; its psi(tf) is the refined model's prediction")
         print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
+        print(f"  {_FINAL_LEGEND}: the optimizer's (linear) at tf; flown: the same in JSBSim")
         print(f"  wrote {', '.join(Path(r.files['nonlinear_csv']).name for r in validation.results.values())}, "
               f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ into {validation.folder}")
     for message in validation.errors:

@@ -46,7 +46,7 @@ from flightval.pipeline import held_commands
 from flightval.runfolder import RunFolder, TimeHistory
 from flightval.scenario import Scenario
 from flightval.trim import ACCEL_TOLERANCE_MPS2, ANGULAR_ACCEL_TOLERANCE_RAD_S2, TrimPoint, apply_trim
-from flightval.units import RAD_TO_DEG
+from flightval.units import RAD_TO_DEG, file_unit
 
 #: What a replay records at each sample besides the command and the surfaces, with SI units.
 #: ``psi`` is the heading unwrapped over the replay (it may pass +-180 deg).
@@ -55,6 +55,14 @@ AIRFRAME_SIGNALS = {"psi": "rad", "phi": "rad", "theta": "rad", "beta": "rad", "
                     "ny": "g", "nz": "g"}
 #: Each surface's recorded signals: ``<surface>_<suffix>``.
 SURFACE_SIGNALS = {"position": "rad", "rate": "rad/s", "cmd": "rad"}
+#: The states whose values at tf validation.json and the tables show beside the heading: the roll-out's,
+#: which the terminal conditions hold on the linear model and JSBSim need not.
+FINAL_STATES = ("phi", "p", "r")
+
+
+def final_state_key(state: str, kind: str) -> str:
+    """The validation.json key of ``state`` at tf, ``kind`` "linear" or "nonlinear": ``p_tf_nonlinear_deg_s``."""
+    return f"{state}_tf_{kind}_{file_unit(AIRFRAME_SIGNALS[state])[0]}"
 
 
 @dataclass(frozen=True)
@@ -182,13 +190,24 @@ class FormulationValidation:
             return None
         return float(self.replay.signals[objective.state][-1]) * objective.factor
 
+    def final_states(self) -> dict:
+        """:data:`FINAL_STATES` at tf as their CSVs hold them (deg, deg/s), predicted and flown (None when the
+        replay diverged or was interrupted), by :func:`final_state_key`."""
+        flown = self.replay.status == "ok"
+        out = {}
+        for state in FINAL_STATES:
+            factor = file_unit(AIRFRAME_SIGNALS[state])[1]
+            out[final_state_key(state, "linear")] = float(self.linear[state][-1]) * factor
+            out[final_state_key(state, "nonlinear")] = float(self.replay.signals[state][-1]) * factor if flown else None
+        return out
+
     def summary(self, scenario: Scenario) -> dict:
         """The comparison for validation.json and ``--json`` (degrees, m, m/s, g; the objective in its unit)."""
         simulated = (math.degrees(self.linear["psi_simulated"][-1] - self.replay.start.rigid_body.psi_rad)
                      if "psi_simulated" in self.linear else None)
         objective = scenario.objective
         out = {"psi_tf_linear_deg": self.psi_tf_linear_deg, "psi_tf_linear_simulated_deg": simulated,
-               "psi_tf_nonlinear_deg": self.psi_tf_nonlinear_deg,
+               "psi_tf_nonlinear_deg": self.psi_tf_nonlinear_deg, **self.final_states(),
                **objective.summary_keys(), "objective_linear": self.objective_linear(objective),
                "objective_nonlinear": self.objective_nonlinear(objective),
                "status": self.replay.status, "diverged": self.replay.diverged,

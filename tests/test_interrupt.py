@@ -221,7 +221,8 @@ def test_ctrl_c_inside_highs_stops_branch_and_bound_with_its_incumbent_and_bound
     assert milp["dual_bound_deg"] == milp["solver"]["dual_bound"] and milp["gap"] > 0.0
     assert summary["errors"] == [] and summary["interrupted"] is True
     assert read_run(run_dir).solved == ("constraints", "mld-paper")
-    assert re.search(r"mld-paper +-?[0-9.]+ +-?[0-9.]+ +- +[0-9.]+ +interrupted", stopped.stdout), stopped.stdout
+    # not flown: the heading and the roll-out's final states
+    assert re.search(r"mld-paper +-?[0-9.]+ +-?[0-9.]+( +-){4} +[0-9.]+ +interrupted", stopped.stdout), stopped.stdout
 
 
 def test_second_ctrl_c_ends_at_once_while_the_solver_computes_and_leaves_nothing_complete(tmp_path, short_scenario):

@@ -17,6 +17,7 @@ import jsbsim
 import numpy as np
 import pytest
 
+from flightval import cli, plots
 from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
 from flightval.optimize import run_optimize
@@ -315,3 +316,41 @@ def test_an_optimal_command_on_its_bounds_passes_the_bound_check_and_flies(valid
     bound = validation.run.scenario.controls["roll_angle"].max_rad
     assert np.abs(mld.linear["roll_angle_cmd"]).max() == bound
     assert mld.summary(validation.run.scenario)["status"] == "ok" and validation.errors == []
+
+
+
+def test_the_roll_outs_final_states_flown_are_in_validation_json_and_both_tables(tmp_path, capsys, monkeypatch):
+    """Issue 21, item 5: phi, p and r at tf as JSBSim flew them, beside the linear model's, where a user reads them."""
+    for name in ("optimize_figures", "validation_figures"):
+        monkeypatch.setattr(plots, name, lambda *args, **kwargs: {})
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(load_scenario().with_overrides(final_time_s=1.0, samples=50, binary_block_samples=5)
+                        .to_toml())
+    assert cli.main(["optimize", "--scenario", str(scenario), "--work-limit", "4000", "--out", str(tmp_path),
+                     "--quiet"]) == 0
+    optimize_table = capsys.readouterr().out.splitlines()
+    (run,) = tmp_path.glob("*-optimize")
+    assert cli.main(["validate", str(run), "--quiet"]) == 0
+    validate_table = capsys.readouterr().out.splitlines()
+    (again,) = run.glob("validation-*")
+    keys = [(state, f"{state}_tf_linear_{unit}", f"{state}_tf_nonlinear_{unit}")
+            for state, unit in (("phi", "deg"), ("p", "deg_s"), ("r", "deg_s"))]
+    for folder in (run, again):
+        flown = json.loads((folder / "validation.json").read_text())["formulations"]
+        for name in ("constraints", "mld-paper"):
+            nonlinear = read_time_history(folder / f"{name}_nonlinear.csv")
+            linear = read_time_history(run / f"{name}.csv")
+            for state, linear_key, nonlinear_key in keys:
+                assert flown[name][nonlinear_key] == pytest.approx(math.degrees(nonlinear[state][-1]), rel=1e-9,
+                                                                   abs=1e-12)
+                assert flown[name][linear_key] == pytest.approx(math.degrees(linear[state][-1]), rel=1e-9, abs=1e-12)
+    header = optimize_table[1].split()
+    assert header[header.index("nonlinear") + 1:][:3] == ["phi(tf)", "p(tf)", "r(tf)"]
+    flown = json.loads((run / "validation.json").read_text())["formulations"]
+    row = next(line.split() for line in optimize_table if line.split()[:1] == ["mld-paper"])
+    assert row[4:7] == [f"{flown['mld-paper'][key]:.3f}" for *_, key in keys]
+    header = validate_table[1].split()
+    assert header[header.index("difference") + 1:][:6] == ["phi(tf)", "flown", "p(tf)", "flown", "r(tf)", "flown"]
+    flown = json.loads((again / "validation.json").read_text())["formulations"]
+    row = next(line.split() for line in validate_table if line.split()[:1] == ["mld-paper"])
+    assert row[4:10] == [f"{flown['mld-paper'][key]:.3f}" for _, *pair in keys for key in pair]
