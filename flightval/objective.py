@@ -71,7 +71,10 @@ class Objective:
     def as_asked(self, minimized: float | None, trim_si: float = 0.0) -> float | None:
         """A value or bound the solver minimized (a deviation, in :attr:`unit`) as the state's value in the
         sense asked, the trim's value ``trim_si`` (SI) added; None stays None."""
-        return None if minimized is None else self.sign * minimized + trim_si * self.factor
+        if minimized is None:
+            return None
+        # a problem with no trim offset needs no unit (the toy problems' states have none)
+        return self.sign * minimized + (trim_si * self.factor if trim_si else 0.0)
 
     def final_value(self, signals: dict) -> float:
         """The state's last sample in ``signals`` (SI, as a flight records it) in :attr:`unit`."""

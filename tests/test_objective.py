@@ -121,8 +121,8 @@ def test_progress_lines_print_the_objective_as_asked(tmp_path, capsys):
                        "mld-paper", "--work-limit", WORK_LIMIT, "--out", str(tmp_path / "runs"), "--no-validate"])
     out, err = capsys.readouterr()
     assert status == 0, err
-    found = [float(line.split("heuristic ")[1].split()[0]) for line in err.splitlines() if "[mld-paper] heuristic " in line
-             and " after " in line]
+    found = [float(line.split(" heuristic ")[1].split()[0]) for line in err.splitlines()
+             if line.lstrip().startswith("[mld-paper]") and " heuristic " in line]
     (run,) = (tmp_path / "runs").iterdir()
     value = json.loads((run / "summary.json").read_text())["formulations"]["mld-paper"]["objective_value"]
     assert found and found == sorted(found) and 0.0 < found[-1] <= value + 1e-9, (found, value)
