@@ -1,3 +1,4 @@
+import signal
 import tempfile
 
 import pytest
@@ -6,6 +7,18 @@ from flightval.aircraft import Simulation, load_spec
 from flightval.trim import apply_trim, trim
 
 from toy_problems import faulted_toy, lp_optimum_of
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ctrl_c_as_a_terminal_sends_it():
+    """A suite started in the background (``cmd &`` in a script, nohup) inherits SIGINT ignored, and so does
+    every flightval it starts, which keeps an ignored signal ignored: the Ctrl-C tests need it delivered."""
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @pytest.fixture(scope="session", autouse=True)

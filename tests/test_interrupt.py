@@ -319,10 +319,14 @@ def test_handling_sets_the_flag_once_makes_the_next_signal_end_the_process_and_r
 
 
 def test_sighup_is_a_ctrl_c_unless_ignored_before_as_nohup_does(capfd):
-    with interrupt.handling("flightval test"):
-        os.kill(os.getpid(), signal.SIGHUP)
-        time.sleep(0.01)
-        assert interrupt.requested() and interrupt.cause() == "SIGHUP" and interrupt.exit_status() == 129
+    before = signal.signal(signal.SIGHUP, signal.SIG_DFL)  # as a terminal's session has it (not a nohup'd suite)
+    try:
+        with interrupt.handling("flightval test"):
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(0.01)
+            assert interrupt.requested() and interrupt.cause() == "SIGHUP" and interrupt.exit_status() == 129
+    finally:
+        signal.signal(signal.SIGHUP, before)
     assert capfd.readouterr().err == ("flightval test: SIGHUP: stopping after the current solve step and keeping "
                                       "what is finished; a second signal quits now\n")
     before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
