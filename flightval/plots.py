@@ -21,6 +21,9 @@ from flightval.scenario import Scenario
 from flightval.trim import TrimPoint
 from flightval.units import RAD_TO_DEG
 
+#: The validation's flight figure: what explains the loss between predicted and flown (JSBSim only: the
+#: lateral model holds none of these).
+_FLIGHT = (("altitude", "altitude (m)"), ("airspeed", "airspeed (m/s)"), ("nz", "normal load factor nz (g)"))
 _ATTITUDE = (("psi", "heading change Ψ (deg)"), ("phi", "roll angle Φ (deg)"), ("beta", "sideslip β (deg)"))
 #: The objective's other states: drawn below the attitude when the objective is one of them.
 _RATES = {"p": "roll rate p (deg/s)", "r": "yaw rate r (deg/s)"}
@@ -32,6 +35,18 @@ def style(name: str) -> dict:
     if base is None:
         return {"color": formulation(name).color}
     return {"color": tuple(0.55 * channel for channel in to_rgb(formulation(base).color))}
+
+
+def caption(scenario: Scenario, trim: TrimPoint) -> str:
+    """What a figure of a run says of it: the scenario, its aircraft and flight condition."""
+    return f"{scenario.name}: {scenario.aircraft}, {trim.altitude_m:g} m, {trim.airspeed_mps:g} m/s"
+
+
+def _legend_below(fig: Figure, ax) -> None:
+    """The legend of ``ax``'s lines under the panels, where it covers no trace (inside, it hid the left
+    aileron's)."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 3), fontsize=7)
 
 
 def entry_label(name: str) -> str:
@@ -58,9 +73,9 @@ def _attitude_figure(lines: list, commands: list, scenario: Scenario, trim: Trim
     (control, limits), = scenario.controls.items()
     heading0 = trim.rigid_body.psi_rad
     panels = _attitude_panels(scenario.objective)
-    fig = Figure(figsize=(7, 2.1 * (len(panels) + 1)), layout="tight")
+    fig = Figure(figsize=(7, 2.1 * (len(panels) + 1)), layout="constrained")
     axes = fig.subplots(len(panels) + 1, 1, sharex=True)
-    fig.suptitle(f"objective: {scenario.objective.words}", fontsize=9)
+    fig.suptitle(f"{caption(scenario, trim)}; objective: {scenario.objective.words}", fontsize=9)
     for signals, text, line in lines:
         for ax, (state, _) in zip(axes, panels):
             offset = heading0 if state == "psi" else 0.0
@@ -72,12 +87,12 @@ def _attitude_figure(lines: list, commands: list, scenario: Scenario, trim: Trim
     for ax, text in zip(axes, [text for _, text in panels] + ["roll command Φc (deg)"]):
         ax.set_ylabel(text)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize=7)
+    _legend_below(fig, axes[0])
     axes[-1].set_xlabel("time (s)")
     return fig
 
 
-def _actuator_figure(lines: list, scenario: Scenario) -> Figure:
+def _actuator_figure(lines: list, scenario: Scenario, trim: TrimPoint) -> Figure:
     """Position and rate of every actuator of the scenario that a line holds, with the scenario's limits.
 
     A line without an actuator (the lateral model has no elevator) is left
@@ -85,8 +100,9 @@ def _actuator_figure(lines: list, scenario: Scenario) -> Figure:
     """
     actuators = {name: lim for name, lim in scenario.actuators.items()
                  if any(f"{name}_position" in signals for signals, _, _ in lines)}
-    fig = Figure(figsize=(9, 2.4 * len(actuators)), layout="tight")
+    fig = Figure(figsize=(9, 2.4 * len(actuators)), layout="constrained")
     axes = fig.subplots(len(actuators), 2, sharex=True, squeeze=False)
+    fig.suptitle(caption(scenario, trim), fontsize=9)
     for row, (surface, lim) in enumerate(actuators.items()):
         for col, (what, lo, hi, unit) in enumerate((("position", lim.position_min_rad, lim.position_max_rad, "deg"),
                                                     ("rate", lim.rate_min_rad_s, lim.rate_max_rad_s, "deg/s"))):
@@ -98,9 +114,25 @@ def _actuator_figure(lines: list, scenario: Scenario) -> Figure:
                 ax.axhline(bound * RAD_TO_DEG, color="k", lw=0.8, ls="--")
             ax.set_ylabel(f"{surface.replace('_', ' ')}\n{what} ({unit})")
             ax.grid(True, alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize=7)
+    _legend_below(fig, axes[0, 0])
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
+    return fig
+
+
+def _flight_figure(replays: dict, scenario: Scenario, trim: TrimPoint) -> Figure:
+    """Altitude, airspeed and nz of every JSBSim replay (formulation name -> its time history, SI)."""
+    fig = Figure(figsize=(7, 2.1 * len(_FLIGHT)), layout="constrained")
+    axes = fig.subplots(len(_FLIGHT), 1, sharex=True)
+    fig.suptitle(caption(scenario, trim), fontsize=9)
+    for name, replay in replays.items():
+        for ax, (signal, _) in zip(axes, _FLIGHT):
+            ax.plot(replay["time"], replay[signal], label=f"{entry_label(name)}, JSBSim", **style(name))
+    for ax, (_, text) in zip(axes, _FLIGHT):
+        ax.set_ylabel(text)
+        ax.grid(True, alpha=0.3)
+    _legend_below(fig, axes[0])
+    axes[-1].set_xlabel("time (s)")
     return fig
 
 
@@ -124,7 +156,8 @@ def optimize_figures(histories: dict, scenario: Scenario, trim: TrimPoint) -> di
         ``attitude`` and ``actuators`` figures.
     """
     lines = [(history, entry_label(name), style(name)) for name, history in histories.items()]
-    return {"attitude": _attitude_figure(lines, lines, scenario, trim), "actuators": _actuator_figure(lines, scenario)}
+    return {"attitude": _attitude_figure(lines, lines, scenario, trim),
+            "actuators": _actuator_figure(lines, scenario, trim)}
 
 
 def validation_figures(linear: dict, nonlinear: dict, scenario: Scenario, trim: TrimPoint) -> dict[str, Figure]:
@@ -145,8 +178,10 @@ def validation_figures(linear: dict, nonlinear: dict, scenario: Scenario, trim: 
     Returns
     -------
     dict
-        ``attitude`` (Ψ, Φ, β and the command) and ``actuators`` (every
-        actuator's deflection and rate) figures.
+        ``attitude`` (Ψ, Φ, β and the command), ``actuators`` (every
+        actuator's deflection and rate) and ``flight`` (the replays'
+        altitude, airspeed and nz, which explain what the linear model misses)
+        figures.
     """
     lines, commands = [], []
     for name, replay in nonlinear.items():
@@ -155,7 +190,7 @@ def validation_figures(linear: dict, nonlinear: dict, scenario: Scenario, trim: 
         lines.append((replay, f"{entry_label(name)}, JSBSim", {**style(name), "lw": 1.4}))
         commands.append((replay, entry_label(name), style(name)))
     return {"attitude": _attitude_figure(lines, commands, scenario, trim),
-            "actuators": _actuator_figure(lines, scenario)}
+            "actuators": _actuator_figure(lines, scenario, trim), "flight": _flight_figure(nonlinear, scenario, trim)}
 
 
 def refine_figures(refinements: dict) -> dict[str, Figure]:

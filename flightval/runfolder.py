@@ -134,7 +134,7 @@ AIRCRAFT_COPY = "aircraft"
 #: Figure file stems per stage and figure; each is written as PNG (200 dpi) and PDF.
 FIGURES = {
     "optimize": {"attitude": "optimal_attitude", "actuators": "optimal_actuators"},
-    "validate": {"attitude": "validation_attitude", "actuators": "validation_actuators"},
+    "validate": {"attitude": "validation_attitude", "actuators": "validation_actuators", "flight": "validation_flight"},
     "refine": {"convergence": "refine_convergence"},
     "notebook": {"heading": "linear_vs_nonlinear_heading"},
 }

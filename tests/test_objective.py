@@ -137,10 +137,10 @@ def test_the_attitude_figure_draws_and_names_the_objective(tmp_path):
     time = np.linspace(0.0, 1.0, 51)
     history = {"time": time, "roll_angle_cmd": 0.1 * time, "aileron_left_position": 0.0 * time,
                "aileron_left_rate": 0.0 * time, **{state: 0.01 * time for state in OBJECTIVE_STATES}}
-    trim = SimpleNamespace(rigid_body=SimpleNamespace(psi_rad=0.0))
+    trim = SimpleNamespace(rigid_body=SimpleNamespace(psi_rad=0.0), altitude_m=2500.0, airspeed_mps=67.0)
     figure = OPTIMIZE_FIGURES({"constraints": history}, scenario, trim)["attitude"]
     labels = [ax.get_ylabel() for ax in figure.axes]
     assert labels == ["heading change Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",
                       "roll rate p (deg/s)\nmaximized at tf", "roll command Φc (deg)"]
     assert figure.axes[3].get_lines()[0].get_ydata()[-1] == pytest.approx(math.degrees(0.01))
-    assert figure.get_suptitle() == "objective: maximize p(tf)"
+    assert figure.get_suptitle().endswith(", 2500 m, 67 m/s; objective: maximize p(tf)")

@@ -133,9 +133,30 @@ def test_nonlinear_files_beside_the_linear_results(validation):
         linear = read_time_history(folder / f"{name}.csv")
         assert [float(r["roll_angle_cmd_deg"]) for r in rows] == pytest.approx(
             np.degrees(linear["roll_angle_cmd"]), abs=1e-6)
-    for stem in ("validation_attitude", "validation_actuators"):
+    for stem in ("validation_attitude", "validation_actuators", "validation_flight"):
         for suffix in (".png", ".pdf"):
             assert (folder / f"{stem}{suffix}").stat().st_size > 10_000
+
+
+def test_the_validation_figures_say_their_flight_keep_legends_off_the_traces_and_show_what_the_model_misses(
+        validation):
+    run = validation.run
+    flown = {name: r.replay.history for name, r in validation.results.items()}
+    figures = plots.validation_figures({name: r.linear for name, r in validation.results.items()}, flown,
+                                       run.scenario, run.trim)
+    for figure in figures.values():
+        # the scenario and flight condition (the reference at 2500 m, 67 m/s) head every figure
+        assert figure.get_suptitle().startswith("reference: twin_turboprop, 2500 m, 67 m/s")
+        # one legend, the figure's, under the panels: none inside an axes, where it covered a trace
+        assert len(figure.legends) == 1 and all(ax.get_legend() is None for ax in figure.axes)
+    # altitude, airspeed and nz as JSBSim flew them: what explains the loss between predicted and flown
+    altitude, airspeed, nz = figures["flight"].axes
+    for name, history in flown.items():
+        csv_rows = list(csv.DictReader((run.path / f"{name}_nonlinear.csv").open()))
+        for ax, column in ((altitude, "altitude_m"), (airspeed, "airspeed_mps"), (nz, "nz_g")):
+            (line,) = [line for line in ax.get_lines() if line.get_label().startswith(plots.entry_label(name))]
+            assert line.get_ydata()[-1] == pytest.approx(float(csv_rows[-1][column]), rel=1e-9)
+    assert altitude.get_ylabel() == "altitude (m)" and nz.get_ylabel() == "normal load factor nz (g)"
 
 
 def _with_limits(scenario: Scenario, surface: str, **limits_deg) -> Scenario:
