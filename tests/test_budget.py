@@ -126,7 +126,7 @@ def test_counted_in_work_a_pattern_lps_clock_cap_scales_with_the_cold_lps_time(f
 
     def recorded(lp, binaries, time_limit_s, iteration_limit=None):
         result = solve_lp(lp, binaries, time_limit_s, iteration_limit)
-        calls.setdefault(id(lp), []).append((time_limit_s, result))
+        calls.setdefault(lp, []).append((time_limit_s, result))  # the key keeps lp alive: no id reused
         return result
 
     monkeypatch.setattr(flightval.solve.FixedBinaryLP, "solve", recorded)

@@ -301,7 +301,18 @@ def test_ctrl_c_during_validate_in_a_subprocess_is_one_line_and_exit_130(solved_
 
 # --- the mechanism ----------------------------------------------------------------------------
 
-def test_handling_sets_the_flag_once_makes_the_next_signal_end_the_process_and_restores_the_handlers(capfd):
+@pytest.fixture
+def stop_signals_delivered():
+    """Every stop signal as a terminal's session has it: a nohup'd suite inherits SIGHUP ignored, which
+    flightval keeps ignored."""
+    before = {s: signal.signal(s, signal.SIG_DFL) for s in interrupt.STOP_SIGNALS if s != signal.SIGINT}
+    yield
+    for s, handler in before.items():
+        signal.signal(s, handler)
+
+
+def test_handling_sets_the_flag_once_makes_the_next_signal_end_the_process_and_restores_the_handlers(
+        capfd, stop_signals_delivered):
     before = signal.getsignal(signal.SIGINT)
     with interrupt.handling():
         assert not interrupt.requested()
@@ -318,15 +329,11 @@ def test_handling_sets_the_flag_once_makes_the_next_signal_end_the_process_and_r
     assert not interrupt.requested() and signal.getsignal(signal.SIGINT) is before
 
 
-def test_sighup_is_a_ctrl_c_unless_ignored_before_as_nohup_does(capfd):
-    before = signal.signal(signal.SIGHUP, signal.SIG_DFL)  # as a terminal's session has it (not a nohup'd suite)
-    try:
-        with interrupt.handling("flightval test"):
-            os.kill(os.getpid(), signal.SIGHUP)
-            time.sleep(0.01)
-            assert interrupt.requested() and interrupt.cause() == "SIGHUP" and interrupt.exit_status() == 129
-    finally:
-        signal.signal(signal.SIGHUP, before)
+def test_sighup_is_a_ctrl_c_unless_ignored_before_as_nohup_does(capfd, stop_signals_delivered):
+    with interrupt.handling("flightval test"):
+        os.kill(os.getpid(), signal.SIGHUP)
+        time.sleep(0.01)
+        assert interrupt.requested() and interrupt.cause() == "SIGHUP" and interrupt.exit_status() == 129
     assert capfd.readouterr().err == ("flightval test: SIGHUP: stopping after the current solve step and keeping "
                                       "what is finished; a second signal quits now\n")
     before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
