@@ -410,25 +410,27 @@ def test_scenario_is_checked_against_the_aircraft_where_both_meet(tmp_path, spec
     assert str(error.value) == f"scenario {path}: {message}"
 
 
-def test_heuristic_share_is_read_written_back_and_defaults_for_files_without_it(tmp_path):
-    without = "\n".join(line for line in REFERENCE_TEXT.splitlines() if not line.startswith("heuristic_share"))
-    assert load_scenario(write(tmp_path, without, "old.toml")).solver.heuristic_share == HEURISTIC_SHARE
-    given = without.replace("mip_gap = 1e-4", "mip_gap = 1e-4\nheuristic_share = 0.25")
+def _optional_solver_key(tmp_path, key: str, value):
+    """The reference without solver.KEY (what it reads as), and with ``KEY = value`` read, written and read back."""
+    without = "\n".join(line for line in REFERENCE_TEXT.splitlines() if not line.startswith(key))
+    absent = getattr(load_scenario(write(tmp_path, without, "old.toml")).solver, key)
+    given = without.replace("mip_gap = 1e-4", f"mip_gap = 1e-4\n{key} = {value}")
     scenario = load_scenario(write(tmp_path, given, "given.toml"))
-    assert scenario.solver.heuristic_share == 0.25
+    assert getattr(scenario.solver, key) == value
     again = load_scenario(write(tmp_path, scenario.to_toml(), "again.toml"))
-    assert again.solver.heuristic_share == 0.25 and again == scenario
+    assert getattr(again.solver, key) == value and again == scenario
+    return absent, scenario
+
+
+def test_heuristic_share_is_read_written_back_and_defaults_for_files_without_it(tmp_path):
+    absent, scenario = _optional_solver_key(tmp_path, "heuristic_share", 0.25)
+    assert absent == HEURISTIC_SHARE
     assert scenario.with_overrides(heuristic_share=0.9).solver.heuristic_share == 0.9
 
 
 def test_a_work_limit_is_read_written_back_and_absent_means_counted_in_seconds(tmp_path):
-    without = "\n".join(line for line in REFERENCE_TEXT.splitlines() if not line.startswith("work_limit"))
-    assert load_scenario(write(tmp_path, without, "old.toml")).solver.work_limit is None
-    given = without.replace("mip_gap = 1e-4", "mip_gap = 1e-4\nwork_limit = 123456")
-    scenario = load_scenario(write(tmp_path, given, "given.toml"))
-    assert scenario.solver.work_limit == 123456
-    again = load_scenario(write(tmp_path, scenario.to_toml(), "again.toml"))
-    assert again.solver.work_limit == 123456 and again == scenario
+    absent, scenario = _optional_solver_key(tmp_path, "work_limit", 123456)
+    assert absent is None
     assert scenario.with_overrides(work_limit=7).solver.work_limit == 7
     # refinement's work: its own key, else the solver's per iteration
     refined = scenario.with_overrides(refine_iterations=3)
