@@ -54,7 +54,7 @@ from pathlib import Path
 from flightval.optimize import solve_formulation
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.runfolder import versions
 from flightval.scenario import load_scenario
 from flightval.solve import solve

@@ -17,7 +17,7 @@ import numpy as np
 from flightval.logics.exact import GROUPS
 from flightval.optimize import margin_cost
 from flightval.options import SolverOptions
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.runfolder import read_run
 
 

@@ -15,7 +15,7 @@ import time
 
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.runfolder import versions
 from flightval.scenario import load_scenario
 

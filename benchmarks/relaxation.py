@@ -53,7 +53,7 @@ from flightval.heuristic import row_violation
 from flightval.optimize import solve_formulation
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.runfolder import versions, write_table
 from flightval.scenario import load_scenario
 from flightval.solve import highs_model, highs_options, run_highs, solve

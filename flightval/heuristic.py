@@ -37,7 +37,8 @@ import numpy as np
 from flightval.actuator_logic import Limits, Logic, Margins
 from flightval.budget import Budget
 from flightval.options import SolverOptions
-from flightval.problem import OptimalControlProblem, Transcription
+from flightval.problem import OptimalControlProblem
+from flightval.transcription import Transcription
 from flightval.solve import BRANCH_AND_BOUND_NODE_WORK, FixedBinaryLP, SolveResult, row_violation, solve
 
 #: Amplifications of the LP's command tried as starting points, in this order (README, "Solving":

@@ -27,7 +27,8 @@ import numpy as np
 
 from flightval.budget import Budget
 from flightval.options import SolverOptions
-from flightval.problem import OptimalControlProblem, Transcription, transcribe
+from flightval.problem import OptimalControlProblem
+from flightval.transcription import Transcription, transcribe
 from flightval.scenario import Scenario
 from flightval.solve import solve
 from flightval.transcription.bounds import state_columns

@@ -36,7 +36,8 @@ from flightval.logics.exact import MARGINS, depth_in_margins
 from flightval.objective import Objective
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
-from flightval.problem import OptimalControlProblem, Transcription, transcribe
+from flightval.problem import OptimalControlProblem
+from flightval.transcription import Transcription, transcribe
 from flightval.scenario import Scenario
 from flightval.search import Guide, search
 from flightval.solve import SolveResult, highs_model, highs_options, run_highs, solve
@@ -354,7 +355,7 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
     progress : bool
         Progress lines on stderr.
     transcription_options : dict, optional
-        Tightening switches of :func:`flightval.problem.transcribe` (the encoding is ``options``').
+        Tightening switches of :func:`flightval.transcription.transcribe` (the encoding is ``options``').
     budget : Budget, optional
         The time to draw from instead of the formulation's time limit from now.
     guide : Guide, optional

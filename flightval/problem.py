@@ -7,9 +7,9 @@ nothing of solvers. The model is the same at every sample (LTI), or, with
 ``time_varying``, one (A_k, B_k, c_k) per sample (LTV, e.g. a linearization
 along a trajectory of the nonlinear aircraft).
 
-:func:`transcribe` (re-exported from :mod:`flightval.transcription`) turns it
-into a mixed-integer linear program in matrix form for one formulation
-(:mod:`flightval.formulations`):
+:func:`flightval.transcription.transcribe` (a layer above: this module imports
+nothing from it) turns it into a mixed-integer linear program in matrix form
+for one formulation (:mod:`flightval.formulations`):
 
 - ``constraints``: actuator positions and rates bounded as state
   constraints at every sample (the textbook OCP, an LP);
@@ -38,9 +38,6 @@ from flightval.actuator_logic import Limits, Logic, SimulatedActuator, simulate
 from flightval.errors import FlightvalError
 from flightval.linearize import LinearModel
 from flightval.objective import Objective
-# the transcription, importable from here as before it had a package of its own
-from flightval.transcription import Transcription, transcribe  # noqa: F401
-from flightval.transcription.bounds import state_bounds  # noqa: F401
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,8 @@ from flightval.objective import Objective
 from flightval.optimize import FormulationResult, replay_checks
 from flightval.options import SolverOptions
 from flightval.pipeline import ProblemSetup, problem_from_scenario
-from flightval.problem import OptimalControlProblem, TimeVaryingModel, Transcription, transcribe
+from flightval.problem import OptimalControlProblem, TimeVaryingModel
+from flightval.transcription import Transcription, transcribe
 from flightval import interrupt, runfolder
 from flightval.runfolder import refined_name
 from flightval.search import keep_heuristic_incumbent

@@ -50,7 +50,8 @@ from flightval.budget import Budget
 from flightval.heuristic import (POINT_TOLERANCE, Start, carried_pattern, pattern_search, restricted, row_violation,
                                  saturating_actuators)
 from flightval.options import SolverOptions
-from flightval.problem import OptimalControlProblem, Transcription, transcribe
+from flightval.problem import OptimalControlProblem
+from flightval.transcription import Transcription, transcribe
 from flightval.solve import ProgressPrinter, SolveResult, relative_gap, solve
 
 #: The guide of every MLD formulation's heuristic: Algorithm 1 with big-M, easy to complete and quick to re-solve.
@@ -118,7 +119,7 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
     Parameters
     ----------
     options : SolverOptions
-        Backend, encoding (given to :func:`flightval.problem.transcribe`),
+        Backend, encoding (given to :func:`flightval.transcription.transcribe`),
         MIP gap, threads and heuristic share; its time limit is ``budget``'s business.
     budget : Budget
         What every phase draws from, transcription included.
@@ -126,7 +127,7 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
         The ``constraints`` optimum (deviations, SI): the heuristic's start
         and the fallback MIP start. Without it a MILP goes to HiGHS alone.
     transcription_options : dict, optional
-        Tightening switches of :func:`flightval.problem.transcribe` (not ``encoding``).
+        Tightening switches of :func:`flightval.transcription.transcribe` (not ``encoding``).
     log : callable, optional
         Gets one-line progress messages; None is quiet.
     heuristic_share : float, optional

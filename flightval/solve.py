@@ -29,7 +29,7 @@ from flightval.budget import MINIMUM_SOLVE_S, MINIMUM_SOLVE_WORK, Allowance, Bud
 from flightval.console import c_stdout_to
 from flightval.errors import FlightvalError
 from flightval.options import BACKENDS, SolverOptions
-from flightval.problem import Transcription
+from flightval.transcription import Transcription
 
 #: Primal and integrality feasibility tolerance given to HiGHS (its defaults are
 #: 1e-7 and 1e-6). A near-integral binary times a big M of 30 still moves a

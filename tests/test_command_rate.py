@@ -12,7 +12,7 @@ from flightval.errors import FlightvalError
 from flightval.heuristic import pattern_search
 from flightval.optimize import run_optimize
 from flightval.options import SolverOptions
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.scenario import SHIPPED_SCENARIO_DIR, load_scenario
 from flightval.solve import solve
 

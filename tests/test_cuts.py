@@ -13,7 +13,7 @@ import pytest
 from flightval.actuator_logic import Margins
 from flightval.heuristic import point_from_command, simulated_block_modes, solution_block_modes
 from flightval.options import SolverOptions
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.solve import solve
 from flightval.transcription.cuts import mode_sequence_rows, with_rows
 

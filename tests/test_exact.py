@@ -12,7 +12,8 @@ from flightval.aircraft import load_spec
 from flightval.linearize import LinearModel, Signal, actuator_parameters
 from flightval.logics.exact import MARGINS
 from flightval.pipeline import linearize_at, problem_from_scenario
-from flightval.problem import state_bounds, transcribe
+from flightval.transcription import transcribe
+from flightval.transcription.bounds import state_bounds
 from flightval.scenario import load_scenario
 from flightval.options import SolverOptions
 from flightval.solve import solve

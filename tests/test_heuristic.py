@@ -11,7 +11,7 @@ from flightval.heuristic import (AMPLIFICATIONS, POINT_TOLERANCE, carried_patter
                                  point_from_command, point_from_states, restricted, row_violation,
                                  saturating_actuators, simulated_block_modes, solution_block_modes)
 from flightval.options import SolverOptions
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.solve import FixedBinaryLP, solve
 
 from toy_problems import DEG, faulted_toy, toy_problem

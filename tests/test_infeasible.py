@@ -18,7 +18,7 @@ from flightval import cli
 from flightval.infeasibility import Diagnosis, diagnose, feasibility, relaxations, with_conditions_of
 from flightval.optimize import run_optimize
 from flightval.pipeline import build_problem
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.scenario import Scenario, load_scenario
 
 SHORT = dict(final_time_s=2.0, samples=100)

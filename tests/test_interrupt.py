@@ -362,7 +362,7 @@ def test_a_command_waiting_on_dask_gets_a_keyboard_interrupt_at_the_first_signal
 def test_ctrl_c_outside_the_command_line_stops_the_solver_it_interrupts():
     """A notebook's interrupt: KeyboardInterrupt, as before, and no HiGHS left computing in the background."""
     from flightval.pipeline import build_problem
-    from flightval.problem import transcribe
+    from flightval.transcription import transcribe
     from flightval.solve import solve
 
     tr = transcribe(build_problem(load_scenario()).problem, "constraints")  # 2 to 4 s of simplex

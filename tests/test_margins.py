@@ -19,7 +19,8 @@ from flightval.linearize import LinearModel, Signal
 from flightval.logics.exact import MARGINS
 from flightval.optimize import margin_cost, run_optimize, successor_differences
 from flightval.options import SolverOptions
-from flightval.problem import ActuatorSpec, OptimalControlProblem, transcribe
+from flightval.problem import ActuatorSpec, OptimalControlProblem
+from flightval.transcription import transcribe
 from flightval.scenario import load_scenario
 from flightval.solve import solve
 from flightval.transcription.dynamics import numeric_predictions

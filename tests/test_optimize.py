@@ -14,7 +14,7 @@ from flightval.actuator_logic import (ALGORITHM1, Limits, exact_successor, mode_
                                       mode_successor, simulate)
 from flightval.errors import FlightvalError
 from flightval.pipeline import build_problem
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.scenario import load_scenario
 from flightval.options import SolverOptions
 from flightval.solve import solve

@@ -24,7 +24,7 @@ from flightval.linearize import linearize_along, state_vector
 from flightval.logics.exact import MARGINS, depth_in_margins
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.objective import Objective
 from flightval.refine import (INITIAL_RADIUS_RAD, SHRINK, TARGET_MARGINS, TOLERANCE, Iteration, Refinement,
                               logic_actuators, next_radius, refine_formulation, refine_template, saturated_predictions,

@@ -10,7 +10,7 @@ from flightval.errors import FlightvalError
 from flightval.optimize import solve_formulation
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.scenario import load_scenario
 from flightval.options import HEURISTIC_SHARE
 from flightval.heuristic import AMPLIFICATIONS, POINT_TOLERANCE, restricted, row_violation

@@ -7,7 +7,7 @@ import pytest
 
 from flightval.heuristic import simulated_block_modes, solution_block_modes
 from flightval.options import SolverOptions
-from flightval.problem import transcribe
+from flightval.transcription import transcribe
 from flightval.solve import (FEASIBILITY_TOLERANCE, FixedBinaryLP, parse_highs_log, polish, solve,
                             write_highs_start)
 

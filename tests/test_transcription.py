@@ -13,11 +13,11 @@ from flightval.errors import FlightvalError
 from flightval.logics import LOGICS
 from flightval.logics.algorithm1 import mode_condition_violation, mode_successor
 from flightval.options import SolverOptions
-from flightval.problem import TimeVaryingModel, state_bounds, transcribe
+from flightval.problem import TimeVaryingModel
 from flightval.solve import solve
-from flightval.transcription import ENCODERS, Encoder
+from flightval.transcription import ENCODERS, Encoder, transcribe
 from flightval.transcription.big_m import encode_big_m
-from flightval.transcription.bounds import state_columns
+from flightval.transcription.bounds import state_bounds, state_columns
 from flightval.transcription.dynamics import add_dynamics_rows, predictions
 from flightval.transcription.layout import Layout
 from flightval.logics.exact import MARGINS

@@ -52,7 +52,7 @@ class ManualClock:
 def lp_optimum_of(problem):
     """The ``constraints`` optimum of ``problem``: (states, control), deviations (SI)."""
     from flightval.options import SolverOptions
-    from flightval.problem import transcribe
+    from flightval.transcription import transcribe
     from flightval.solve import solve
 
     tr = transcribe(problem, "constraints")
