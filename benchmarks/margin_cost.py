@@ -4,7 +4,7 @@
 
 Reads the run folder of ``python -m flightval optimize --formulation mld-exact``
 (or ``all``), fixes every binary to the modes of ``mld-exact.csv`` and solves
-that LP with the margin and without it (flightval.optimize.margin_cost);
+that LP with the margin and without it (flightval.solution_checks.margin_cost);
 prints Ψ(tf) of both, the loss and its LP-sensitivity bound, and the run's own
 checks (exact rule against prediction, depth inside the regions in units of δ).
 """
@@ -15,10 +15,10 @@ import time
 import numpy as np
 
 from flightval.logics.exact import GROUPS
-from flightval.optimize import margin_cost
 from flightval.options import SolverOptions
-from flightval.transcription import transcribe
 from flightval.runfolder import read_run
+from flightval.solution_checks import margin_cost
+from flightval.transcription import transcribe
 
 
 def main():

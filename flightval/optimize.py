@@ -18,7 +18,6 @@ incumbent and everything finished, lists the formulations never started as
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,106 +25,23 @@ from pathlib import Path
 import numpy as np
 
 from flightval import interrupt
-from flightval.actuator_logic import Logic, Margins, exact_successor
 from flightval.budget import Budget
-from flightval.errors import FlightvalError
 from flightval.formulations import expand, formulation
 from flightval.infeasibility import ANALYSIS_TIME_LIMIT_S, diagnose
 from flightval.linearize import LinearModel
-from flightval.logics.exact import MARGINS, depth_in_margins
 from flightval.objective import Objective
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.problem import OptimalControlProblem
-from flightval.transcription import Transcription, transcribe
+from flightval.results import FormulationResult
 from flightval.scenario import Scenario
 from flightval.search import Guide, search
-from flightval.solve import SolveResult, highs_model, highs_options, run_highs, solve
-from flightval.transcription.dynamics import numeric_predictions
-from flightval.transcription.logic import trajectory_margins
+from flightval.solution_checks import replay_checks
+from flightval.solve import SolveResult, solve
 from flightval.trim import TrimPoint
 
 #: The status of a formulation asked for but never started (Ctrl-C came first).
 NOT_RUN = "not run"
-
-
-@dataclass
-class FormulationResult:
-    """One formulation's solve and what its command does."""
-
-    name: str
-    transcription: Transcription
-    solve: SolveResult
-    time_s: np.ndarray
-    states: np.ndarray | None = None          # (N+1) x n, deviations (SI)
-    control: np.ndarray | None = None         # N, deviation (rad)
-    modes: dict | None = None
-    simulated_states: np.ndarray | None = None
-    checks: dict = field(default_factory=dict)
-    heuristic: dict | None = None
-    total_time_s: float = 0.0
-    timeline: list = field(default_factory=list)
-    guide: Guide | None = None  # its points, for another formulation's heuristic
-    #: what stopped the search: "time" (the clock: not reproducible), "work" (its work limit), None (it ended)
-    limit_hit: str | None = None
-    work: int = 0               # work units spent (flightval.budget.WORK_UNIT)
-    work_limit: int | None = None  # the work it could spend (None: counted in seconds)
-
-    def value(self, state: str, simulated: bool = False) -> np.ndarray:
-        X = self.simulated_states if simulated else self.states
-        return X[:, self.transcription.problem.model.state_index(state)]
-
-    @property
-    def psi_tf_deg(self) -> float | None:
-        return None if self.states is None else math.degrees(self.value("psi")[-1])
-
-    @property
-    def psi_tf_simulated_deg(self) -> float | None:
-        return None if self.simulated_states is None else math.degrees(self.value("psi", True)[-1])
-
-    @property
-    def objective(self) -> Objective:
-        return self.transcription.problem.objective
-
-    def objective_tf(self, simulated: bool = False) -> float | None:
-        """The objective's state at tf as the CSV holds it (the trim's value plus the deviation), in the
-        objective's unit; None without a solution."""
-        X = self.simulated_states if simulated else self.states
-        if X is None:
-            return None
-        problem = self.transcription.problem
-        state = problem.objective_state
-        return float(X[-1, problem.model.state_index(state)] + problem.trim_offsets.get(state, 0.0)) * \
-            self.objective.factor
-
-    def as_asked(self, minimized: float | None) -> float | None:
-        """A value or bound the solver minimized (deg or deg/s) as the objective's state in the sense asked."""
-        return self.transcription.problem.as_asked(minimized)
-
-    def objective_summary(self) -> dict:
-        """The objective's keys of :meth:`summary`: what was asked, and the values and bound in its unit and sense."""
-        return {**self.objective.summary_keys(), "objective_value": self.objective_tf(),
-                "objective_simulated": self.objective_tf(simulated=True),
-                "dual_bound": self.as_asked(self.solve.dual_bound)}
-
-    def actuator_models(self) -> dict[str, str]:
-        """How each actuator's saturation was modelled: "logic" or "constraints" (must never saturate).
-
-        An MLD result with any "constraints" actuator solved a restricted
-        problem: its command is feasible for the full one, its bound is not.
-        """
-        logic = set(self.transcription.stats.get("logic_actuators", []))
-        return {a.name: "logic" if a.name in logic else "constraints" for a in self.transcription.problem.actuators}
-
-    def summary(self) -> dict:
-        return {"formulation": self.name, "psi_tf_deg": self.psi_tf_deg,
-                "psi_tf_simulated_deg": self.psi_tf_simulated_deg, "status": self.solve.status,
-                "solve_time_s": self.total_time_s, "gap": self.solve.gap, "limit_hit": self.limit_hit,
-                "work": self.work, "work_limit": self.work_limit,
-                "objective_deg": self.solve.objective, "dual_bound_deg": self.solve.dual_bound,
-                "solver": self.solve.to_dict(), "size": self.transcription.stats,
-                "actuator_models": self.actuator_models(),
-                "checks": self.checks, "heuristic": self.heuristic, **self.objective_summary()}
 
 
 def not_run_summary(name: str, objective: Objective) -> dict:
@@ -175,167 +91,6 @@ def _log(message: str) -> None:
     """A progress line on stderr; none after Ctrl-C, when the command prints its one line."""
     if not interrupt.requested():
         print(message, file=sys.stderr, flush=True)
-
-
-def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> tuple[np.ndarray, dict]:
-    """The command of ``result`` replayed through the discrete model, with the exact rule and with its modes.
-
-    Returns the states by the exact rule (N+1 x n, deviations, SI) and the
-    checks: Ψ(tf) by the exact rule, how far the optimizer's own modes
-    replayed stray from its trajectory, the samples where its successor is
-    not the exact rule's (:func:`successor_differences`), how deep inside
-    the rule's regions the simulation stays (:func:`margin_depths`), the
-    fastest change of the command, every actuator's ranges and the terminal
-    errors.
-    """
-    model = problem.model
-    exact, _ = problem.simulate(result.control)
-    checks = {"psi_tf_simulated_deg": math.degrees(exact[-1, model.state_index("psi")]),
-              "command_rate_max_deg_s": math.degrees(
-                  np.abs(np.diff(result.control, prepend=0.0)).max() / problem.dt_s)}
-    if result.modes is not None:
-        logic = result.transcription.logic
-        # the optimizer's own modes, replayed: reproduces its trajectory if the encoding is right
-        replay, _ = problem.simulate(result.control, modes=result.modes, logic=logic)
-        checks["mode_replay_max_deviation"] = float(np.max(np.abs(replay - result.states)))
-        checks["samples_where_successor_differs_from_exact_rule"] = successor_differences(
-            problem, logic, result.modes, replay, result.control)
-        checks["distance_to_switching_surfaces_in_margins"] = margin_depths(problem, exact, result.control,
-                                                                            list(result.modes))
-    for a in problem.simulated_actuators():
-        pos = result.states[1:, a.position_index]
-        rate = result.states[1:, a.rate_index]
-        checks[f"{a.name}_position_range_deg"] = [math.degrees(pos.min()), math.degrees(pos.max())]
-        checks[f"{a.name}_rate_range_deg_s"] = [math.degrees(rate.min()), math.degrees(rate.max())]
-    terminal = {s: float(result.states[-1, model.state_index(s)] - v) for s, v in problem.terminal.items()}
-    checks["terminal_error"] = terminal
-    return exact, checks
-
-
-#: Successors further apart than this (rad, rad/s) count as different.
-SUCCESSOR_TOLERANCE = 1e-6
-
-
-def successor_differences(problem: OptimalControlProblem, logic: Logic, modes: dict, X: np.ndarray,
-                          control: np.ndarray) -> dict[str, int]:
-    """Per actuator of ``modes``, the samples where the exact rule does not do what ``logic`` in ``modes`` does.
-
-    ``X`` is the trajectory the modes give (their replay through the model,
-    (N+1) x n, deviations) under ``control`` (N, rad). A sample counts where
-    the rule, at the same prediction, gives a successor more than
-    :data:`SUCCESSOR_TOLERANCE` away, or where the two successors are closer
-    than that but the rule's next step from them is not: a stop held at a
-    predicted rate of -7e-13 rad/s is nearly the successor a release is,
-    but from the released one the next push moves the surface. A surface
-    on its stop at zero rate is the same successor held or "free", and
-    does not count.
-    """
-    inputs = problem.input_sequence(control)
-    predicted = numeric_predictions(problem, X, inputs)
-    counts = {}
-    for a in problem.simulated_actuators():
-        if a.name not in modes:
-            continue
-        count = 0
-        for k in range(problem.samples):
-            given = {group: per_sample[k] for group, per_sample in modes[a.name].items()}
-            p_pred, v_pred = predicted[k, a.position_index], predicted[k, a.rate_index]
-            rule = exact_successor(p_pred, v_pred, a.limits)[:2]
-            held = logic.successor(given, p_pred, v_pred, a.limits)
-            if _apart(rule, held):
-                count += 1
-            elif k + 1 < problem.samples and rule != held:
-                count += _apart(*(_next_rule_step(problem, a, X[k + 1], successor, inputs[k + 1], k + 1)
-                                  for successor in (rule, held)))
-        counts[a.name] = int(count)
-    return counts
-
-
-def _apart(first: tuple[float, float], second: tuple[float, float]) -> bool:
-    """Whether two (position rad, rate rad/s) pairs differ by more than :data:`SUCCESSOR_TOLERANCE`."""
-    return max(abs(first[0] - second[0]), abs(first[1] - second[1])) > SUCCESSOR_TOLERANCE
-
-
-def _next_rule_step(problem: OptimalControlProblem, actuator, x: np.ndarray, successor: tuple[float, float],
-                    u: np.ndarray, k: int) -> tuple[float, float]:
-    """The exact rule's (p+, v+) of ``actuator`` at sample ``k`` from the state ``x`` with the actuator's
-    (position, rate) replaced by ``successor``, under the inputs ``u``."""
-    x = x.copy()
-    x[actuator.position_index], x[actuator.rate_index] = successor
-    A, B, c = problem.sample_model(k)
-    rows = [actuator.position_index, actuator.rate_index]
-    p_pred, v_pred = A[rows] @ x + B[rows] @ u + c[rows]
-    return exact_successor(p_pred, v_pred, actuator.limits)[:2]
-
-
-def margin_depths(problem: OptimalControlProblem, X: np.ndarray, control: np.ndarray,
-                  actuators: list[str]) -> dict[str, float]:
-    """Per actuator named, how deep inside the exact rule's regions the predictions of ``X`` (the rule's
-    own trajectory under ``control``) stay, in units of the margin δ (:data:`flightval.logics.exact.MARGINS`):
-    the smallest :func:`flightval.logics.exact.depth_in_margins` over the samples. At least 1: a perturbation
-    that moves no prediction by δ keeps every mode."""
-    predicted = numeric_predictions(problem, X, problem.input_sequence(control))
-    depths = {}
-    for a in problem.simulated_actuators():
-        if a.name in actuators:
-            margins = trajectory_margins(problem, a, X, MARGINS)
-            # 0.0 + : a trajectory on a surface (Algorithm 1's) is at depth 0, not -0
-            depths[a.name] = 0.0 + min(depth_in_margins(predicted[k, a.position_index], predicted[k, a.rate_index],
-                                                        a.limits, margins[k]) for k in range(problem.samples))
-    return depths
-
-
-#: A margin below the resolution of every row's constant (none of which is below 1e-20 unless 0): the
-#: closed regions, but a row whose largest value over the box is 0, which big-M drops, is kept.
-UNRESOLVED_MARGIN = 1e-300
-
-
-def margin_cost(tr: Transcription, z: np.ndarray, options: SolverOptions) -> dict:
-    """What the exact logic's margin δ costs the point ``z`` of ``tr``: the LP of z's modes with and without it.
-
-    Both LPs fix every binary to z's; the one without margin states the
-    exact rule's closed regions (with margins of :data:`UNRESOLVED_MARGIN`,
-    so that both keep the same rows). Returns ``cost_deg`` (the
-    objective's loss, deg; never negative: the margined regions lie inside
-    the others) and ``bound_deg``, the LP sensitivity bound sum |y_i| |db_i|
-    over every row i, y the duals of the margined LP and db how far the
-    margin moved that row's bound: the objective, convex in the bounds, is
-    worse by at most that (docs/design.md, "The margin δ"). HiGHS (highspy,
-    which gives the duals) solves the two LPs within ``options``' time limit each.
-    """
-    stats = tr.stats
-    plain = transcribe(tr.problem, tr.formulation, margins=Margins(UNRESOLVED_MARGIN, UNRESOLVED_MARGIN),
-                       encoding=stats["encoding"],
-                       per_sample_bounds=stats["bounds"] == "per sample",
-                       valid_inequalities="valid_inequality_rows" in stats,
-                       hull_dynamics=bool(stats.get("hull_dynamics", False)))
-    if plain.A.shape != tr.A.shape:
-        raise FlightvalError(f"margin cost: the transcription without margin has {plain.A.shape} rows and "
-                             f"columns, the one with it {tr.A.shape}; they cannot be compared row by row")
-    binaries = np.round(z[tr.integer])
-    fixed = [plain.fixed_binaries(binaries), tr.fixed_binaries(binaries)]
-    values, duals = [], None
-    for lp in fixed:
-        h = highs_model(lp, highs_options(options), integer=False)
-        run_highs(h)
-        if h.modelStatusToString(h.getModelStatus()) != "Optimal":
-            raise FlightvalError(f"margin cost: the LP of the point's modes is not optimal "
-                                 f"({h.modelStatusToString(h.getModelStatus())})")
-        values.append(float(h.getInfo().objective_function_value))
-        duals = np.array(h.getSolution().row_dual)
-    shift = np.zeros(tr.A.shape[0])
-    for b_margin, b_plain in zip(_effective_bounds(tr, binaries), _effective_bounds(plain, binaries)):
-        finite = np.isfinite(b_margin) & np.isfinite(b_plain)
-        shift[finite] = np.maximum(shift[finite], np.abs(b_margin[finite] - b_plain[finite]))
-    bound = float(np.abs(duals) @ shift)
-    return {"cost_deg": values[1] - values[0], "bound_deg": bound, "objective_deg": values[1],
-            "objective_without_margin_deg": values[0]}
-
-
-def _effective_bounds(tr: Transcription, binaries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The row bounds of ``tr`` with its binaries fixed to ``binaries`` moved to the right-hand side."""
-    moved = tr.A[:, np.flatnonzero(tr.integer)] @ binaries
-    return tr.row_lower - moved, tr.row_upper - moved
 
 
 def solve_formulation(problem: OptimalControlProblem, name: str, options: SolverOptions, *,

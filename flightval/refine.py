@@ -37,15 +37,16 @@ from flightval.heuristic import pattern_search, simulated_block_modes
 from flightval.linearize import TrajectoryLinearization, discrete_matrices, linearize_along
 from flightval.logics.exact import MARGINS
 from flightval.objective import Objective
-from flightval.optimize import FormulationResult, replay_checks
 from flightval.options import SolverOptions
 from flightval.pipeline import ProblemSetup, problem_from_scenario
 from flightval.problem import OptimalControlProblem, TimeVaryingModel
-from flightval.transcription import Transcription, transcribe
+from flightval.results import FormulationResult
 from flightval import interrupt, runfolder
 from flightval.runfolder import refined_name
 from flightval.search import keep_heuristic_incumbent
+from flightval.solution_checks import replay_checks
 from flightval.solve import SolveResult, solve
+from flightval.transcription import Transcription, transcribe
 from flightval.trim import TrimPoint
 from flightval.units import file_unit
 from flightval.validate import fly

@@ -17,12 +17,13 @@ from flightval import runfolder
 from flightval.actuator_logic import ALGORITHM1, EXACT, Limits, Margins
 from flightval.linearize import LinearModel, Signal
 from flightval.logics.exact import MARGINS
-from flightval.optimize import margin_cost, run_optimize, successor_differences
+from flightval.optimize import run_optimize
 from flightval.options import SolverOptions
 from flightval.problem import ActuatorSpec, OptimalControlProblem
-from flightval.transcription import transcribe
 from flightval.scenario import load_scenario
+from flightval.solution_checks import margin_cost, successor_differences
 from flightval.solve import solve
+from flightval.transcription import transcribe
 from flightval.transcription.dynamics import numeric_predictions
 from flightval.transcription.logic import rests_exactly
 
