@@ -43,7 +43,7 @@ from flightval.problem import OptimalControlProblem, TimeVaryingModel
 from flightval.results import FormulationResult
 from flightval import interrupt, runfolder
 from flightval.runfolder import refined_name
-from flightval.search import keep_heuristic_incumbent
+from flightval.search import HeuristicOutcome, HeuristicRunner, solve_transcription
 from flightval.solution_checks import replay_checks
 from flightval.solve import SolveResult, solve
 from flightval.transcription import Transcription, transcribe
@@ -262,26 +262,39 @@ def solve_in_trust_region(problem: OptimalControlProblem, formulation: str, cent
     ended, so ``center`` with its own modes is a point of the problem. A MILP first
     solves the LP of those modes (every binary fixed to the mode the exact
     rule gives ``center`` at each sample; at most :data:`START_SHARE` of
-    ``budget``), then the pattern search from that LP's command
-    (:func:`flightval.heuristic.pattern_search`) gets the scenario's
-    ``solver.heuristic_share`` of what is left, and HiGHS the rest, started
-    from the best point found.
+    ``budget``), then :func:`flightval.search.solve_transcription` runs the
+    pattern search from that LP's command (:func:`flightval.heuristic.pattern_search`,
+    the scenario's ``solver.heuristic_share`` of what is left) and HiGHS the
+    rest, started from the best point found. ``log`` gets the pattern search's lines.
     """
     tr = trust_region(terminal_within(transcribe(problem, formulation, encoding=options.encoding), allowed), center,
                       radius_rad)
-    if not tr.integer.any():
-        return tr, solve(tr, options.backend, options, budget=budget)
-    own_modes = tr.fixed_modes(simulated_block_modes(tr, center, mixed="complement"))
-    start = solve(dataclasses.replace(own_modes, integer=np.zeros_like(tr.integer)), "highspy", options,
-                  budget=budget.phase("modes of the command refined around", share=START_SHARE))
-    start = start if start.has_solution else None
-    found = pattern_search(tr, tr.unpack(start.z)[1] if start else center,
-                           budget.phase("refine heuristic", share=options.heuristic_share), options=options, log=log,
-                           amplifications=(1.0,))
-    best = found.best if found.best is not None and (start is None or found.best.objective < start.objective) \
-        else start
-    result = solve(tr, options.backend, options, mip_start=best.z if best else None, budget=budget)
-    return tr, keep_heuristic_incumbent(result, best)
+    start, lp_optimum = None, None  # an LP has no heuristic: solve_transcription goes to HiGHS alone
+    if tr.integer.any():
+        own_modes = tr.fixed_modes(simulated_block_modes(tr, center, mixed="complement"))
+        start = solve(dataclasses.replace(own_modes, integer=np.zeros_like(tr.integer)), "highspy", options,
+                      budget=budget.phase("modes of the command refined around", share=START_SHARE))
+        start = start if start.has_solution else None
+        # without the LP's point, the search starts from the command refined around as the exact rule flies it
+        lp_optimum = tr.unpack(start.z)[:2] if start else (problem.simulate(center)[0], center)
+    found = solve_transcription(tr, options, budget, lp_optimum=lp_optimum,
+                                heuristic_runner=_pattern_search_beside(start, log))
+    return tr, found.solve
+
+
+def _pattern_search_beside(start: SolveResult | None, log) -> HeuristicRunner:
+    """The heuristic of :func:`solve_in_trust_region`: the pattern search from the command of ``lp_optimum``
+    (the LP of the modes refined around), whose best point is the better of its own and ``start``, that LP's."""
+    def heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], budget: Budget,
+                  options: SolverOptions, _line=None, _guide=None) -> HeuristicOutcome:
+        found = pattern_search(tr, lp_optimum[1], budget, options=options, log=log, amplifications=(1.0,))
+        best = found.best if found.best is not None and (start is None or found.best.objective < start.objective) \
+            else start
+        summary = {"patterns_tried": len(found.tried), "time_s": budget.spent_s(),
+                   "best_deg": None if best is None else best.objective}
+        return HeuristicOutcome(best, summary, list(found.improvements), list(found.points), found.cold_lp_s,
+                                found.cold_lp_work)
+    return heuristic
 
 
 # --- the iterations ------------------------------------------------------------
@@ -566,33 +579,41 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
         Ctrl-C (:mod:`flightval.interrupt`) the iterations done before it,
         the one under way dropped, marked ``interrupted``.
     """
-    settings, name = setup.scenario.refine, result.name
+    name = result.name
     refiner = _Refiner(setup, template or refine_template(setup), name, log)
-    iterations = [Iteration(0, None, "open loop", result.control + refiner.offset, math.radians(result.psi_tf_deg),
-                            accepted=True, predicted_terminal_error=dict(result.checks["terminal_error"]),
-                            predicted_objective=result.objective_tf())]
-    refiner.flight = refiner.fly(iterations[0])
-    unrefined = _not_to_refine(name, refiner.objective, iterations[0], refiner.flight.interrupted)
+    open_loop = Iteration(0, None, "open loop", result.control + refiner.offset, math.radians(result.psi_tf_deg),
+                          accepted=True, predicted_terminal_error=dict(result.checks["terminal_error"]),
+                          predicted_objective=result.objective_tf())
+    refiner.flight = refiner.fly(open_loop)
+    unrefined = _not_to_refine(name, refiner.objective, open_loop, refiner.flight.interrupted)
     if unrefined is not None:
         unrefined.time_s = refiner.budget.elapsed_s()
         return unrefined
-    refiner.allowance = TerminalAllowance(iterations[0].flown_terminal_error, refiner.units)
+    refiner.allowance = TerminalAllowance(open_loop.flown_terminal_error, refiner.units)
+    return _iterated(refiner, open_loop, setup.scenario.refine.iterations)
+
+
+def _iterated(refiner: _Refiner, open_loop: Iteration, asked: int) -> Refinement:
+    """The iterations of ``refiner`` from ``open_loop`` (flown: ``refiner.flight``), up to ``asked`` of them,
+    each with an equal share of what is left of its budget, until an accepted command flies as predicted
+    (:func:`agrees`), the budget is spent or Ctrl-C comes; the refinement they make."""
+    name, iterations = refiner.formulation, [open_loop]
     kept, kept_result, kept_problem, converged, interrupted = 0, None, None, False, False
     radius, widest = INITIAL_RADIUS_RAD, float(np.diff(refiner.template.control_bounds)[0])
-    for number in range(1, settings.iterations + 1):
+    for number in range(1, asked + 1):
         interrupted = interrupt.requested()
         if refiner.budget.exhausted:  # out of time, or Ctrl-C
             break
         best = iterations[kept]
-        part = refiner.budget.phase(f"iteration {number}", share=1.0 / (settings.iterations - number + 1))
+        part = refiner.budget.phase(f"iteration {number}", share=1.0 / (asked - number + 1))
         done = refiner.iterate(number, best, radius, part)
         if done is None:  # Ctrl-C cut it short: not an iteration done
             interrupted = True
             break
         iteration, candidate, replay = done
         iterations.append(iteration)
-        if log:
-            log(f"  [{name}] refine {_iteration_line(iteration)}")
+        if refiner.log:
+            refiner.log(f"  [{name}] refine {_iteration_line(iteration)}")
         radius = next_radius(radius, iteration, best, widest)
         if iteration.accepted:
             kept, kept_result, kept_problem = number, candidate, refiner.model[0]
@@ -600,7 +621,7 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
             if agrees(iteration):
                 converged = True
                 break
-    message = None if converged else _not_converged(name, refiner.objective, iterations, kept, settings.iterations,
+    message = None if converged else _not_converged(name, refiner.objective, iterations, kept, asked,
                                                     refiner.budget.exhausted, interrupted)
     return Refinement(name, refiner.objective, iterations, kept, converged, kept_result, kept_problem, message,
                       refiner.budget.elapsed_s(), interrupted)

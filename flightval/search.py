@@ -123,33 +123,54 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
         MIP gap, threads and heuristic share; its time limit is ``budget``'s business.
     budget : Budget
         What every phase draws from, transcription included.
-    lp_optimum : (states, control), optional
-        The ``constraints`` optimum (deviations, SI): the heuristic's start
-        and the fallback MIP start. Without it a MILP goes to HiGHS alone.
     transcription_options : dict, optional
         Tightening switches of :func:`flightval.transcription.transcribe` (not ``encoding``).
-    log : callable, optional
-        Gets one-line progress messages; None is quiet.
-    heuristic_share : float, optional
-        Share of what is left after the transcription for the heuristic
-        (default ``options.heuristic_share``).
-    guide : Guide, optional
-        Points another formulation of the same problem found: the heuristic
-        starts from them instead of searching a guide of its own.
+    lp_optimum, log, heuristic_share, guide
+        As :func:`solve_transcription` takes them.
     """
     tr = transcribe(problem, formulation, encoding=options.encoding, **(transcription_options or {}))
     if log:
         log(f"{formulation}: {tr.stats['variables']} variables ({tr.stats['binaries']} binary), "
             f"{tr.stats['rows']} rows, built in {budget.elapsed_s():.1f} s")
+    return solve_transcription(tr, options, budget, lp_optimum=lp_optimum, log=log, heuristic_share=heuristic_share,
+                               guide=guide)
+
+
+#: A heuristic as :func:`run_heuristic` is called: (tr, lp_optimum, budget, options, log, guide) -> outcome.
+HeuristicRunner = Callable[..., "HeuristicOutcome"]
+
+
+def solve_transcription(tr: Transcription, options: SolverOptions, budget: Budget, *,
+                        lp_optimum: tuple[np.ndarray, np.ndarray] | None = None, log: Log | None = None,
+                        heuristic_share: float | None = None, guide: Guide | None = None,
+                        heuristic_runner: HeuristicRunner | None = None) -> SearchResult:
+    """Solve the transcription ``tr`` within ``budget``: the heuristic, then HiGHS from its point (module docstring).
+
+    Parameters
+    ----------
+    lp_optimum : (states, control), optional
+        The ``constraints`` optimum (deviations, SI): the heuristic's start
+        and the fallback MIP start. Without it a MILP goes to HiGHS alone.
+    log : callable, optional
+        Gets one-line progress messages; None is quiet.
+    heuristic_share : float, optional
+        Share of what is left for the heuristic (default ``options.heuristic_share``).
+    guide : Guide, optional
+        Points another formulation of the same problem found: the heuristic
+        starts from them instead of searching a guide of its own.
+    heuristic_runner : callable, optional
+        The heuristic to run instead of :func:`run_heuristic`, called as it is
+        (a transcription already restricted, say, whose start is not an LP optimum).
+    """
     is_mip = bool(tr.integer.any())
     share = options.heuristic_share if heuristic_share is None else heuristic_share
     heuristic, start = None, None
     # every line of one formulation on one clock: HiGHS's own restarts at 0 after the heuristic
-    printer = (ProgressPrinter(formulation, clock=budget.elapsed_s, as_asked=problem.as_asked)
+    printer = (ProgressPrinter(tr.formulation, clock=budget.elapsed_s, as_asked=tr.problem.as_asked)
                if log and is_mip else None)
     if is_mip and lp_optimum is not None:
-        heuristic = run_heuristic(tr, lp_optimum, budget.phase("heuristic", share=share), options,
-                                  printer.line if printer else None, guide)
+        heuristic = (heuristic_runner or run_heuristic)(tr, lp_optimum, budget.phase("heuristic", share=share),
+                                                        options, printer.line if printer else None, guide)
         start = mip_start(tr, heuristic.best, lp_optimum)
     solve_started_s = budget.elapsed_s()
     # counted in seconds: HiGHS's presolve and first factorization do not look at the clock; a cold
