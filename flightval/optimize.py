@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from flightval import interrupt
+from flightval import interrupt, refine, runfolder
 from flightval.budget import Budget
 from flightval.formulations import expand, formulation
 from flightval.infeasibility import ANALYSIS_TIME_LIMIT_S, diagnose
 from flightval.linearize import LinearModel
 from flightval.objective import Objective
 from flightval.options import SolverOptions
-from flightval.pipeline import build_problem
+from flightval.pipeline import ProblemSetup, build_problem
 from flightval.problem import OptimalControlProblem
 from flightval.results import FormulationResult
 from flightval.scenario import Scenario
@@ -270,25 +270,47 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
     flightval.interrupt.Interrupted
         Ctrl-C during the trim and linearization, before anything was written.
     """
-    from flightval import plots, runfolder
-
     order = expand(formulations)
     setup = build_problem(scenario, aircraft_dir)
     interrupt.check("during the trim and linearization; nothing was written")
-    point, model, problem = setup.trim, setup.model, setup.problem
-    options = scenario.solver
     run_dir = runfolder.new_run_dir(out, "optimize")
-    runfolder.write_optimize_inputs(run_dir, scenario, point, model, problem, setup.linearization.spec.directory)
+    runfolder.write_optimize_inputs(run_dir, scenario, setup.trim, setup.model, setup.problem,
+                                    setup.linearization.spec.directory)
     if progress:
         _log(f"run folder {run_dir}")
-    run = OptimizeRun(scenario, point, model, problem, {}, run_dir)
+    run = OptimizeRun(scenario, setup.trim, setup.model, setup.problem, {}, run_dir)
+    histories = _solve_all(run, order, progress)
+    if histories and not run.interrupted_run:  # after Ctrl-C, only what is needed to read the results back
+        from flightval import plots  # matplotlib, only when there is something to draw
+
+        runfolder.write_figures(run_dir, "optimize", plots.optimize_figures(histories, scenario, setup.trim))
+    formulations = run.summaries()
+    if scenario.refine is not None and histories and not run.interrupted_run:
+        formulations, histories = _refine_solved(run, setup, formulations, histories, progress)
+    runfolder.write_summary(run_dir, {
+        "run_dir": str(run_dir), "versions": runfolder.versions(), "scenario": scenario.to_dict(),
+        "trim": setup.trim.to_dict(), "formulations": formulations,
+        "errors": run.errors,
+        "notes": {"objective": f"{scenario.objective.sense} {scenario.objective.state}(tf); JSBSim heading "
+                               "is clockwise positive, so minimizing psi is a turn to the left"}},
+        solved=histories, interrupted=run.interrupted if run.interrupted_run else None)
+    return run
+
+
+def _solve_all(run: OptimizeRun, order: list[str], progress: bool) -> dict:
+    """Solve the formulations ``order`` names, in order, on ``run``'s problem, each solved one written to the run
+    folder; fills ``run``'s results, errors, ``not_run`` and ``interrupted``.
+
+    Returns the time history written for each formulation with a solution (formulation -> history).
+    """
+    problem, options = run.problem, run.scenario.solver
     lp = None
     if "constraints" not in order:
         # the MILP starts from the LP's optimum, so it is solved even when not asked for
         lp = solve_formulation(problem, "constraints", dataclasses.replace(options, backend="highspy"),
                                progress=progress)
         run.interrupted = "constraints" if interrupt.requested() else None
-    diagnosis = _Diagnosis(problem, scenario, progress)
+    diagnosis = _Diagnosis(problem, run.scenario, progress)
     histories, guide = {}, None
     for name in order:
         if interrupt.requested():
@@ -305,24 +327,18 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         if error:
             run.errors.append(error)
         elif result.solve.has_solution:
-            histories[name] = runfolder.write_formulation(run_dir, name, problem, point, result)
-    if histories and not run.interrupted_run:  # after Ctrl-C, only what is needed to read the results back
-        runfolder.write_figures(run_dir, "optimize", plots.optimize_figures(histories, scenario, point))
-    formulations = run.summaries()
-    if scenario.refine is not None and histories and not run.interrupted_run:
-        from flightval import refine
+            histories[name] = runfolder.write_formulation(run.run_dir, name, problem, run.trim, result)
+    return histories
 
-        run.refinements = refine.refine_run(setup, {n: run.results[n] for n in histories}, run_dir,
-                                            _log if progress else None)
-        run.not_refined = [name for name in histories if name not in run.refinements]
-        stopped = [name for name, r in run.refinements.items() if r.interrupted] + run.not_refined[:1]
-        run.interrupted = f"the refinement of {stopped[0]}" if stopped else None
-        formulations, histories = refine.with_refined(formulations, list(histories), run.refinements)
-    runfolder.write_summary(run_dir, {
-        "run_dir": str(run_dir), "versions": runfolder.versions(), "scenario": scenario.to_dict(),
-        "trim": point.to_dict(), "formulations": formulations,
-        "errors": run.errors,
-        "notes": {"objective": f"{scenario.objective.sense} {scenario.objective.state}(tf); JSBSim heading "
-                               "is clockwise positive, so minimizing psi is a turn to the left"}},
-        solved=histories, interrupted=run.interrupted if run.interrupted_run else None)
-    return run
+
+def _refine_solved(run: OptimizeRun, setup: ProblemSetup, formulations: dict, histories: dict,
+                   progress: bool) -> tuple[dict, dict]:
+    """Refine every formulation solved (``histories``' keys) on the nonlinear aircraft (:mod:`flightval.refine`);
+    fills ``run``'s refinements, ``not_refined`` and ``interrupted``. Returns the summaries and histories with
+    the refined commands added (:func:`flightval.refine.with_refined`)."""
+    run.refinements = refine.refine_run(setup, {n: run.results[n] for n in histories}, run.run_dir,
+                                        _log if progress else None)
+    run.not_refined = [name for name in histories if name not in run.refinements]
+    stopped = [name for name, r in run.refinements.items() if r.interrupted] + run.not_refined[:1]
+    run.interrupted = f"the refinement of {stopped[0]}" if stopped else None
+    return refine.with_refined(formulations, list(histories), run.refinements)
