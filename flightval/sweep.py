@@ -33,10 +33,8 @@ is retried once per run, then reported).
 from __future__ import annotations
 
 import contextlib
-import csv
 import importlib.metadata
 import importlib.util
-import io
 import itertools
 import json
 import logging
@@ -58,7 +56,7 @@ from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.objective import Objective
 from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, payload_index, perturb
-from flightval.runfolder import make_folder, read_run, versions, write_json, write_text
+from flightval.runfolder import make_folder, read_run, versions, write_figures, write_json, write_table, write_text
 from flightval.scenario import Scenario, load_scenario
 from flightval.units import RAD_TO_DEG
 
@@ -401,8 +399,9 @@ def draw_task(task: dict) -> dict:
     -------
     dict
         ``perturbation`` (the draw's conditions, SI), ``flights`` (formulation
-        -> Ψ(tf) and Φ(tf) flown in deg, mass and CG at the start, status),
-        ``worker``, ``times``.
+        -> Ψ(tf) and Φ(tf) flown in deg, the objective asked for and its state
+        at tf flown (:data:`DRAW_OBJECTIVE_KEYS`, in ``objective_unit``), mass
+        and CG at the start, status), ``worker``, ``times``.
     """
     from flightval.aircraft import Simulation, load_spec
     from flightval.trim import TrimPoint
@@ -422,6 +421,8 @@ def draw_task(task: dict) -> dict:
             ok = replay.diverged is None
             flights[name] = {"psi_tf_nonlinear_deg": float(replay.heading_change_rad[-1] * RAD_TO_DEG) if ok else None,
                              "phi_tf_nonlinear_deg": float(replay.signals["phi"][-1] * RAD_TO_DEG) if ok else None,
+                             **scenario.objective.summary_keys(),
+                             "objective_nonlinear": scenario.objective.final_value(replay.signals) if ok else None,
                              "status": "ok" if ok else "diverged", "diverged": replay.diverged, **mass}
     return {"perturbation": perturbation.to_dict(), "flights": flights, "worker": _worker_name(),
             "times": {"task_s": time.perf_counter() - started}}
@@ -569,11 +570,17 @@ def write_case(folder: Path, case: Case, result: dict, attempts: int) -> dict:
 
 
 def read_draws(folder: Path, case: Case) -> list[dict] | None:
-    """The Monte Carlo draws of a case, when all were flown (its ``monte_carlo.json``), else None."""
+    """The Monte Carlo draws of a case, when all were flown (its ``monte_carlo.json``), else None.
+
+    Draws a flightval flew before it recorded the objective (no
+    :data:`DRAW_OBJECTIVE_KEYS`) are None too: flown again, not reported without it.
+    """
     try:
-        return json.loads((folder / "cases" / case.folder_name / MONTE_CARLO_FILE).read_text())["draws"]
+        draws = json.loads((folder / "cases" / case.folder_name / MONTE_CARLO_FILE).read_text())["draws"]
     except (OSError, ValueError, KeyError):
         return None
+    flights = [flight for draw in draws for flight in draw.get("flights", {}).values()]
+    return draws if all(key in flight for flight in flights for key in DRAW_OBJECTIVE_KEYS) else None
 
 
 # --- running -------------------------------------------------------------------
@@ -798,28 +805,51 @@ def _draws_finished(run: SweepRun, case: Case, results: dict[int, dict]) -> None
     if not failed:  # all flown: the case's Monte Carlo is complete and is read back on a rerun
         write_json(run.folder / "cases" / case.folder_name / MONTE_CARLO_FILE,
                    {"monte_carlo": run.spec.monte_carlo.to_dict(), "draws": draws})
-    spread = ", ".join(f"{row['formulation']} p5 {_deg(row['psi_tf_p5_deg'])} p50 {_deg(row['psi_tf_p50_deg'])} "
-                       f"p95 {_deg(row['psi_tf_p95_deg'])}" for row in draw_percentiles(case.index, draws))
-    _log(f"case {case.index} Monte Carlo: {len(draws)} draws ({len(failed)} failed): psi(tf) flown {spread} deg")
+    spread = ", ".join(f"{row['formulation']} {_objective_spread(row, case.scenario.objective)}"
+                       for row in draw_percentiles(case, draws))
+    _log(f"case {case.index} Monte Carlo: {len(draws)} draws ({len(failed)} failed): flown {spread}")
+
+
+def _objective_spread(row: dict, objective: Objective) -> str:
+    """A percentiles row's objective for a person: ``phi(tf) p5 1.20 p50 3.31 p95 4.02 deg``."""
+    return (f"{objective.state}(tf) p5 {_deg(row['objective_p5'])} p50 {_deg(row['objective_p50'])} "
+            f"p95 {_deg(row['objective_p95'])} {objective.displayed_unit}")
 
 
 # --- outputs -------------------------------------------------------------------
 
-def draw_percentiles(case_index: int, draws: list[dict]) -> list[dict]:
-    """Per formulation, percentiles of the flown Ψ(tf) and Φ(tf) over the draws that flew (deg)."""
+#: What a draw's flights record and its percentiles report: (a flight's key, the percentile key's prefix and
+#: suffix). Ψ(tf) and Φ(tf) in deg whatever was asked; the objective in its ``objective_unit``.
+SPREAD_QUANTITIES = (("psi_tf_nonlinear_deg", "psi_tf", "_deg"), ("phi_tf_nonlinear_deg", "phi_tf", "_deg"),
+                     ("objective_nonlinear", "objective", ""))
+#: The objective in each flight of a draw (draws.csv's columns) and in its case's percentiles.
+DRAW_OBJECTIVE_KEYS = ("objective_state", "objective_sense", "objective_unit", "objective_nonlinear")
+
+
+def draw_percentiles(case: Case, draws: list[dict]) -> list[dict]:
+    """Per formulation, percentiles over the draws that flew of :data:`SPREAD_QUANTITIES` at tf: Ψ and Φ
+    (``psi_tf_p<k>_deg``, ``phi_tf_p<k>_deg``), and the case's objective (``objective_p<k>``, in
+    ``objective_unit``, beside ``objective_state`` and ``objective_sense``); None where none flew."""
     rows = []
     names = dict.fromkeys(name for d in draws for name in d.get("flights", {}))
     for name in names:
         flights = [d["flights"][name] for d in draws if name in d.get("flights", {})]
         flown = [f for f in flights if f["status"] == "ok"]
-        row = {"case": case_index, "formulation": name, "draws": len(draws), "flown": len(flown),
-               "diverged": len(flights) - len(flown), "failed": sum(1 for d in draws if d.get("error"))}
-        for quantity in ("psi", "phi"):
-            values = np.array([f[f"{quantity}_tf_nonlinear_deg"] for f in flown])
+        row = {"case": case.index, "formulation": name, "draws": len(draws), "flown": len(flown),
+               "diverged": len(flights) - len(flown), "failed": sum(1 for d in draws if d.get("error")),
+               **case.scenario.objective.summary_keys()}
+        for flight_key, prefix, suffix in SPREAD_QUANTITIES:
+            values = np.array([f[flight_key] for f in flown])
             for p in PERCENTILES:
-                row[f"{quantity}_tf_p{p}_deg"] = float(np.percentile(values, p)) if values.size else None
+                row[f"{prefix}_p{p}{suffix}"] = float(np.percentile(values, p)) if values.size else None
         rows.append(row)
     return rows
+
+
+def monte_carlo_percentiles(run: SweepRun) -> list[dict]:
+    """:func:`draw_percentiles` of every case with draws, in case order."""
+    cases = {case.index: case for case in run.cases}
+    return [row for i in sorted(run.draws) for row in draw_percentiles(cases[i], run.draws[i])]
 
 
 def case_rows(run: SweepRun) -> list[dict]:
@@ -853,19 +883,9 @@ def draw_rows(run: SweepRun) -> list[dict]:
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
+    """``rows`` as a table of every key any row has (a missing or None value is empty), floats at full precision."""
     header = list(dict.fromkeys(key for row in rows for key in row))
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=header, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({key: _cell(row.get(key)) for key in header})
-    write_text(path, text.getvalue())
-
-
-def _cell(value):
-    if value is None:
-        return ""
-    return f"{value:.9g}" if isinstance(value, float) else value
+    write_table(path, header, [[row.get(key) for key in header] for row in rows])
 
 
 def write_outputs(run: SweepRun) -> None:
@@ -878,14 +898,15 @@ def write_outputs(run: SweepRun) -> None:
     done = [row for row in rows if row["status"] == "done"]
     objective = sweep_objective(run.cases)
     y_label = objective.axis_label if objective else MIXED_OBJECTIVES
-    figures = sweep_plots.plot_envelope(run.folder, done, keys, run.spec.formulations, y_label) if done and keys else []
-    percentiles = [row for i in sorted(run.draws) for row in draw_percentiles(i, run.draws[i])]
+    figures = sweep_plots.plot_envelope(done, keys, run.spec.formulations, y_label) if done and keys else {}
+    percentiles = monte_carlo_percentiles(run)
     if run.spec.monte_carlo is not None and run.draws:
         _write_csv(run.folder / "draws.csv", draw_rows(run))
         _write_csv(run.folder / "draws_percentiles.csv", percentiles)
-        nominal = {(i, name): f.get("psi_tf_nonlinear_deg") for i, r in run.records.items()
+        nominal = {(i, name): f.get("objective_nonlinear") for i, r in run.records.items()
                    for name, f in r["formulations"].items()}
-        figures += sweep_plots.plot_monte_carlo(run.folder, draw_rows(run), run.cases, nominal)
+        figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label))
+    figures = write_figures(run.folder, "sweep", figures)
     write_json(run.folder / "summary.json", {
         "sweep_dir": str(run.folder), "sweep": run.spec.to_dict(),
         "versions": {**versions(), "dask": importlib.metadata.version("dask"),
@@ -900,7 +921,10 @@ def write_outputs(run: SweepRun) -> None:
         "monte_carlo": percentiles, "tasks": run.tasks,
         "figures": [p.name for p in figures],
         "notes": {"psi": "psi_tf_*_deg: heading change at tf; JSBSim heading is clockwise positive, so a turn "
-                         "to the left is negative", "threads": f"every case ran {CASE_THREADS} HiGHS thread",
+                         "to the left is negative",
+                  "objective": "objective_*: the objective each case asked for (objective_state, objective_sense) "
+                               "and its state at tf, in objective_unit: objective_p<k> are the percentiles of "
+                               "draws.csv's objective_nonlinear", "threads": f"every case ran {CASE_THREADS} HiGHS thread",
                   "tasks": "task_time_s: on the worker; wall_time_s: from submission to the result on the client, "
                            "queueing behind other tasks included; attempts: 2 when the first one failed"}})
 
@@ -949,11 +973,13 @@ def format_table(run: SweepRun) -> list[str]:
         cells = "".join(f"{_deg(f.get('objective_value')):>11s} /{_deg(f.get('objective_nonlinear')):>8s}  "
                         for f in (record["formulations"].get(name, {}) for name in names))
         lines.append(f"  {case.index:4d}  {cells}  {record['status']:<6s}  {case.label}")
-    for row in (row for i in sorted(run.draws) for row in draw_percentiles(i, run.draws[i])):
+    for row in monte_carlo_percentiles(run):
+        objective = Objective.of(row)
+        # the bank angle at tf tells how far a draw is from the wings-level end the reference asks for
+        bank = "" if objective.state == "phi" else (f", phi(tf) p5 {_deg(row['phi_tf_p5_deg'])} "
+                                                     f"p95 {_deg(row['phi_tf_p95_deg'])} deg")
         lines.append(f"  Monte Carlo case {row['case']}, {row['formulation']}: {row['flown']} of {row['draws']} draws "
-                     f"flown, psi(tf) p5 {_deg(row['psi_tf_p5_deg'])} p50 {_deg(row['psi_tf_p50_deg'])} "
-                     f"p95 {_deg(row['psi_tf_p95_deg'])}, phi(tf) p5 {_deg(row['phi_tf_p5_deg'])} "
-                     f"p95 {_deg(row['phi_tf_p95_deg'])}")
+                     f"flown, {_objective_spread(row, objective)}{bank}")
     lines.append(f"  wrote {run.folder} (cases.csv, summary.json, figures, one run folder per case in cases/)")
     return lines
 

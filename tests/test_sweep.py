@@ -253,22 +253,39 @@ def test_an_existing_scheduler_runs_the_cases(tmp_path):
     assert refused.returncode == 1 and "give one of the two" in error_lines(refused)[0]
 
 
-def test_a_sweep_reports_the_objective_asked_for(tmp_path, monkeypatch, capsys):
-    """Maximize phi(tf), no terminal condition, one LP case: cases.csv, --json, the table and the envelope's axis
-    say phi(tf) in deg as the case's run folder holds it, the heading columns beside it."""
-    from flightval import cli, sweep_plots
+def figures_of_a_rerun(path, out, monkeypatch):
+    """Rerun a finished sweep in this process (nothing to compute) and return its figures by name, unwritten."""
+    from flightval import cli, sweep
 
+    drawn = {}
+    monkeypatch.setattr(sweep, "write_figures", lambda folder, stage, figures: drawn.update(figures) or [])
+    assert cli.main(["sweep", str(path), "--out", str(out)]) == 0
+    return drawn
+
+
+@pytest.fixture(scope="module")
+def phi_sweep(tmp_path_factory):
+    """Maximize phi(tf), no terminal condition, one LP case with three Monte Carlo draws: (sweep file, folder,
+    the run's --json)."""
+    folder = tmp_path_factory.mktemp("phi")
     text = load_scenario().with_overrides(final_time_s=1.0, samples=50).to_toml()
     for condition in ("phi_deg = 0.0", "p_deg_s = 0.0", "r_deg_s = 0.0"):
         text = text.replace(condition, "")
     text = text.replace('sense = "minimize"', 'sense = "maximize"', 1).replace('state = "psi"', 'state = "phi"', 1)
-    (tmp_path / "phi.toml").write_text(text)
-    path, out = tmp_path / "phi-sweep.toml", tmp_path / "out"
+    (folder / "phi.toml").write_text(text)
+    path, out = folder / "phi-sweep.toml", folder / "out"
     path.write_text('scenario = "phi.toml"\nformulations = ["constraints"]\n\n[solver]\ntime_limit_s = 5.0\n\n'
-                    '[vary]\n"flight_condition.airspeed_mps" = [67.0]\n')
+                    '[vary]\n"flight_condition.airspeed_mps" = [67.0]\n' + MONTE_CARLO.format(seed=5))
     result = sweep(path, "--workers", 1, "--out", out, "--json")
     assert result.returncode == 0, result.stderr
-    (case,) = json.loads(result.stdout)["cases"]
+    return path, out, json.loads(result.stdout)
+
+
+def test_a_sweep_reports_the_objective_asked_for(phi_sweep, monkeypatch, capsys):
+    """cases.csv, --json, the table and the figures' axes say phi(tf) in deg as the case's run folder holds it,
+    the heading columns beside it; cases.csv's numbers read back as the very floats the run folder holds."""
+    path, out, data = phi_sweep
+    (case,) = data["cases"]
     (row,) = list(csv.DictReader((out / "cases.csv").open()))
     run_dir = out / row["folder"]
     optimized = json.loads((run_dir / "summary.json").read_text())["formulations"]["constraints"]
@@ -277,14 +294,52 @@ def test_a_sweep_reports_the_objective_asked_for(tmp_path, monkeypatch, capsys):
     for key, value in {**asked, "objective_value": optimized["objective_value"],
                        "objective_nonlinear": flown["objective_nonlinear"]}.items():
         assert case[key] == {"constraints": value}, key
-        assert row[f"constraints_{key}"] == (value if isinstance(value, str) else f"{value:.9g}"), key
-    assert optimized["objective_value"] > 0.0 and row["constraints_psi_tf_deg"] != ""
-    # read back (nothing to compute): the table and the envelope figure of the same sweep, drawn here
-    drawn = {}
-    monkeypatch.setattr(sweep_plots, "_save", lambda fig, folder, stem: drawn.setdefault(stem, fig) and [])
-    assert cli.main(["sweep", str(path), "--out", str(out)]) == 0
+        assert row[f"constraints_{key}"] == (value if isinstance(value, str) else repr(value)), key
+        assert isinstance(value, str) or float(row[f"constraints_{key}"]) == value, key
+    assert float(row["constraints_psi_tf_deg"]) == optimized["psi_tf_deg"]
+    assert optimized["objective_value"] > 0.0
+    # read back (nothing to compute): the table and the figures of the same sweep, drawn here
+    drawn = figures_of_a_rerun(path, out, monkeypatch)
     table = capsys.readouterr().out.splitlines()
     assert table[0].endswith("; phi(tf) deg, predicted / flown in JSBSim")
     assert table[2].split()[:4] == ["0", f"{optimized['objective_value']:.2f}", "/",
                                     f"{flown['objective_nonlinear']:.2f}"]
     assert drawn["envelope"].axes[0].get_ylabel() == "phi(tf) (deg), maximized"
+    assert drawn["monte_carlo"].axes[0].get_ylabel() == "phi(tf) (deg), maximized, flown in JSBSim"
+    (spread,) = [line for line in table if "Monte Carlo case 0" in line]
+    assert "phi(tf) p5 " in spread and spread.endswith(" deg") and "psi" not in spread
+
+
+def test_the_envelope_legend_tells_predicted_from_flown_by_line_style(phi_sweep, monkeypatch):
+    path, out, _ = phi_sweep
+    drawn = figures_of_a_rerun(path, out, monkeypatch)
+    formulations, styles = drawn["envelope"].legends
+    assert [text.get_text() for text in formulations.get_texts()] == ["constraints"]
+    assert [handle.get_linestyle() for handle in formulations.legend_handles] == ["None"]  # marker and colour only
+    assert [text.get_text() for text in styles.get_texts()] == ["predicted by the optimizer", "flown in JSBSim"]
+    assert [handle.get_linestyle() for handle in styles.legend_handles] == ["-", "--"]
+    lines = drawn["envelope"].axes[0].get_lines()
+    assert [line.get_linestyle() for line in lines] == ["-", "--"]  # the traces drawn as their entries say
+
+
+def test_monte_carlo_reports_the_objective_asked_for(phi_sweep):
+    """A maximized phi(tf): draws.csv has each flight's objective, the percentiles (CSV, summary.json) are those
+    of the draws' own phi(tf), read back as the floats computed, and differ from the heading's."""
+    _, out, _ = phi_sweep
+    rows = list(csv.DictReader((out / "draws.csv").open()))
+    assert len(rows) == 3
+    (mc_file,) = out.glob("cases/*/monte_carlo.json")
+    flights = [draw["flights"]["constraints"] for draw in json.loads(mc_file.read_text())["draws"]]
+    for row, flight in zip(rows, flights, strict=True):
+        assert (row["objective_state"], row["objective_sense"], row["objective_unit"]) == ("phi", "maximize", "deg")
+        assert row["status"] == "ok" and float(row["objective_nonlinear"]) == flight["objective_nonlinear"]
+        assert float(row["objective_nonlinear"]) == float(row["phi_tf_nonlinear_deg"])  # phi flown, in deg
+    phi = np.array([float(row["objective_nonlinear"]) for row in rows])
+    psi = np.array([float(row["psi_tf_nonlinear_deg"]) for row in rows])
+    assert len(set(phi)) == 3
+    (spread,) = csv.DictReader((out / "draws_percentiles.csv").open())
+    (summary,) = json.loads((out / "summary.json").read_text())["monte_carlo"]
+    assert (summary["objective_state"], summary["objective_sense"]) == ("phi", "maximize")
+    for p in (5, 25, 50, 75, 95):
+        assert float(spread[f"objective_p{p}"]) == summary[f"objective_p{p}"] == float(np.percentile(phi, p))
+        assert summary[f"psi_tf_p{p}_deg"] == float(np.percentile(psi, p)) != summary[f"objective_p{p}"]
