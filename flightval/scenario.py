@@ -42,8 +42,9 @@ if TYPE_CHECKING:
 SHIPPED_SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 REFERENCE_SCENARIO = "reference"
 
-#: States a terminal condition or the objective may name, with the unit
-#: suffix their values carry in a scenario file.
+#: States trim and linearize know, with the unit suffix their values carry in a
+#: scenario file; a terminal condition or the objective may name only those of
+#: the lateral problem (:data:`flightval.objective.OBJECTIVE_STATES`).
 STATE_UNITS = {
     "beta": "deg", "p": "deg_s", "r": "deg_s", "phi": "deg", "psi": "deg",
     "airspeed": "mps", "alpha": "deg", "q": "deg_s", "theta": "deg", "altitude": "m",
@@ -586,11 +587,19 @@ def _build(top: Table) -> Scenario:
 def _objective_state(t: Table) -> str:
     """``state`` of the [objective] table: a state of the lateral model, the only one optimize solves."""
     state = t.data["state"]
-    if state in STATE_UNITS and state not in OBJECTIVE_STATES:
-        # a terminal condition may name it, the model the objective is built on has no such state
-        raise Invalid(f"{t.where('state')}: {state} is not a state of the lateral problem optimize solves; "
-                      f"it must be {one_of(OBJECTIVE_STATES)}")
+    _refuse_longitudinal(t.where("state"), state)
     return t.choice("state", OBJECTIVE_STATES)
+
+
+def _refuse_longitudinal(where: str, state) -> None:
+    """Refuse a state trim and linearize know but the lateral problem optimize solves has not (``altitude``).
+
+    Refused when the scenario is read, naming the key: the problem would
+    otherwise fail later on a model without that state, naming neither.
+    """
+    if state in STATE_UNITS and state not in OBJECTIVE_STATES:
+        raise Invalid(f"{where}: {state} is not a state of the lateral problem optimize solves; "
+                      f"it must be {one_of(OBJECTIVE_STATES)}")
 
 
 def _control(t: Table) -> ControlLimits:
@@ -652,8 +661,9 @@ def _terminal(data) -> dict[str, float]:
         where = f"terminal.{key}"
         # state names hold no underscore, so the first one starts the unit suffix
         state, _, unit = key.partition("_")
+        _refuse_longitudinal(where, state)
         if state not in STATE_UNITS:
-            examples = ", ".join(f"{s}_{u}" for s, u in STATE_UNITS.items())
+            examples = ", ".join(f"{s}_{STATE_UNITS[s]}" for s in OBJECTIVE_STATES)
             raise Invalid(f"unknown key '{where}': '{state}' is not a state (known: {examples})")
         expected = STATE_UNITS[state]
         if unit != expected:

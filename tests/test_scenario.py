@@ -90,7 +90,7 @@ def test_round_trip_is_exact_for_awkward_values(tmp_path):
         ("limit_deg = [-45.0, 45.0]", "limit_deg = [-36.8, 0.7]"),
         ("position_limit_deg = [-2.0, 2.0]", "position_limit_deg = [-22.9, 12.0]"),
         ("normal_load_factor_g = \"trim\"", "normal_load_factor_g = 1.25"),
-        ("p_deg_s = 0.0\nr_deg_s = 0.0", "p_deg_s = 18.4\naltitude_m = 2450.5\nairspeed_mps = 66"),
+        ("p_deg_s = 0.0\nr_deg_s = 0.0", "p_deg_s = 18.4\nr_deg_s = -22.9\npsi_deg = 12"),
         ('state = "psi"', 'state = "beta"'),
         ('sense = "minimize"', 'sense = "maximize"'),
         ('description = "The reference', 'description = "quote \\" backslash \\\\ tab \\t \\u00e9 The reference'),
@@ -98,7 +98,7 @@ def test_round_trip_is_exact_for_awkward_values(tmp_path):
     first = load_scenario(write(tmp_path, text, "awkward.toml"))
     assert first.controls["roll_angle"].min_rad == math.radians(-36.8)
     assert first.fixed_commands.normal_load_factor_g == 1.25
-    assert first.terminal == {"phi": 0.0, "p": math.radians(18.4), "altitude": 2450.5, "airspeed": 66.0}
+    assert first.terminal == {"phi": 0.0, "p": math.radians(18.4), "r": math.radians(-22.9), "psi": math.radians(12)}
     assert first.description.startswith('quote " backslash \\ tab \t é')
     written = first.to_toml()
     assert load_scenario(write(tmp_path, written, "again.toml")) == first
@@ -272,6 +272,13 @@ BAD_INPUTS = {
     "unknown terminal state": (
         [("phi_deg = 0.0", "gamma_deg = 0.0")],
         "unknown key 'terminal.gamma_deg': 'gamma' is not a state (known: beta_deg, p_deg_s,"),
+    "terminal altitude, a state the lateral problem has not": (
+        [("r_deg_s = 0.0", "r_deg_s = 0.0\naltitude_m = 2400.0")],
+        'terminal.altitude_m: altitude is not a state of the lateral problem optimize solves; it must be "beta", '
+        '"p", "r", "phi" or "psi"'),
+    "terminal longitudinal state without its unit": (
+        [("r_deg_s = 0.0", "r_deg_s = 0.0\ntheta = 2.0")],
+        "terminal.theta: theta is not a state of the lateral problem optimize solves; it must be"),
     "wrong terminal unit suffix": (
         [("phi_deg = 0.0", "phi_rad = 0.0")],
         "terminal.phi_rad: unit suffix '_rad' for phi; write phi_deg"),
