@@ -22,7 +22,7 @@ class SolverOptions:
     ``time_limit_s`` is a MILP's (heuristic, branch and bound, polish),
     ``lp_time_limit_s`` the LP formulation's. ``encoding`` names how the
     disjunctions become rows (``"big-m"`` or ``"hull"``, see
-    :mod:`flightval.actuator_logic`). ``lp_method`` is HiGHS's ``solver``
+    :mod:`flightval.transcription.encoders`). ``lp_method`` is HiGHS's ``solver``
     option for LPs (``"choose"``: its dual simplex; ``"ipm"``: interior point).
     ``heuristic_share`` is the share of a MILP's time (after its
     transcription) that the pattern heuristic gets before branch and bound
