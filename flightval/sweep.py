@@ -924,7 +924,8 @@ def write_outputs(run: SweepRun) -> None:
                          "to the left is negative",
                   "objective": "objective_*: the objective each case asked for (objective_state, objective_sense) "
                                "and its state at tf, in objective_unit: objective_p<k> are the percentiles of "
-                               "draws.csv's objective_nonlinear", "threads": f"every case ran {CASE_THREADS} HiGHS thread",
+                               "draws.csv's objective_nonlinear",
+                  "threads": f"every case ran {CASE_THREADS} HiGHS thread",
                   "tasks": "task_time_s: on the worker; wall_time_s: from submission to the result on the client, "
                            "queueing behind other tasks included; attempts: 2 when the first one failed"}})
 

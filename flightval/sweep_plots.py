@@ -18,7 +18,8 @@ from flightval.formulations import formulation
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 #: The envelope's two line styles: what the optimizer predicted and what JSBSim flew, by cases.csv's column.
-ENVELOPE_STYLES = (("objective_value", "-", "predicted by the optimizer"), ("objective_nonlinear", "--", "flown in JSBSim"))
+ENVELOPE_STYLES = (("objective_value", "-", "predicted by the optimizer"),
+                   ("objective_nonlinear", "--", "flown in JSBSim"))
 
 
 def axis_value(value) -> float | None:
