@@ -313,6 +313,10 @@ def refined_run(tmp_path_factory):
 
 @pytest.mark.parametrize("formulation", ["constraints", "mld-paper"])
 def test_refinement_converges_and_flies_the_prediction(refined_run, formulation):
+    """Every iteration of this run ends on a command and flies it, so each is checked: its step within its
+    radius, accepted exactly when not rejected and only when it flew the objective at least as far as the best
+    before it; the refinement stops at the first accepted iteration whose flight agrees with its prediction
+    within TOLERANCE, measured here from the rows, and keeps it."""
     result = refined_run[formulation]
     before = abs(result["psi_tf_deg"] - result["psi_tf_nonlinear_deg"])
     after = abs(result["psi_tf_refined_deg"] - result["psi_tf_refined_nonlinear_deg"])
@@ -320,18 +324,19 @@ def test_refinement_converges_and_flies_the_prediction(refined_run, formulation)
     assert after <= TOLERANCE and after < before
     assert result["psi_tf_refined_nonlinear_deg"] <= result["psi_tf_nonlinear_deg"]  # turns at least as far left
     rows = read_refinement(refined_run["run_dir"], formulation)
-    kept = next(row for row in rows if row["kept"])
-    assert kept["accepted"] and kept["psi_tf_flown_deg"] == pytest.approx(result["psi_tf_refined_nonlinear_deg"])
-    best = rows[0]["psi_tf_flown_deg"]
-    for row in rows[1:]:
-        if row["psi_tf_flown_deg"] is None:  # no command within the iteration's time, or it left the envelope
-            assert not row["accepted"]
-            continue
-        assert row["step_deg"] <= row["radius_deg"] * (1 + 1e-9)
-        assert row["accepted"] == (row["rejected"] is None)
-        if row["accepted"]:
-            assert row["psi_tf_flown_deg"] <= best  # accepted only when it flew at least as far
-            best = row["psi_tf_flown_deg"]
+    refined = rows[1:]
+    assert len(refined) == result["refine_iterations"] >= 1
+    assert all(row["psi_tf_flown_deg"] is not None and row["objective_flown_deg"] is not None for row in refined)
+    assert all(row["step_deg"] <= row["radius_deg"] * (1 + 1e-9) for row in refined)
+    assert all(row["accepted"] == (row["rejected"] is None) for row in refined)
+    accepted = [row for row in rows if row["accepted"]]  # iteration 0, the open loop, is the first best
+    flown = [row["objective_flown_deg"] for row in accepted]
+    assert len(accepted) >= 2 and all(later <= earlier for earlier, later in zip(flown, flown[1:]))
+    agreement = [abs(row["objective_predicted_deg"] - row["objective_flown_deg"]) for row in accepted[1:]]
+    assert agreement[-1] <= TOLERANCE and all(earlier > TOLERANCE for earlier in agreement[:-1])
+    (kept,) = [row for row in rows if row["kept"]]
+    assert kept is accepted[-1] is rows[-1]  # converged: the last iteration, no further one run
+    assert kept["psi_tf_flown_deg"] == pytest.approx(result["psi_tf_refined_nonlinear_deg"])
 
 
 def test_validate_flies_the_refined_command_as_refinement_did(refined_run):

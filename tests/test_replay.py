@@ -20,6 +20,7 @@ import pytest
 from flightval import cli, plots
 from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
+from flightval.formulations import expand
 from flightval.optimize import run_optimize
 from flightval.scenario import Scenario, load_scenario
 from flightval.runfolder import newest_run_folder, read_run, read_time_history
@@ -46,7 +47,10 @@ def runs(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def validation(runs):
-    return validate_run(newest_run_folder(runs))
+    """Both formulations of :func:`runs` flown: every loop over ``results`` below runs over both."""
+    validated = validate_run(newest_run_folder(runs))
+    assert list(validated.results) == expand(["constraints", "mld"])
+    return validated
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ import pytest
 from flightval import runfolder
 from flightval.actuator_logic import simulate
 from flightval.errors import FlightvalError
+from flightval.formulations import expand
 from flightval.logics.exact import MARGINS
 from flightval.optimize import run_optimize
 from flightval.runfolder import TimeHistory, read_run, read_time_history, write_time_history
@@ -31,9 +32,12 @@ SHORT = dict(final_time_s=1.0, samples=50, time_limit_s=10.0)
 
 @pytest.fixture(scope="module")
 def optimized(tmp_path_factory):
-    """The run as optimize returned it (in memory) and its folder, before validate adds to it."""
+    """The run as optimize returned it (in memory) and its folder, before validate adds to it; every formulation
+    solved, so that every loop over its results below runs over all of them."""
     scenario = load_scenario().with_overrides(**SHORT)
-    return run_optimize(scenario, ["all"], out=tmp_path_factory.mktemp("runs"), progress=False)
+    run = run_optimize(scenario, ["all"], out=tmp_path_factory.mktemp("runs"), progress=False)
+    assert list(run.results) == expand(["all"]) and all(r.solve.has_solution for r in run.results.values())
+    return run
 
 
 def _cli(*args):
