@@ -322,8 +322,9 @@ def test_single_aileron_optimizes_and_flies(tmp_path):
     lp, mld = out["constraints"], out["mld-paper"]
     assert lp["status"] == "optimal"
     assert lp["psi_tf_deg"] < -1.0  # a turn to the left
-    # the LP's optimum is feasible for the MLD problem (nothing saturates), so MLD can only turn further
-    assert mld["psi_tf_deg"] <= lp["psi_tf_deg"] + 1e-9
+    # the servo slowed to +-10 deg/s: the LP keeps the aileron's rate inside it, the MLD lets the aileron slew at
+    # it, which turns further (measured: -4.108 against -4.095 deg, found by the heuristic in 3 s of its 10 s)
+    assert mld["psi_tf_deg"] < lp["psi_tf_deg"] - 0.005
     assert mld["psi_tf_simulated_deg"] == pytest.approx(mld["psi_tf_deg"], abs=1e-6)
     # flown in JSBSim, each command turns the aircraft as the linear model predicted, within 10 %
     for row in (lp, mld):

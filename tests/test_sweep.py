@@ -94,8 +94,12 @@ def test_tiny_sweep_writes_each_case_as_its_run_folder_says(tiny):
             assert (run_dir / f"{name}.csv").is_file() and (run_dir / f"{name}_nonlinear.csv").is_file()
     lp = [case["psi_tf_deg"]["constraints"] for case in data["cases"]]
     assert lp[1] < lp[0] < 0.0  # a wider jam relaxes the LP: a larger turn to the left
-    for case in data["cases"]:  # the MILP starts from the LP's optimum and never ends worse
-        assert case["psi_tf_deg"]["mld-paper"] <= case["psi_tf_deg"]["constraints"] + 1e-9
+    # what the logic buys (measured: -0.0530 against the LP's -0.0432 deg at +-1 deg, -0.16546 deg both at
+    # +-5 deg): with the tight jam the left aileron rests on its stop while the right one keeps moving, which
+    # the LP may not do; in 1 s the wide jam is not reached, and the MILP finds no turn the LP lacks
+    tight, wide = ({name: case["psi_tf_deg"][name] for name in ("constraints", "mld-paper")} for case in data["cases"])
+    assert tight["mld-paper"] < tight["constraints"] - 0.005
+    assert wide["mld-paper"] == pytest.approx(wide["constraints"], abs=1e-6)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["cases"]["computed"] == 2 and summary["cases"]["reused"] == []
     tasks = summary["tasks"]
@@ -264,17 +268,13 @@ def figures_of_a_rerun(path, out, monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def phi_sweep(tmp_path_factory):
+def phi_sweep(tmp_path_factory, objective_scenario):
     """Maximize phi(tf), no terminal condition, one LP case with three Monte Carlo draws: (sweep file, folder,
     the run's --json)."""
     folder = tmp_path_factory.mktemp("phi")
-    text = load_scenario().with_overrides(final_time_s=1.0, samples=50).to_toml()
-    for condition in ("phi_deg = 0.0", "p_deg_s = 0.0", "r_deg_s = 0.0"):
-        text = text.replace(condition, "")
-    text = text.replace('sense = "minimize"', 'sense = "maximize"', 1).replace('state = "psi"', 'state = "phi"', 1)
-    (folder / "phi.toml").write_text(text)
+    scenario = objective_scenario(folder, "phi", "maximize")
     path, out = folder / "phi-sweep.toml", folder / "out"
-    path.write_text('scenario = "phi.toml"\nformulations = ["constraints"]\n\n[solver]\ntime_limit_s = 5.0\n\n'
+    path.write_text(f'scenario = "{scenario.name}"\nformulations = ["constraints"]\n\n[solver]\ntime_limit_s = 5.0\n\n'
                     '[vary]\n"flight_condition.airspeed_mps" = [67.0]\n' + MONTE_CARLO.format(seed=5))
     result = sweep(path, "--workers", 1, "--out", out, "--json")
     assert result.returncode == 0, result.stderr
