@@ -4,6 +4,7 @@ import tempfile
 import pytest
 
 from flightval.aircraft import Simulation, load_spec
+from flightval.scenario import load_scenario
 from flightval.trim import apply_trim, trim
 
 from toy_problems import faulted_toy, lp_optimum_of
@@ -66,3 +67,31 @@ def faulted():
 def faulted_lp_optimum(faulted):
     """The ``constraints`` optimum of :func:`faulted`: (states, control)."""
     return lp_optimum_of(faulted)
+
+
+@pytest.fixture(scope="module")
+def short_scenario(request, tmp_path_factory):
+    """The reference scenario with the test module's ``SHORT`` overrides (keywords of
+    :meth:`~flightval.scenario.Scenario.with_overrides`) as a scenario file, one per module."""
+    path = tmp_path_factory.mktemp("scenario") / "short.toml"
+    path.write_text(load_scenario().with_overrides(**request.module.SHORT).to_toml())
+    return path
+
+
+def _objective_scenario(folder, state: str, sense: str):
+    """The reference scenario over 1 s (50 samples, blocks of 5), no terminal condition, the objective ``sense``
+    ``state``(tf), written into ``folder``; returns its path."""
+    text = load_scenario().with_overrides(final_time_s=1.0, samples=50, binary_block_samples=5).to_toml()
+    for condition in ("phi_deg = 0.0", "p_deg_s = 0.0", "r_deg_s = 0.0"):
+        assert condition in text
+        text = text.replace(condition, "")
+    text = text.replace('sense = "minimize"', f'sense = "{sense}"', 1).replace('state = "psi"', f'state = "{state}"', 1)
+    path = folder / f"{sense}-{state}.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="session")
+def objective_scenario():
+    """:func:`_objective_scenario`: (folder, state, sense) -> the path of a short scenario with that objective."""
+    return _objective_scenario

@@ -65,13 +65,6 @@ def digests(folder: Path) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def short_scenario(tmp_path_factory):
-    path = tmp_path_factory.mktemp("scenario") / "short.toml"
-    path.write_text(load_scenario().with_overrides(**SHORT).to_toml())
-    return path
-
-
-@pytest.fixture(scope="module")
 def unvalidated(tmp_path_factory, short_scenario):
     """A complete optimize run folder, not validated yet; tests work on copies."""
     run = run_optimize(load_scenario(short_scenario), ["constraints"], out=tmp_path_factory.mktemp("runs"),

@@ -115,13 +115,6 @@ def summary_of(stopped: Stopped) -> tuple[Path, dict]:
     return run_dir, json.loads((run_dir / "summary.json").read_text())
 
 
-@pytest.fixture(scope="module")
-def short_scenario(tmp_path_factory):
-    path = tmp_path_factory.mktemp("scenario") / "short.toml"
-    path.write_text(load_scenario().with_overrides(**SHORT).to_toml())
-    return path
-
-
 # --- optimize, interrupted at three moments -------------------------------------------------
 
 def test_ctrl_c_during_the_lp_keeps_the_inputs_marks_the_run_and_validate_refuses_it(tmp_path):

@@ -33,18 +33,6 @@ def no_figures(monkeypatch):
         monkeypatch.setattr(plots, name, lambda *args, **kwargs: {})
 
 
-def short_scenario(folder: Path, state: str, sense: str) -> Path:
-    """The reference scenario over 1 s (50 samples), no terminal condition, the objective ``sense`` ``state``(tf)."""
-    text = load_scenario().with_overrides(final_time_s=1.0, samples=50, binary_block_samples=5).to_toml()
-    for condition in ("phi_deg = 0.0", "p_deg_s = 0.0", "r_deg_s = 0.0"):
-        assert condition in text
-        text = text.replace(condition, "")
-    text = text.replace('sense = "minimize"', f'sense = "{sense}"', 1).replace('state = "psi"', f'state = "{state}"', 1)
-    path = folder / f"{sense}-{state}.toml"
-    path.write_text(text)
-    return path
-
-
 def last_row(path: Path, column: str) -> float:
     """The value of ``column`` in the last row of the CSV at ``path``, in the CSV's unit."""
     with path.open(newline="") as f:
@@ -58,9 +46,10 @@ def close(first: float, second: float) -> bool:
 
 @pytest.mark.parametrize("sense", SENSES)
 @pytest.mark.parametrize("state", OBJECTIVE_STATES)
-def test_the_objective_asked_for_is_reported_in_its_unit_and_sense(tmp_path, capsys, state, sense):
+def test_the_objective_asked_for_is_reported_in_its_unit_and_sense(objective_scenario, tmp_path, capsys, state, sense):
     objective = Objective(sense, state)
-    status = cli.main(["optimize", "--scenario", str(short_scenario(tmp_path, state, sense)), "--formulation", "all",
+    path = objective_scenario(tmp_path, state, sense)
+    status = cli.main(["optimize", "--scenario", str(path), "--formulation", "all",
                        "--work-limit", WORK_LIMIT, "--out", str(tmp_path / "runs"), "--quiet"])
     table = capsys.readouterr().out
     assert status == 0, table
@@ -89,8 +78,8 @@ def test_the_objective_asked_for_is_reported_in_its_unit_and_sense(tmp_path, cap
             assert entry["psi_tf_deg"] == pytest.approx(value, abs=1e-9)
 
 
-def test_optimize_json_has_the_objective_beside_the_heading(tmp_path, capsys):
-    status = cli.main(["optimize", "--scenario", str(short_scenario(tmp_path, "phi", "maximize")), "--formulation",
+def test_optimize_json_has_the_objective_beside_the_heading(objective_scenario, tmp_path, capsys):
+    status = cli.main(["optimize", "--scenario", str(objective_scenario(tmp_path, "phi", "maximize")), "--formulation",
                        "constraints", "--out", str(tmp_path / "runs"), "--quiet", "--json"])
     printed = json.loads(capsys.readouterr().out)
     assert status == 0, printed["errors"]
@@ -103,8 +92,9 @@ def test_optimize_json_has_the_objective_beside_the_heading(tmp_path, capsys):
     assert lp["psi_tf_deg"] is not None and lp["psi_tf_nonlinear_deg"] is not None
 
 
-def test_an_objective_on_a_longitudinal_state_is_refused_when_the_scenario_is_read(tmp_path, capsys):
-    path = short_scenario(tmp_path, "altitude", "maximize")
+def test_an_objective_on_a_longitudinal_state_is_refused_when_the_scenario_is_read(objective_scenario, tmp_path,
+                                                                                    capsys):
+    path = objective_scenario(tmp_path, "altitude", "maximize")
     status = cli.main(["optimize", "--scenario", str(path), "--out", str(tmp_path / "runs")])
     out, err = capsys.readouterr()
     assert status == 1 and out == ""
@@ -114,10 +104,10 @@ def test_an_objective_on_a_longitudinal_state_is_refused_when_the_scenario_is_re
     assert not (tmp_path / "runs").exists()
 
 
-def test_progress_lines_print_the_objective_as_asked(tmp_path, capsys):
+def test_progress_lines_print_the_objective_as_asked(objective_scenario, tmp_path, capsys):
     """Maximize phi(tf): the heuristic's improvements and branch and bound's incumbent and bound are printed as
     phi(tf) in deg (positive, rising), not as the minimized -phi(tf)."""
-    status = cli.main(["optimize", "--scenario", str(short_scenario(tmp_path, "phi", "maximize")), "--formulation",
+    status = cli.main(["optimize", "--scenario", str(objective_scenario(tmp_path, "phi", "maximize")), "--formulation",
                        "mld-paper", "--work-limit", WORK_LIMIT, "--out", str(tmp_path / "runs"), "--no-validate"])
     out, err = capsys.readouterr()
     assert status == 0, err
@@ -131,9 +121,9 @@ def test_progress_lines_print_the_objective_as_asked(tmp_path, capsys):
     assert stream.getvalue().split()[3:7] == ["incumbent", "30.000", "bound", "31.000"]
 
 
-def test_the_attitude_figure_draws_and_names_the_objective(tmp_path):
+def test_the_attitude_figure_draws_and_names_the_objective(objective_scenario, tmp_path):
     """A p(tf) objective: its state gets a panel of its own (the attitude has none), named with the sense."""
-    scenario = load_scenario(short_scenario(tmp_path, "p", "maximize"))
+    scenario = load_scenario(objective_scenario(tmp_path, "p", "maximize"))
     time = np.linspace(0.0, 1.0, 51)
     history = {"time": time, "roll_angle_cmd": 0.1 * time, "aileron_left_position": 0.0 * time,
                "aileron_left_rate": 0.0 * time, **{state: 0.01 * time for state in OBJECTIVE_STATES}}

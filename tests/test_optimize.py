@@ -19,13 +19,7 @@ from flightval.scenario import load_scenario
 from flightval.options import SolverOptions
 from flightval.solve import solve
 
-import toy_problems
 from toy_problems import DEG, WN, ZETA, toy_problem
-
-
-@pytest.fixture(scope="module")
-def faulted_toy():
-    return toy_problems.faulted_toy()
 
 
 def _solve(problem, formulation, **kwargs):
@@ -35,9 +29,9 @@ def _solve(problem, formulation, **kwargs):
     return tr, result
 
 
-def test_mld_beats_constraints_when_one_actuator_is_faulted(faulted_toy):
-    tr_lp, lp = _solve(faulted_toy, "constraints")
-    tr_mld, mld = _solve(faulted_toy, "mld-paper")
+def test_mld_beats_constraints_when_one_actuator_is_faulted(faulted):
+    tr_lp, lp = _solve(faulted, "constraints")
+    tr_mld, mld = _solve(faulted, "mld-paper")
     X_lp, _, _ = tr_lp.unpack(lp.z)
     X, U, modes = tr_mld.unpack(mld.z)
     # LP: same command, same dynamics, so the healthy servo is held to the faulted one's +-2 deg
@@ -50,25 +44,25 @@ def test_mld_beats_constraints_when_one_actuator_is_faulted(faulted_toy):
     assert "upper_position" in modes["faulted"]["mode"]
 
 
-def test_every_big_m_is_valid_scaling_it_by_ten_keeps_the_optimum(faulted_toy):
-    _, base = _solve(faulted_toy, "mld-paper")
-    _, scaled = _solve(faulted_toy, "mld-paper", m_scale=10.0)
-    _, per_sample = _solve(faulted_toy, "mld-paper", per_sample_bounds=True)
+def test_every_big_m_is_valid_scaling_it_by_ten_keeps_the_optimum(faulted):
+    _, base = _solve(faulted, "mld-paper")
+    _, scaled = _solve(faulted, "mld-paper", m_scale=10.0)
+    _, per_sample = _solve(faulted, "mld-paper", per_sample_bounds=True)
     assert scaled.objective == pytest.approx(base.objective, rel=1e-6)
     assert per_sample.objective == pytest.approx(base.objective, rel=1e-6)
 
 
 @pytest.mark.parametrize("formulation", ["mld-paper", "mld-exact"])
-def test_every_tightening_keeps_the_optimum(faulted_toy, formulation):
-    _, base = _solve(faulted_toy, formulation)
+def test_every_tightening_keeps_the_optimum(faulted, formulation):
+    _, base = _solve(faulted, formulation)
     for options in ({"per_sample_bounds": True}, {"valid_inequalities": True},
                     {"per_sample_bounds": True, "valid_inequalities": True}, {"m_scale": 10.0},
                     {"encoding": "hull"}, {"encoding": "hull", "hull_dynamics": True, "per_sample_bounds": False},
                     {"encoding": "hull", "hull_dynamics": True, "valid_inequalities": True}):
-        tr, tight = _solve(faulted_toy, formulation, **options)
+        tr, tight = _solve(faulted, formulation, **options)
         assert tight.objective == pytest.approx(base.objective, rel=1e-6), options
         if options.get("valid_inequalities"):
-            assert tr.stats["valid_inequality_rows"] == 2 * 2 * faulted_toy.samples
+            assert tr.stats["valid_inequality_rows"] == 2 * 2 * faulted.samples
 
 
 def test_each_mode_of_algorithm_1_holds_its_condition_and_successor():
@@ -249,26 +243,26 @@ def test_casadi_with_no_time_for_branch_and_bound_answers_with_the_heuristics_po
 
 
 @pytest.mark.parametrize("formulation", ["mld-paper", "mld-exact"])
-def test_hull_relaxation_is_at_least_as_tight_as_big_m(faulted_toy, formulation):
+def test_hull_relaxation_is_at_least_as_tight_as_big_m(faulted, formulation):
     """The hull of a disjunction lies inside every big-M relaxation of it; the basic step tightens it further."""
     def relaxed(**options):
-        tr = transcribe(faulted_toy, formulation, per_sample_bounds=True, **options)
+        tr = transcribe(faulted, formulation, per_sample_bounds=True, **options)
         result = solve(dataclasses.replace(tr, integer=np.zeros_like(tr.integer)), "highspy", SolverOptions(60))
         assert result.status == "optimal"
         return result.objective  # maximizing: the objective is -y, so a larger value is a tighter bound
 
     big_m, hull, hull_dynamics = relaxed(), relaxed(encoding="hull"), relaxed(encoding="hull", hull_dynamics=True)
-    _, integral = _solve(faulted_toy, formulation)
+    _, integral = _solve(faulted, formulation)
     assert big_m - 1e-6 <= hull <= hull_dynamics + 1e-6 <= integral.objective + 2e-6
     assert hull_dynamics > big_m + 1e-3  # strictly tighter here, or the encoding would be pointless
 
 
-def test_hull_mip_start_from_a_solution_is_feasible(faulted_toy):
+def test_hull_mip_start_from_a_solution_is_feasible(faulted):
     """mip_start fills every disaggregated copy: the point satisfies all rows of the hull encoding."""
-    tr_m, solved = _solve(faulted_toy, "mld-paper")
+    tr_m, solved = _solve(faulted, "mld-paper")
     X, U, modes = tr_m.unpack(solved.z)
-    tr = transcribe(faulted_toy, "mld-paper", encoding="hull", hull_dynamics=True)
-    L = faulted_toy.block_samples
+    tr = transcribe(faulted, "mld-paper", encoding="hull", hull_dynamics=True)
+    L = faulted.block_samples
     z = tr.mip_start(X, U, {n: {g: m[::L] for g, m in gs.items()} for n, gs in modes.items()})
     assert tr.stats["hull_copies"] > 0 and len(z) == tr.A.shape[1]
     rows = tr.A @ z
@@ -276,9 +270,9 @@ def test_hull_mip_start_from_a_solution_is_feasible(faulted_toy):
     assert np.all(z >= tr.col_lower - 1e-9) and np.all(z <= tr.col_upper + 1e-9)
 
 
-def test_unknown_encoding_is_refused(faulted_toy):
+def test_unknown_encoding_is_refused(faulted):
     with pytest.raises(FlightvalError, match="unknown encoding 'sos1'"):
-        transcribe(faulted_toy, "mld-paper", encoding="sos1")
+        transcribe(faulted, "mld-paper", encoding="sos1")
 
 
 def test_scenario_encoding_reaches_the_transcription(tmp_path):
@@ -298,9 +292,9 @@ def test_scenario_encoding_reaches_the_transcription(tmp_path):
     assert summary["formulations"]["mld-paper"]["size"]["encoding"] == "hull"
 
 
-def test_one_process_may_solve_with_different_thread_counts(faulted_toy):
+def test_one_process_may_solve_with_different_thread_counts(faulted):
     """HiGHS fixes its thread count at its first run in a process; a later count must still solve."""
-    tr = transcribe(faulted_toy, "constraints")
+    tr = transcribe(faulted, "constraints")
     results = [solve(tr, "highspy", SolverOptions(time_limit_s=30, threads=threads)) for threads in (1, 2, 1)]
     assert [r.status for r in results] == ["optimal"] * 3
     assert results[1].objective == pytest.approx(results[0].objective, rel=1e-9)

@@ -11,14 +11,8 @@ from flightval.problem import transcribe
 from flightval.solve import (FEASIBILITY_TOLERANCE, FixedBinaryLP, parse_highs_log, polish, solve,
                             write_highs_start)
 
-from toy_problems import faulted_toy
 
 OPTIONS = SolverOptions(time_limit_s=60, mip_gap=1e-9)
-
-
-@pytest.fixture(scope="module")
-def toy():
-    return faulted_toy()
 
 
 def _row_violation(tr, z):
@@ -32,13 +26,13 @@ def _cold(fixed):
                  SolverOptions(time_limit_s=60, threads=2))
 
 
-def test_fixed_binary_lp_warm_is_a_cold_solve_of_each_assignment_in_turn(toy):
-    tr = transcribe(toy, "mld-paper")
-    lp_tr = transcribe(toy, "constraints")
+def test_fixed_binary_lp_warm_is_a_cold_solve_of_each_assignment_in_turn(faulted):
+    tr = transcribe(faulted, "mld-paper")
+    lp_tr = transcribe(faulted, "constraints")
     lp_control = lp_tr.unpack(solve(lp_tr, "highspy", OPTIONS).z)[1]
     optimum = solve(tr, "highspy", OPTIONS)
     simulated = simulated_block_modes(tr, lp_control, "complement")
-    free = {name: {"mode": ["free"] * toy.blocks} for name in simulated}
+    free = {name: {"mode": ["free"] * faulted.blocks} for name in simulated}
     infeasible = simulated_block_modes(tr, lp_control, "complement")
     # at the start the faulted servo is at zero deflection, not at its lower stop
     infeasible["faulted"]["mode"][0] = "lower_position"
@@ -60,8 +54,8 @@ def test_fixed_binary_lp_warm_is_a_cold_solve_of_each_assignment_in_turn(toy):
 
 
 @pytest.fixture(scope="module")
-def exact_optimum(toy):
-    tr = transcribe(toy, "mld-exact")
+def exact_optimum(faulted):
+    tr = transcribe(faulted, "mld-exact")
     result = solve(tr, "highspy", OPTIONS)
     assert result.status == "optimal"
     return tr, result
@@ -96,8 +90,8 @@ def test_a_polish_without_time_keeps_the_mip_point(exact_optimum):
     assert np.array_equal(unfinished.z, nudged.z) and unfinished.objective == nudged.objective
 
 
-def test_casadi_solves_the_milp_to_the_optimum_highspy_finds(toy):
-    tr = transcribe(toy, "mld-paper")
+def test_casadi_solves_the_milp_to_the_optimum_highspy_finds(faulted):
+    tr = transcribe(faulted, "mld-paper")
     by_highspy, by_casadi = solve(tr, "highspy", OPTIONS), solve(tr, "casadi", OPTIONS)
     assert by_casadi.backend == "casadi" and by_casadi.status == "optimal" and by_casadi.has_solution
     assert by_casadi.objective == pytest.approx(by_highspy.objective, rel=1e-6)
@@ -107,9 +101,9 @@ def test_casadi_solves_the_milp_to_the_optimum_highspy_finds(toy):
     assert _row_violation(tr, by_casadi.z) <= FEASIBILITY_TOLERANCE
 
 
-def test_each_warm_solve_gets_its_own_time_limit(toy):
+def test_each_warm_solve_gets_its_own_time_limit(faulted):
     """HiGHS counts a model's time limit over all its runs; each re-solve must still get the limit it asks for."""
-    tr = transcribe(toy, "mld-paper")
+    tr = transcribe(faulted, "mld-paper")
     warm = FixedBinaryLP(tr, SolverOptions(time_limit_s=60))
     stop = {"faulted": {"mode": ["free", "upper_position", "upper_position", "free"]},
             "healthy": {"mode": ["free"] * 4}}
@@ -130,8 +124,8 @@ def _worse_point(tr):
 
 
 @pytest.mark.parametrize("backend", ["casadi", "highspy"])
-def test_both_backends_take_the_mip_start_report_it_feasible_and_end_at_least_there(toy, backend):
-    tr = transcribe(toy, "mld-paper")
+def test_both_backends_take_the_mip_start_report_it_feasible_and_end_at_least_there(faulted, backend):
+    tr = transcribe(faulted, "mld-paper")
     start = _worse_point(tr)
     optimum = solve(tr, "highspy", OPTIONS)
     assert optimum.objective < start.objective - 1e-3  # the start leaves room to improve
@@ -144,17 +138,17 @@ def test_both_backends_take_the_mip_start_report_it_feasible_and_end_at_least_th
     assert solve(tr, backend, OPTIONS).start_objective is None
 
 
-def test_highspy_reports_the_start_as_its_first_incumbent(toy):
+def test_highspy_reports_the_start_as_its_first_incumbent(faulted):
     """highspy's callbacks (CasADi's HiGHS calls nothing back: its log is shown, never read for a result)."""
-    tr = transcribe(toy, "mld-paper")
+    tr = transcribe(faulted, "mld-paper")
     start = _worse_point(tr)
     result = solve(tr, "highspy", OPTIONS, mip_start=start.z)
     assert result.history and result.history[0][1] == pytest.approx(start.objective, rel=1e-9)
 
 
 @pytest.mark.parametrize("backend", ["casadi", "highspy"])
-def test_a_start_is_reported_as_what_highs_made_of_its_binaries(toy, backend):
-    tr = transcribe(toy, "mld-paper")
+def test_a_start_is_reported_as_what_highs_made_of_its_binaries(faulted, backend):
+    tr = transcribe(faulted, "mld-paper")
     start = _worse_point(tr)
     moved = start.z.copy()
     moved[tr.u_index[3]] += 0.2  # breaks the dynamics rows: HiGHS completes the binaries by an LP
@@ -163,14 +157,14 @@ def test_a_start_is_reported_as_what_highs_made_of_its_binaries(toy, backend):
     assert repaired == pytest.approx(start.objective, rel=1e-9)
     # binaries no continuous point completes (the faulted servo on its stop at the first block): no start
     X, U, _ = tr.unpack(start.z)
-    stop = {name: {"mode": ["free"] * toy.blocks} for name in tr.d_index}
+    stop = {name: {"mode": ["free"] * faulted.blocks} for name in tr.d_index}
     stop["faulted"]["mode"][0] = "lower_position"
     assert solve(tr, backend, OPTIONS, mip_start=tr.mip_start(X, U, stop)).start_objective is None
 
 
 @pytest.mark.parametrize("backend", ["casadi", "highspy"])
-def test_highs_options_pass_through_both_backends(toy, backend):
-    tr = transcribe(toy, "mld-paper")
+def test_highs_options_pass_through_both_backends(faulted, backend):
+    tr = transcribe(faulted, "mld-paper")
     start = _worse_point(tr)
     # a time limit of zero, given as a HiGHS option, overrides the solve's own: HiGHS ends on the start
     stopped = solve(tr, backend, OPTIONS, mip_start=start.z, highs={"time_limit": 0.0})
@@ -178,8 +172,8 @@ def test_highs_options_pass_through_both_backends(toy, backend):
     assert stopped.message.endswith("ended on the MIP start")
 
 
-def test_the_start_file_is_read_back_as_what_was_written(toy, tmp_path):
-    tr = transcribe(toy, "mld-paper")
+def test_the_start_file_is_read_back_as_what_was_written(faulted, tmp_path):
+    tr = transcribe(faulted, "mld-paper")
     z = _worse_point(tr).z
     text = write_highs_start(tmp_path / "start.sol", z, tr).read_text().splitlines()
     assert text[:5] == ["Model status", "Optimal", "", "# Primal solution values", "Feasible"]
@@ -204,8 +198,8 @@ Src  Proc. InQueue |  Leaves   Expl. | BestBound       BestSol              Gap 
     assert parse_highs_log("MIP start solution is infeasible\n") == []
 
 
-def test_a_solve_shorter_than_the_setup_returns_the_start_without_branch_and_bound(toy):
-    tr = transcribe(toy, "mld-paper")
+def test_a_solve_shorter_than_the_setup_returns_the_start_without_branch_and_bound(faulted):
+    tr = transcribe(faulted, "mld-paper")
     start = _worse_point(tr)
     result = solve(tr, "highspy", OPTIONS, mip_start=start.z, setup_s=1e6)
     assert result.status == "time_limit" and result.has_solution and result.dual_bound is None
