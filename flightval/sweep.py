@@ -906,7 +906,7 @@ def write_outputs(run: SweepRun) -> None:
         nominal = {(i, name): f.get("objective_nonlinear") for i, r in run.records.items()
                    for name, f in r["formulations"].items()}
         figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label))
-    figures = write_figures(run.folder, "sweep", figures)
+    written = write_figures(run.folder, "sweep", figures)
     write_json(run.folder / "summary.json", {
         "sweep_dir": str(run.folder), "sweep": run.spec.to_dict(),
         "versions": {**versions(), "dask": importlib.metadata.version("dask"),
@@ -919,7 +919,7 @@ def write_outputs(run: SweepRun) -> None:
         "draws_failed": [{"case": d["case"], "draw": d["draw"], "error": d["error"]} for d in run.failed
                          if "draw" in d],
         "monte_carlo": percentiles, "tasks": run.tasks,
-        "figures": [p.name for p in figures],
+        "figures": [p.name for p in written],
         "notes": {"psi": "psi_tf_*_deg: heading change at tf; JSBSim heading is clockwise positive, so a turn "
                          "to the left is negative",
                   "objective": "objective_*: the objective each case asked for (objective_state, objective_sense) "
