@@ -1,4 +1,4 @@
-"""Actuator logic: the shared vocabulary of saturation as disjunctions, and the hybrid simulator.
+"""Actuator logic: the shared vocabulary of saturation as disjunctions, the exact rule, and the hybrid simulator.
 
 Per actuator and sample k the discrete model predicts, without saturation,
 position p~ = a_p' x_k + b_p' u_k and rate v~ = a_v' x_k + b_v' u_k. A
@@ -8,21 +8,19 @@ constraints); turning a disjunction into mixed-integer rows is a separate,
 swappable step, an encoder of :mod:`flightval.transcription.encoders`
 (docs/design.md, "Big-M from bounds, and the hull").
 
-The logics themselves are data, one module each in :mod:`flightval.logics`:
-the paper's Algorithm 1 (``ALGORITHM1``, ill posed: docs/design.md, "Why
-Algorithm 1 is ill posed") and the exact rule (``EXACT``). Their names stay
-importable from here. :func:`exact_successor` is the rule with exactly one
-successor for every state and input, which defines what the discrete
-actuator does (docs/design.md, "The exact discrete actuator rule"): the
-exact logic's regions (:func:`flightval.logics.exact.exact_regions`)
-evaluated with no margin, the same definition the MILP states with the
-margin δ (:class:`Margins`; docs/design.md, "The margin δ").
-:func:`simulate` applies it along a trajectory.
+The logics themselves are data, one module each in :mod:`flightval.logics`,
+which import this one and never the other way: the paper's Algorithm 1 and
+the exact rule's logic. What the discrete actuator does is defined here:
+:func:`exact_successor` is the rule with exactly one successor for every
+state and input (docs/design.md, "The exact discrete actuator rule"), the
+regions of :func:`exact_regions` evaluated with no margin, the same
+definition the exact logic's MILP states with the margin δ (:class:`Margins`;
+docs/design.md, "The margin δ"). :func:`simulate` applies it along a
+trajectory.
 """
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from typing import Callable
 
@@ -116,8 +114,32 @@ class Clip:
 
 
 @dataclass(frozen=True)
+class ModeSequences:
+    """Which of a logic's modes may follow a stop, and which slew at a rate limit, for the mode-sequence
+    cuts (:mod:`flightval.transcription.cuts`; docs/design.md, "Cuts on mode sequences").
+
+    ``stop`` is (group, lower stop's mode, upper stop's mode). ``after_lower``
+    (``after_upper``) are the modes of that group that may follow a block at
+    the lower (upper) stop besides the stop itself, the group's complement
+    mode written as None, and ``..._in_one_sample`` those that may follow it
+    only in a block of one sample. ``slewing`` is (group, the modes that hold
+    the rate at a limit), or None for a logic without rate modes;
+    ``slewing_allowed_in`` are the stop modes in which those stay allowed.
+    """
+
+    stop: tuple[str, str, str]
+    after_lower: tuple = ()
+    after_upper: tuple = ()
+    after_lower_in_one_sample: tuple = ()
+    after_upper_in_one_sample: tuple = ()
+    slewing: tuple[str, tuple[str, ...]] | None = None
+    slewing_allowed_in: tuple = ()
+
+
+@dataclass(frozen=True)
 class Logic:
-    """A way of stating an actuator's saturation as disjunctions (the encoding comes later).
+    """A way of stating an actuator's saturation as disjunctions (the encoding comes later): everything
+    the transcription, the simulator, the heuristic and the run folder need to know of it.
 
     ``groups`` names each disjunction and its modes; a group's first mode is
     the complement of the others (no binary of its own). ``aux`` are the
@@ -125,16 +147,25 @@ class Logic:
     v_next, aux, limits, margins)`` gives one list of disjuncts per group, in
     the order of ``groups`` and of each group's modes (``aux`` maps each
     auxiliary's name to its variable; ``margins`` are :class:`Margins`, which
-    a logic that is not exact ignores); ``successor(modes, p_pred, v_pred,
-    limits)`` gives (p+, v+) with ``modes`` one mode per group, and
-    ``rule_mode(modes)`` names them as the exact rule does (Algorithm 1's
-    mode names). ``rest_modes`` are the (group, mode) of the lower and the
-    upper stop, whose own condition on p~ a resting surface meets exactly;
-    empty for a logic without margins. ``near_surface_order`` gives per
-    group the order in which to prefer modes that a trajectory lies within
-    the margins of (the rule's choice where its regions meet); empty: the
-    saturated ones first. ``per_sample_bounds`` asks for
-    per-sample state bounds in the encoding by default.
+    a logic without margins ignores); ``successor(modes, p_pred, v_pred,
+    limits)`` gives (p+, v+) with ``modes`` one mode per group.
+
+    How a point carries to and from another logic: ``rule_mode(modes)``
+    names one sample's or block's modes as the exact rule does
+    (:data:`RULE_MODES`), and ``from_rule_modes(names)`` turns such names,
+    one per block, into this logic's modes per group and block. A pattern of
+    one logic is another's through these two.
+
+    ``margins`` are the margin δ the transcription states the regions with
+    unless told otherwise (``Margins()``: none). ``rest_modes`` are the
+    (group, mode) of the lower and the upper stop, whose own condition on p~
+    a resting surface meets exactly; empty for a logic without margins.
+    ``near_surface_order`` gives per group the order in which to prefer
+    modes that a trajectory lies within the margins of (the rule's choice
+    where its regions meet); empty: the saturated ones first.
+    ``per_sample_bounds`` asks for per-sample state bounds in the encoding by
+    default. ``mode_sequences`` says which cuts on mode sequences hold
+    (None: none are known).
     """
 
     name: str
@@ -143,14 +174,17 @@ class Logic:
     disjunctions: Callable[..., list[list[Disjunct]]]
     successor: Callable[[dict, float, float, Limits], tuple[float, float]]
     rule_mode: Callable[[dict], str]
+    from_rule_modes: Callable[[list[str]], dict[str, list[str]]]
     #: ((group, mode), (other group, its modes)): the mode may be taken only with one of those
     only_with: tuple = ()
+    margins: Margins = Margins()
     rest_modes: tuple = ()
     near_surface_order: tuple = ()
     per_sample_bounds: bool = False
     #: Whether every trajectory within the limits is one of the logic's with each group in its complement
     #: mode (Algorithm 1's ``free`` holds anywhere; the exact rule's ``core`` only a margin inside).
     complement_fits_within_limits: bool = False
+    mode_sequences: ModeSequences | None = None
 
     def valid_modes(self, p_pred: float, v_pred: float, limits: Limits, tolerance: float = 1e-9,
                     margins: Margins = Margins()) -> dict[str, list[str]]:
@@ -168,20 +202,114 @@ class Logic:
                 valid[group].remove(mode)
         return valid
 
+    def carried_from(self, source: Logic, blocks: dict[str, list[str]]) -> dict[str, list[str]]:
+        """``source``'s modes per group and block as this logic's: kept where ``source`` is this logic,
+        else through the rule's names (``source.rule_mode``, then :attr:`from_rule_modes`)."""
+        if source.name == self.name:
+            return {group: list(modes) for group, modes in blocks.items()}
+        count = len(next(iter(blocks.values())))
+        return self.from_rule_modes([source.rule_mode({group: modes[b] for group, modes in blocks.items()})
+                                     for b in range(count)])
 
-# --- the discrete actuator ---------------------------------------------------
+
+# --- the discrete actuator: the exact rule ------------------------------------
+
+#: The exact rule's names of what an actuator does at a sample (Algorithm 1's modes bear the same names).
+RULE_MODES = ("free", "lower_rate", "upper_rate", "lower_position", "upper_position")
+#: The order in which the rule tries each group's regions (the groups of :func:`exact_regions`). Without
+#: margin, neighbouring regions share their boundary: a stop comes before moving (the stops are closed),
+#: a clip's unclipped case before its limits (the rule names a rate limited only beyond the limit; both
+#: give the same value there).
+RULE_ORDER = {"position_clip": ("inside", "below", "above"), "rate_clip": ("mid", "low", "high"),
+              "stop": ("lower_stop", "upper_stop", "core", "rising", "falling")}
+#: The rule's names of its stop regions and rate clip cases.
+STOP_NAMES = {"lower_stop": "lower_position", "upper_stop": "upper_position"}
+RATE_NAMES = {"low": "lower_rate", "high": "upper_rate"}
+
+
+def exact_regions(p_pred, v_pred, limits: Limits, margins: Margins = Margins()):
+    """Each mode's region as inequalities ``e <= 0``, per group (position_clip, rate_clip, stop).
+
+    Returns three tuples of (mode, inequalities) in the order of the
+    exact logic's groups (:data:`RULE_ORDER`). ``margins`` shrink every
+    region by ``margins.position`` (rad) on its conditions on p~ and
+    ``margins.rate`` (rad/s) on its conditions on v~, except the stops' own condition on p~ where
+    ``margins.resting`` says p~ is pinned there, and the position clip,
+    whose cases give the same q where they meet and which the rule names no
+    mode for. Without margins these are the exact rule's regions.
+    Arguments are numbers or CasADi expressions.
+
+    position_clip: inside  p_lb <= p~ <= p_ub                q = p~
+                   below   p~ <= p_lb                        q = p_lb
+                   above   p~ >= p_ub                        q = p_ub
+                   unused  (none; only in a stop)
+    rate_clip:     mid     v_lb + m_v <= v~ <= v_ub - m_v    w = v~
+                   low     v~ <= v_lb - m_v                  w = v_lb
+                   high    v~ >= v_ub + m_v                  w = v_ub
+                   unused  (none; only in a stop)
+    stop:          core        p_lb + m_p <= p~ <= p_ub - m_p     p+ = q,    v+ = w
+                   rising      v~ >= m_v, p~ <= p_ub - m_p        p+ = q,    v+ = w
+                   falling     v~ <= -m_v, p~ >= p_lb + m_p       p+ = q,    v+ = w
+                   lower_stop  p~ <= p_lb - m_lo, v~ <= -m_v      p+ = p_lb, v+ = 0
+                   upper_stop  p~ >= p_ub + m_hi, v~ >= m_v       p+ = p_ub, v+ = 0
+
+    (m_lo, m_hi = m_p, or 0 where the surface rests on that stop.) core,
+    rising and falling together are the rule's "else" branch (not in a
+    stop); they share their successor, so their overlaps are harmless.
+    """
+    lo, hi, vlo, vhi = limits.position_min, limits.position_max, limits.rate_min, limits.rate_max
+    mp, mv = margins.position, margins.rate
+    m_lo, m_hi = margins.stop_position()
+    p, v = p_pred, v_pred
+    position_clip = (("inside", (lo - p, p - hi)), ("below", (p - lo,)), ("above", (hi - p,)), ("unused", ()))
+    rate_clip = (("mid", (vlo + mv - v, v - (vhi - mv))), ("low", (v - (vlo - mv),)), ("high", (vhi + mv - v,)),
+                 ("unused", ()))
+    stop = (("core", (lo + mp - p, p - (hi - mp))),
+            ("rising", (mv - v, p - (hi - mp))),
+            ("falling", (v + mv, lo + mp - p)),
+            ("lower_stop", (p - (lo - m_lo), v + mv)),
+            ("upper_stop", (hi + m_hi - p, mv - v)))
+    return position_clip, rate_clip, stop
+
+
+def rule_modes(p_pred: float, v_pred: float, limits: Limits) -> dict[str, str]:
+    """The exact rule's case of each group at (p~ rad, v~ rad/s): the first of :data:`RULE_ORDER` whose
+    region (no margin) holds it. Raises FlightvalError for a prediction that is not a number."""
+    chosen = {}
+    for group, regions in zip(RULE_ORDER, exact_regions(p_pred, v_pred, limits)):
+        holding = {mode for mode, inequalities in regions if all(e <= 0.0 for e in inequalities)}
+        found = [mode for mode in RULE_ORDER[group] if mode in holding]
+        if not found:
+            raise FlightvalError(f"exact rule: the prediction ({p_pred}, {v_pred}) is not a number")
+        chosen[group] = found[0]
+    return chosen
+
+
+def exact_mode_successor(modes: dict[str, str], p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float]:
+    """(p+ rad, v+ rad/s) in ``modes`` (one per group: position_clip, rate_clip, stop)."""
+    if modes["stop"] == "lower_stop":
+        return limits.position_min, 0.0
+    if modes["stop"] == "upper_stop":
+        return limits.position_max, 0.0
+    q = {"inside": p_pred, "below": limits.position_min, "above": limits.position_max}[modes["position_clip"]]
+    w = {"mid": v_pred, "low": limits.rate_min, "high": limits.rate_max}[modes["rate_clip"]]
+    return q, w
+
+
+def rule_mode_name(modes: dict[str, str]) -> str:
+    """The exact rule's name (Algorithm 1's) for the exact logic's ``modes``: a stop, else the rate clip."""
+    return STOP_NAMES.get(modes["stop"]) or RATE_NAMES.get(modes["rate_clip"], "free")
+
 
 def exact_successor(p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float, str]:
     """The exact discrete actuator rule (docs/design.md, "The exact discrete actuator rule").
 
-    One successor for every prediction (p~ rad, v~ rad/s): the exact
-    logic's regions without margin, a stop before moving
-    (:func:`flightval.logics.exact.exact_rule`). Returns (p+, v+, mode), the
-    mode named as in Algorithm 1.
+    One successor for every prediction (p~ rad, v~ rad/s): the regions of
+    :func:`exact_regions` without margin, a stop before moving. Returns
+    (p+ rad, v+ rad/s, mode), the mode one of :data:`RULE_MODES`.
     """
-    # imported here: the logic's module imports this one's vocabulary
-    from flightval.logics.exact import exact_rule
-    return exact_rule(p_pred, v_pred, limits)
+    modes = rule_modes(p_pred, v_pred, limits)
+    return (*exact_mode_successor(modes, p_pred, v_pred, limits), rule_mode_name(modes))
 
 
 @dataclass(frozen=True)
@@ -249,16 +377,3 @@ def simulate(A: np.ndarray, B: np.ndarray, x0: np.ndarray, inputs: np.ndarray,
             taken[a.name].append(mode)
         X[k + 1] = x
     return X, taken
-
-
-#: Names that moved to a logic's own module (flightval.logics), still importable from here.
-_MOVED = {"MODES": "algorithm1", "ALGORITHM1": "algorithm1", "algorithm1_disjuncts": "algorithm1",
-          "mode_successor": "algorithm1", "mode_condition_violation": "algorithm1",
-          "MARGINS": "exact", "EXACT": "exact", "exact_disjunctions": "exact", "exact_regions": "exact"}
-
-
-def __getattr__(name: str):
-    # imported on first use: the logics' modules import this one for the vocabulary above
-    if name in _MOVED:
-        return getattr(importlib.import_module(f"flightval.logics.{_MOVED[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -21,10 +21,10 @@ import sys
 from pathlib import Path
 
 from flightval import __version__, interrupt
-from flightval.transcription.encoders import ENCODINGS
+from flightval.transcription.encoders import ENCODERS
 from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
-from flightval.formulations import CHOICES as FORMULATION_CHOICES
+from flightval.formulations import choices as formulation_choices
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.objective import Objective
 from flightval.pipeline import linearize_at
@@ -473,7 +473,7 @@ def _add_optimize_command(commands) -> None:
     p.add_argument("--scenario", default=None,
                    help="scenario TOML file or shipped scenario name (default: the reference scenario)")
     p.add_argument("--formulation", default="both",
-                   choices=FORMULATION_CHOICES,
+                   choices=formulation_choices(),
                    help="which problem to solve (default: both; mld is the paper's Algorithm 1)")
     p.add_argument("--time-limit", type=float, default=None,
                    help="MILP time limit, s (default: the scenario's solver.time_limit_s; the LP has its own, "
@@ -483,7 +483,7 @@ def _add_optimize_command(commands) -> None:
                         "solver.work_limit): the same answer on any machine, idle or loaded")
     p.add_argument("--solver", default=None, choices=("highspy", "casadi"),
                    help="HiGHS through highspy (MIP start) or through CasADi (default: the scenario's)")
-    p.add_argument("--encoding", default=None, choices=ENCODINGS,
+    p.add_argument("--encoding", default=None, choices=ENCODERS.names(),
                    help="the MLD logic as big-M rows or as the convex hull of each block's disjunction "
                         "(default: the scenario's)")
     p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")

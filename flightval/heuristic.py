@@ -36,6 +36,7 @@ import numpy as np
 
 from flightval.actuator_logic import Limits, Logic, Margins
 from flightval.budget import Budget
+from flightval.formulations import CONSTRAINT_SATURATION, LOGIC_SATURATION
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem, Transcription
 from flightval.solve import BRANCH_AND_BOUND_NODE_WORK, FixedBinaryLP, SolveResult, row_violation, solve
@@ -73,15 +74,6 @@ AT_LIMIT = 1e-6
 #: quick to refute), then the mode valid at most of the block's samples (an LP). Leaving them to
 #: the solver (a sub-MILP) took 7 to 10 s per pattern on the reference and rarely ended better.
 MIXED = ("complement", "majority")
-#: Algorithm 1's modes as the exact logic's (one mode per group), to carry a point's pattern over.
-ALGORITHM1_AS_EXACT = {
-    "free": {"position_clip": "inside", "rate_clip": "mid", "stop": "core"},
-    "lower_rate": {"position_clip": "inside", "rate_clip": "low", "stop": "falling"},
-    "upper_rate": {"position_clip": "inside", "rate_clip": "high", "stop": "rising"},
-    "lower_position": {"position_clip": "unused", "rate_clip": "unused", "stop": "lower_stop"},
-    "upper_position": {"position_clip": "unused", "rate_clip": "unused", "stop": "upper_stop"},
-}
-
 Pattern = dict  # actuator -> group -> mode per block (None: left to the solver)
 
 
@@ -426,6 +418,29 @@ class _PatternSearch:
         found_by = "a simulated command as it stands" if start.states is None else "a carried point as it stands"
         return direct is not None and self.offer(direct, solution_block_modes(self.tr, direct.z), found_by=found_by)
 
+    def run(self, starts: list[Start], restarts: bool, patience: int | None) -> None:
+        """Search from ``starts`` in turn (see :func:`pattern_search`) until a local optimum with no start
+        left to restart from (or none wanted), or the budget is exhausted."""
+        chain = []  # the next start, the last improved command's while they improve
+        while not self.budget.exhausted:
+            if chain:
+                if self.started(chain.pop()):
+                    chain.append(Start(self.commands[-1]))
+            elif self.best_modes is not None and self.neighbourhood(patience):
+                # intensify: every local optimum is searched first. A neighbour's command is not simulated
+                # again: its LP's pattern is the one to move from (on the reference, simulating each took
+                # two LPs of far-off patterns and ended at -45.28 deg in 25 s against -45.29 without)
+                continue
+            elif starts and (restarts or self.best is None):
+                chain.append(starts.pop(0))
+            else:
+                break  # a local optimum, and no start left (or none wanted)
+        # out of time or stopped by Ctrl-C before any start was tried: one that is a point as it stands
+        # costs no solve (a point carried over from the guide, say), so it is kept rather than lost
+        for start in starts if self.best is None else []:
+            if self.as_it_stands(start):
+                break
+
     def neighbourhood(self, patience: int | None = None) -> bool:
         """Try the best pattern's neighbours, most promising first, until one improves on it.
 
@@ -508,25 +523,7 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
     # within the bounds and any command rate limit: the rows every pattern's sub-problem inherits
     if starts is None:
         starts = [Start(tr.problem.admissible_command(s * lp_control)) for s in amplifications]
-    starts, chain = list(starts), []  # chain: the next start, the last improved command's while they improve
-    while not budget.exhausted:
-        if chain:
-            if search.started(chain.pop()):
-                chain.append(Start(search.commands[-1]))
-        elif search.best_modes is not None and search.neighbourhood(patience):
-            # intensify: every local optimum is searched first. A neighbour's command is not simulated
-            # again: its LP's pattern is the one to move from (on the reference, simulating each took
-            # two LPs of far-off patterns and ended at -45.28 deg in 25 s against -45.29 without)
-            continue
-        elif starts and (restarts or search.best is None):
-            chain.append(starts.pop(0))
-        else:
-            break  # a local optimum, and no start left (or none wanted)
-    # out of time or stopped by Ctrl-C before any start was tried: one that is a point as it stands
-    # costs no solve (a point carried over from the guide, say), so it is kept rather than lost
-    for start in starts if search.best is None else []:
-        if search.as_it_stands(start):
-            break
+    search.run(list(starts), restarts, patience)
     return HeuristicResult(search.best, search.best_modes, search.tried, budget.elapsed_s() - started,
                            search.improvements, search.commands, search.points, search.cold_lp_s,
                            search.cold_lp_work)
@@ -536,57 +533,23 @@ def carried_pattern(source: Transcription, z: np.ndarray, tr: Transcription) -> 
     """The modes of ``source``'s point ``z`` as a pattern of ``tr`` (the same problem, perhaps restricted,
     perhaps another logic).
 
-    An actuator that is logic in both keeps its modes, mapped between
-    Algorithm 1 and the exact logic by :data:`ALGORITHM1_AS_EXACT`; one that
-    is logic only in ``tr`` was kept within its limits in ``source`` and
-    takes ``tr``'s complement modes (free, not saturated).
+    An actuator that is logic in both keeps its modes, carried between the
+    two logics by their rule's names (:meth:`flightval.actuator_logic.Logic.carried_from`);
+    one that is logic only in ``tr`` was kept within its limits in ``source``
+    and takes ``tr``'s complement modes (free, not saturated).
     """
     modes = solution_block_modes(source, z)
     pattern = {}
     for name in tr.d_index:
-        pattern[name] = {}
-        for group, mode_names in tr.logic.groups:
-            blocks = modes.get(name)
-            if blocks is None:
-                pattern[name][group] = [mode_names[0]] * tr.problem.blocks
-            elif source.logic.name == tr.logic.name:
-                pattern[name][group] = list(blocks[group])
-            else:
-                pattern[name][group] = _CARRIED[source.logic.name, tr.logic.name](blocks, group)
+        if name in modes:
+            pattern[name] = tr.logic.carried_from(source.logic, modes[name])
+        else:
+            pattern[name] = {group: [mode_names[0]] * tr.problem.blocks for group, mode_names in tr.logic.groups}
     return pattern
 
 
-def _as_exact(modes: list[str], group: str) -> list[str]:
-    """Algorithm 1's modes per block as the exact logic's in ``group``.
-
-    A surface leaving a stop starts from p~ on the limit, where the exact
-    logic's ``core`` (δ inside) does not hold: the first moving block after
-    a lower stop is ``rising``, after an upper stop ``falling``.
-    """
-    mapped = [ALGORITHM1_AS_EXACT[m][group] for m in modes]
-    if group == "stop":
-        leaving = {"lower_stop": "rising", "upper_stop": "falling"}
-        mapped = [leaving.get(mapped[b - 1], m) if b and m == "core" else m for b, m in enumerate(mapped)]
-    return mapped
-
-
-def _as_algorithm1(exact_modes: dict[str, str]) -> str:
-    """The Algorithm 1 mode of one block's exact-logic modes (a stop, else the rate clip's mode)."""
-    stop = {"lower_stop": "lower_position", "upper_stop": "upper_position"}.get(exact_modes["stop"])
-    return stop or {"low": "lower_rate", "high": "upper_rate"}.get(exact_modes["rate_clip"], "free")
-
-
-#: (source logic, target logic) -> the target's modes of one group per block from the source's per block
-#: and group: how a point of one logic becomes a pattern of another (a logic without an entry is not carried).
-_CARRIED = {
-    ("algorithm1", "exact"): lambda blocks, group: _as_exact(blocks["mode"], group),
-    ("exact", "algorithm1"): lambda blocks, group: [_as_algorithm1({g: modes[b] for g, modes in blocks.items()})
-                                                    for b in range(len(blocks["stop"]))],
-}
-
-
 def saturating_actuators(problem: OptimalControlProblem, states: np.ndarray) -> list[str]:
-    """The logic actuators (``saturation = "mld"``) that ``states`` drive to a position limit, or, where
+    """The logic actuators (saturation :data:`LOGIC_SATURATION`) that ``states`` drive to a position limit, or, where
     none is, to a rate limit.
 
     Parameters
@@ -599,7 +562,7 @@ def saturating_actuators(problem: OptimalControlProblem, states: np.ndarray) -> 
         reference's ailerons at the LP's first samples), while a fault is a
         smaller travel.
     """
-    logic = {a.name for a in problem.actuators if a.saturation == "mld"}
+    logic = {a.name for a in problem.actuators if a.saturation == LOGIC_SATURATION}
     actuators = [a for a in problem.simulated_actuators() if a.name in logic]
 
     def reaching(index, low, high):
@@ -612,7 +575,7 @@ def saturating_actuators(problem: OptimalControlProblem, states: np.ndarray) -> 
 
 def restricted(problem: OptimalControlProblem, logic: list[str], margins: Margins = Margins()) -> OptimalControlProblem:
     """``problem`` with saturation as logic only on the actuators ``logic``; every other logic actuator
-    kept within its limits shrunk by ``margins`` (rad, rad/s; ``saturation = "constraints"``).
+    kept within its limits shrunk by ``margins`` (rad, rad/s; saturation :data:`CONSTRAINT_SATURATION`).
 
     Its commands are commands of ``problem``; its bound is no bound for it.
     A point of it with the others in their complement modes (free; the
@@ -626,7 +589,8 @@ def restricted(problem: OptimalControlProblem, logic: list[str], margins: Margin
         lim = a.limits
         inside = Limits(lim.position_min + margins.position, lim.position_max - margins.position,
                         lim.rate_min + margins.rate, lim.rate_max - margins.rate)
-        return dataclasses.replace(a, saturation="constraints", limits=inside)
+        return dataclasses.replace(a, saturation=CONSTRAINT_SATURATION, limits=inside)
 
-    actuators = tuple(a if a.name in logic or a.saturation != "mld" else kept_inside(a) for a in problem.actuators)
+    actuators = tuple(a if a.name in logic or a.saturation != LOGIC_SATURATION else kept_inside(a)
+                      for a in problem.actuators)
     return dataclasses.replace(problem, actuators=actuators)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightval.budget import Budget
+from flightval.formulations import LP_FORMULATION
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem, Transcription, transcribe
 from flightval.scenario import Scenario
@@ -138,7 +139,7 @@ def diagnose(problem: OptimalControlProblem, scenario: Scenario, options: Solver
         A relaxation left when the time is up (or Ctrl-C was pressed) is undecided.
     """
     budget = Budget(time_limit_s)
-    lp = transcribe(problem, "constraints")
+    lp = transcribe(problem, LP_FORMULATION)
     verdicts = {"feasible": [], "infeasible": [], "undecided": []}
     for relaxation in relaxations(problem, scenario):
         verdict = "undecided" if budget.exhausted else feasibility(

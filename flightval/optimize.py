@@ -29,7 +29,7 @@ from flightval import interrupt
 from flightval.actuator_logic import Logic, Margins, exact_successor
 from flightval.budget import Budget
 from flightval.errors import FlightvalError
-from flightval.formulations import expand, formulation
+from flightval.formulations import CONSTRAINT_SATURATION, LP_FORMULATION, expand, formulation
 from flightval.infeasibility import ANALYSIS_TIME_LIMIT_S, diagnose
 from flightval.linearize import LinearModel
 from flightval.logics.exact import MARGINS, depth_in_margins
@@ -114,7 +114,8 @@ class FormulationResult:
         problem: its command is feasible for the full one, its bound is not.
         """
         logic = set(self.transcription.stats.get("logic_actuators", []))
-        return {a.name: "logic" if a.name in logic else "constraints" for a in self.transcription.problem.actuators}
+        return {a.name: "logic" if a.name in logic else CONSTRAINT_SATURATION
+                for a in self.transcription.problem.actuators}
 
     def summary(self) -> dict:
         return {"formulation": self.name, "psi_tf_deg": self.psi_tf_deg,
@@ -527,11 +528,11 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         _log(f"run folder {run_dir}")
     run = OptimizeRun(scenario, point, model, problem, {}, run_dir)
     lp = None
-    if "constraints" not in order:
+    if LP_FORMULATION not in order:
         # the MILP starts from the LP's optimum, so it is solved even when not asked for
-        lp = solve_formulation(problem, "constraints", dataclasses.replace(options, backend="highspy"),
+        lp = solve_formulation(problem, LP_FORMULATION, dataclasses.replace(options, backend="highspy"),
                                progress=progress)
-        run.interrupted = "constraints" if interrupt.requested() else None
+        run.interrupted = LP_FORMULATION if interrupt.requested() else None
     diagnosis = _Diagnosis(problem, scenario, progress)
     histories, guide = {}, None
     for name in order:
@@ -541,8 +542,8 @@ def run_optimize(scenario: Scenario, formulations: list[str], out: str | None = 
         # a later MLD formulation starts from the points of the one before (mld-exact from mld-paper's)
         result = solve_formulation(problem, name, options, lp_result=lp, progress=progress, guide=guide)
         run.interrupted = run.interrupted or (name if interrupt.requested() else None)
-        lp = result if name == "constraints" else lp
-        if name != "constraints" and result.guide is not None and result.guide.points:
+        lp = result if name == LP_FORMULATION else lp
+        if name != LP_FORMULATION and result.guide is not None and result.guide.points:
             guide = result.guide
         run.results[name] = result
         error = failure(result, options, lp.solve if lp else None, diagnosis)

@@ -32,7 +32,7 @@ import numpy as np
 
 from flightval.actuator_logic import Limits, Margins
 from flightval.budget import Budget
-from flightval.formulations import formulation as find_formulation
+from flightval.formulations import LOGIC_SATURATION, formulation as find_formulation
 from flightval.heuristic import pattern_search, simulated_block_modes
 from flightval.linearize import TrajectoryLinearization, discrete_matrices, linearize_along
 from flightval.logics.exact import MARGINS
@@ -408,7 +408,7 @@ def logic_actuators(template: OptimalControlProblem, formulation: str) -> set[st
     """The actuators whose saturation ``formulation`` states as logic (none for the LP)."""
     if find_formulation(formulation).logic is None:
         return set()
-    return {a.name for a in template.actuators if a.saturation == "mld"}
+    return {a.name for a in template.actuators if a.saturation == LOGIC_SATURATION}
 
 
 class _Refiner:

@@ -39,7 +39,8 @@ north, unwrapped; surface positions are deflections; ``altitude`` is above
 sea level. The heading change the optimizer minimizes is ``psi`` minus the
 trim's heading (``trim.json``: ``rigid_body.psi_rad``). ``<state>_simulated``
 is the same command through the exact discrete actuator rule; text columns
-``<actuator>[_<group>]_mode`` hold the optimizer's mode of each actuator.
+``<actuator>[_<group>]_mode`` hold the optimizer's mode of each actuator
+(the group named where its logic has more than one).
 Row k's command is the one held from sample k on; the last row, at tf,
 repeats it. A column's unit is the longest suffix of FILE_UNITS its name
 ends with, and the writer refuses a signal name that would read back
@@ -730,7 +731,8 @@ def formulation_history(problem: OptimalControlProblem, trim: TrimPoint, result)
         for i, state in enumerate(model.states):
             signals[f"{state.name}{label}"] = states[:, i] + trim.value(state.name)
             units[f"{state.name}{label}"] = state.unit
-    modes = {name if group == "mode" else f"{name}_{group}": [per_sample[k] for k in held]
+    # a logic of one group (Algorithm 1's) needs no group in the column's name
+    modes = {name if len(groups) == 1 else f"{name}_{group}": [per_sample[k] for k in held]
              for name, groups in (result.modes or {}).items() for group, per_sample in groups.items()}
     return TimeHistory(signals, units, modes)
 

@@ -28,11 +28,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from flightval import __version__
-from flightval.transcription.encoders import ENCODINGS
 from flightval.errors import FlightvalError
+from flightval.formulations import CONSTRAINT_SATURATION, LOGIC_SATURATION, SATURATIONS
 from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
 from flightval.options import BACKENDS, HEURISTIC_SHARE, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
+from flightval.transcription.encoders import ENCODERS
 from flightval.trim import AIRSPEED_RANGE_MPS, ALTITUDE_RANGE_M
 
 if TYPE_CHECKING:
@@ -79,9 +80,6 @@ _UNIT_CONVERSIONS = {
 }
 
 DISCRETIZATIONS = ("euler", "zoh")
-#: "mld": the actuator saturates as mixed logical dynamics; "constraints":
-#: its limits are state constraints, so the optimum never saturates it.
-SATURATIONS = ("mld", "constraints")
 TRIM = "trim"
 
 _TOP_KEYS = ("name", "description", "aircraft", "flight_condition", "horizon", "controls",
@@ -640,7 +638,7 @@ def _solver(s: Table) -> SolverOptions:
                          heuristic_share=heuristic_share, work_limit=work_limit,
                          threads=_within(s, "threads", s.integer("threads"), (1, MAX_THREADS),
                                          "optimize uses at most the processors of the machine it runs on"),
-                         backend=s.choice("backend", BACKENDS), encoding=s.choice("encoding", ENCODINGS))
+                         backend=s.choice("backend", BACKENDS), encoding=s.choice("encoding", ENCODERS.names()))
 
 
 def _terminal(data) -> dict[str, float]:
@@ -665,25 +663,27 @@ def _terminal(data) -> dict[str, float]:
 
 # --- writing ---------------------------------------------------------------
 
-#: The comment written after a key, saying what would be valid.
-_KEY_COMMENTS = {
-    "discretization": one_of(DISCRETIZATIONS),
-    "normal_load_factor_g": f'"{TRIM}" or a number in g',
-    "sense": one_of(SENSES),
-    "state": "final value of this state",
-    "saturation": '"mld" (saturates as logic) or "constraints" (must never saturate)',
-    "mip_gap": "relative",
-    "time_limit_s": "the MILPs' (heuristic, branch and bound, polish); with work_limit, a safety cap",
-    "work_limit": "work units per MILP (one per LP iteration): the same answer on any machine (optional)",
-    "lp_time_limit_s": "the LP's (optional, default 600)",
-    "backend": one_of(BACKENDS),
-    "encoding": one_of(ENCODINGS) + " (the MLD logic's rows)",
-    "heuristic_share": "of a MILP's time, for the pattern heuristic before branch and bound",
-    "iterations": "refinement on the nonlinear aircraft, at most this many iterations",
-    # a key of the same name in another table: its table's path first
-    "refine.time_limit_s": "all iterations of one formulation (optional; default iterations x solver's)",
-    "refine.work_limit": "work units of all iterations of one formulation (optional; default iterations x solver's)",
-}
+def _key_comments() -> dict[str, str]:
+    """The comment written after each key, saying what would be valid (the encodings registered now)."""
+    return {
+        "discretization": one_of(DISCRETIZATIONS),
+        "normal_load_factor_g": f'"{TRIM}" or a number in g',
+        "sense": one_of(SENSES),
+        "state": "final value of this state",
+        "saturation": f'"{LOGIC_SATURATION}" (saturates as logic) or "{CONSTRAINT_SATURATION}" (must never saturate)',
+        "mip_gap": "relative",
+        "time_limit_s": "the MILPs' (heuristic, branch and bound, polish); with work_limit, a safety cap",
+        "work_limit": "work units per MILP (one per LP iteration): the same answer on any machine (optional)",
+        "lp_time_limit_s": "the LP's (optional, default 600)",
+        "backend": one_of(BACKENDS),
+        "encoding": one_of(ENCODERS.names()) + " (the MLD logic's rows)",
+        "heuristic_share": "of a MILP's time, for the pattern heuristic before branch and bound",
+        "iterations": "refinement on the nonlinear aircraft, at most this many iterations",
+        # a key of the same name in another table: its table's path first
+        "refine.time_limit_s": "all iterations of one formulation (optional; default iterations x solver's)",
+        "refine.work_limit": ("work units of all iterations of one formulation (optional; default iterations x "
+                              "solver's)"),
+    }
 
 
 _TOML_ESCAPES = {'"': '\\"', "\\": "\\\\", "\n": "\\n", "\t": "\\t", "\r": "\\r"}
@@ -716,13 +716,13 @@ def _toml_lines(table: dict, path: tuple[str, ...]) -> list[str]:
     """Lines of ``table`` at ``path``: its values under its header, then its sub-tables."""
     values = {k: v for k, v in table.items() if not isinstance(v, dict)}
     tables = {k: v for k, v in table.items() if isinstance(v, dict)}
-    lines = []
+    lines, comments = [], _key_comments()
     # a table holding only tables needs no header; an empty one (no terminal condition) does
     if path and (values or not tables):
         lines += [f"[{'.'.join(path)}]"]
     for key, value in values.items():
         line = f"{key} = {_toml_value(value)}"
-        comment = _KEY_COMMENTS.get(".".join(path + (key,)), _KEY_COMMENTS.get(key))
+        comment = comments.get(".".join(path + (key,)), comments.get(key))
         lines.append(f"{line:<30} # {comment}" if comment else line)
     if lines:
         lines.append("")

@@ -12,7 +12,8 @@ heuristic         ``options.heuristic_share`` of what is left
                   (:data:`flightval.options.HEURISTIC_SHARE` unless the scenario says), for the
                   pattern search (:mod:`flightval.heuristic`), both backends:
 
-                  - *guide*: Algorithm 1 with big-M on the problem restricted to the actuators
+                  - *guide*: the formulation's guide (Algorithm 1 unless it names another) with
+                    big-M on the problem restricted to the actuators
                     the LP optimum drives to a position limit (:func:`guide_transcription`;
                     the MILP itself where that is what it is), searched from the LP's command
                     amplified to its first local optimum, at most :data:`GUIDE_SHARE` of the
@@ -45,16 +46,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightval.actuator_logic import Margins
 from flightval.budget import Budget
+from flightval.formulations import formulation as find_formulation
 from flightval.heuristic import (POINT_TOLERANCE, Start, carried_pattern, pattern_search, restricted, row_violation,
                                  saturating_actuators)
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem, Transcription, transcribe
 from flightval.solve import ProgressPrinter, SolveResult, relative_gap, solve
 
-#: The guide of every MLD formulation's heuristic: Algorithm 1 with big-M, easy to complete and quick to re-solve.
-GUIDE_FORMULATION, GUIDE_ENCODING = "mld-paper", "big-m"
+#: The encoding of every MLD formulation's guide (its formulation says which, by default Algorithm 1,
+#: :data:`flightval.formulations.PAPER_FORMULATION`): big-M, easy to complete and quick to re-solve.
+GUIDE_ENCODING = "big-m"
 #: Share of the heuristic's time for the guide's search when the guide is not the MILP itself (the
 #: rest carries its commands over and searches the MILP's own neighbourhood).
 GUIDE_SHARE = 0.5
@@ -158,6 +160,13 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
     setup_work = heuristic.cold_lp_work if heuristic is not None and heuristic.cold_lp_work is not None else 0
     result = solve(tr, options.backend, options, progress=printer, mip_start=start, budget=budget, setup_s=setup_s,
                    setup_work=setup_work)
+    return _searched(tr, result, heuristic, solve_started_s, budget)
+
+
+def _searched(tr: Transcription, result: SolveResult, heuristic: HeuristicOutcome | None, solve_started_s: float,
+              budget: Budget) -> SearchResult:
+    """The search's answer from HiGHS's ``result`` (which started ``solve_started_s`` into ``budget``) and the
+    heuristic's outcome: the better incumbent of the two, one timeline, and the improving points."""
     timeline = list(heuristic.timeline) if heuristic else []
     timeline += [(solve_started_s + t, None, incumbent) for t, incumbent, _ in result.history or []
                  if incumbent is not None]
@@ -174,22 +183,24 @@ def search(problem: OptimalControlProblem, formulation: str, options: SolverOpti
 def guide_transcription(tr: Transcription, lp_states: np.ndarray) -> tuple[Transcription, list[str]]:
     """The guide of ``tr``'s heuristic, and the actuators whose saturation is logic in it.
 
-    The guide is Algorithm 1 with big-M (easy to complete, quick to
-    re-solve) on the problem restricted to the logic actuators that the LP
-    optimum ``lp_states`` drives to a limit (:func:`flightval.heuristic.restricted`,
-    the others kept ``tr``'s margins inside their limits): a fraction of the
-    full problem's LP, and every command it finds is a command of ``tr``.
-    It is ``tr`` itself where that is what ``tr`` is.
+    The guide is the formulation ``tr``'s names as its guide
+    (:attr:`flightval.formulations.Formulation.guide`, by default Algorithm
+    1) with big-M (easy to complete, quick to re-solve) on the problem
+    restricted to the logic actuators that the LP optimum ``lp_states``
+    drives to a limit (:func:`flightval.heuristic.restricted`, the others
+    kept ``tr``'s margins inside their limits: a logic's complement modes
+    keep its margin from them): a fraction of the full problem's LP, and
+    every command it finds is a command of ``tr``. It is ``tr`` itself where
+    that is what ``tr`` is.
     """
+    guide = find_formulation(tr.formulation).guide
     logic = list(tr.stats["logic_actuators"])
     saturating = saturating_actuators(tr.problem, lp_states)
     keep = saturating if saturating and set(saturating) < set(logic) else logic
-    if keep == logic and tr.formulation == GUIDE_FORMULATION and tr.stats["encoding"] == GUIDE_ENCODING:
+    if keep == logic and tr.formulation == guide and tr.stats["encoding"] == GUIDE_ENCODING:
         return tr, logic
-    # the exact logic's complement modes keep its margin from the limits: so does the restriction
-    margins = tr.margins if tr.logic.rest_modes else Margins()
-    return transcribe(tr.problem if keep == logic else restricted(tr.problem, keep, margins), GUIDE_FORMULATION,
-                      encoding=GUIDE_ENCODING), keep
+    problem = tr.problem if keep == logic else restricted(tr.problem, keep, tr.margins)
+    return transcribe(problem, guide, encoding=GUIDE_ENCODING), keep
 
 
 def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], budget: Budget,
@@ -226,7 +237,7 @@ def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], 
         summary.update(guide_best_deg=found.best.objective if found.best else None,
                        guide_patterns_tried=len(found.tried))
         if log and not own:
-            log(_guide_ended(tr, summary["guide_logic"], found, budget))
+            log(_guide_ended(tr, guide_tr, summary["guide_logic"], found, budget))
         guide = Guide(guide_tr, found.points)
     summary["guide"] = guide.transcription.formulation
     if guide.transcription is tr and found is not None:
@@ -241,7 +252,7 @@ def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], 
                             native.cold_lp_work)
 
 
-def _guide_ended(tr: Transcription, guide_logic: list[str], found, budget: Budget) -> str:
+def _guide_ended(tr: Transcription, guide: Transcription, guide_logic: list[str], found, budget: Budget) -> str:
     """The progress line of a guide that is not ``tr`` (its problem and best), as it ends."""
     restriction = ("" if set(guide_logic) == set(tr.stats["logic_actuators"])
                    else f", logic only on {', '.join(guide_logic)}")
@@ -249,7 +260,7 @@ def _guide_ended(tr: Transcription, guide_logic: list[str], found, budget: Budge
             else "no point")
     tried = len(found.tried)
     patterns = f"{tried} pattern{'s' * (tried != 1)}, " if tried else ""
-    return (f"heuristic's guide ({GUIDE_FORMULATION}, {GUIDE_ENCODING}{restriction}): {best} "
+    return (f"heuristic's guide ({guide.formulation}, {guide.stats['encoding']}{restriction}): {best} "
             f"({patterns}{budget.work_spent()} work units)")
 
 

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from flightval.actuator_logic import EXACT, Limits, Margins, simulate
+from flightval.actuator_logic import Limits, Margins, simulate
 from flightval.aircraft import load_spec
 from flightval.linearize import LinearModel, Signal, actuator_parameters
-from flightval.logics.exact import MARGINS
+from flightval.logics.exact import EXACT, MARGINS
 from flightval.pipeline import linearize_at, problem_from_scenario
 from flightval.problem import state_bounds, transcribe
 from flightval.scenario import load_scenario

@@ -5,11 +5,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from flightval.actuator_logic import MODES, Margins, simulate
+from flightval.actuator_logic import Margins, simulate
 from flightval.budget import Budget
 from flightval.heuristic import (AMPLIFICATIONS, POINT_TOLERANCE, carried_pattern, moved, neighbours, pattern_search,
                                  point_from_command, point_from_states, restricted, row_violation,
                                  saturating_actuators, simulated_block_modes, solution_block_modes)
+from flightval.logics.algorithm1 import MODES
 from flightval.options import SolverOptions
 from flightval.problem import transcribe
 from flightval.solve import FixedBinaryLP, solve

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from flightval import runfolder
-from flightval.actuator_logic import ALGORITHM1, EXACT, Limits, Margins
+from flightval.actuator_logic import Limits, Margins
 from flightval.linearize import LinearModel, Signal
-from flightval.logics.exact import MARGINS
+from flightval.logics.algorithm1 import ALGORITHM1
+from flightval.logics.exact import EXACT, MARGINS
 from flightval.optimize import margin_cost, run_optimize, successor_differences
 from flightval.options import SolverOptions
 from flightval.problem import ActuatorSpec, OptimalControlProblem, transcribe

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flightval.actuator_logic import (ALGORITHM1, Limits, exact_successor, mode_condition_violation,
-                                      mode_successor, simulate)
+from flightval.actuator_logic import Limits, exact_successor, simulate
+from flightval.logics.algorithm1 import ALGORITHM1, mode_condition_violation, mode_successor
 from flightval.errors import FlightvalError
 from flightval.pipeline import build_problem
 from flightval.problem import transcribe

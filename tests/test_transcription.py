@@ -8,19 +8,21 @@ import numpy as np
 import pytest
 from test_optimize import DEG, WN, ZETA, toy_problem
 
-from flightval.actuator_logic import EXACT, Limits, simulate
+from flightval.actuator_logic import Limits, simulate
+from flightval.cli import build_parser
 from flightval.errors import FlightvalError
 from flightval.logics import LOGICS
 from flightval.logics.algorithm1 import mode_condition_violation, mode_successor
 from flightval.options import SolverOptions
 from flightval.problem import TimeVaryingModel, state_bounds, transcribe
+from flightval.scenario import load_scenario
 from flightval.solve import solve
-from flightval.transcription import ENCODERS, Encoder
+from flightval.transcription import ENCODERS, Encoder, register, unregister
 from flightval.transcription.big_m import encode_big_m
 from flightval.transcription.bounds import state_columns
 from flightval.transcription.dynamics import add_dynamics_rows, predictions
 from flightval.transcription.layout import Layout
-from flightval.logics.exact import MARGINS
+from flightval.logics.exact import EXACT, MARGINS
 from flightval.transcription.logic import (add_logic_rows, allocate_logic, block_disjunctions, logic_actuators,
                                            trajectory_margins)
 from flightval.transcription.rows import Rows
@@ -244,7 +246,7 @@ def _predicted(problem, X, command, k, actuator):
 def test_logic_rows_admit_one_mode_per_group_and_the_links(toy, logic_name):
     """Every 0/1 assignment of one block's binaries: the rows hold exactly for one mode per group
     whose combination respects ``only_with``."""
-    logic = LOGICS[logic_name]
+    logic = LOGICS.find(logic_name)
     problem = dataclasses.replace(toy, samples=5, block_samples=5)
     layout, rows = Layout(), Rows()
     variables = allocate_logic(layout, logic, problem.simulated_actuators()[:1], problem)
@@ -342,7 +344,7 @@ def test_each_encoder_admits_exactly_the_modes_the_logic_allows(encoding):
         problem, (p_pred, v_pred) = _servo_point(p0, v0, u)
         limits = problem.actuators[0].limits
         for logic_name, formulation in (("algorithm1", "mld-paper"), ("exact", "mld-exact")):
-            logic = LOGICS[logic_name]
+            logic = LOGICS.find(logic_name)
             tr = transcribe(problem, formulation, encoding=encoding)
             tr.col_lower[tr.u_index] = tr.col_upper[tr.u_index] = u
             admitted = set()
@@ -357,7 +359,7 @@ def _allowed(logic_name, p_pred, v_pred, limits):
     """The modes the logic allows at (p~, v~): Algorithm 1's whose condition holds and whose successor lies
     in the physical box; for the exact rule, its one successor's modes, linked by ``only_with``."""
     if logic_name == "algorithm1":
-        return {(m,) for m in LOGICS["algorithm1"].groups[0][1] if mode_condition_violation(m, p_pred, v_pred, limits)
+        return {(m,) for m in LOGICS.find("algorithm1").groups[0][1] if mode_condition_violation(m, p_pred, v_pred, limits)
                 == 0.0 and _inside(mode_successor(m, p_pred, v_pred, limits), limits)}
     valid = EXACT.valid_modes(p_pred, v_pred, limits)
     names = [g for g, _ in EXACT.groups]
@@ -444,12 +446,17 @@ def test_every_registered_encoder_gives_the_same_integral_optimum(toy, formulati
     assert reference < solve(transcribe(toy, "constraints"), "highspy", OPTIONS).objective - 1.0
 
 
-def test_an_encoder_registered_here_works_end_to_end(toy, monkeypatch):
-    """Big-M with every M doubled, defined and registered in this test only."""
+@pytest.fixture
+def doubled_big_m():
+    """Big-M with every M doubled, defined and registered in this test only (and unregistered after it)."""
     def doubled(disjunctions, given):
         return encode_big_m(disjunctions, dataclasses.replace(given, m_scale=2.0 * given.m_scale))
 
-    monkeypatch.setitem(ENCODERS, "big-m-doubled", Encoder("big-m-doubled", doubled))
+    yield register(Encoder("big-m-doubled", doubled))
+    unregister("big-m-doubled")
+
+
+def test_an_encoder_registered_here_works_end_to_end(toy, doubled_big_m, tmp_path):
     plain, twice = transcribe(toy, "mld-paper"), transcribe(toy, "mld-paper", encoding="big-m-doubled")
     # the encoder's own default: one bound per state, as big-M's for Algorithm 1
     assert twice.stats["encoding"] == "big-m-doubled" and twice.stats["bounds"] == "global"
@@ -457,5 +464,23 @@ def test_an_encoder_registered_here_works_end_to_end(toy, monkeypatch):
     assert twice.A.shape == plain.A.shape and abs(twice.A - plain.A).max() > 1.0
     assert solve(twice, "highspy", OPTIONS).objective == pytest.approx(solve(plain, "highspy", OPTIONS).objective,
                                                                       rel=1e-6)
+    # a scenario may name it, and reads back with it; the command line offers it
+    text = load_scenario().to_toml().replace('encoding = "big-m"', 'encoding = "big-m-doubled"')
+    (tmp_path / "doubled.toml").write_text(text)
+    scenario = load_scenario(tmp_path / "doubled.toml")
+    assert scenario.solver.encoding == "big-m-doubled"
+    (line,) = [line for line in scenario.to_toml().splitlines() if line.startswith("encoding =")]
+    assert "big-m-doubled" in line.split("#")[1]  # the written file's comment lists it among the choices
+    assert build_parser().parse_args(["optimize", "--encoding", "big-m-doubled"]).encoding == "big-m-doubled"
     with pytest.raises(FlightvalError, match="unknown encoding 'big-m-tripled'.*big-m-doubled"):
         transcribe(toy, "mld-paper", encoding="big-m-tripled")
+
+
+def test_an_unregistered_encoder_is_no_choice_anywhere(toy):
+    register(Encoder("short-lived", encode_big_m))
+    unregister("short-lived")
+    assert "short-lived" not in ENCODERS
+    with pytest.raises(FlightvalError, match="unknown encoding 'short-lived'"):
+        transcribe(toy, "mld-paper", encoding="short-lived")
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["optimize", "--encoding", "short-lived"])

@@ -16,9 +16,10 @@ states admit two of these successors, some none.
 
 from __future__ import annotations
 
-from flightval.actuator_logic import Disjunct, Limits, Logic, Margins
+from flightval.actuator_logic import RULE_MODES, Disjunct, Limits, Logic, Margins, ModeSequences
 
-MODES = ("free", "lower_rate", "upper_rate", "lower_position", "upper_position")
+#: Algorithm 1's modes are the exact rule's names.
+MODES = RULE_MODES
 
 
 def algorithm1_disjuncts(p_pred, v_pred, p_next, v_next, limits: Limits) -> list[Disjunct]:
@@ -74,4 +75,12 @@ def _successor(modes: dict[str, str], p_pred: float, v_pred: float, limits: Limi
 
 
 ALGORITHM1 = Logic("algorithm1", (("mode", MODES),), aux=(), disjunctions=_disjunctions, successor=_successor,
-                   rule_mode=lambda modes: modes["mode"], complement_fits_within_limits=True)
+                   rule_mode=lambda modes: modes["mode"], from_rule_modes=lambda names: {"mode": list(names)},
+                   complement_fits_within_limits=True,
+                   # after a stop: free or the rate limit away from it; into the stop's own rate limit only
+                   # for one sample (one sample of it on the limit is feasible)
+                   mode_sequences=ModeSequences(stop=("mode", "lower_position", "upper_position"),
+                                                after_lower=(None, "upper_rate"), after_upper=(None, "lower_rate"),
+                                                after_lower_in_one_sample=("lower_rate",),
+                                                after_upper_in_one_sample=("upper_rate",),
+                                                slewing=("mode", ("lower_rate", "upper_rate"))))

@@ -1,21 +1,21 @@
 """The exact discrete actuator rule as a logic: three groups of regions per actuator and sample.
 
 docs/design.md, "The exact discrete actuator rule": every state has exactly
-one successor. :func:`exact_regions` is the one definition of the regions,
-as inequalities in (p~, v~), the limits and a margin
-(:class:`flightval.actuator_logic.Margins`). The simulator evaluates them
-without margin (:func:`exact_rule`, which is
-:func:`flightval.actuator_logic.exact_successor`); the MILP states them with
-the margin :data:`MARGINS` (:func:`exact_disjunctions`), so that every
-solution lies that far inside the region whose successor it uses
+one successor. The regions are one definition,
+:func:`flightval.actuator_logic.exact_regions`, as inequalities in (p~, v~),
+the limits and a margin (:class:`flightval.actuator_logic.Margins`). The
+simulator evaluates them without margin
+(:func:`flightval.actuator_logic.exact_successor`); this logic's MILP states
+them with the margin :data:`MARGINS` (:func:`exact_disjunctions`), so that
+every solution lies that far inside the region whose successor it uses
 (docs/design.md, "The margin δ"). The auxiliary variables q and w are the
 clipped predictions.
 """
 
 from __future__ import annotations
 
-from flightval.actuator_logic import Clip, Disjunct, Limits, Logic, Margins
-from flightval.errors import FlightvalError
+from flightval.actuator_logic import (RULE_ORDER, STOP_NAMES, Clip, Disjunct, Limits, Logic, Margins, ModeSequences,
+                                      exact_mode_successor, exact_regions, rule_mode_name, rule_modes)
 
 #: The margin δ the MILP keeps from every switching surface a perturbation can move
 #: (docs/design.md, "The margin δ"): 1e-5 rad on conditions on p~ and 1e-4 rad/s on
@@ -31,12 +31,6 @@ MARGINS = Margins(position=1e-5, rate=1e-4)
 GROUPS = (("position_clip", ("inside", "below", "above", "unused")),
           ("rate_clip", ("mid", "low", "high", "unused")),
           ("stop", ("core", "rising", "falling", "lower_stop", "upper_stop")))
-#: The order in which the rule tries each group's regions. Without margin,
-#: neighbouring regions share their boundary: a stop comes before moving (the
-#: stops are closed), a clip's unclipped case before its limits (the rule names
-#: a rate limited only beyond the limit; both give the same value there).
-RULE_ORDER = {"position_clip": ("inside", "below", "above"), "rate_clip": ("mid", "low", "high"),
-              "stop": ("lower_stop", "upper_stop", "core", "rising", "falling")}
 #: Where a trajectory lies within the margins of several modes, the order in which to move it into one
 #: (flightval.heuristic): the rule's, a stop before moving and a clip's own case before its limits (a rate
 #: exactly at its limit is the rule's "mid"; the limit's mode would ask for more rate than the limit),
@@ -44,91 +38,18 @@ RULE_ORDER = {"position_clip": ("inside", "below", "above"), "rate_clip": ("mid"
 NEAR_SURFACE_ORDER = (("position_clip", ("unused",) + RULE_ORDER["position_clip"]),
                       ("rate_clip", ("unused",) + RULE_ORDER["rate_clip"]),
                       ("stop", RULE_ORDER["stop"]))
-_STOP_NAMES = {"lower_stop": "lower_position", "upper_stop": "upper_position"}
 #: The rule's modes (Algorithm 1's names) in which a surface is held on a stop.
-STOP_MODES = tuple(_STOP_NAMES.values())
+STOP_MODES = tuple(STOP_NAMES.values())
 _MOVING = ("core", "rising", "falling")
-_RATE_NAMES = {"low": "lower_rate", "high": "upper_rate"}
-
-
-def exact_regions(p_pred, v_pred, limits: Limits, margins: Margins = Margins()):
-    """Each mode's region as inequalities ``e <= 0``, per group (position_clip, rate_clip, stop).
-
-    Returns three tuples of (mode, inequalities) in the order of
-    :data:`GROUPS`. ``margins`` shrink every region by ``margins.position``
-    (rad) on its conditions on p~ and ``margins.rate`` (rad/s) on its
-    conditions on v~, except the stops' own condition on p~ where
-    ``margins.resting`` says p~ is pinned there, and the position clip,
-    whose cases give the same q where they meet and which the rule names no
-    mode for. Without margins these are the exact rule's regions.
-    Arguments are numbers or CasADi expressions.
-
-    position_clip: inside  p_lb <= p~ <= p_ub                q = p~
-                   below   p~ <= p_lb                        q = p_lb
-                   above   p~ >= p_ub                        q = p_ub
-                   unused  (none; only in a stop)
-    rate_clip:     mid     v_lb + m_v <= v~ <= v_ub - m_v    w = v~
-                   low     v~ <= v_lb - m_v                  w = v_lb
-                   high    v~ >= v_ub + m_v                  w = v_ub
-                   unused  (none; only in a stop)
-    stop:          core        p_lb + m_p <= p~ <= p_ub - m_p     p+ = q,    v+ = w
-                   rising      v~ >= m_v, p~ <= p_ub - m_p        p+ = q,    v+ = w
-                   falling     v~ <= -m_v, p~ >= p_lb + m_p       p+ = q,    v+ = w
-                   lower_stop  p~ <= p_lb - m_lo, v~ <= -m_v      p+ = p_lb, v+ = 0
-                   upper_stop  p~ >= p_ub + m_hi, v~ >= m_v       p+ = p_ub, v+ = 0
-
-    (m_lo, m_hi = m_p, or 0 where the surface rests on that stop.) core,
-    rising and falling together are the rule's "else" branch (not in a
-    stop); they share their successor, so their overlaps are harmless.
-    """
-    lo, hi, vlo, vhi = limits.position_min, limits.position_max, limits.rate_min, limits.rate_max
-    mp, mv = margins.position, margins.rate
-    m_lo, m_hi = margins.stop_position()
-    p, v = p_pred, v_pred
-    position_clip = (("inside", (lo - p, p - hi)), ("below", (p - lo,)), ("above", (hi - p,)), ("unused", ()))
-    rate_clip = (("mid", (vlo + mv - v, v - (vhi - mv))), ("low", (v - (vlo - mv),)), ("high", (vhi + mv - v,)),
-                 ("unused", ()))
-    stop = (("core", (lo + mp - p, p - (hi - mp))),
-            ("rising", (mv - v, p - (hi - mp))),
-            ("falling", (v + mv, lo + mp - p)),
-            ("lower_stop", (p - (lo - m_lo), v + mv)),
-            ("upper_stop", (hi + m_hi - p, mv - v)))
-    return position_clip, rate_clip, stop
-
-
-def rule_modes(p_pred: float, v_pred: float, limits: Limits) -> dict[str, str]:
-    """The exact rule's case of each group at (p~ rad, v~ rad/s): the first of :data:`RULE_ORDER` whose
-    region (no margin) holds it. Raises FlightvalError for a prediction that is not a number."""
-    chosen = {}
-    for (group, _), regions in zip(GROUPS, exact_regions(p_pred, v_pred, limits)):
-        holding = {mode for mode, inequalities in regions if all(e <= 0.0 for e in inequalities)}
-        found = [mode for mode in RULE_ORDER[group] if mode in holding]
-        if not found:
-            raise FlightvalError(f"exact rule: the prediction ({p_pred}, {v_pred}) is not a number")
-        chosen[group] = found[0]
-    return chosen
-
-
-def exact_mode_successor(modes: dict[str, str], p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float]:
-    """(p+ rad, v+ rad/s) in ``modes`` (one per group: position_clip, rate_clip, stop)."""
-    if modes["stop"] == "lower_stop":
-        return limits.position_min, 0.0
-    if modes["stop"] == "upper_stop":
-        return limits.position_max, 0.0
-    q = {"inside": p_pred, "below": limits.position_min, "above": limits.position_max}[modes["position_clip"]]
-    w = {"mid": v_pred, "low": limits.rate_min, "high": limits.rate_max}[modes["rate_clip"]]
-    return q, w
-
-
-def rule_mode_name(modes: dict[str, str]) -> str:
-    """The exact rule's name (Algorithm 1's) for the exact logic's ``modes``: a stop, else the rate clip."""
-    return _STOP_NAMES.get(modes["stop"]) or _RATE_NAMES.get(modes["rate_clip"], "free")
-
-
-def exact_rule(p_pred: float, v_pred: float, limits: Limits) -> tuple[float, float, str]:
-    """The exact discrete actuator rule: (p+ rad, v+ rad/s, mode named as in Algorithm 1) at (p~, v~)."""
-    modes = rule_modes(p_pred, v_pred, limits)
-    return (*exact_mode_successor(modes, p_pred, v_pred, limits), rule_mode_name(modes))
+#: The rule's names (Algorithm 1's modes) as this logic's modes, one per group: how another logic's point
+#: carries over.
+RULE_MODES_AS_EXACT = {
+    "free": {"position_clip": "inside", "rate_clip": "mid", "stop": "core"},
+    "lower_rate": {"position_clip": "inside", "rate_clip": "low", "stop": "falling"},
+    "upper_rate": {"position_clip": "inside", "rate_clip": "high", "stop": "rising"},
+    "lower_position": {"position_clip": "unused", "rate_clip": "unused", "stop": "lower_stop"},
+    "upper_position": {"position_clip": "unused", "rate_clip": "unused", "stop": "upper_stop"},
+}
 
 
 def depth_in_margins(p_pred: float, v_pred: float, limits: Limits, margins: Margins) -> float:
@@ -150,7 +71,7 @@ def depth_in_margins(p_pred: float, v_pred: float, limits: Limits, margins: Marg
         pairs = [(e, shrunk_e - e) for e, shrunk_e in zip(plain[g][mode], shrunk[g][mode])]
         return min((-e / margin for e, margin in pairs if margin > 0.0), default=float("inf"))
 
-    in_stop = modes["stop"] in _STOP_NAMES
+    in_stop = modes["stop"] in STOP_NAMES
     stop_depth = depth(2, modes["stop"]) if in_stop else max(depth(2, mode) for mode in _MOVING)
     return stop_depth if in_stop else min(stop_depth, depth(1, modes["rate_clip"]))
 
@@ -179,6 +100,21 @@ def _disjunctions(p_pred, v_pred, p_next, v_next, aux: dict, limits: Limits, mar
                                    aux[_RATE_CLIP.name], limits, margins))
 
 
+def from_rule_modes(names: list[str]) -> dict[str, list[str]]:
+    """The rule's mode names per block (:data:`flightval.actuator_logic.RULE_MODES`) as this logic's modes
+    per group and block.
+
+    A surface leaving a stop starts from p~ on the limit, where ``core`` (δ
+    inside) does not hold: the first moving block after a lower stop is
+    ``rising``, after an upper stop ``falling``.
+    """
+    pattern = {group: [RULE_MODES_AS_EXACT[name][group] for name in names] for group, _ in GROUPS}
+    leaving = {"lower_stop": "rising", "upper_stop": "falling"}
+    stops = pattern["stop"]
+    pattern["stop"] = [leaving.get(stops[b - 1], m) if b and m == "core" else m for b, m in enumerate(stops)]
+    return pattern
+
+
 EXACT = Logic(
     "exact",
     GROUPS,
@@ -186,10 +122,16 @@ EXACT = Logic(
     disjunctions=_disjunctions,
     successor=exact_mode_successor,
     rule_mode=rule_mode_name,
+    from_rule_modes=from_rule_modes,
     # a clip case that takes part in no successor: only in a stop (docs/design.md, "Unused clip cases")
     only_with=((("position_clip", "unused"), ("stop", ("lower_stop", "upper_stop"))),
                (("rate_clip", "unused"), ("stop", ("lower_stop", "upper_stop")))),
+    margins=MARGINS,
     rest_modes=(("stop", "lower_stop"), ("stop", "upper_stop")),
     near_surface_order=NEAR_SURFACE_ORDER,
     # with one bound per state, HiGHS 1.16 was seen to declare a feasible fixed-command instance infeasible
-    per_sample_bounds=True)
+    per_sample_bounds=True,
+    # after a stop the surface stays or moves away from it; a rate clip takes no part in a stop
+    mode_sequences=ModeSequences(stop=("stop", "lower_stop", "upper_stop"), after_lower=("rising",),
+                                 after_upper=("falling",), slewing=("rate_clip", ("low", "high")),
+                                 slewing_allowed_in=("lower_stop", "upper_stop")))

@@ -20,11 +20,10 @@ import scipy.sparse as sp
 
 from flightval.actuator_logic import Margins
 from flightval.formulations import formulation as find_formulation
-from flightval.logics.exact import MARGINS
 from flightval.transcription.bounds import encoding_box, state_columns
 from flightval.transcription.command_rate import add_command_rate_rows
 from flightval.transcription.dynamics import add_dynamics_rows, predictions
-from flightval.transcription.encoders import ENCODERS, ENCODINGS, find_encoder, register
+from flightval.transcription.encoders import ENCODERS, find_encoder, register, unregister
 from flightval.transcription.encoding import EncodedRows, Encoder, EncodingInput
 from flightval.transcription.layout import Layout
 from flightval.transcription.logic import add_logic_rows, allocate_logic, block_disjunctions, logic_actuators
@@ -36,27 +35,28 @@ from flightval.units import RAD_TO_DEG
 if TYPE_CHECKING:
     from flightval.problem import OptimalControlProblem
 
-__all__ = ["ENCODERS", "ENCODINGS", "EncodedRows", "Encoder", "EncodingInput", "Transcription", "find_encoder",
-           "register", "transcribe"]
+__all__ = ["ENCODERS", "EncodedRows", "Encoder", "EncodingInput", "Transcription", "find_encoder", "register",
+           "transcribe", "unregister"]
 
 def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: float = 1.0,
                per_sample_bounds: bool | None = None, valid_inequalities: bool = False,
-               encoding: str = "big-m", hull_dynamics: bool = False, margins: Margins = MARGINS) -> Transcription:
+               encoding: str = "big-m", hull_dynamics: bool = False, margins: Margins | None = None) -> Transcription:
     """Transcribe ``problem`` for ``formulation`` (:mod:`flightval.formulations`) into a MILP (an LP without logic).
 
     ``m_scale`` multiplies every big-M (validity tests). ``per_sample_bounds``:
     M and hull boxes from state bounds per sample rather than one per state
-    (default: the logic's or the encoder's, per sample for mld-exact and the
-    hull). ``valid_inequalities`` adds |p(k+1) - p(k)| <= dt max|v|
+    (default: the logic's or the encoder's ``per_sample_bounds``, per sample
+    for the exact logic and the hull). ``valid_inequalities`` adds |p(k+1) - p(k)| <= dt max|v|
     (:mod:`.tighten`). ``encoding`` names the encoder (:data:`ENCODERS`).
     ``hull_dynamics`` gives the hull its basic step, each block's dynamics
     in every disjunct: tighter, but its LP took about 90 s by interior point
     on fault-logic-only (README), so it is off unless asked for.
-    ``margins`` are the margin δ of the exact logic's regions (rad on p~,
-    rad/s on v~; docs/design.md, "The margin δ"); ``Margins()`` states the
-    exact rule's closed regions, which meet on their boundaries (for
-    measuring what δ costs). A logic that is not exact ignores them. A
-    command rate limit in ``problem`` adds its rows to every formulation.
+    ``margins`` are the margin δ of the logic's regions (rad on p~, rad/s
+    on v~; docs/design.md, "The margin δ"), by default the logic's own
+    (``Logic.margins``); ``Margins()`` states the closed regions, which meet
+    on their boundaries (for measuring what δ costs). A logic without
+    margins ignores them. A command rate limit in ``problem`` adds its rows
+    to every formulation.
 
     Raises FlightvalError for an unknown formulation or encoding.
     """
@@ -64,6 +64,8 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
     model, N, n = problem.model, problem.samples, len(problem.model.states)
     actuators = logic_actuators(problem, found.logic)
     logic = found.logic if actuators else None
+    if margins is None:
+        margins = found.logic.margins if found.logic is not None else Margins()
     layout, rows = Layout(), Rows()
     X, U = layout.add("x", (n, N + 1), *state_columns(problem)), layout.add("u", (1, N), *problem.control_bounds)
     variables = allocate_logic(layout, logic, actuators, problem)
@@ -77,7 +79,7 @@ def transcribe(problem: OptimalControlProblem, formulation: str, *, m_scale: flo
              "command_rate_limit_rad_s": problem.command_rate_limit_rad_s, "command_rate_rows": rate_rows}
     encoded = None
     if logic is not None:
-        if logic.rest_modes:  # a logic with margins
+        if logic.margins != Margins():  # a logic with margins says which it was stated with
             stats.update(margin_position_rad=margins.position, margin_rate_rad_s=margins.rate)
         add_logic_rows(rows, variables)
         if valid_inequalities:

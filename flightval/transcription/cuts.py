@@ -3,7 +3,10 @@
 docs/design.md, "Cuts on mode sequences", has the argument for each. They
 need the position row to be p~ = p + c_k v (forward Euler with the servo,
 :func:`flightval.transcription.tighten.euler_step`) and a stop to leave the
-surface at rest on its limit (v+ = 0), which both shipped logics do:
+surface at rest on its limit (v+ = 0). A logic says which modes may follow
+its stops and which slew at a rate limit in its
+:class:`flightval.actuator_logic.ModeSequences` (``Logic.mode_sequences``;
+a logic without one gets no cuts). The shipped logics' cuts:
 
 - *leaving a stop*: after a block at the lower stop the surface is at p_lb
   with v = 0, so the next block's first prediction is p~ = p_lb: the
@@ -31,21 +34,6 @@ from flightval.transcription.milp import Transcription
 from flightval.transcription.rows import SparseRows
 from flightval.transcription.tighten import euler_step
 
-#: Per logic: the stop modes (group, lower, upper); the modes that may follow a lower (upper) stop
-#: besides itself, complement modes written as None, and those that may follow it only in a block of
-#: one sample; the rate-limit modes (group, modes) that the travel cut forbids, and the stop modes in
-#: which they stay allowed.
-_SEQUENCES = {
-    "algorithm1": {"stop": ("mode", "lower_position", "upper_position"),
-                   "after_lower": (None, "upper_rate"), "after_upper": (None, "lower_rate"),
-                   "after_lower_in_one_sample": ("lower_rate",), "after_upper_in_one_sample": ("upper_rate",),
-                   "slewing": ("mode", ("lower_rate", "upper_rate")), "slewing_allowed_in": ()},
-    "exact": {"stop": ("stop", "lower_stop", "upper_stop"),
-              "after_lower": ("rising",), "after_upper": ("falling",),
-              "after_lower_in_one_sample": (), "after_upper_in_one_sample": (),
-              "slewing": ("rate_clip", ("low", "high")), "slewing_allowed_in": ("lower_stop", "upper_stop")},
-}
-
 
 def mode_sequence_rows(tr: Transcription) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray, dict]:
     """The mode-sequence cuts of ``tr`` as rows ``lower <= A z <= upper`` (see the module docstring).
@@ -58,7 +46,7 @@ def mode_sequence_rows(tr: Transcription) -> tuple[sp.csr_matrix, np.ndarray, np
         How many rows of each kind: ``"leaving_stop"``, ``"travel"``.
     """
     rows, counts = SparseRows(), {"leaving_stop": 0, "travel": 0}
-    rules = _SEQUENCES.get(tr.logic.name) if tr.logic is not None else None
+    rules = tr.logic.mode_sequences if tr.logic is not None else None
     if rules is None:
         A, lower, upper = rows.matrix(len(tr.c))
         return A, lower, upper, counts
@@ -72,18 +60,20 @@ def mode_sequence_rows(tr: Transcription) -> tuple[sp.csr_matrix, np.ndarray, np
         def column(group, mode, block):
             return d[group][block, groups[group].index(mode) - 1]
 
-        stop_group, lower_stop, upper_stop = rules["stop"]
-        for stop, side in ((lower_stop, "after_lower"), (upper_stop, "after_upper")):
+        stop_group, lower_stop, upper_stop = rules.stop
+        for stop, allowed, in_one_sample in ((lower_stop, rules.after_lower, rules.after_lower_in_one_sample),
+                                             (upper_stop, rules.after_upper, rules.after_upper_in_one_sample)):
             # a rate mode into the stop puts p+ = p~ on the limit once; its next sample would pass it
-            allowed = rules[side] + (rules[f"{side}_in_one_sample"] if L < 2 else ())
+            allowed = allowed + (in_one_sample if L < 2 else ())
             counts["leaving_stop"] += _leaving_rows(rows, d, groups, column, stop_group, stop, allowed)
         step = euler_step(tr.problem, a)
         lim = a.limits
-        if (L - 1) * step.min() * min(-lim.rate_min, lim.rate_max) > lim.position_max - lim.position_min:
-            group, slewing = rules["slewing"]
+        travel_exceeded = (L - 1) * step.min() * min(-lim.rate_min, lim.rate_max) > lim.position_max - lim.position_min
+        if rules.slewing is not None and travel_exceeded:
+            group, slewing = rules.slewing
             for b in range(tr.problem.blocks):
                 cols = [column(group, m, b) for m in slewing]
-                cols_allowed = [column(stop_group, m, b) for m in rules["slewing_allowed_in"]]
+                cols_allowed = [column(stop_group, m, b) for m in rules.slewing_allowed_in]
                 rows.add(np.zeros(len(cols) + len(cols_allowed), dtype=int), cols + cols_allowed,
                          [1.0] * len(cols) + [-1.0] * len(cols_allowed), np.array([-np.inf]), np.array([0.0]))
                 counts["travel"] += 1

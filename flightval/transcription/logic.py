@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 
 from flightval.actuator_logic import Disjunct, Disjunction, Logic, Margins, SimulatedActuator
+from flightval.formulations import LOGIC_SATURATION
 from flightval.transcription.dynamics import numeric_predictions
 from flightval.transcription.layout import Block, Layout
 from flightval.transcription.rows import Rows
@@ -34,9 +35,10 @@ if TYPE_CHECKING:
 
 
 def logic_actuators(problem: OptimalControlProblem, logic: Logic | None) -> list[SimulatedActuator]:
-    """The actuators ``logic`` governs: those whose saturation is ``"mld"`` (none without a logic)."""
+    """The actuators ``logic`` governs: those whose saturation is logic (:data:`LOGIC_SATURATION`; none
+    without a logic)."""
     saturation = {a.name: a.saturation for a in problem.actuators}
-    return [a for a in problem.simulated_actuators() if logic is not None and saturation[a.name] == "mld"]
+    return [a for a in problem.simulated_actuators() if logic is not None and saturation[a.name] == LOGIC_SATURATION]
 
 
 @dataclass

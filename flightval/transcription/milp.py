@@ -23,10 +23,10 @@ class Transcription:
 
     ``z`` stacks the states of every sample (column by column), the control
     of every sample, then per logic actuator its binaries (per group, mode and
-    block) and, for the exact logic, its clipped predicted position q and rate
-    w per sample; the columns an encoding adds (the hull's disaggregated
+    block) and its auxiliary variables per sample (the exact logic's clipped
+    predicted position q and rate w); the columns an encoding adds (the hull's disaggregated
     copies) follow, and ``hull`` holds that encoding's rows (None when the
-    encoding adds no columns). ``margins`` are the exact logic's margin δ
+    encoding adds no columns). ``margins`` are the logic's margin δ
     (docs/design.md, "The margin δ"; unused by a logic without margins).
     """
 
