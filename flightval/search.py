@@ -183,7 +183,7 @@ def _searched(tr: Transcription, result: SolveResult, heuristic: HeuristicOutcom
 def guide_transcription(tr: Transcription, lp_states: np.ndarray) -> tuple[Transcription, list[str]]:
     """The guide of ``tr``'s heuristic, and the actuators whose saturation is logic in it.
 
-    The guide is the formulation ``tr``'s names as its guide
+    The guide is the formulation that ``tr``'s names as its guide
     (:attr:`flightval.formulations.Formulation.guide`, by default Algorithm
     1) with big-M (easy to complete, quick to re-solve) on the problem
     restricted to the logic actuators that the LP optimum ``lp_states``
