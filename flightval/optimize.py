@@ -26,7 +26,7 @@ import numpy as np
 
 from flightval import interrupt, refine, runfolder
 from flightval.budget import Budget
-from flightval.formulations import expand, formulation
+from flightval.formulations import LP_FORMULATION, expand, formulation
 from flightval.infeasibility import ANALYSIS_TIME_LIMIT_S, diagnose
 from flightval.linearize import LinearModel
 from flightval.objective import Objective
@@ -305,11 +305,11 @@ def _solve_all(run: OptimizeRun, order: list[str], progress: bool) -> dict:
     """
     problem, options = run.problem, run.scenario.solver
     lp = None
-    if "constraints" not in order:
+    if LP_FORMULATION not in order:
         # the MILP starts from the LP's optimum, so it is solved even when not asked for
-        lp = solve_formulation(problem, "constraints", dataclasses.replace(options, backend="highspy"),
+        lp = solve_formulation(problem, LP_FORMULATION, dataclasses.replace(options, backend="highspy"),
                                progress=progress)
-        run.interrupted = "constraints" if interrupt.requested() else None
+        run.interrupted = LP_FORMULATION if interrupt.requested() else None
     diagnosis = _Diagnosis(problem, run.scenario, progress)
     histories, guide = {}, None
     for name in order:
@@ -319,8 +319,8 @@ def _solve_all(run: OptimizeRun, order: list[str], progress: bool) -> dict:
         # a later MLD formulation starts from the points of the one before (mld-exact from mld-paper's)
         result = solve_formulation(problem, name, options, lp_result=lp, progress=progress, guide=guide)
         run.interrupted = run.interrupted or (name if interrupt.requested() else None)
-        lp = result if name == "constraints" else lp
-        if name != "constraints" and result.guide is not None and result.guide.points:
+        lp = result if name == LP_FORMULATION else lp
+        if name != LP_FORMULATION and result.guide is not None and result.guide.points:
             guide = result.guide
         run.results[name] = result
         error = failure(result, options, lp.solve if lp else None, diagnosis)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightval.formulations import CONSTRAINT_SATURATION
 from flightval.objective import Objective
 from flightval.search import Guide
 from flightval.solve import SolveResult
@@ -88,7 +89,8 @@ class FormulationResult:
         problem: its command is feasible for the full one, its bound is not.
         """
         logic = set(self.transcription.stats.get("logic_actuators", []))
-        return {a.name: "logic" if a.name in logic else "constraints" for a in self.transcription.problem.actuators}
+        return {a.name: "logic" if a.name in logic else CONSTRAINT_SATURATION
+                for a in self.transcription.problem.actuators}
 
     def summary(self) -> dict:
         """The formulation's entry of summary.json (degrees; the objective's keys in its unit)."""
