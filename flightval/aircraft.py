@@ -1,7 +1,8 @@
 """JSBSim access: find an aircraft, load it, and read or set its state in SI units.
 
 This is the only module that talks to JSBSim. Everything it returns is in SI
-units and radians; JSBSim's imperial units are converted here.
+units and radians; JSBSim's imperial units are converted here, with the
+factors of :mod:`flightval.units`.
 
 An aircraft is a folder ``<aircraft_dir>/<name>/`` with the JSBSim model
 ``<name>.xml`` and a manifest ``flightval.toml`` that names the properties of
@@ -28,14 +29,10 @@ from xml.parsers import expat
 import jsbsim
 import numpy as np
 
-from flightval.console import c_stdout_to
+from flightval.console import c_output_to
 from flightval.errors import FlightvalError
 from flightval.toml_table import Invalid, Table, one_of
-
-FT_TO_M = 0.3048
-M_TO_FT = 1.0 / FT_TO_M
-SLUG_TO_KG = 14.593902937
-LB_TO_KG = 0.45359237
+from flightval.units import FPS_TO_MPS, FT_TO_M, LB_TO_KG, M_TO_FT, MPS_TO_FPS, SLUG_TO_KG, lbs_from_kg
 
 #: Where the shipped aircraft live; ``FLIGHTVAL_AIRCRAFT_DIR`` or an explicit
 #: ``aircraft_dir`` argument points flightval at a user's own folder instead.
@@ -55,7 +52,7 @@ RIGID_BODY_DERIVATIVES = {
     "phi_dot": ("velocities/phidot-rad_sec", 1.0),
     "theta_dot": ("velocities/thetadot-rad_sec", 1.0),
     "psi_dot": ("velocities/psidot-rad_sec", 1.0),
-    "h_dot": ("velocities/h-dot-fps", FT_TO_M),
+    "h_dot": ("velocities/h-dot-fps", FPS_TO_MPS),
 }
 
 
@@ -83,6 +80,9 @@ SURFACE_PROPERTIES = {
 }
 
 _MANIFEST_KEYS = ("jsbsim_dt_s", "commands", "integrators", "surfaces", "trim", "lateral")
+#: The manifest's key naming the point mass of the model's ``mass_balance`` a Monte Carlo draw loads
+#: (flightval.perturbations); optional: an aircraft without it flies every draw but a payload.
+PAYLOAD_KEY = "payload_point_mass"
 _COMMAND_KEYS = ("property", "unit", "role")
 _INTEGRATOR_KEYS = ("name", "property", "derivative", "unit")
 _TRIM_KEYS = ("elevator_surface", "elevator_integrator", "throttles")
@@ -186,7 +186,9 @@ class AircraftSpec:
     held; the trim holds the elevator deflection in
     ``trim_elevator_integrator`` and ``trim_elevator_surface``;
     ``lateral_surfaces`` and ``lateral_integrators`` are the FCS states of
-    the lateral problem.
+    the lateral problem; ``payload_point_mass`` names the point mass a
+    Monte Carlo payload loads (the manifest's :data:`PAYLOAD_KEY`; None
+    without one).
     """
 
     name: str
@@ -201,6 +203,7 @@ class AircraftSpec:
     throttles: tuple[str, ...]
     lateral_surfaces: tuple[str, ...]
     lateral_integrators: tuple[str, ...]
+    payload_point_mass: str | None = None
 
     @property
     def manifest(self) -> Path:
@@ -232,7 +235,7 @@ class AircraftSpec:
 
 def tank_properties(contents_kg: tuple[float, ...]) -> dict[str, float]:
     """The JSBSim properties, with their values in lbs, that hold ``contents_kg`` in each tank."""
-    return {f"propulsion/tank[{i}]/contents-lbs": kg / LB_TO_KG for i, kg in enumerate(contents_kg)}
+    return {f"propulsion/tank[{i}]/contents-lbs": lbs_from_kg(kg) for i, kg in enumerate(contents_kg)}
 
 
 def jsbsim_engine_dir() -> Path:
@@ -290,7 +293,7 @@ def load_spec(name: str, directory: str | os.PathLike | None = None) -> Aircraft
     except (OSError, UnicodeDecodeError) as error:
         raise FlightvalError(f"{manifest}: cannot read the manifest ({error})") from None
     try:
-        return _read_manifest(Table(data, "", _MANIFEST_KEYS), name, folder)
+        return _read_manifest(Table(data, "", _MANIFEST_KEYS, optional=(PAYLOAD_KEY,)), name, folder)
     except Invalid as issue:
         raise FlightvalError(f"{manifest}: {issue}") from None
 
@@ -323,7 +326,8 @@ def _read_manifest(top: Table, name: str, folder: Path) -> AircraftSpec:
         trim_elevator_integrator=trim.choice("elevator_integrator", integrator_names),
         throttles=trim.strings("throttles"),
         lateral_surfaces=lateral.choices("surfaces", tuple(surfaces)),
-        lateral_integrators=lateral.choices("integrators", integrator_names))
+        lateral_integrators=lateral.choices("integrators", integrator_names),
+        payload_point_mass=top.string(PAYLOAD_KEY) if PAYLOAD_KEY in top.data else None)
     if not spec.lateral_surfaces:
         raise Invalid("lateral.surfaces: none given; the lateral problem needs the surfaces whose saturation it models")
     return spec
@@ -481,7 +485,7 @@ class Simulation:
             raise FlightvalError(f"JSBSim time step must be positive, got {self.dt_s} s")
         check_model_files(spec)
         jsbsim.FGJSBBase().debug_lvl = 0
-        with c_stdout_to("devnull"):
+        with c_output_to("devnull"):
             fdm = jsbsim.FGFDMExec(None)
             fdm.set_debug_level(0)
             fdm.set_aircraft_path(str(spec.directory.parent))
@@ -620,9 +624,9 @@ class Simulation:
         self.set("ic/theta-rad", state.theta_rad)
         self.set("ic/psi-true-rad", state.psi_rad)
         self.set("ic/h-sl-ft", state.altitude_m * M_TO_FT)
-        self.set("ic/u-fps", state.u_mps * M_TO_FT)
-        self.set("ic/v-fps", state.v_mps * M_TO_FT)
-        self.set("ic/w-fps", state.w_mps * M_TO_FT)
+        self.set("ic/u-fps", state.u_mps * MPS_TO_FPS)
+        self.set("ic/v-fps", state.v_mps * MPS_TO_FPS)
+        self.set("ic/w-fps", state.w_mps * MPS_TO_FPS)
         self.set("ic/p-rad_sec", state.p_rad_s)
         self.set("ic/q-rad_sec", state.q_rad_s)
         self.set("ic/r-rad_sec", state.r_rad_s)
@@ -631,9 +635,9 @@ class Simulation:
         """The airframe's current state."""
         return RigidBodyState(
             altitude_m=self.get("position/h-sl-ft") * FT_TO_M,
-            u_mps=self.get("velocities/u-fps") * FT_TO_M,
-            v_mps=self.get("velocities/v-fps") * FT_TO_M,
-            w_mps=self.get("velocities/w-fps") * FT_TO_M,
+            u_mps=self.get("velocities/u-fps") * FPS_TO_MPS,
+            v_mps=self.get("velocities/v-fps") * FPS_TO_MPS,
+            w_mps=self.get("velocities/w-fps") * FPS_TO_MPS,
             p_rad_s=self.get("velocities/p-rad_sec"),
             q_rad_s=self.get("velocities/q-rad_sec"),
             r_rad_s=self.get("velocities/r-rad_sec"),
@@ -738,7 +742,7 @@ class Simulation:
 
     def airspeed_mps(self) -> float:
         """True airspeed in m/s."""
-        return self.get("velocities/vt-fps") * FT_TO_M
+        return self.get("velocities/vt-fps") * FPS_TO_MPS
 
     def alpha_rad(self) -> float:
         """Angle of attack in rad."""

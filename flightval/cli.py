@@ -15,23 +15,24 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import sys
 from pathlib import Path
 
-from flightval import __version__, interrupt
+from flightval import __version__, console, interrupt
 from flightval.transcription.encoders import ENCODINGS
 from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import CHOICES as FORMULATION_CHOICES
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.objective import Objective
+from flightval.options import BACKENDS
 from flightval.pipeline import linearize_at
-from flightval.runfolder import (SUMMARY_FILE, new_run_dir, newest_run_folder, read_run, refined_from, save_model,
-                                 write_json)
+from flightval.runfolder import (LATERAL_MODEL, SUMMARY_FILE, TRIM_FILE, VALIDATION_FILE, new_run_dir,
+                                 newest_run_folder, read_run, refined_from, save_model, write_json)
 from flightval.scenario import DEFAULT_REFINE_ITERATIONS, load_scenario
 from flightval.trim import trim
+from flightval.units import degrees
 from flightval.validate import FINAL_STATES, final_state_key
 
 DEFAULT_AIRCRAFT = "twin_turboprop"
@@ -82,12 +83,11 @@ def _cmd_trim(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(point.to_dict())
         return 0
-    deg = math.degrees
     rows = [
-        ("angle of attack", f"{deg(point.alpha_rad):9.4f} deg"),
-        ("pitch attitude", f"{deg(point.theta_rad):9.4f} deg"),
+        ("angle of attack", f"{degrees(point.alpha_rad):9.4f} deg"),
+        ("pitch attitude", f"{degrees(point.theta_rad):9.4f} deg"),
         ("throttle", f"{point.throttle:9.4f}"),
-        *((f"{name.replace('_', ' ')}", f"{deg(value):9.4f} deg") for name, value in point.surfaces_rad.items()),
+        *((f"{name.replace('_', ' ')}", f"{degrees(value):9.4f} deg") for name, value in point.surfaces_rad.items()),
         ("normal load factor command", f"{point.commands[spec.roles.normal_load_factor]:9.4f} g"),
         ("mass", f"{point.mass_kg:9.1f} kg"),
     ]
@@ -113,8 +113,8 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     interrupt.check("during the linearization; nothing was written")
     run_dir = new_run_dir(args.out, "linearize")
     npz, meta = save_model(model, run_dir)
-    save_model(lateral, run_dir, stem="lateral_model")
-    write_json(run_dir / "trim.json", point.to_dict())
+    save_model(lateral, run_dir, stem=LATERAL_MODEL)
+    write_json(run_dir / TRIM_FILE, point.to_dict())
     summary = {
         "run_dir": str(run_dir),
         "states": [{"name": s.name, "unit": s.unit} for s in model.states],
@@ -295,7 +295,7 @@ def _validation_interrupted(validation) -> str:
     return (f"flown: {', '.join(flown) or 'none'}"
             + (f"; stopped: {', '.join(stopped)}" if stopped else "")
             + (f"; not flown: {', '.join(validation.not_flown)}" if validation.not_flown else "")
-            + f"; {validation.folder / 'validation.json'} marks the validation "
+            + f"; {validation.folder / VALIDATION_FILE} marks the validation "
             + ("interrupted" if validation.interrupted else "complete"))
 
 
@@ -481,7 +481,7 @@ def _add_optimize_command(commands) -> None:
     p.add_argument("--work-limit", type=_positive_int, default=None, metavar="UNITS",
                    help="MILP work limit in work units, one per LP iteration (default: the scenario's "
                         "solver.work_limit): the same answer on any machine, idle or loaded")
-    p.add_argument("--solver", default=None, choices=("highspy", "casadi"),
+    p.add_argument("--solver", default=None, choices=BACKENDS,
                    help="HiGHS through highspy (MIP start) or through CasADi (default: the scenario's)")
     p.add_argument("--encoding", default=None, choices=ENCODINGS,
                    help="the MLD logic as big-M rows or as the convex hull of each block's disjunction "
@@ -566,7 +566,7 @@ def main(argv: list[str] | None = None) -> int:
             return interrupt.exit_status()
         except BrokenPipeError:
             # the reader went away (``| head``): nothing is wrong with the run; silence the flush at exit
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            console.point_at("devnull", (sys.stdout.fileno(),))
             return 0
         except FlightvalError as error:
             print(f"flightval {args.command}: error: {error}", file=sys.stderr)

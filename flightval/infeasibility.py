@@ -94,7 +94,7 @@ def feasibility(lp: Transcription, options: SolverOptions, time_limit_s: float) 
 
     ``lp`` is a feasibility LP (:func:`with_conditions_of`), solved by HiGHS's interior point method.
     """
-    result = solve(lp, "highspy", dataclasses.replace(options, time_limit_s=time_limit_s, lp_method="ipm"))
+    result = solve(lp, "highspy", dataclasses.replace(options, time_limit_s=time_limit_s).with_interior_point())
     return {"optimal": "feasible", "infeasible": "infeasible"}.get(result.status, "undecided")
 
 

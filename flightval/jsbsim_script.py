@@ -39,11 +39,12 @@ from xml.sax.saxutils import escape, quoteattr
 import numpy as np
 
 from flightval import __version__, runfolder
-from flightval.aircraft import M_TO_FT, AircraftSpec, Simulation, jsbsim_engine_dir, tank_properties
+from flightval.aircraft import AircraftSpec, Simulation, jsbsim_engine_dir, tank_properties
 from flightval.errors import FlightvalError
 from flightval.runfolder import TimeHistory, refined_from
 from flightval.scenario import Scenario
 from flightval.trim import TrimPoint
+from flightval.units import M_TO_FT, MPS_TO_FPS
 
 #: The initialization file, in the aircraft's folder of the root (JSBSim looks there).
 INIT_FILE = "flightval_trim"
@@ -113,9 +114,9 @@ def write_jsbsim_root(root: Path, sim: Simulation, start: TrimPoint) -> Path:
   <phi unit="RAD"> {_number(body.phi_rad)} </phi>
   <theta unit="RAD"> {_number(body.theta_rad)} </theta>
   <psi unit="RAD"> {_number(body.psi_rad)} </psi>
-  <ubody unit="FT/SEC"> {_number(body.u_mps * M_TO_FT)} </ubody>
-  <vbody unit="FT/SEC"> {_number(body.v_mps * M_TO_FT)} </vbody>
-  <wbody unit="FT/SEC"> {_number(body.w_mps * M_TO_FT)} </wbody>
+  <ubody unit="FT/SEC"> {_number(body.u_mps * MPS_TO_FPS)} </ubody>
+  <vbody unit="FT/SEC"> {_number(body.v_mps * MPS_TO_FPS)} </vbody>
+  <wbody unit="FT/SEC"> {_number(body.w_mps * MPS_TO_FPS)} </wbody>
 </initialize>
 """)
     return root

@@ -18,7 +18,6 @@ incumbent and everything finished, lists the formulations never started as
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +42,7 @@ from flightval.solve import SolveResult, highs_model, highs_options, run_highs, 
 from flightval.transcription.dynamics import numeric_predictions
 from flightval.transcription.logic import trajectory_margins
 from flightval.trim import TrimPoint
+from flightval.units import degrees
 
 #: The status of a formulation asked for but never started (Ctrl-C came first).
 NOT_RUN = "not run"
@@ -76,11 +76,11 @@ class FormulationResult:
 
     @property
     def psi_tf_deg(self) -> float | None:
-        return None if self.states is None else math.degrees(self.value("psi")[-1])
+        return None if self.states is None else degrees(self.value("psi")[-1])
 
     @property
     def psi_tf_simulated_deg(self) -> float | None:
-        return None if self.simulated_states is None else math.degrees(self.value("psi", True)[-1])
+        return None if self.simulated_states is None else degrees(self.value("psi", True)[-1])
 
     @property
     def objective(self) -> Objective:
@@ -189,8 +189,8 @@ def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> 
     """
     model = problem.model
     exact, _ = problem.simulate(result.control)
-    checks = {"psi_tf_simulated_deg": math.degrees(exact[-1, model.state_index("psi")]),
-              "command_rate_max_deg_s": math.degrees(
+    checks = {"psi_tf_simulated_deg": degrees(exact[-1, model.state_index("psi")]),
+              "command_rate_max_deg_s": degrees(
                   np.abs(np.diff(result.control, prepend=0.0)).max() / problem.dt_s)}
     if result.modes is not None:
         logic = result.transcription.logic
@@ -204,8 +204,8 @@ def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> 
     for a in problem.simulated_actuators():
         pos = result.states[1:, a.position_index]
         rate = result.states[1:, a.rate_index]
-        checks[f"{a.name}_position_range_deg"] = [math.degrees(pos.min()), math.degrees(pos.max())]
-        checks[f"{a.name}_rate_range_deg_s"] = [math.degrees(rate.min()), math.degrees(rate.max())]
+        checks[f"{a.name}_position_range_deg"] = [degrees(pos.min()), degrees(pos.max())]
+        checks[f"{a.name}_rate_range_deg_s"] = [degrees(rate.min()), degrees(rate.max())]
     terminal = {s: float(result.states[-1, model.state_index(s)] - v) for s, v in problem.terminal.items()}
     checks["terminal_error"] = terminal
     return exact, checks
@@ -399,7 +399,7 @@ def _by_interior_point(found, options: SolverOptions, budget: Budget) -> SolveRe
     something goes wrong"). Its result keeps both messages.
     """
     first = found.solve
-    again = solve(found.transcription, "highspy", dataclasses.replace(options, lp_method="ipm"), budget=budget)
+    again = solve(found.transcription, "highspy", options.with_interior_point(), budget=budget)
     return dataclasses.replace(again, message=f"{first.message} by dual simplex, then {again.message} by interior "
                                               "point", solve_time_s=first.solve_time_s + again.solve_time_s)
 

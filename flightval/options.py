@@ -6,13 +6,17 @@ One definition, read from a scenario's ``[solver]`` table
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 #: HiGHS through highspy or through CasADi's ``conic`` interface (both take a MIP start).
 BACKENDS = ("highspy", "casadi")
 #: Default share of a MILP's time, after its transcription, for the pattern heuristic (README,
 #: "The MILP, measured": the split that gave the best incumbents).
 HEURISTIC_SHARE = 0.5
+#: ``lp_method``: HiGHS chooses how to solve an LP (its dual simplex).
+HIGHS_CHOOSES = "choose"
+#: ``lp_method``: HiGHS's interior point method, with crossover.
+INTERIOR_POINT = "ipm"
 
 
 @dataclass(frozen=True)
@@ -23,7 +27,7 @@ class SolverOptions:
     ``lp_time_limit_s`` the LP formulation's. ``encoding`` names how the
     disjunctions become rows (``"big-m"`` or ``"hull"``, see
     :mod:`flightval.actuator_logic`). ``lp_method`` is HiGHS's ``solver``
-    option for LPs (``"choose"``: its dual simplex; ``"ipm"``: interior point).
+    option for LPs (:data:`HIGHS_CHOOSES`: its dual simplex; :data:`INTERIOR_POINT`).
     ``heuristic_share`` is the share of a MILP's time (after its
     transcription) that the pattern heuristic gets before branch and bound
     (:mod:`flightval.search`). ``work_limit`` is a MILP's work, in work units
@@ -38,6 +42,15 @@ class SolverOptions:
     backend: str = "highspy"
     encoding: str = "big-m"
     lp_time_limit_s: float = 600.0
-    lp_method: str = "choose"
+    lp_method: str = HIGHS_CHOOSES
     heuristic_share: float = HEURISTIC_SHARE
     work_limit: int | None = None
+
+    def with_interior_point(self) -> SolverOptions:
+        """These options with every LP solved by HiGHS's interior point method (with crossover).
+
+        The one place flightval forces it: for LPs solved cold whose dual
+        simplex is slow or loses its way on their bad scaling (README,
+        "When something goes wrong").
+        """
+        return replace(self, lp_method=INTERIOR_POINT)

@@ -17,9 +17,9 @@ does, in perturbed conditions:
   velocity is the trim's air velocity plus the wind. A uniform steady wind
   then moves the ground track and nothing else: heading, bank and load
   factors are those of still air (``tests/test_perturbations.py``).
-- **Payload**: a point mass named ``payload`` in the aircraft's
-  ``mass_balance`` (zero weight in the shipped XML), given a weight and a
-  location relative to the trim's centre of gravity. It moves mass, CG and
+- **Payload**: the point mass of the aircraft's ``mass_balance`` its
+  manifest names (``payload_point_mass``; zero weight in the shipped XML),
+  given a weight and a location relative to the trim's centre of gravity. It moves mass, CG and
   inertia together, as real payload does; the CG shift is m·d/(M + m).
 
 Every draw is reproducible: draw k of case c takes its values and its JSBSim
@@ -35,17 +35,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from flightval.aircraft import FT_TO_M, LB_TO_KG, M_TO_FT, AircraftSpec, Simulation
+from flightval.aircraft import PAYLOAD_KEY, AircraftSpec, Simulation
 from flightval.errors import FlightvalError
 from flightval.trim import TrimPoint, apply_trim
+from flightval.units import INCH_TO_M, MPS_TO_FPS, degrees, inches_from_m, lbs_from_kg
 
 #: ``atmosphere/turb-type`` of JSBSim's Dryden model in its MIL-STD-1797A form.
 TURBULENCE_MILSPEC = 3
 #: Intensity -> (windspeed at 20 ft, ft/s; probability-of-exceedance curve), JSBSim's FGWinds table.
 TURBULENCE_INTENSITIES = {"none": (0.0, 0), "light": (25.0, 3), "moderate": (50.0, 4), "severe": (75.0, 6)}
-#: The point mass a draw loads: its name in the aircraft's ``mass_balance``.
-PAYLOAD = "payload"
-INCH_TO_M = FT_TO_M / 12.0
 #: Bounded quantities of a draw, each drawn uniformly within [lower, upper] (SI).
 RANGES = ("wind_north_mps", "wind_east_mps", "payload_mass_kg", "payload_x_m", "payload_y_m", "payload_z_m")
 #: JSBSim reads its seed as a C int.
@@ -159,20 +157,26 @@ def monte_carlo_from_dict(data: dict, where: str) -> MonteCarlo:
 
 
 def payload_index(spec: AircraftSpec) -> int:
-    """Index of the point mass named ``payload`` in the aircraft's ``mass_balance``.
+    """Index of the payload point mass (the manifest's ``payload_point_mass``) in the aircraft's ``mass_balance``.
 
     Raises
     ------
     FlightvalError
-        The aircraft has none (a draw with a payload needs one).
+        The manifest names no payload point mass, or the model has no point
+        mass of that name (a draw with a payload needs one).
     """
-    path = spec.directory / f"{spec.name}.xml"
+    if spec.payload_point_mass is None:
+        raise FlightvalError(f"{spec.manifest}: no key {PAYLOAD_KEY}, so aircraft '{spec.name}' takes no payload; "
+                             f'name a zero-weight <pointmass> of its mass_balance there ({PAYLOAD_KEY} = "payload", '
+                             "as aircraft/twin_turboprop/flightval.toml has) to vary its mass and CG")
+    path = spec.model_file
     names = [p.get("name") for p in ET.parse(path).getroot().iter("pointmass")]
-    if PAYLOAD not in names:
-        raise FlightvalError(f"aircraft '{spec.name}' has no point mass named '{PAYLOAD}'; add "
-                             f'<pointmass name="{PAYLOAD}"> with zero weight to the mass_balance of {path} '
+    if spec.payload_point_mass not in names:
+        raise FlightvalError(f"aircraft '{spec.name}' has no point mass named '{spec.payload_point_mass}' "
+                             f"({PAYLOAD_KEY} of {spec.manifest}); add <pointmass name=\"{spec.payload_point_mass}\"> "
+                             f"with zero weight to the mass_balance of {path} "
                              "(as aircraft/twin_turboprop/twin_turboprop.xml has) to vary its mass and CG")
-    return names.index(PAYLOAD)
+    return names.index(spec.payload_point_mass)
 
 
 def _body_from_ned(trim: TrimPoint, north: float, east: float, down: float) -> np.ndarray:
@@ -206,16 +210,16 @@ def perturb(sim: Simulation, trim: TrimPoint, perturbation: Perturbation) -> tup
     if p.payload_mass_kg > 0.0:
         index = payload_index(sim.spec)
         cg_in = [sim.get(f"inertia/cg-{axis}-in") for axis in "xyz"]
-        sim.set(f"inertia/pointmass-weight-lbs[{index}]", p.payload_mass_kg / LB_TO_KG)
+        sim.set(f"inertia/pointmass-weight-lbs[{index}]", lbs_from_kg(p.payload_mass_kg))
         for axis, cg, offset_m in zip("XYZ", cg_in, p.payload_offset_m):
-            sim.set(f"inertia/pointmass-location-{axis}-inches[{index}]", cg + offset_m / INCH_TO_M)
+            sim.set(f"inertia/pointmass-location-{axis}-inches[{index}]", cg + inches_from_m(offset_m))
         apply_trim(sim, trim)
     mass = mass_properties(sim)
-    north_fps, east_fps = p.wind_north_mps * M_TO_FT, p.wind_east_mps * M_TO_FT
+    north_fps, east_fps = p.wind_north_mps * MPS_TO_FPS, p.wind_east_mps * MPS_TO_FPS
     # the magnitude first: JSBSim points a wind set from zero north, then turns it to the direction,
     # which is where the air goes (north 0, east 90 deg)
     sim.set("ic/vw-mag-fps", math.hypot(north_fps, east_fps))
-    sim.set("ic/vw-dir-deg", math.degrees(math.atan2(east_fps, north_fps)))
+    sim.set("ic/vw-dir-deg", degrees(math.atan2(east_fps, north_fps)))
     wind_body_mps = _body_from_ned(trim, p.wind_north_mps, p.wind_east_mps, 0.0)
     body = trim.rigid_body
     start = replace(trim, rigid_body=replace(body, u_mps=body.u_mps + wind_body_mps[0],

@@ -8,7 +8,6 @@ discrete model.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from flightval.actuator_logic import Limits
@@ -18,6 +17,7 @@ from flightval.linearize import LinearModel, lateral_state_names, linearize
 from flightval.problem import ActuatorSpec, OptimalControlProblem
 from flightval.scenario import Scenario
 from flightval.trim import TrimPoint, trim
+from flightval.units import degrees
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ def problem_from_scenario(scenario: Scenario, lateral: LinearModel, trim: TrimPo
             lim.saturation))
         if not (lim.position_min_rad < p0 < lim.position_max_rad):
             raise FlightvalError(f"scenario {scenario.source or scenario.name}: actuators.{name}: the trim "
-                                 f"position {math.degrees(p0):.2f} deg is outside the position limits")
+                                 f"position {degrees(p0):.2f} deg is outside the position limits")
     for state in scenario.terminal:
         model.state_index(state)
     # the objective is reported as the CSVs hold its state: the trim's value plus the deviation

@@ -25,7 +25,6 @@ formulation's command:
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,7 +45,7 @@ from flightval.runfolder import refined_name
 from flightval.search import keep_heuristic_incumbent
 from flightval.solve import SolveResult, solve
 from flightval.trim import TrimPoint
-from flightval.units import file_unit
+from flightval.units import degrees, file_unit, radians
 from flightval.validate import fly
 
 #: How the model along a flight is sampled: zero-order hold, exact for deviations of the linearized
@@ -59,7 +58,7 @@ TOLERANCE = 0.1
 #: deviation from the flight is a point of that MILP even after the rounding in c_k.
 TARGET_MARGINS = Margins(2 * MARGINS.position, 2 * MARGINS.rate)
 #: Trust region of the first iteration: how far the command may move from the one refined around, rad.
-INITIAL_RADIUS_RAD = math.radians(5.0)
+INITIAL_RADIUS_RAD = radians(5.0)
 #: Factors by which the trust region shrinks and grows.
 SHRINK, GROW = 0.5, 2.0
 #: |flown - predicted| over the predicted gain: above the first the region shrinks, below the second it may grow.
@@ -343,7 +342,7 @@ class Iteration:
 
 
 def _degrees_or_none(value: float | None) -> float | None:
-    return None if value is None else math.degrees(value)
+    return None if value is None else degrees(value)
 
 
 @dataclass
@@ -420,7 +419,7 @@ class _Refiner:
         self.objective = scenario.objective
         self.budget = Budget(scenario.refine_time_limit_s, work_limit=scenario.refine_work_limit)
         # the LPs of these problems are solved cold a few times each: the interior point is the quicker
-        self.options = dataclasses.replace(scenario.solver, lp_method="ipm")
+        self.options = scenario.solver.with_interior_point()
         self.offset = setup.trim.value(template.control)
         self.logic = logic_actuators(template, formulation)
         self.units = {state: template.model.states[template.model.state_index(state)].unit
@@ -566,7 +565,7 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
     """
     settings, name = setup.scenario.refine, result.name
     refiner = _Refiner(setup, template or refine_template(setup), name, log)
-    iterations = [Iteration(0, None, "open loop", result.control + refiner.offset, math.radians(result.psi_tf_deg),
+    iterations = [Iteration(0, None, "open loop", result.control + refiner.offset, radians(result.psi_tf_deg),
                             accepted=True, predicted_terminal_error=dict(result.checks["terminal_error"]),
                             predicted_objective=result.objective_tf())]
     refiner.flight = refiner.fly(iterations[0])

@@ -118,7 +118,7 @@ from flightval.scenario import Scenario, load_scenario
 from flightval.trim import TrimPoint
 from flightval.units import FILE_UNITS, file_unit
 
-#: Where run folders go by default: ``runs/`` of the working directory (the CLI's).
+#: Where run folders and sweep folders go by default: ``runs/`` of the working directory (the CLI's).
 DEFAULT_RUNS_DIR = Path("runs")
 #: ``runs/`` of the repository flightval runs from, beside its ``aircraft/`` (git ignores it).
 REPOSITORY_RUNS_DIR = Path(__file__).resolve().parent.parent / "runs"
@@ -126,6 +126,8 @@ REPOSITORY_RUNS_DIR = Path(__file__).resolve().parent.parent / "runs"
 SCENARIO_FILE = "scenario.toml"
 TRIM_FILE = "trim.json"
 LINEAR_MODEL = "linear_model"
+#: The lateral subsystem ``linearize`` writes beside the linear model.
+LATERAL_MODEL = "lateral_model"
 PROBLEM_MODEL = "problem_model"
 SUMMARY_FILE = "summary.json"
 VALIDATION_FILE = "validation.json"

@@ -19,7 +19,6 @@ one-line message naming the file, the key path and what would be valid.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import tomllib
@@ -34,6 +33,7 @@ from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
 from flightval.options import BACKENDS, HEURISTIC_SHARE, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
 from flightval.trim import AIRSPEED_RANGE_MPS, ALTITUDE_RANGE_M
+from flightval.units import exact_degrees, radians
 
 if TYPE_CHECKING:
     from flightval.aircraft import AircraftSpec
@@ -50,30 +50,15 @@ STATE_UNITS = {
 }
 
 
-def _exact_degrees(value_rad: float) -> float:
-    """Degrees that convert back to exactly ``value_rad``, the shortest to write.
-
-    ``degrees(radians(d)) == d`` fails for about one value in ten, so a
-    written scenario would not read back equal; a float a few ulps away does.
-    """
-    guess = math.degrees(value_rad)
-    candidates, below, above = [guess], guess, guess
-    for _ in range(4):
-        below, above = math.nextafter(below, -math.inf), math.nextafter(above, math.inf)
-        candidates += [below, above]
-    exact = [d for d in candidates if math.radians(d) == value_rad]
-    return min(exact, key=lambda d: len(repr(d))) if exact else guess
-
-
 def _degrees_range(lower_rad: float, upper_rad: float) -> list[float]:
     """A range in rad (or rad/s) as the file's ``[lower, upper]`` in deg (or deg/s)."""
-    return [_exact_degrees(lower_rad), _exact_degrees(upper_rad)]
+    return [exact_degrees(lower_rad), exact_degrees(upper_rad)]
 
 
 #: File unit -> (to SI, from SI).
 _UNIT_CONVERSIONS = {
-    "deg": (math.radians, _exact_degrees),
-    "deg_s": (math.radians, _exact_degrees),
+    "deg": (radians, exact_degrees),
+    "deg_s": (radians, exact_degrees),
     "m": (float, float),
     "mps": (float, float),
 }
@@ -513,7 +498,7 @@ def _within(table: Table, key: str, value: float, bounds: tuple[float, float], w
 def _angle_range_rad(table: Table, key: str) -> tuple[float, float]:
     """A position range [lower, upper] in deg, as :meth:`Table.limits_rad`, within +-:data:`MAX_ANGLE_DEG`."""
     lower, upper = table.limits_rad(key)
-    if max(abs(lower), abs(upper)) > math.radians(MAX_ANGLE_DEG):
+    if max(abs(lower), abs(upper)) > radians(MAX_ANGLE_DEG):
         raise Invalid(f"{table.where(key)} must lie within -{MAX_ANGLE_DEG:g} to {MAX_ANGLE_DEG:g} deg (an angle "
                       f"beyond half a turn is the same angle again), got {table.data[key]}")
     return lower, upper
@@ -595,7 +580,7 @@ def _objective_state(t: Table) -> str:
 
 def _control(t: Table) -> ControlLimits:
     """A command's limits: ``limit_deg`` and, if given, ``rate_limit_deg_s`` (positive)."""
-    rate = math.radians(t.positive("rate_limit_deg_s")) if "rate_limit_deg_s" in t.data else None
+    rate = radians(t.positive("rate_limit_deg_s")) if "rate_limit_deg_s" in t.data else None
     return ControlLimits(*_angle_range_rad(t, "limit_deg"), rate_limit_rad_s=rate)
 
 
@@ -603,7 +588,7 @@ def _control_dict(limits: ControlLimits) -> dict:
     """A command's limits in the file's layout: the rate limit only where there is one."""
     written = {"limit_deg": _degrees_range(limits.min_rad, limits.max_rad)}
     if limits.rate_limit_rad_s is not None:
-        written["rate_limit_deg_s"] = _exact_degrees(limits.rate_limit_rad_s)
+        written["rate_limit_deg_s"] = exact_degrees(limits.rate_limit_rad_s)
     return written
 
 

@@ -26,9 +26,9 @@ import numpy as np
 
 from flightval import interrupt
 from flightval.budget import MINIMUM_SOLVE_S, MINIMUM_SOLVE_WORK, Allowance, Budget
-from flightval.console import c_stdout_to
+from flightval.console import c_output_to
 from flightval.errors import FlightvalError
-from flightval.options import BACKENDS, SolverOptions
+from flightval.options import BACKENDS, HIGHS_CHOOSES, SolverOptions
 from flightval.problem import Transcription
 
 #: Primal and integrality feasibility tolerance given to HiGHS (its defaults are
@@ -165,6 +165,11 @@ def highs_options(options: SolverOptions, *, mip_start: bool = False, extra: dic
         values["mip_heuristic_run_feasibility_jump"] = False
     values.update(extra or {})
     return values
+
+
+def lp_method_options(options: SolverOptions) -> dict:
+    """The HiGHS option that solves an LP by ``options.lp_method`` (none when HiGHS chooses)."""
+    return {} if options.lp_method == HIGHS_CHOOSES else {"solver": options.lp_method}
 
 
 def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: ProgressPrinter | None = None,
@@ -473,7 +478,7 @@ def highs_model(tr: Transcription, values: dict, integer: bool):
 
     # the first constructor of a process prints HiGHS's banner on stdout, before any option can be set;
     # it prints nothing else, and HiGHS's own log is off (output_flag) and its failures come back as statuses
-    with c_stdout_to("devnull"):
+    with c_output_to("devnull"):
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     for name, value in values.items():
@@ -530,16 +535,16 @@ class FixedBinaryLP:
 
     def __init__(self, tr: Transcription, options: SolverOptions):
         self.columns = np.flatnonzero(tr.integer)
-        self.highs = highs_model(tr, highs_options(options), integer=False)
+        # the first solve is cold: interior point with crossover took 1.3 s of CPU against dual
+        # simplex's 2.0 s on the reference's pattern LP, and leaves the basis the warm solves start from
+        self.highs = highs_model(tr, highs_options(options, extra=lp_method_options(options.with_interior_point())),
+                                 integer=False)
         #: The binaries' reduced costs at the last optimal solve (objective units per unit of each
         #: binary, in the order of ``tr.integer``); None before one. A first-order estimate of what
         #: changing a binary would do, which ranks a pattern search's neighbours.
         self.reduced_costs: np.ndarray | None = None
         self._basis = None
         self.iterations = 0  # work units (iterations of every kind) of the last solve
-        # the first solve is cold: interior point with crossover took 1.3 s of CPU against dual
-        # simplex's 2.0 s on the reference's pattern LP, and leaves the basis the warm solves start from
-        self.highs.setOptionValue("solver", "ipm")
 
     def solve(self, binaries: np.ndarray, time_limit_s: float, iteration_limit: int | None = None) -> SolveResult:
         """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``.
@@ -560,25 +565,46 @@ class FixedBinaryLP:
         started = time.perf_counter()
         run_highs(h)
         elapsed = time.perf_counter() - started
-        status_text = h.modelStatusToString(h.getModelStatus())
-        status = _HIGHS_STATUS.get(status_text, "error")
-        has_solution = status == "optimal"
-        self.iterations = work_done(h.getInfo())
-        solution = h.getSolution()
-        z = np.array(solution.col_value) if has_solution else None
-        objective = float(h.getInfo().objective_function_value) if has_solution else None
-        if has_solution and solution.dual_valid:
-            self.reduced_costs = np.array(solution.col_dual)[self.columns]
-        if has_solution:
+        ended = _highs_ending(h, incumbent_counts=False)
+        self.iterations = work_done(ended.info)
+        if ended.has_solution and ended.solution.dual_valid:
+            self.reduced_costs = np.array(ended.solution.col_dual)[self.columns]
+        if ended.has_solution:
             self._basis = h.getBasis()
             h.setOptionValue("solver", "simplex")
-        elif status != "infeasible" and self._basis is not None:
+        elif ended.status != "infeasible" and self._basis is not None:
             # a later assignment starts from the last optimal basis, not from this one's infeasibility
             # certificate: only bounds change between solves, so that basis stays dual feasible (a
             # cold start after each infeasible pattern cost up to 5 s on fault-logic-only)
             h.setBasis(self._basis)
-        return SolveResult("highspy", status, has_solution, z, objective, objective, None, elapsed, None,
-                           status_text, f"HiGHS {h.version()}", work=self.iterations)
+        return SolveResult("highspy", ended.status, ended.has_solution, ended.z, ended.objective, ended.objective,
+                           None, elapsed, None, ended.status_text, f"HiGHS {h.version()}", work=self.iterations)
+
+
+@dataclass(frozen=True)
+class _HighsEnding:
+    """How a run of a highspy.Highs ended: HiGHS's status text, flightval's status, HiGHS's info and
+    solution, whether there is a solution, and then its point and objective (None without one)."""
+
+    status_text: str
+    status: str
+    info: object
+    solution: object
+    has_solution: bool
+    z: np.ndarray | None
+    objective: float | None
+
+
+def _highs_ending(h, incumbent_counts: bool) -> _HighsEnding:
+    """What the last run of highspy.Highs ``h`` ended with; an optimum is a solution, and with
+    ``incumbent_counts`` so is any feasible point it stopped at (a MIP's incumbent at a limit)."""
+    status_text = h.modelStatusToString(h.getModelStatus())
+    status = _HIGHS_STATUS.get(status_text, "error")
+    info, solution = h.getInfo(), h.getSolution()
+    has_solution = bool(status == "optimal" or (incumbent_counts and info.primal_solution_status == 2))
+    return _HighsEnding(status_text, status, info, solution, has_solution,
+                        np.array(solution.col_value) if has_solution else None,
+                        float(info.objective_function_value) if has_solution else None)
 
 
 def parse_highs_log(text: str) -> list:
@@ -652,22 +678,16 @@ def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> Solv
     start_time = time.perf_counter()
     run_highs(h)
     elapsed = time.perf_counter() - start_time
-    status_text = h.modelStatusToString(h.getModelStatus())
-    status = _HIGHS_STATUS.get(status_text, "error")
-    if status == "work_limit":
-        status_text = f"work limit reached ({int(h.getInfo().mip_node_count)} nodes)"
-    info = h.getInfo()
-    solution = h.getSolution()
-    has_solution = bool(info.primal_solution_status == 2) or (status == "optimal")
-    z = np.array(solution.col_value) if has_solution else None
-    objective = float(info.objective_function_value) if has_solution else None
-    dual = _finite_or_none(info.mip_dual_bound) if is_mip else objective
-    gap = (_finite_or_none(info.mip_gap) if has_solution else None) if is_mip else None
+    ended = _highs_ending(h, incumbent_counts=True)
+    info = ended.info
+    status_text = (f"work limit reached ({int(info.mip_node_count)} nodes)" if ended.status == "work_limit"
+                   else ended.status_text)
+    dual = _finite_or_none(info.mip_dual_bound) if is_mip else ended.objective
+    gap = (_finite_or_none(info.mip_gap) if ended.has_solution else None) if is_mip else None
     nodes = int(info.mip_node_count) if is_mip else None
     version = f"HiGHS {h.version()}" if hasattr(h, "version") else "HiGHS (highspy)"
-    work = work_done(info)
-    return SolveResult("highspy", status, has_solution, z, objective, dual, gap, elapsed, nodes,
-                       status_text, version, history, work=work)
+    return SolveResult("highspy", ended.status, ended.has_solution, ended.z, ended.objective, dual, gap, elapsed,
+                       nodes, status_text, version, history, work=work_done(info))
 
 
 def _solve_casadi(tr: Transcription, values: dict, progress, mip_start) -> SolveResult:
@@ -688,7 +708,7 @@ def _solve_casadi(tr: Transcription, values: dict, progress, mip_start) -> Solve
         solver = ca.conic("ocp", "highs", {"a": a_sparsity, "h": ca.Sparsity(n, n)},
                           {"discrete": tr.integer.tolist(), "error_on_fail": False, "highs": values})
         start_time = time.perf_counter()
-        with c_stdout_to("stderr"):  # CasADi's HiGHS calls nothing back: Ctrl-C stops the run after it
+        with c_output_to("stderr"):  # CasADi's HiGHS calls nothing back: Ctrl-C stops the run after it
             result = in_worker_thread(lambda: solver(g=tr.c, a=ca.DM(a_sparsity, A.data), lba=tr.row_lower,
                                                      uba=tr.row_upper, lbx=tr.col_lower, ubx=tr.col_upper))
         elapsed = time.perf_counter() - start_time

@@ -54,17 +54,17 @@ from pathlib import Path
 import numpy as np
 
 from flightval import interrupt
+from flightval.console import c_output_to
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.objective import Objective
 from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, payload_index, perturb
-from flightval.runfolder import make_folder, read_run, versions, write_json, write_text
+from flightval.runfolder import DEFAULT_RUNS_DIR, history_file, make_folder, read_run, versions, write_json, write_text
 from flightval.scenario import Scenario, load_scenario
-from flightval.units import RAD_TO_DEG
+from flightval.units import RAD_TO_DEG, radians
 
 #: Where the shipped sweeps live; a bare name given to :func:`load_sweep` is looked up here.
 SHIPPED_SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
-DEFAULT_SWEEPS_DIR = Path("runs")
 SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "monte_carlo")
 #: HiGHS threads of every case: one per task, so that workers sharing a machine do not fight over its cores.
 CASE_THREADS = 1
@@ -300,26 +300,14 @@ def _unpack(files: dict[str, bytes], folder: Path) -> Path:
     return folder
 
 
-@contextlib.contextmanager
 def _quiet_worker():
-    """Descriptors 1 and 2 to /dev/null for a task: JSBSim and HiGHS print to them (HiGHS's banner on 2).
+    """Descriptors 1 and 2 to /dev/null for a task's ``with`` block: JSBSim and HiGHS print to them (HiGHS's
+    banner on 2).
 
     A task's outcome travels back as its result or its exception, never as
     text on a worker's console, which is the client's own on a local cluster.
     """
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        for fd, copy in zip((1, 2), saved):
-            os.dup2(copy, fd)
-            os.close(copy)
-        os.close(devnull)
+    return c_output_to("devnull", (1, 2))
 
 
 def _worker_name() -> str:
@@ -368,7 +356,7 @@ def case_task(task: dict) -> dict:
                                                             *OBJECTIVE_KEYS[:-1])}
                    for name, r in run.results.items()}
         errors, commands = list(run.errors), {}
-        if any((run.run_dir / f"{name}.csv").is_file() for name in run.results):
+        if any((run.run_dir / history_file(name)).is_file() for name in run.results):
             validation = validate_run(run.run_dir, aircraft_dir=aircraft_dir)
             errors += validation.errors
             for name, flown in validation.results.items():
@@ -418,7 +406,7 @@ def draw_task(task: dict) -> dict:
         for name, command_deg in task["commands_deg"].items():
             sim = Simulation(spec)  # a fresh JSBSim per flight: it keeps turbulence states across flights
             start, mass = perturb(sim, trim, perturbation)
-            replay = fly(sim, start, scenario, np.radians(command_deg))
+            replay = fly(sim, start, scenario, radians(np.asarray(command_deg, dtype=float)))
             ok = replay.diverged is None
             flights[name] = {"psi_tf_nonlinear_deg": float(replay.heading_change_rad[-1] * RAD_TO_DEG) if ok else None,
                              "phi_tf_nonlinear_deg": float(replay.signals["phi"][-1] * RAD_TO_DEG) if ok else None,
@@ -508,7 +496,7 @@ def prepare_sweep_dir(spec: SweepSpec, out: str | os.PathLike | None) -> Path:
         The folder holds another sweep (its ``sweep.toml`` differs): resuming
         it would mix two sweeps.
     """
-    folder = Path(out) if out is not None else DEFAULT_SWEEPS_DIR / f"sweep-{spec.name}"
+    folder = Path(out) if out is not None else DEFAULT_RUNS_DIR / f"sweep-{spec.name}"
     used = folder / "sweep.toml"
     if used.is_file():
         try:

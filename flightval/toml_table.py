@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 import re
 
+from flightval.units import radians
+
 #: A name a file chooses (a surface, a command, an FCS state): it becomes part of
 #: CSV headers, model signal names and TOML keys, so letters, digits and _ only.
 NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
@@ -188,4 +190,4 @@ class Table:
                           "a range needs a positive width (lower < upper)")
         if contains_zero and not lower <= 0.0 <= upper:
             raise Invalid(f"{where}: the range [{value[0]}, {value[1]}] must contain 0 ({contains_zero})")
-        return math.radians(lower), math.radians(upper)
+        return radians(lower), radians(upper)

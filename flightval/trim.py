@@ -21,6 +21,7 @@ from scipy.optimize import least_squares
 
 from flightval.aircraft import AircraftSpec, RigidBodyState, Simulation, position_state
 from flightval.errors import FlightvalError
+from flightval.units import degrees, radians
 
 #: Acceptance of a trim: translational (m/s^2) and rotational (rad/s^2) residuals.
 ACCEL_TOLERANCE_MPS2 = 1e-3
@@ -28,7 +29,7 @@ ANGULAR_ACCEL_TOLERANCE_RAD_S2 = 1e-4
 #: Residual allowed on any FCS state derivative, in its unit per second.
 FCS_TOLERANCE = 1e-6
 
-ALPHA_BOUNDS_RAD = (math.radians(-10.0), math.radians(20.0))
+ALPHA_BOUNDS_RAD = (radians(-10.0), radians(20.0))
 #: The root finder's scale of each unknown (alpha rad, throttle, elevator rad): the size of a step that matters.
 _UNKNOWN_SCALES = (0.01, 0.05, 0.01)
 #: Altitudes above sea level (m) a trim is tried at: JSBSim's standard atmosphere is the ICAO one to 15 km,
@@ -82,12 +83,12 @@ class TrimPoint:
             "airspeed_mps": self.airspeed_mps,
             "alpha_rad": self.alpha_rad,
             "theta_rad": self.theta_rad,
-            "alpha_deg": math.degrees(self.alpha_rad),
-            "theta_deg": math.degrees(self.theta_rad),
+            "alpha_deg": degrees(self.alpha_rad),
+            "theta_deg": degrees(self.theta_rad),
             "throttle": self.throttle,
             "elevator_rad": self.elevator_rad,
-            "elevator_deg": math.degrees(self.elevator_rad),
-            "surfaces_deg": {k: math.degrees(v) for k, v in self.surfaces_rad.items()},
+            "elevator_deg": degrees(self.elevator_rad),
+            "surfaces_deg": {k: degrees(v) for k, v in self.surfaces_rad.items()},
             "mass_kg": self.mass_kg,
             "tank_contents_kg": list(self.tank_contents_kg),
             "jsbsim_dt_s": self.jsbsim_dt_s,
@@ -108,7 +109,7 @@ class TrimPoint:
             commands=dict(data["commands"]), residuals=dict(data["residuals"]),
             mass_kg=data["mass_kg"], jsbsim_dt_s=data["jsbsim_dt_s"],
             tank_contents_kg=tuple(data["tank_contents_kg"]),
-            surfaces_rad={k: math.radians(v) for k, v in data["surfaces_deg"].items()})
+            surfaces_rad={k: radians(v) for k, v in data["surfaces_deg"].items()})
 
 
 def _level_state(altitude_m: float, airspeed_mps: float, alpha_rad: float) -> RigidBodyState:
@@ -172,8 +173,8 @@ def _why_not_trimmed(sim: Simulation, altitude_m: float, airspeed_mps: float, fo
     """
     spec = sim.spec
     alpha, throttle, elevator_rad = found.unknowns
-    labels = (f"alpha {math.degrees(alpha):.1f} deg", f"throttle {throttle:.2f}",
-              f"{spec.trim_elevator_surface} {math.degrees(elevator_rad):.1f} deg")
+    labels = (f"alpha {degrees(alpha):.1f} deg", f"throttle {throttle:.2f}",
+              f"{spec.trim_elevator_surface} {degrees(elevator_rad):.1f} deg")
     bounds = (ALPHA_BOUNDS_RAD, (0.0, 1.0), elevator_bounds)
     worst = np.linalg.norm(_scaled_residual(found.residuals))
     held = []
@@ -218,7 +219,7 @@ def _solve(sim: Simulation, altitude_m: float, airspeed_mps: float,
 
     lower = [ALPHA_BOUNDS_RAD[0], 0.0, elevator_bounds[0]]
     upper = [ALPHA_BOUNDS_RAD[1], 1.0, elevator_bounds[1]]
-    x0 = np.array([math.radians(4.0), 0.5, 0.0])
+    x0 = np.array([radians(4.0), 0.5, 0.0])
     solution = least_squares(residual, x0, bounds=(lower, upper), method="trf",
                              x_scale=_UNKNOWN_SCALES, diff_step=1e-7,
                              xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
@@ -257,7 +258,7 @@ def _on_the_ground(sim: Simulation, altitude_m: float, airspeed_mps: float,
         return f"{where}, and the condition does not trim in the air either ({why})"
     # rounded up to the centimetre, so that the altitude printed does trim
     lowest_cm = math.ceil(100.0 * (terrain_m + depth_m))
-    return (f"{where}: in level flight at {airspeed_mps:g} m/s (alpha {math.degrees(in_the_air.unknowns[0]):.2f} "
+    return (f"{where}: in level flight at {airspeed_mps:g} m/s (alpha {degrees(in_the_air.unknowns[0]):.2f} "
             f"deg) its lowest contact point is {depth_m:.3f} m below the centre of gravity, so the gear is clear "
             f"from {lowest_cm / 100:.2f} m up")
 

@@ -46,7 +46,7 @@ from flightval.pipeline import held_commands
 from flightval.runfolder import RunFolder, TimeHistory
 from flightval.scenario import Scenario
 from flightval.trim import ACCEL_TOLERANCE_MPS2, ANGULAR_ACCEL_TOLERANCE_RAD_S2, TrimPoint, apply_trim
-from flightval.units import RAD_TO_DEG, file_unit
+from flightval.units import RAD_TO_DEG, degrees, file_unit, radians
 
 #: What a replay records at each sample besides the command and the surfaces, with SI units.
 #: ``psi`` is the heading unwrapped over the replay (it may pass +-180 deg).
@@ -75,25 +75,24 @@ class Envelope:
     terrain (``gear_clearance`` of a sample, m; JSBSim reads 0 in contact) ends a replay too.
     """
 
-    max_roll_rad: float = math.radians(90.0)
+    max_roll_rad: float = radians(90.0)
     airspeed_ratio: tuple[float, float] = (0.5, 1.5)
-    alpha_rad: tuple[float, float] = (math.radians(-15.0), math.radians(25.0))
+    alpha_rad: tuple[float, float] = (radians(-15.0), radians(25.0))
     max_altitude_change_m: float = 1000.0
 
     def violation(self, sample: dict[str, float], trim: TrimPoint) -> str | None:
         """What leaves the envelope at ``sample`` (a replay's signals at one sample), or None."""
         if not all(math.isfinite(value) for value in sample.values()):
             return "JSBSim returned a non-finite state (NaN)"
-        deg = math.degrees
         if abs(sample["phi"]) > self.max_roll_rad:
-            return f"roll angle {deg(sample['phi']):.1f} deg is beyond +-{deg(self.max_roll_rad):g} deg"
+            return f"roll angle {degrees(sample['phi']):.1f} deg is beyond +-{degrees(self.max_roll_rad):g} deg"
         lo, hi = (ratio * trim.airspeed_mps for ratio in self.airspeed_ratio)
         if not lo <= sample["airspeed"] <= hi:
             return (f"airspeed {sample['airspeed']:.1f} m/s is outside {lo:.1f} to {hi:.1f} m/s "
                     f"({self.airspeed_ratio[0]:g} to {self.airspeed_ratio[1]:g} times the trim's)")
         if not self.alpha_rad[0] <= sample["alpha"] <= self.alpha_rad[1]:
-            return (f"angle of attack {deg(sample['alpha']):.1f} deg is outside "
-                    f"{deg(self.alpha_rad[0]):g} to {deg(self.alpha_rad[1]):g} deg")
+            return (f"angle of attack {degrees(sample['alpha']):.1f} deg is outside "
+                    f"{degrees(self.alpha_rad[0]):g} to {degrees(self.alpha_rad[1]):g} deg")
         change = sample["altitude"] - trim.altitude_m
         if abs(change) > self.max_altitude_change_m:
             return f"altitude changed by {change:.0f} m, more than {self.max_altitude_change_m:g} m"
@@ -104,8 +103,8 @@ class Envelope:
 
     def to_dict(self) -> dict:
         """The bounds in degrees, for validation.json."""
-        return {"max_roll_deg": math.degrees(self.max_roll_rad), "airspeed_ratio": list(self.airspeed_ratio),
-                "alpha_deg": [math.degrees(a) for a in self.alpha_rad],
+        return {"max_roll_deg": degrees(self.max_roll_rad), "airspeed_ratio": list(self.airspeed_ratio),
+                "alpha_deg": [degrees(a) for a in self.alpha_rad],
                 "max_altitude_change_m": self.max_altitude_change_m, "stops_where_the_gear_touches_the_ground": True}
 
 
@@ -173,12 +172,12 @@ class FormulationValidation:
     @property
     def psi_tf_linear_deg(self) -> float:
         """Heading change at tf the optimizer predicted, deg."""
-        return math.degrees(self.linear_heading_change_rad[-1])
+        return degrees(self.linear_heading_change_rad[-1])
 
     @property
     def psi_tf_nonlinear_deg(self) -> float | None:
         """Heading change at tf in JSBSim, deg; None when the replay diverged or was interrupted."""
-        return None if self.replay.status != "ok" else math.degrees(self.replay.heading_change_rad[-1])
+        return None if self.replay.status != "ok" else degrees(self.replay.heading_change_rad[-1])
 
     def objective_linear(self, objective: Objective) -> float:
         """The objective's state at tf the optimizer predicted, as its CSV holds it, in the objective's unit."""
@@ -228,10 +227,10 @@ class FormulationValidation:
             "sideslip_max_abs_deg": float(np.abs(s["beta"]).max() * RAD_TO_DEG),
             "surfaces": {name: {"position_range_deg": span(s[f"{name}_position"], RAD_TO_DEG),
                                 "rate_range_deg_s": span(s[f"{name}_rate"], RAD_TO_DEG),
-                                "position_limit_deg": [math.degrees(lim.position_min_rad),
-                                                       math.degrees(lim.position_max_rad)],
-                                "rate_limit_deg_s": [math.degrees(lim.rate_min_rad_s),
-                                                     math.degrees(lim.rate_max_rad_s)]}
+                                "position_limit_deg": [degrees(lim.position_min_rad),
+                                                       degrees(lim.position_max_rad)],
+                                "rate_limit_deg_s": [degrees(lim.rate_min_rad_s),
+                                                     degrees(lim.rate_max_rad_s)]}
                          for name, lim in scenario.actuators.items()},
         })
         return out
@@ -311,7 +310,7 @@ def replay_start(trim: TrimPoint, scenario: Scenario, spec: AircraftSpec) -> Tri
     for name, lim in scenario.actuators.items():
         p0 = trim.surfaces_rad.get(name)
         if p0 is not None and not lim.position_min_rad <= p0 <= lim.position_max_rad:
-            raise FlightvalError(f"scenario actuators.{name}: the trim deflection {math.degrees(p0):.2f} deg is "
+            raise FlightvalError(f"scenario actuators.{name}: the trim deflection {degrees(p0):.2f} deg is "
                                  "outside its position limits; the replay starts from the trim")
     return replace(trim, commands={**trim.commands, **held_commands(scenario, spec, trim)})
 

@@ -62,7 +62,8 @@ def twin_copy(tmp_path, file="flightval.toml", *edits):
 MANIFEST_FAULTS = {
     "unknown top-level key": (
         "jsbsim_dt_s = 0.001", "jsbsim_dt_s = 0.001\nframe_rate = 1000",
-        "unknown key 'frame_rate' (known: jsbsim_dt_s, commands, integrators, surfaces, trim, lateral)"),
+        "unknown key 'frame_rate' (known: jsbsim_dt_s, commands, integrators, surfaces, trim, lateral, "
+        "payload_point_mass)"),
     "lateral table missing": (
         '[lateral]\nsurfaces = ["aileron_left", "aileron_right", "rudder"]\n'
         'integrators = ["roll_integrator", "lateral_integrator"]\n', "",
@@ -99,6 +100,9 @@ MANIFEST_FAULTS = {
     "throttles empty": (
         'throttles = ["fcs/throttle-cmd-norm[0]", "fcs/throttle-cmd-norm[1]"]', "throttles = []",
         "trim.throttles must be a non-empty array of strings, got an array"),
+    "payload point mass not a string": (
+        'payload_point_mass = "payload"', "payload_point_mass = 3",
+        "payload_point_mass must be a string, got 3"),
     "invalid TOML": (
         "jsbsim_dt_s = 0.001", "jsbsim_dt_s = = 0.001", "invalid TOML: Invalid value (at line"),
 }
@@ -125,6 +129,7 @@ def test_a_manifest_fault_is_one_line_on_the_command_line(tmp_path):
 
 
 def test_shipped_manifest_reads_as_documented(spec):
+    assert spec.payload_point_mass == "payload"
     assert (spec.roles.roll_angle, spec.roles.lateral_load_factor, spec.roles.normal_load_factor) == (
         "roll_angle", "lateral_load_factor", "normal_load_factor")
     assert spec.lateral_surfaces == ("aileron_left", "aileron_right", "rudder")

@@ -78,8 +78,34 @@ def test_an_aircraft_without_a_payload_point_mass_is_named(tmp_path):
     shutil.copytree(load_spec("twin_turboprop").directory, tmp_path / "twin_turboprop")
     xml = tmp_path / "twin_turboprop" / "twin_turboprop.xml"
     xml.write_text(xml.read_text().replace('name="payload"', 'name="cargo"'))
-    with pytest.raises(FlightvalError, match="no point mass named 'payload'"):
+    with pytest.raises(FlightvalError, match="no point mass named 'payload' \\(payload_point_mass of "):
         payload_index(load_spec("twin_turboprop", tmp_path))
+
+
+def test_the_payload_is_the_point_mass_the_manifest_names(tmp_path):
+    folder = tmp_path / "twin_turboprop"
+    shutil.copytree(load_spec("twin_turboprop").directory, folder)
+    xml, manifest = folder / "twin_turboprop.xml", folder / "flightval.toml"
+    xml.write_text(xml.read_text().replace('name="payload"', 'name="cargo"'))
+    manifest.write_text(manifest.read_text().replace('payload_point_mass = "payload"', 'payload_point_mass = "cargo"'))
+    assert payload_index(load_spec("twin_turboprop", tmp_path)) == 0
+
+
+def test_a_manifest_without_a_payload_key_refuses_a_payload_in_one_line(tmp_path):
+    folder = tmp_path / "twin_turboprop"
+    shutil.copytree(load_spec("twin_turboprop").directory, folder)
+    manifest = folder / "flightval.toml"
+    text = manifest.read_text()
+    assert text.count('payload_point_mass = "payload"\n') == 1
+    manifest.write_text(text.replace('payload_point_mass = "payload"\n', ""))
+    spec = load_spec("twin_turboprop", tmp_path)
+    assert spec.payload_point_mass is None
+    with pytest.raises(FlightvalError) as error:
+        payload_index(spec)
+    message = str(error.value)
+    assert message.startswith(f"{spec.manifest}: no key payload_point_mass, so aircraft 'twin_turboprop' takes no "
+                              "payload"), message
+    assert "\n" not in message
 
 
 @pytest.mark.parametrize("table, says", [
