@@ -71,15 +71,14 @@ def _attitude_figure(lines: list, commands: list, scenario: Scenario, trim: Trim
     heading is drawn relative to the trim's.
     """
     (control, limits), = scenario.controls.items()
-    heading0 = trim.rigid_body.psi_rad
     panels = _attitude_panels(scenario.objective)
     fig = Figure(figsize=(7, 2.1 * (len(panels) + 1)), layout="constrained")
     axes = fig.subplots(len(panels) + 1, 1, sharex=True)
     fig.suptitle(f"{caption(scenario, trim)}; objective: {scenario.objective.words}", fontsize=9)
     for signals, text, line in lines:
         for ax, (state, _) in zip(axes, panels):
-            offset = heading0 if state == "psi" else 0.0
-            ax.plot(signals["time"], (signals[state] - offset) * RAD_TO_DEG, label=text, **line)
+            values = trim.heading_change_rad(signals[state]) if state == "psi" else signals[state]
+            ax.plot(signals["time"], values * RAD_TO_DEG, label=text, **line)
     for signals, text, line in commands:
         axes[-1].step(signals["time"], signals[f"{control}_cmd"] * RAD_TO_DEG, where="post", label=text, **line)
     for bound in (limits.min_rad, limits.max_rad):

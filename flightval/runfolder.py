@@ -852,7 +852,7 @@ class RunFolder:
 
     def heading_change_rad(self, history: TimeHistory) -> np.ndarray:
         """``psi`` of ``history`` minus the trim's heading: the heading change the optimizer minimizes, rad."""
-        return history["psi"] - self.trim.rigid_body.psi_rad
+        return self.trim.heading_change_rad(history["psi"])
 
     def problem(self) -> OptimalControlProblem:
         """The problem solved (see :func:`load_problem`)."""

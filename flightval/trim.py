@@ -75,6 +75,11 @@ class TrimPoint:
                 return table[name]
         raise FlightvalError(f"no trim value for '{name}'")
 
+    def heading_change_rad(self, psi_rad):
+        """Heading ``psi_rad`` (rad, a float or an array) minus the trim's: the heading change the optimizer
+        minimizes and every file and figure shows, rad."""
+        return psi_rad - self.rigid_body.psi_rad
+
     def to_dict(self) -> dict:
         """Plain-data form for JSON, SI units with the unit in each key."""
         return {

@@ -147,7 +147,7 @@ class Replay:
     @property
     def heading_change_rad(self) -> np.ndarray:
         """Heading minus the trim's heading at each sample (the linear model's psi), rad."""
-        return self.signals["psi"] - self.start.rigid_body.psi_rad
+        return self.start.heading_change_rad(self.signals["psi"])
 
     @property
     def history(self) -> TimeHistory:
@@ -167,7 +167,7 @@ class FormulationValidation:
     @property
     def linear_heading_change_rad(self) -> np.ndarray:
         """The optimizer's heading minus the trim's at each sample, rad."""
-        return self.linear["psi"] - self.replay.start.rigid_body.psi_rad
+        return self.replay.start.heading_change_rad(self.linear["psi"])
 
     @property
     def psi_tf_linear_deg(self) -> float:
@@ -202,7 +202,7 @@ class FormulationValidation:
 
     def summary(self, scenario: Scenario) -> dict:
         """The comparison for validation.json and ``--json`` (degrees, m, m/s, g; the objective in its unit)."""
-        simulated = (math.degrees(self.linear["psi_simulated"][-1] - self.replay.start.rigid_body.psi_rad)
+        simulated = (degrees(self.replay.start.heading_change_rad(self.linear["psi_simulated"][-1]))
                      if "psi_simulated" in self.linear else None)
         objective = scenario.objective
         out = {"psi_tf_linear_deg": self.psi_tf_linear_deg, "psi_tf_linear_simulated_deg": simulated,
