@@ -351,26 +351,18 @@ class Scenario:
             An override out of range, or one that breaks a rule between keys
             (e.g. samples no longer a multiple of the block length).
         """
-        overrides = {
+        tables = {
             "flight_condition": {"altitude_m": altitude_m, "airspeed_mps": airspeed_mps},
             "horizon": {"final_time_s": final_time_s, "samples": samples,
                         "binary_block_samples": binary_block_samples, "discretization": discretization},
             "solver": {"time_limit_s": time_limit_s, "mip_gap": mip_gap, "threads": threads,
                        "backend": backend, "encoding": encoding, "lp_time_limit_s": lp_time_limit_s,
                        "heuristic_share": heuristic_share, "work_limit": work_limit},
+            "refine": {"iterations": refine_iterations, "time_limit_s": refine_time_limit_s,
+                       "work_limit": refine_work_limit},
         }
-        data = self.to_dict()
-        if aircraft is not None:
-            data["aircraft"] = aircraft
-        refine = {"iterations": refine_iterations, "time_limit_s": refine_time_limit_s,
-                  "work_limit": refine_work_limit}
-        if any(value is not None for value in refine.values()):
-            overrides["refine"] = refine
-            data.setdefault("refine", {"iterations": DEFAULT_REFINE_ITERATIONS})
-        for table, values in overrides.items():
-            data[table].update({key: value for key, value in values.items() if value is not None})
         # through the file layout, so an override passes exactly the checks a file does
-        scenario = _parse(data, f"{self.source or self.name} (override)")
+        scenario = _parse(_overridden(self.to_dict(), aircraft, tables), f"{self.source or self.name} (override)")
         return replace(scenario, source=self.source)
 
     def check_aircraft(self, spec: AircraftSpec) -> None:
@@ -448,6 +440,23 @@ def load_scenario(path: str | os.PathLike | None = None) -> Scenario:
     return replace(_parse(data, label), source=label)
 
 
+#: The optional tables an override creates when it gives one of their values: what the table then starts from.
+_OPTIONAL_TABLES = {"refine": {"iterations": DEFAULT_REFINE_ITERATIONS}}
+
+
+def _overridden(data: dict, aircraft: str | None, tables: dict[str, dict]) -> dict:
+    """``data`` (a scenario in its file's layout, changed in place) with ``aircraft`` and each value of
+    ``tables`` (table -> key -> value) that is not None; None keeps a value as it is. An optional table
+    (:data:`_OPTIONAL_TABLES`) is created for the first value given of it."""
+    if aircraft is not None:
+        data["aircraft"] = aircraft
+    for table, values in tables.items():
+        given = {key: value for key, value in values.items() if value is not None}
+        if given:
+            data.setdefault(table, dict(_OPTIONAL_TABLES.get(table, {}))).update(given)
+    return data
+
+
 # --- reading ---------------------------------------------------------------
 
 def _parse(data: dict, label: str) -> Scenario:
@@ -505,6 +514,7 @@ def _angle_range_rad(table: Table, key: str) -> tuple[float, float]:
 
 
 def _build(top: Table) -> Scenario:
+    """The scenario of a file's top-level table (without its [refine] table), every key checked."""
     # checked in the order of the file, so the first problem in it is the one reported
     name = top.string("name")
     description = top.string("description", empty_ok=True)
@@ -513,23 +523,8 @@ def _build(top: Table) -> Scenario:
         raise Invalid(f"aircraft must be an aircraft's folder name (letters, digits, _ . -), "
                        f'got "{aircraft}"')
 
-    fc = top.table("flight_condition", _FLIGHT_CONDITION_KEYS)
-    # the envelope is the trim's to judge (and the landing gear's); here only the ranges the trim tries
-    flight_condition = FlightCondition(
-        altitude_m=_within(fc, "altitude_m", fc.number("altitude_m"), ALTITUDE_RANGE_M,
-                           "above sea level, where flightval trims", " m"),
-        airspeed_mps=_within(fc, "airspeed_mps", fc.positive("airspeed_mps"), AIRSPEED_RANGE_MPS,
-                             "true airspeed up to about Mach 3", " m/s"))
-
-    h = top.table("horizon", _HORIZON_KEYS)
-    final_time_s = _within(h, "final_time_s", h.positive("final_time_s"), (0.0, MAX_FINAL_TIME_S),
-                           "the linear model holds around one trim, not for hours", " s")
-    horizon = Horizon(final_time_s=final_time_s, samples=h.integer("samples"),
-                      binary_block_samples=h.integer("binary_block_samples"),
-                      discretization=h.choice("discretization", DISCRETIZATIONS))
-    if horizon.samples % horizon.binary_block_samples:
-        raise Invalid(f"horizon.samples ({horizon.samples}) must be a multiple of "
-                       f"horizon.binary_block_samples ({horizon.binary_block_samples})")
+    flight_condition = _flight_condition(top.table("flight_condition", _FLIGHT_CONDITION_KEYS))
+    horizon = _horizon(top.table("horizon", _HORIZON_KEYS))
 
     # names of commands and surfaces are the aircraft's: Scenario.check_aircraft checks them
     c = top.table("controls", None, what="control")
@@ -550,7 +545,41 @@ def _build(top: Table) -> Scenario:
         raise Invalid(f"objective.state: {objective.state} is fixed by terminal.{key}, so the "
                        "objective would be constant; optimize another state or drop the terminal value")
 
-    a = top.table("actuators", None, what="actuator")
+    actuators = _actuators(top.table("actuators", None, what="actuator"))
+
+    solver = _solver(top.table("solver", _SOLVER_KEYS, optional=(*_SOLVER_DEFAULTS, _SOLVER_WORK_KEY)))
+
+    return Scenario(name=name, description=description, aircraft=aircraft,
+                    flight_condition=flight_condition, horizon=horizon, controls=controls,
+                    fixed_commands=fixed, terminal=terminal, objective=objective,
+                    actuators=actuators, solver=solver)
+
+
+def _flight_condition(fc: Table) -> FlightCondition:
+    """The [flight_condition] table: altitude (m) and true airspeed (m/s) within the ranges the trim tries."""
+    # the envelope is the trim's to judge (and the landing gear's); here only the ranges the trim tries
+    return FlightCondition(
+        altitude_m=_within(fc, "altitude_m", fc.number("altitude_m"), ALTITUDE_RANGE_M,
+                           "above sea level, where flightval trims", " m"),
+        airspeed_mps=_within(fc, "airspeed_mps", fc.positive("airspeed_mps"), AIRSPEED_RANGE_MPS,
+                             "true airspeed up to about Mach 3", " m/s"))
+
+
+def _horizon(h: Table) -> Horizon:
+    """The [horizon] table: final time (s), samples a whole number of binary blocks, discretization."""
+    final_time_s = _within(h, "final_time_s", h.positive("final_time_s"), (0.0, MAX_FINAL_TIME_S),
+                           "the linear model holds around one trim, not for hours", " s")
+    horizon = Horizon(final_time_s=final_time_s, samples=h.integer("samples"),
+                      binary_block_samples=h.integer("binary_block_samples"),
+                      discretization=h.choice("discretization", DISCRETIZATIONS))
+    if horizon.samples % horizon.binary_block_samples:
+        raise Invalid(f"horizon.samples ({horizon.samples}) must be a multiple of "
+                      f"horizon.binary_block_samples ({horizon.binary_block_samples})")
+    return horizon
+
+
+def _actuators(a: Table) -> dict[str, ActuatorLimits]:
+    """The [actuators.<surface>] tables: position (deg) and rate (deg/s) limits and saturation of each surface."""
     if not a.data:
         raise Invalid("actuators must hold a table [actuators.<surface>] for each surface of the aircraft, got none")
     actuators = {}
@@ -559,13 +588,7 @@ def _build(top: Table) -> Scenario:
         position = _angle_range_rad(t, "position_limit_deg")
         rate = t.limits_rad("rate_limit_deg_s", contains_zero="a surface at rest has zero rate")
         actuators[actuator] = ActuatorLimits(*position, *rate, saturation=t.choice("saturation", SATURATIONS))
-
-    solver = _solver(top.table("solver", _SOLVER_KEYS, optional=(*_SOLVER_DEFAULTS, _SOLVER_WORK_KEY)))
-
-    return Scenario(name=name, description=description, aircraft=aircraft,
-                    flight_condition=flight_condition, horizon=horizon, controls=controls,
-                    fixed_commands=fixed, terminal=terminal, objective=objective,
-                    actuators=actuators, solver=solver)
+    return actuators
 
 
 def _objective_state(t: Table) -> str:

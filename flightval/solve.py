@@ -203,11 +203,9 @@ def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: 
     highs : dict, optional
         Further HiGHS options by name (:func:`highs_options`).
     setup_s : float
-        Counted in seconds only: the caller's estimate of how long HiGHS
-        runs on ``tr`` before it first looks at its clock (presolve, the first
-        factorization), s. A MILP with a ``mip_start`` and less time than that
-        returns the start without branch and bound, and a solution is not
-        polished in less.
+        Counted in seconds only: the caller's estimate of how long HiGHS runs on ``tr`` before it first
+        looks at its clock (presolve, the first factorization), s. A MILP with a ``mip_start`` and less
+        time than that returns the start without branch and bound; a solution is not polished in less.
     setup_work : int
         Counted in work only: the caller's estimate of the work of HiGHS's root LP on ``tr`` (which no
         node limit bounds), work units. A MILP with a ``mip_start`` and less work than that (or than
@@ -216,37 +214,58 @@ def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: 
     if backend not in BACKENDS:
         raise FlightvalError(f"unknown solver backend '{backend}' (known: {', '.join(BACKENDS)})")
     budget = budget if budget is not None else Budget(options.time_limit_s, work_limit=options.work_limit)
-    is_mip = bool(tr.integer.any())
     if interrupt.requested():  # Ctrl-C: start nothing (HiGHS's presolve would not call back to be stopped)
         return SolveResult(backend, "interrupted", False, None, None, None, None, 0.0, None,
                            "not started: interrupted", "")
-    start, start_objective, start_work = None, None, 0
-    if is_mip and mip_start is not None:
-        completed = completed_start(tr, mip_start, options)
-        start_work = completed.work
-        if completed.has_solution:
-            start, start_objective = completed.z, completed.objective
+    is_mip = bool(tr.integer.any())
+    start, start_objective, start_work = _completed_mip_start(tr, mip_start if is_mip else None, options)
     allowance = budget.grant("branch and bound" if is_mip else "lp", share=1.0 - POLISH_SHARE if is_mip else 1.0)
     too_little, status = _too_little(allowance, setup_s, is_mip, setup_work)
     if start is not None and too_little:
         budget.charge(start_work, stopped_by=_stopped_by(status))
         return dataclasses.replace(start_result(tr, backend, start, f"no branch and bound: {too_little}", status),
                                    start_objective=start_objective, work=start_work)
-    extra = dict(highs or {})
-    if not is_mip and options.lp_method != "choose":
-        extra.setdefault("solver", options.lp_method)
-    extra = {**_work_options(allowance, is_mip, backend), **extra}
-    values = highs_options(dataclasses.replace(options, time_limit_s=allowance.seconds), mip_start=start is not None,
-                           extra=extra)
-    run = _solve_highspy if backend == "highspy" else _solve_casadi
-    if progress is not None and is_mip:
-        progress.line(_branch_and_bound_line(start is not None, allowance))
-    result = run(tr, values, progress, start)
+    result = _run_backend(tr, backend, options, allowance, start, highs, progress)
     result = dataclasses.replace(result, start_objective=start_objective, work=result.work + start_work)
     budget.charge(result.work, stopped_by=_stopped_by(result.status))
     if not (is_mip and result.has_solution) or result.status == "interrupted":
         return result
+    return _finished_mip(tr, backend, options, result, start, budget, setup_s, highs)
+
+
+def _completed_mip_start(tr: Transcription, mip_start: np.ndarray | None,
+                         options: SolverOptions) -> tuple[np.ndarray | None, float | None, int]:
+    """The MIP start HiGHS gets (:func:`completed_start`) as (z, its objective, the work of completing it);
+    (None, None, work) where no point has its binaries, (None, None, 0) without a ``mip_start``."""
+    if mip_start is None:
+        return None, None, 0
+    completed = completed_start(tr, mip_start, options)
+    if not completed.has_solution:
+        return None, None, completed.work
+    return completed.z, completed.objective, completed.work
+
+
+def _run_backend(tr: Transcription, backend: str, options: SolverOptions, allowance: Allowance,
+                 start: np.ndarray | None, highs: dict | None, progress: ProgressPrinter | None) -> SolveResult:
+    """HiGHS through ``backend`` on ``tr`` within ``allowance``, from the MIP start ``start`` (None: none),
+    with the further HiGHS options ``highs``; an LP by ``options.lp_method``."""
+    is_mip = bool(tr.integer.any())
+    extra = {**_work_options(allowance, is_mip, backend), **({} if is_mip else lp_method_options(options)),
+             **(highs or {})}
+    values = highs_options(dataclasses.replace(options, time_limit_s=allowance.seconds), mip_start=start is not None,
+                           extra=extra)
+    if progress is not None and is_mip:
+        progress.line(_branch_and_bound_line(start is not None, allowance))
+    run = _solve_highspy if backend == "highspy" else _solve_casadi
+    return run(tr, values, progress, start)
+
+
+def _finished_mip(tr: Transcription, backend: str, options: SolverOptions, result: SolveResult,
+                  start: np.ndarray | None, budget: Budget, setup_s: float, highs: dict | None) -> SolveResult:
+    """A MILP's solution ``result``: its MIP start ``start`` where it ended no better than that, else
+    polished (:func:`polish`) within what ``budget`` has left, the polish's work charged to it."""
     if start is not None:
+        start_objective = result.start_objective
         if result.objective >= start_objective - _NO_BETTER * max(1.0, abs(start_objective)):
             return dataclasses.replace(result, z=np.asarray(start, dtype=float), objective=start_objective,
                                        gap=relative_gap(start_objective, result.dual_bound),

@@ -580,9 +580,22 @@ def validate_run(run_dir: str | Path, aircraft: str | None = None, aircraft_dir:
     start = replay_start(run.trim, run.scenario, spec)
     impose_limits(sim, run.scenario)
     apply_trim(sim, start)
+    _note_what_is_flown(run, sim, differs)
+    interrupt.check("before anything was flown; nothing was written")
+    folder = runfolder.new_validation_dir(run.path)
+    results, errors, figures, not_flown = _fly_all(run, folder, sim, start, envelope, histories, commands,
+                                                   progress)
+    validation = Validation(run, folder, spec.directory, results, errors, figures, differs, not_flown)
+    _write_validation_json(validation, sim, envelope)
+    return validation
+
+
+def _note_what_is_flown(run: RunFolder, sim: Simulation, differs: list[str]) -> None:
+    """A line on stderr where the aircraft flown differs from the run's copy (is its trim still one?), and
+    one where the run was interrupted (what it solved is flown)."""
     if differs:
         residual = _trim_residual(sim)
-        _note(f"validate: flying {spec.directory}, which differs from the run's copy of its aircraft in "
+        _note(f"validate: flying {sim.spec.directory}, which differs from the run's copy of its aircraft in "
               f"{', '.join(differs)}; the run's trim is "
               + (f"no longer a trim of these files ({residual})" if residual else "still a trim of these files"))
     if run.interrupted:
@@ -590,23 +603,22 @@ def validate_run(run_dir: str | Path, aircraft: str | None = None, aircraft_dir:
               f"{run.summary.get('interrupted_during')}); "
               f"flying what it solved: " + ", ".join(
                   f"{name} ({run.summary['formulations'][name]['status']})" for name in run.solved))
-    interrupt.check("before anything was flown; nothing was written")
-    folder = runfolder.new_validation_dir(run.path)
-    results, errors, figures, not_flown = _fly_all(run, folder, sim, start, envelope, histories, commands,
-                                                   progress)
-    formulations = {name: r.summary(run.scenario) for name, r in results.items()}
-    formulations.update({name: {"status": NOT_FLOWN} for name in not_flown})
-    validation = Validation(run, folder, spec.directory, results, errors, figures, differs, not_flown)
+
+
+def _write_validation_json(validation: Validation, sim: Simulation, envelope: Envelope) -> None:
+    """validation.json of ``validation`` (flown by ``sim`` within ``envelope``), written last into its folder."""
+    run, folder, spec = validation.run, validation.folder, sim.spec
+    formulations = {name: r.summary(run.scenario) for name, r in validation.results.items()}
+    formulations.update({name: {"status": NOT_FLOWN} for name in validation.not_flown})
     runfolder.write_validation(folder, {
         "run_dir": str(run.path), "validation_dir": str(folder), "versions": runfolder.versions(),
-        "aircraft": {"name": spec.name, "flown": str(spec.directory), "differs_from_run": differs},
+        "aircraft": {"name": spec.name, "flown": str(spec.directory), "differs_from_run": validation.aircraft_differs},
         "jsbsim_dt_s": sim.dt_s, "frames_per_sample": frames_per_sample(run.scenario, sim),
         "envelope": envelope.to_dict(),
         "formulations": formulations,
-        "figures": [p.name for p in figures], "errors": errors,
+        "figures": [p.name for p in validation.figures], "errors": validation.errors,
         "notes": {"psi": "psi_tf_*_deg: heading change from the trim at tf; JSBSim heading is clockwise "
                          "positive, so a turn to the left is negative"}}, interrupted=validation.interrupted)
-    return validation
 
 
 def _note(message: str) -> None:
