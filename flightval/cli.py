@@ -371,7 +371,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
         print(f"  {_FINAL_LEGEND}: the optimizer's (linear) at tf; flown: the same in JSBSim")
         print(f"  wrote {', '.join(Path(r.files['nonlinear_csv']).name for r in validation.results.values())}, "
-              f"validation.json, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ into {validation.folder}")
+              f"{VALIDATION_FILE}, validation_*.png/pdf and JSBSim scripts in jsbsim/scripts/ into {validation.folder}")
     for message in validation.errors:
         print(f"flightval validate: error: {message}", file=sys.stderr)
     if stopped:
