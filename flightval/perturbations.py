@@ -19,8 +19,9 @@ does, in perturbed conditions:
   factors are those of still air (``tests/test_perturbations.py``).
 - **Payload**: the point mass of the aircraft's ``mass_balance`` its
   manifest names (``payload_point_mass``; zero weight in the shipped XML),
-  given a weight and a location relative to the trim's centre of gravity. It moves mass, CG and
-  inertia together, as real payload does; the CG shift is m·d/(M + m).
+  given a weight and a location relative to the trim's centre of gravity.
+  It moves mass, CG and inertia together, as real payload does; the CG
+  shift is m·d/(M + m).
 
 Every draw is reproducible: draw k of case c takes its values and its JSBSim
 seed from ``numpy.random.SeedSequence(seed, spawn_key=(c, k))``, so it does
