@@ -9,16 +9,17 @@ import io
 import json
 import math
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from flightval import cli, plots
+from flightval.aircraft import RigidBodyState
 from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
 from flightval.runfolder import read_time_history
 from flightval.solve import ProgressPrinter
 from flightval.scenario import load_scenario
+from flightval.trim import TrimPoint
 
 #: The figures as drawn, for the test of the figures themselves (the others replace them).
 OPTIMIZE_FIGURES = plots.optimize_figures
@@ -137,10 +138,14 @@ def test_the_attitude_figure_draws_and_names_the_objective(tmp_path):
     time = np.linspace(0.0, 1.0, 51)
     history = {"time": time, "roll_angle_cmd": 0.1 * time, "aileron_left_position": 0.0 * time,
                "aileron_left_rate": 0.0 * time, **{state: 0.01 * time for state in OBJECTIVE_STATES}}
-    trim = SimpleNamespace(rigid_body=SimpleNamespace(psi_rad=0.0), altitude_m=2500.0, airspeed_mps=67.0)
+    trim = TrimPoint(aircraft="twin_turboprop", altitude_m=2500.0, airspeed_mps=67.0, alpha_rad=0.0, theta_rad=0.0,
+                     throttle=0.5, elevator_rad=0.0, fcs_states={}, commands={}, residuals={}, mass_kg=5000.0,
+                     jsbsim_dt_s=0.001, rigid_body=RigidBodyState(2500.0, 67.0, 0.0, 0.0, psi_rad=0.004))
     figure = OPTIMIZE_FIGURES({"constraints": history}, scenario, trim)["attitude"]
     labels = [ax.get_ylabel() for ax in figure.axes]
     assert labels == ["heading change Ψ (deg)", "roll angle Φ (deg)", "sideslip β (deg)",
                       "roll rate p (deg/s)\nmaximized at tf", "roll command Φc (deg)"]
     assert figure.axes[3].get_lines()[0].get_ydata()[-1] == pytest.approx(math.degrees(0.01))
+    # the heading is drawn as its change from the trim's
+    assert figure.axes[0].get_lines()[0].get_ydata()[-1] == pytest.approx(math.degrees(0.01 - 0.004))
     assert figure.get_suptitle().endswith(", 2500 m, 67 m/s; objective: maximize p(tf)")
