@@ -155,7 +155,7 @@ def _by_interior_point(found, options: SolverOptions, budget: Budget) -> SolveRe
     something goes wrong"). Its result keeps both messages.
     """
     first = found.solve
-    again = solve(found.transcription, "highspy", dataclasses.replace(options, lp_method="ipm"), budget=budget)
+    again = solve(found.transcription, "highspy", options.with_interior_point(), budget=budget)
     return dataclasses.replace(again, message=f"{first.message} by dual simplex, then {again.message} by interior "
                                               "point", solve_time_s=first.solve_time_s + again.solve_time_s)
 

@@ -7,7 +7,6 @@ post-solve checks that fill its ``checks`` are :mod:`flightval.solution_checks`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +16,7 @@ from flightval.objective import Objective
 from flightval.search import Guide
 from flightval.solve import SolveResult
 from flightval.transcription import Transcription
+from flightval.units import degrees
 
 
 @dataclass
@@ -49,12 +49,12 @@ class FormulationResult:
     @property
     def psi_tf_deg(self) -> float | None:
         """The predicted heading change at tf, deg; None without a solution."""
-        return None if self.states is None else math.degrees(self.value("psi")[-1])
+        return None if self.states is None else degrees(self.value("psi")[-1])
 
     @property
     def psi_tf_simulated_deg(self) -> float | None:
         """The heading change at tf by the exact rule, deg; None without a solution."""
-        return None if self.simulated_states is None else math.degrees(self.value("psi", True)[-1])
+        return None if self.simulated_states is None else degrees(self.value("psi", True)[-1])
 
     @property
     def objective(self) -> Objective:

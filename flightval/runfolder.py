@@ -119,7 +119,7 @@ from flightval.scenario import Scenario, load_scenario
 from flightval.trim import TrimPoint
 from flightval.units import FILE_UNITS, file_unit
 
-#: Where run folders go by default: ``runs/`` of the working directory (the CLI's).
+#: Where run folders and sweep folders go by default: ``runs/`` of the working directory (the CLI's).
 DEFAULT_RUNS_DIR = Path("runs")
 #: ``runs/`` of the repository flightval runs from, beside its ``aircraft/`` (git ignores it).
 REPOSITORY_RUNS_DIR = Path(__file__).resolve().parent.parent / "runs"
@@ -127,6 +127,8 @@ REPOSITORY_RUNS_DIR = Path(__file__).resolve().parent.parent / "runs"
 SCENARIO_FILE = "scenario.toml"
 TRIM_FILE = "trim.json"
 LINEAR_MODEL = "linear_model"
+#: The lateral subsystem ``linearize`` writes beside the linear model.
+LATERAL_MODEL = "lateral_model"
 PROBLEM_MODEL = "problem_model"
 SUMMARY_FILE = "summary.json"
 VALIDATION_FILE = "validation.json"
@@ -853,7 +855,7 @@ class RunFolder:
 
     def heading_change_rad(self, history: TimeHistory) -> np.ndarray:
         """``psi`` of ``history`` minus the trim's heading: the heading change the optimizer minimizes, rad."""
-        return history["psi"] - self.trim.rigid_body.psi_rad
+        return self.trim.heading_change_rad(history["psi"])
 
     def problem(self) -> OptimalControlProblem:
         """The problem solved (see :func:`load_problem`)."""

@@ -19,7 +19,6 @@ one-line message naming the file, the key path and what would be valid.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import tomllib
@@ -35,6 +34,7 @@ from flightval.options import BACKENDS, HEURISTIC_SHARE, SolverOptions
 from flightval.toml_table import Invalid, Table, describe, finite, is_number, one_of
 from flightval.transcription.encoders import ENCODERS
 from flightval.trim import AIRSPEED_RANGE_MPS, ALTITUDE_RANGE_M
+from flightval.units import exact_degrees, radians
 
 if TYPE_CHECKING:
     from flightval.aircraft import AircraftSpec
@@ -52,30 +52,15 @@ STATE_UNITS = {
 }
 
 
-def _exact_degrees(value_rad: float) -> float:
-    """Degrees that convert back to exactly ``value_rad``, the shortest to write.
-
-    ``degrees(radians(d)) == d`` fails for about one value in ten, so a
-    written scenario would not read back equal; a float a few ulps away does.
-    """
-    guess = math.degrees(value_rad)
-    candidates, below, above = [guess], guess, guess
-    for _ in range(4):
-        below, above = math.nextafter(below, -math.inf), math.nextafter(above, math.inf)
-        candidates += [below, above]
-    exact = [d for d in candidates if math.radians(d) == value_rad]
-    return min(exact, key=lambda d: len(repr(d))) if exact else guess
-
-
 def _degrees_range(lower_rad: float, upper_rad: float) -> list[float]:
     """A range in rad (or rad/s) as the file's ``[lower, upper]`` in deg (or deg/s)."""
-    return [_exact_degrees(lower_rad), _exact_degrees(upper_rad)]
+    return [exact_degrees(lower_rad), exact_degrees(upper_rad)]
 
 
 #: File unit -> (to SI, from SI).
 _UNIT_CONVERSIONS = {
-    "deg": (math.radians, _exact_degrees),
-    "deg_s": (math.radians, _exact_degrees),
+    "deg": (radians, exact_degrees),
+    "deg_s": (radians, exact_degrees),
     "m": (float, float),
     "mps": (float, float),
 }
@@ -365,26 +350,18 @@ class Scenario:
             An override out of range, or one that breaks a rule between keys
             (e.g. samples no longer a multiple of the block length).
         """
-        overrides = {
+        tables = {
             "flight_condition": {"altitude_m": altitude_m, "airspeed_mps": airspeed_mps},
             "horizon": {"final_time_s": final_time_s, "samples": samples,
                         "binary_block_samples": binary_block_samples, "discretization": discretization},
             "solver": {"time_limit_s": time_limit_s, "mip_gap": mip_gap, "threads": threads,
                        "backend": backend, "encoding": encoding, "lp_time_limit_s": lp_time_limit_s,
                        "heuristic_share": heuristic_share, "work_limit": work_limit},
+            "refine": {"iterations": refine_iterations, "time_limit_s": refine_time_limit_s,
+                       "work_limit": refine_work_limit},
         }
-        data = self.to_dict()
-        if aircraft is not None:
-            data["aircraft"] = aircraft
-        refine = {"iterations": refine_iterations, "time_limit_s": refine_time_limit_s,
-                  "work_limit": refine_work_limit}
-        if any(value is not None for value in refine.values()):
-            overrides["refine"] = refine
-            data.setdefault("refine", {"iterations": DEFAULT_REFINE_ITERATIONS})
-        for table, values in overrides.items():
-            data[table].update({key: value for key, value in values.items() if value is not None})
         # through the file layout, so an override passes exactly the checks a file does
-        scenario = _parse(data, f"{self.source or self.name} (override)")
+        scenario = _parse(_overridden(self.to_dict(), aircraft, tables), f"{self.source or self.name} (override)")
         return replace(scenario, source=self.source)
 
     def check_aircraft(self, spec: AircraftSpec) -> None:
@@ -462,6 +439,23 @@ def load_scenario(path: str | os.PathLike | None = None) -> Scenario:
     return replace(_parse(data, label), source=label)
 
 
+#: The optional tables an override creates when it gives one of their values: what the table then starts from.
+_OPTIONAL_TABLES = {"refine": {"iterations": DEFAULT_REFINE_ITERATIONS}}
+
+
+def _overridden(data: dict, aircraft: str | None, tables: dict[str, dict]) -> dict:
+    """``data`` (a scenario in its file's layout, changed in place) with ``aircraft`` and each value of
+    ``tables`` (table -> key -> value) that is not None; None keeps a value as it is. An optional table
+    (:data:`_OPTIONAL_TABLES`) is created for the first value given of it."""
+    if aircraft is not None:
+        data["aircraft"] = aircraft
+    for table, values in tables.items():
+        given = {key: value for key, value in values.items() if value is not None}
+        if given:
+            data.setdefault(table, dict(_OPTIONAL_TABLES.get(table, {}))).update(given)
+    return data
+
+
 # --- reading ---------------------------------------------------------------
 
 def _parse(data: dict, label: str) -> Scenario:
@@ -512,13 +506,14 @@ def _within(table: Table, key: str, value: float, bounds: tuple[float, float], w
 def _angle_range_rad(table: Table, key: str) -> tuple[float, float]:
     """A position range [lower, upper] in deg, as :meth:`Table.limits_rad`, within +-:data:`MAX_ANGLE_DEG`."""
     lower, upper = table.limits_rad(key)
-    if max(abs(lower), abs(upper)) > math.radians(MAX_ANGLE_DEG):
+    if max(abs(lower), abs(upper)) > radians(MAX_ANGLE_DEG):
         raise Invalid(f"{table.where(key)} must lie within -{MAX_ANGLE_DEG:g} to {MAX_ANGLE_DEG:g} deg (an angle "
                       f"beyond half a turn is the same angle again), got {table.data[key]}")
     return lower, upper
 
 
 def _build(top: Table) -> Scenario:
+    """The scenario of a file's top-level table (without its [refine] table), every key checked."""
     # checked in the order of the file, so the first problem in it is the one reported
     name = top.string("name")
     description = top.string("description", empty_ok=True)
@@ -527,23 +522,8 @@ def _build(top: Table) -> Scenario:
         raise Invalid(f"aircraft must be an aircraft's folder name (letters, digits, _ . -), "
                        f'got "{aircraft}"')
 
-    fc = top.table("flight_condition", _FLIGHT_CONDITION_KEYS)
-    # the envelope is the trim's to judge (and the landing gear's); here only the ranges the trim tries
-    flight_condition = FlightCondition(
-        altitude_m=_within(fc, "altitude_m", fc.number("altitude_m"), ALTITUDE_RANGE_M,
-                           "above sea level, where flightval trims", " m"),
-        airspeed_mps=_within(fc, "airspeed_mps", fc.positive("airspeed_mps"), AIRSPEED_RANGE_MPS,
-                             "true airspeed up to about Mach 3", " m/s"))
-
-    h = top.table("horizon", _HORIZON_KEYS)
-    final_time_s = _within(h, "final_time_s", h.positive("final_time_s"), (0.0, MAX_FINAL_TIME_S),
-                           "the linear model holds around one trim, not for hours", " s")
-    horizon = Horizon(final_time_s=final_time_s, samples=h.integer("samples"),
-                      binary_block_samples=h.integer("binary_block_samples"),
-                      discretization=h.choice("discretization", DISCRETIZATIONS))
-    if horizon.samples % horizon.binary_block_samples:
-        raise Invalid(f"horizon.samples ({horizon.samples}) must be a multiple of "
-                       f"horizon.binary_block_samples ({horizon.binary_block_samples})")
+    flight_condition = _flight_condition(top.table("flight_condition", _FLIGHT_CONDITION_KEYS))
+    horizon = _horizon(top.table("horizon", _HORIZON_KEYS))
 
     # names of commands and surfaces are the aircraft's: Scenario.check_aircraft checks them
     c = top.table("controls", None, what="control")
@@ -564,7 +544,41 @@ def _build(top: Table) -> Scenario:
         raise Invalid(f"objective.state: {objective.state} is fixed by terminal.{key}, so the "
                        "objective would be constant; optimize another state or drop the terminal value")
 
-    a = top.table("actuators", None, what="actuator")
+    actuators = _actuators(top.table("actuators", None, what="actuator"))
+
+    solver = _solver(top.table("solver", _SOLVER_KEYS, optional=(*_SOLVER_DEFAULTS, _SOLVER_WORK_KEY)))
+
+    return Scenario(name=name, description=description, aircraft=aircraft,
+                    flight_condition=flight_condition, horizon=horizon, controls=controls,
+                    fixed_commands=fixed, terminal=terminal, objective=objective,
+                    actuators=actuators, solver=solver)
+
+
+def _flight_condition(fc: Table) -> FlightCondition:
+    """The [flight_condition] table: altitude (m) and true airspeed (m/s) within the ranges the trim tries."""
+    # the envelope is the trim's to judge (and the landing gear's); here only the ranges the trim tries
+    return FlightCondition(
+        altitude_m=_within(fc, "altitude_m", fc.number("altitude_m"), ALTITUDE_RANGE_M,
+                           "above sea level, where flightval trims", " m"),
+        airspeed_mps=_within(fc, "airspeed_mps", fc.positive("airspeed_mps"), AIRSPEED_RANGE_MPS,
+                             "true airspeed up to about Mach 3", " m/s"))
+
+
+def _horizon(h: Table) -> Horizon:
+    """The [horizon] table: final time (s), samples a whole number of binary blocks, discretization."""
+    final_time_s = _within(h, "final_time_s", h.positive("final_time_s"), (0.0, MAX_FINAL_TIME_S),
+                           "the linear model holds around one trim, not for hours", " s")
+    horizon = Horizon(final_time_s=final_time_s, samples=h.integer("samples"),
+                      binary_block_samples=h.integer("binary_block_samples"),
+                      discretization=h.choice("discretization", DISCRETIZATIONS))
+    if horizon.samples % horizon.binary_block_samples:
+        raise Invalid(f"horizon.samples ({horizon.samples}) must be a multiple of "
+                      f"horizon.binary_block_samples ({horizon.binary_block_samples})")
+    return horizon
+
+
+def _actuators(a: Table) -> dict[str, ActuatorLimits]:
+    """The [actuators.<surface>] tables: position (deg) and rate (deg/s) limits and saturation of each surface."""
     if not a.data:
         raise Invalid("actuators must hold a table [actuators.<surface>] for each surface of the aircraft, got none")
     actuators = {}
@@ -573,13 +587,7 @@ def _build(top: Table) -> Scenario:
         position = _angle_range_rad(t, "position_limit_deg")
         rate = t.limits_rad("rate_limit_deg_s", contains_zero="a surface at rest has zero rate")
         actuators[actuator] = ActuatorLimits(*position, *rate, saturation=t.choice("saturation", SATURATIONS))
-
-    solver = _solver(top.table("solver", _SOLVER_KEYS, optional=(*_SOLVER_DEFAULTS, _SOLVER_WORK_KEY)))
-
-    return Scenario(name=name, description=description, aircraft=aircraft,
-                    flight_condition=flight_condition, horizon=horizon, controls=controls,
-                    fixed_commands=fixed, terminal=terminal, objective=objective,
-                    actuators=actuators, solver=solver)
+    return actuators
 
 
 def _objective_state(t: Table) -> str:
@@ -602,7 +610,7 @@ def _refuse_longitudinal(where: str, state) -> None:
 
 def _control(t: Table) -> ControlLimits:
     """A command's limits: ``limit_deg`` and, if given, ``rate_limit_deg_s`` (positive)."""
-    rate = math.radians(t.positive("rate_limit_deg_s")) if "rate_limit_deg_s" in t.data else None
+    rate = radians(t.positive("rate_limit_deg_s")) if "rate_limit_deg_s" in t.data else None
     return ControlLimits(*_angle_range_rad(t, "limit_deg"), rate_limit_rad_s=rate)
 
 
@@ -610,7 +618,7 @@ def _control_dict(limits: ControlLimits) -> dict:
     """A command's limits in the file's layout: the rate limit only where there is one."""
     written = {"limit_deg": _degrees_range(limits.min_rad, limits.max_rad)}
     if limits.rate_limit_rad_s is not None:
-        written["rate_limit_deg_s"] = _exact_degrees(limits.rate_limit_rad_s)
+        written["rate_limit_deg_s"] = exact_degrees(limits.rate_limit_rad_s)
     return written
 
 

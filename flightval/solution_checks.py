@@ -12,7 +12,6 @@ both use it; it uses neither.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -26,6 +25,7 @@ from flightval.solve import highs_model, highs_options, run_highs
 from flightval.transcription import Transcription, transcribe
 from flightval.transcription.dynamics import numeric_predictions
 from flightval.transcription.logic import trajectory_margins
+from flightval.units import degrees
 
 
 def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> tuple[np.ndarray, dict]:
@@ -41,8 +41,8 @@ def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> 
     """
     model = problem.model
     exact, _ = problem.simulate(result.control)
-    checks = {"psi_tf_simulated_deg": math.degrees(exact[-1, model.state_index("psi")]),
-              "command_rate_max_deg_s": math.degrees(
+    checks = {"psi_tf_simulated_deg": degrees(exact[-1, model.state_index("psi")]),
+              "command_rate_max_deg_s": degrees(
                   np.abs(np.diff(result.control, prepend=0.0)).max() / problem.dt_s)}
     if result.modes is not None:
         logic = result.transcription.logic
@@ -56,8 +56,8 @@ def replay_checks(problem: OptimalControlProblem, result: FormulationResult) -> 
     for a in problem.simulated_actuators():
         pos = result.states[1:, a.position_index]
         rate = result.states[1:, a.rate_index]
-        checks[f"{a.name}_position_range_deg"] = [math.degrees(pos.min()), math.degrees(pos.max())]
-        checks[f"{a.name}_rate_range_deg_s"] = [math.degrees(rate.min()), math.degrees(rate.max())]
+        checks[f"{a.name}_position_range_deg"] = [degrees(pos.min()), degrees(pos.max())]
+        checks[f"{a.name}_rate_range_deg_s"] = [degrees(rate.min()), degrees(rate.max())]
     terminal = {s: float(result.states[-1, model.state_index(s)] - v) for s, v in problem.terminal.items()}
     checks["terminal_error"] = terminal
     return exact, checks

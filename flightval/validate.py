@@ -46,7 +46,7 @@ from flightval.pipeline import held_commands
 from flightval.runfolder import RunFolder, TimeHistory
 from flightval.scenario import Scenario
 from flightval.trim import ACCEL_TOLERANCE_MPS2, ANGULAR_ACCEL_TOLERANCE_RAD_S2, TrimPoint, apply_trim
-from flightval.units import RAD_TO_DEG, file_unit
+from flightval.units import RAD_TO_DEG, degrees, file_unit, radians
 
 #: What a replay records at each sample besides the command and the surfaces, with SI units.
 #: ``psi`` is the heading unwrapped over the replay (it may pass +-180 deg).
@@ -75,25 +75,24 @@ class Envelope:
     terrain (``gear_clearance`` of a sample, m; JSBSim reads 0 in contact) ends a replay too.
     """
 
-    max_roll_rad: float = math.radians(90.0)
+    max_roll_rad: float = radians(90.0)
     airspeed_ratio: tuple[float, float] = (0.5, 1.5)
-    alpha_rad: tuple[float, float] = (math.radians(-15.0), math.radians(25.0))
+    alpha_rad: tuple[float, float] = (radians(-15.0), radians(25.0))
     max_altitude_change_m: float = 1000.0
 
     def violation(self, sample: dict[str, float], trim: TrimPoint) -> str | None:
         """What leaves the envelope at ``sample`` (a replay's signals at one sample), or None."""
         if not all(math.isfinite(value) for value in sample.values()):
             return "JSBSim returned a non-finite state (NaN)"
-        deg = math.degrees
         if abs(sample["phi"]) > self.max_roll_rad:
-            return f"roll angle {deg(sample['phi']):.1f} deg is beyond +-{deg(self.max_roll_rad):g} deg"
+            return f"roll angle {degrees(sample['phi']):.1f} deg is beyond +-{degrees(self.max_roll_rad):g} deg"
         lo, hi = (ratio * trim.airspeed_mps for ratio in self.airspeed_ratio)
         if not lo <= sample["airspeed"] <= hi:
             return (f"airspeed {sample['airspeed']:.1f} m/s is outside {lo:.1f} to {hi:.1f} m/s "
                     f"({self.airspeed_ratio[0]:g} to {self.airspeed_ratio[1]:g} times the trim's)")
         if not self.alpha_rad[0] <= sample["alpha"] <= self.alpha_rad[1]:
-            return (f"angle of attack {deg(sample['alpha']):.1f} deg is outside "
-                    f"{deg(self.alpha_rad[0]):g} to {deg(self.alpha_rad[1]):g} deg")
+            return (f"angle of attack {degrees(sample['alpha']):.1f} deg is outside "
+                    f"{degrees(self.alpha_rad[0]):g} to {degrees(self.alpha_rad[1]):g} deg")
         change = sample["altitude"] - trim.altitude_m
         if abs(change) > self.max_altitude_change_m:
             return f"altitude changed by {change:.0f} m, more than {self.max_altitude_change_m:g} m"
@@ -104,8 +103,8 @@ class Envelope:
 
     def to_dict(self) -> dict:
         """The bounds in degrees, for validation.json."""
-        return {"max_roll_deg": math.degrees(self.max_roll_rad), "airspeed_ratio": list(self.airspeed_ratio),
-                "alpha_deg": [math.degrees(a) for a in self.alpha_rad],
+        return {"max_roll_deg": degrees(self.max_roll_rad), "airspeed_ratio": list(self.airspeed_ratio),
+                "alpha_deg": [degrees(a) for a in self.alpha_rad],
                 "max_altitude_change_m": self.max_altitude_change_m, "stops_where_the_gear_touches_the_ground": True}
 
 
@@ -148,7 +147,7 @@ class Replay:
     @property
     def heading_change_rad(self) -> np.ndarray:
         """Heading minus the trim's heading at each sample (the linear model's psi), rad."""
-        return self.signals["psi"] - self.start.rigid_body.psi_rad
+        return self.start.heading_change_rad(self.signals["psi"])
 
     @property
     def history(self) -> TimeHistory:
@@ -168,17 +167,17 @@ class FormulationValidation:
     @property
     def linear_heading_change_rad(self) -> np.ndarray:
         """The optimizer's heading minus the trim's at each sample, rad."""
-        return self.linear["psi"] - self.replay.start.rigid_body.psi_rad
+        return self.replay.start.heading_change_rad(self.linear["psi"])
 
     @property
     def psi_tf_linear_deg(self) -> float:
         """Heading change at tf the optimizer predicted, deg."""
-        return math.degrees(self.linear_heading_change_rad[-1])
+        return degrees(self.linear_heading_change_rad[-1])
 
     @property
     def psi_tf_nonlinear_deg(self) -> float | None:
         """Heading change at tf in JSBSim, deg; None when the replay diverged or was interrupted."""
-        return None if self.replay.status != "ok" else math.degrees(self.replay.heading_change_rad[-1])
+        return None if self.replay.status != "ok" else degrees(self.replay.heading_change_rad[-1])
 
     def objective_linear(self, objective: Objective) -> float:
         """The objective's state at tf the optimizer predicted, as its CSV holds it, in the objective's unit."""
@@ -203,7 +202,7 @@ class FormulationValidation:
 
     def summary(self, scenario: Scenario) -> dict:
         """The comparison for validation.json and ``--json`` (degrees, m, m/s, g; the objective in its unit)."""
-        simulated = (math.degrees(self.linear["psi_simulated"][-1] - self.replay.start.rigid_body.psi_rad)
+        simulated = (degrees(self.replay.start.heading_change_rad(self.linear["psi_simulated"][-1]))
                      if "psi_simulated" in self.linear else None)
         objective = scenario.objective
         out = {"psi_tf_linear_deg": self.psi_tf_linear_deg, "psi_tf_linear_simulated_deg": simulated,
@@ -228,10 +227,10 @@ class FormulationValidation:
             "sideslip_max_abs_deg": float(np.abs(s["beta"]).max() * RAD_TO_DEG),
             "surfaces": {name: {"position_range_deg": span(s[f"{name}_position"], RAD_TO_DEG),
                                 "rate_range_deg_s": span(s[f"{name}_rate"], RAD_TO_DEG),
-                                "position_limit_deg": [math.degrees(lim.position_min_rad),
-                                                       math.degrees(lim.position_max_rad)],
-                                "rate_limit_deg_s": [math.degrees(lim.rate_min_rad_s),
-                                                     math.degrees(lim.rate_max_rad_s)]}
+                                "position_limit_deg": [degrees(lim.position_min_rad),
+                                                       degrees(lim.position_max_rad)],
+                                "rate_limit_deg_s": [degrees(lim.rate_min_rad_s),
+                                                     degrees(lim.rate_max_rad_s)]}
                          for name, lim in scenario.actuators.items()},
         })
         return out
@@ -311,7 +310,7 @@ def replay_start(trim: TrimPoint, scenario: Scenario, spec: AircraftSpec) -> Tri
     for name, lim in scenario.actuators.items():
         p0 = trim.surfaces_rad.get(name)
         if p0 is not None and not lim.position_min_rad <= p0 <= lim.position_max_rad:
-            raise FlightvalError(f"scenario actuators.{name}: the trim deflection {math.degrees(p0):.2f} deg is "
+            raise FlightvalError(f"scenario actuators.{name}: the trim deflection {degrees(p0):.2f} deg is "
                                  "outside its position limits; the replay starts from the trim")
     return replace(trim, commands={**trim.commands, **held_commands(scenario, spec, trim)})
 
@@ -581,9 +580,22 @@ def validate_run(run_dir: str | Path, aircraft: str | None = None, aircraft_dir:
     start = replay_start(run.trim, run.scenario, spec)
     impose_limits(sim, run.scenario)
     apply_trim(sim, start)
+    _note_what_is_flown(run, sim, differs)
+    interrupt.check("before anything was flown; nothing was written")
+    folder = runfolder.new_validation_dir(run.path)
+    results, errors, figures, not_flown = _fly_all(run, folder, sim, start, envelope, histories, commands,
+                                                   progress)
+    validation = Validation(run, folder, spec.directory, results, errors, figures, differs, not_flown)
+    _write_validation_json(validation, sim, envelope)
+    return validation
+
+
+def _note_what_is_flown(run: RunFolder, sim: Simulation, differs: list[str]) -> None:
+    """A line on stderr where the aircraft flown differs from the run's copy (is its trim still one?), and
+    one where the run was interrupted (what it solved is flown)."""
     if differs:
         residual = _trim_residual(sim)
-        _note(f"validate: flying {spec.directory}, which differs from the run's copy of its aircraft in "
+        _note(f"validate: flying {sim.spec.directory}, which differs from the run's copy of its aircraft in "
               f"{', '.join(differs)}; the run's trim is "
               + (f"no longer a trim of these files ({residual})" if residual else "still a trim of these files"))
     if run.interrupted:
@@ -591,23 +603,22 @@ def validate_run(run_dir: str | Path, aircraft: str | None = None, aircraft_dir:
               f"{run.summary.get('interrupted_during')}); "
               f"flying what it solved: " + ", ".join(
                   f"{name} ({run.summary['formulations'][name]['status']})" for name in run.solved))
-    interrupt.check("before anything was flown; nothing was written")
-    folder = runfolder.new_validation_dir(run.path)
-    results, errors, figures, not_flown = _fly_all(run, folder, sim, start, envelope, histories, commands,
-                                                   progress)
-    formulations = {name: r.summary(run.scenario) for name, r in results.items()}
-    formulations.update({name: {"status": NOT_FLOWN} for name in not_flown})
-    validation = Validation(run, folder, spec.directory, results, errors, figures, differs, not_flown)
+
+
+def _write_validation_json(validation: Validation, sim: Simulation, envelope: Envelope) -> None:
+    """validation.json of ``validation`` (flown by ``sim`` within ``envelope``), written last into its folder."""
+    run, folder, spec = validation.run, validation.folder, sim.spec
+    formulations = {name: r.summary(run.scenario) for name, r in validation.results.items()}
+    formulations.update({name: {"status": NOT_FLOWN} for name in validation.not_flown})
     runfolder.write_validation(folder, {
         "run_dir": str(run.path), "validation_dir": str(folder), "versions": runfolder.versions(),
-        "aircraft": {"name": spec.name, "flown": str(spec.directory), "differs_from_run": differs},
+        "aircraft": {"name": spec.name, "flown": str(spec.directory), "differs_from_run": validation.aircraft_differs},
         "jsbsim_dt_s": sim.dt_s, "frames_per_sample": frames_per_sample(run.scenario, sim),
         "envelope": envelope.to_dict(),
         "formulations": formulations,
-        "figures": [p.name for p in figures], "errors": errors,
+        "figures": [p.name for p in validation.figures], "errors": validation.errors,
         "notes": {"psi": "psi_tf_*_deg: heading change from the trim at tf; JSBSim heading is clockwise "
                          "positive, so a turn to the left is negative"}}, interrupted=validation.interrupted)
-    return validation
 
 
 def _note(message: str) -> None:
