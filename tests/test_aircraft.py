@@ -328,7 +328,8 @@ def test_single_aileron_optimizes_and_flies(tmp_path):
     assert lp["status"] == "optimal"
     assert lp["psi_tf_deg"] < -1.0  # a turn to the left
     # the servo slowed to +-10 deg/s: the LP keeps the aileron's rate inside it, the MLD lets the aileron slew at
-    # it, which turns further (measured: -4.108 against -4.095 deg, found by the heuristic in 3 s of its 10 s)
+    # it, which turns further (measured: -4.108 against -4.095 deg within the scenario's work limit, so on any
+    # machine; 3000 units find nothing better than the LP)
     assert mld["psi_tf_deg"] < lp["psi_tf_deg"] - 0.005
     assert mld["psi_tf_simulated_deg"] == pytest.approx(mld["psi_tf_deg"], abs=1e-6)
     # flown in JSBSim, each command turns the aircraft as the linear model predicted, within 10 %

@@ -24,7 +24,8 @@ scenario = "reference"
 formulations = {formulations}
 
 [solver]
-time_limit_s = 5.0
+work_limit = 10000                  # the MLD margins asserted below were found with 8000: the same on any machine
+time_limit_s = 60.0                 # the safety cap
 
 [vary]
 "actuators.aileron_left.position_limit_deg" = {jams}
