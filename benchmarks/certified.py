@@ -54,10 +54,10 @@ from pathlib import Path
 from flightval.optimize import solve_formulation
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
-from flightval.transcription import transcribe
 from flightval.runfolder import versions
 from flightval.scenario import load_scenario
 from flightval.solve import solve
+from flightval.transcription import transcribe
 
 #: Samples per second of every horizon (dt = 0.02 s, as the shipped scenarios).
 SAMPLES_PER_S = 50

@@ -15,9 +15,9 @@ import time
 
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
-from flightval.transcription import transcribe
 from flightval.runfolder import versions
 from flightval.scenario import load_scenario
+from flightval.transcription import transcribe
 
 
 def main():

@@ -47,19 +47,18 @@ import time
 from contextlib import contextmanager
 
 import numpy as np
+from milp import CONFIGS
 
 import flightval.transcription.bounds as bounds
 from flightval.heuristic import row_violation
 from flightval.optimize import solve_formulation
 from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
-from flightval.transcription import transcribe
 from flightval.runfolder import versions, write_table
 from flightval.scenario import load_scenario
 from flightval.solve import highs_model, highs_options, run_highs, solve
+from flightval.transcription import transcribe
 from flightval.transcription.cuts import mode_sequence_rows, with_rows
-
-from milp import CONFIGS
 
 TIGHTENINGS = ("none", "vi", "cuts", "obbt", "envelope")
 #: How far a start may be off the tightened MILP's rows and still be given to HiGHS.

@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 
 from flightval import __version__, console, interrupt
-from flightval.transcription.encoders import ENCODERS
 from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import choices as formulation_choices
@@ -28,9 +27,20 @@ from flightval.linearize import actuator_parameters, classify_modes
 from flightval.objective import Objective
 from flightval.options import BACKENDS
 from flightval.pipeline import linearize_at
-from flightval.runfolder import (LATERAL_MODEL, SUMMARY_FILE, TRIM_FILE, VALIDATION_FILE, new_run_dir,
-                                 newest_run_folder, read_run, refined_from, save_model, write_json)
+from flightval.runfolder import (
+    LATERAL_MODEL,
+    SUMMARY_FILE,
+    TRIM_FILE,
+    VALIDATION_FILE,
+    new_run_dir,
+    newest_run_folder,
+    read_run,
+    refined_from,
+    save_model,
+    write_json,
+)
 from flightval.scenario import DEFAULT_REFINE_ITERATIONS, load_scenario
+from flightval.transcription.encoders import ENCODERS
 from flightval.trim import trim
 from flightval.units import degrees
 from flightval.validate import FINAL_STATES, final_state_key

@@ -39,8 +39,8 @@ from flightval.budget import Budget
 from flightval.formulations import CONSTRAINT_SATURATION, LOGIC_SATURATION
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem
-from flightval.transcription import Transcription
 from flightval.solve import BRANCH_AND_BOUND_NODE_WORK, FixedBinaryLP, SolveResult, row_violation, solve
+from flightval.transcription import Transcription
 
 #: Amplifications of the LP's command tried as starting points, in this order (README, "Solving":
 #: the stronger commands start nearer the stops the optimum rests on).

@@ -29,9 +29,9 @@ from flightval.budget import Budget
 from flightval.formulations import LP_FORMULATION
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem
-from flightval.transcription import Transcription, transcribe
 from flightval.scenario import Scenario
 from flightval.solve import solve
+from flightval.transcription import Transcription, transcribe
 from flightval.transcription.bounds import state_columns
 
 #: Time for the whole analysis, s (about 2 s per variant on the reference, 10 s horizon, one core).

@@ -25,8 +25,16 @@ import numpy as np
 import scipy.linalg
 
 from flightval import interrupt
-from flightval.aircraft import (AircraftSpec, RigidBodyState, SavedState, Simulation, command_signal,
-                                position_state, rate_state, surface_of_state)
+from flightval.aircraft import (
+    AircraftSpec,
+    RigidBodyState,
+    SavedState,
+    Simulation,
+    command_signal,
+    position_state,
+    rate_state,
+    surface_of_state,
+)
 from flightval.errors import FlightvalError
 from flightval.trim import TrimPoint, apply_trim
 

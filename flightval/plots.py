@@ -11,7 +11,6 @@ values, SI units and radians; the heading is drawn as its change from the trim.
 
 from __future__ import annotations
 
-
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 

@@ -29,9 +29,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightval import interrupt, runfolder
 from flightval.actuator_logic import Limits, Margins
 from flightval.budget import Budget
-from flightval.formulations import LOGIC_SATURATION, formulation as find_formulation
+from flightval.formulations import LOGIC_SATURATION
+from flightval.formulations import formulation as find_formulation
 from flightval.heuristic import pattern_search, simulated_block_modes
 from flightval.linearize import TrajectoryLinearization, discrete_matrices, linearize_along
 from flightval.logics.exact import MARGINS
@@ -40,7 +42,6 @@ from flightval.options import SolverOptions
 from flightval.pipeline import ProblemSetup, problem_from_scenario
 from flightval.problem import OptimalControlProblem, TimeVaryingModel
 from flightval.results import FormulationResult
-from flightval import interrupt, runfolder
 from flightval.runfolder import refined_name
 from flightval.search import HeuristicOutcome, HeuristicRunner, solve_transcription
 from flightval.solution_checks import replay_checks

@@ -222,7 +222,7 @@ def new_run_dir(parent: str | Path | None, command: str) -> Path:
         ``parent`` cannot be written (see :func:`unwritable`).
     """
     root = make_folder(Path(parent) if parent is not None else DEFAULT_RUNS_DIR)
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
     with writing_into(root):
         return _new_folder(root, f"{stamp}-{command}", first=0)
 

@@ -48,12 +48,19 @@ import numpy as np
 
 from flightval.budget import Budget
 from flightval.formulations import formulation as find_formulation
-from flightval.heuristic import (POINT_TOLERANCE, Start, carried_pattern, pattern_search, restricted, row_violation,
-                                 saturating_actuators)
+from flightval.heuristic import (
+    POINT_TOLERANCE,
+    Start,
+    carried_pattern,
+    pattern_search,
+    restricted,
+    row_violation,
+    saturating_actuators,
+)
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem
-from flightval.transcription import Transcription, transcribe
 from flightval.solve import ProgressPrinter, SolveResult, relative_gap, solve
+from flightval.transcription import Transcription, transcribe
 
 #: The encoding of every MLD formulation's guide (its formulation says which, by default Algorithm 1,
 #: :data:`flightval.formulations.PAPER_FORMULATION`): big-M, easy to complete and quick to re-solve.

@@ -12,7 +12,6 @@ both use it; it uses neither.
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from flightval.actuator_logic import Logic, Margins, exact_successor

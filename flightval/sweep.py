@@ -57,8 +57,17 @@ from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.objective import Objective
 from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, payload_index, perturb
-from flightval.runfolder import (DEFAULT_RUNS_DIR, history_file, make_folder, read_run, versions, write_figures,
-                                write_json, write_table, write_text)
+from flightval.runfolder import (
+    DEFAULT_RUNS_DIR,
+    history_file,
+    make_folder,
+    read_run,
+    versions,
+    write_figures,
+    write_json,
+    write_table,
+    write_text,
+)
 from flightval.scenario import Scenario, load_scenario
 from flightval.units import RAD_TO_DEG, radians
 

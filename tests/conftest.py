@@ -2,12 +2,11 @@ import signal
 import tempfile
 
 import pytest
+from toy_problems import faulted_toy, lp_optimum_of
 
 from flightval.aircraft import Simulation, load_spec
 from flightval.scenario import load_scenario
 from flightval.trim import apply_trim, trim
-
-from toy_problems import faulted_toy, lp_optimum_of
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -6,15 +6,14 @@ import types
 
 import numpy as np
 import pytest
+from toy_problems import ManualClock
 
 import flightval.solve
 from flightval.budget import MINIMUM_SOLVE_WORK, Budget, Grant
 from flightval.errors import FlightvalError
-from flightval.options import SolverOptions
 from flightval.heuristic import PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS
+from flightval.options import SolverOptions
 from flightval.search import search
-
-from toy_problems import ManualClock
 
 
 def test_counted_in_work_a_phase_gets_a_share_of_the_work_and_all_that_is_left_of_the_clock():

@@ -6,17 +6,16 @@ import math
 
 import numpy as np
 import pytest
+from toy_problems import faulted_toy
 
 from flightval.budget import Budget
 from flightval.errors import FlightvalError
 from flightval.heuristic import pattern_search
 from flightval.optimize import run_optimize
 from flightval.options import SolverOptions
-from flightval.transcription import transcribe
 from flightval.scenario import SHIPPED_SCENARIO_DIR, load_scenario
 from flightval.solve import solve
-
-from toy_problems import faulted_toy
+from flightval.transcription import transcribe
 
 #: Tight for the toy: 0.01 rad per 0.02 s sample, where its unlimited LP optimum steps by 0.022 rad and its
 #: MILP optima by 0.8 rad (measured); it costs the LP 3 % of its objective and the MILPs 18 %.

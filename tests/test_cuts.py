@@ -9,15 +9,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from toy_problems import DEG, toy_problem
 
 from flightval.actuator_logic import Margins
 from flightval.heuristic import point_from_command, simulated_block_modes, solution_block_modes
 from flightval.options import SolverOptions
-from flightval.transcription import transcribe
 from flightval.solve import solve
+from flightval.transcription import transcribe
 from flightval.transcription.cuts import mode_sequence_rows, with_rows
-
-from toy_problems import DEG, toy_problem
 
 #: Blocks of ten samples: a block slewing at 40 deg/s moves the faulted servo 7.2 deg, more than its 4 deg.
 BLOCK = 10

@@ -11,12 +11,12 @@ from flightval.actuator_logic import Limits, Margins, simulate
 from flightval.aircraft import load_spec
 from flightval.linearize import LinearModel, Signal, actuator_parameters
 from flightval.logics.exact import EXACT, MARGINS
+from flightval.options import SolverOptions
 from flightval.pipeline import linearize_at, problem_from_scenario
+from flightval.scenario import load_scenario
+from flightval.solve import solve
 from flightval.transcription import transcribe
 from flightval.transcription.bounds import state_bounds
-from flightval.scenario import load_scenario
-from flightval.options import SolverOptions
-from flightval.solve import solve
 from flightval.transcription.logic import valid_modes_along
 
 DEG = math.radians(1.0)

@@ -4,18 +4,29 @@ import dataclasses
 
 import numpy as np
 import pytest
+from toy_problems import DEG, faulted_toy, toy_problem
 
 from flightval.actuator_logic import Margins, simulate
 from flightval.budget import Budget
-from flightval.heuristic import (AMPLIFICATIONS, POINT_TOLERANCE, carried_pattern, moved, neighbours, pattern_search,
-                                 point_from_command, point_from_states, restricted, row_violation,
-                                 saturating_actuators, simulated_block_modes, solution_block_modes)
+from flightval.heuristic import (
+    AMPLIFICATIONS,
+    POINT_TOLERANCE,
+    carried_pattern,
+    moved,
+    neighbours,
+    pattern_search,
+    point_from_command,
+    point_from_states,
+    restricted,
+    row_violation,
+    saturating_actuators,
+    simulated_block_modes,
+    solution_block_modes,
+)
 from flightval.logics.algorithm1 import MODES
 from flightval.options import SolverOptions
-from flightval.transcription import transcribe
 from flightval.solve import FixedBinaryLP, solve
-
-from toy_problems import DEG, faulted_toy, toy_problem
+from flightval.transcription import transcribe
 
 #: Full up for 0.4 s, 0.1 rad for 0.4 s, full down for 0.6 s: the servo slews to its upper stop, leaves
 #: it at its rate limit, settles freely, then slews to its lower stop.

@@ -9,8 +9,8 @@ MILP's. Horizons of 2 s (100 samples).
 """
 
 import dataclasses
-import types
 import math
+import types
 
 import pytest
 
@@ -18,8 +18,8 @@ from flightval import cli
 from flightval.infeasibility import Diagnosis, diagnose, feasibility, relaxations, with_conditions_of
 from flightval.optimize import run_optimize
 from flightval.pipeline import build_problem
-from flightval.transcription import transcribe
 from flightval.scenario import Scenario, load_scenario
+from flightval.transcription import transcribe
 
 SHORT = dict(final_time_s=2.0, samples=100)
 NO_OTHER = "relaxing any other one terminal condition or limit alone does not make it feasible"

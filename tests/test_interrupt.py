@@ -355,8 +355,8 @@ def test_a_command_waiting_on_dask_gets_a_keyboard_interrupt_at_the_first_signal
 def test_ctrl_c_outside_the_command_line_stops_the_solver_it_interrupts():
     """A notebook's interrupt: KeyboardInterrupt, as before, and no HiGHS left computing in the background."""
     from flightval.pipeline import build_problem
-    from flightval.transcription import transcribe
     from flightval.solve import solve
+    from flightval.transcription import transcribe
 
     tr = transcribe(build_problem(load_scenario()).problem, "constraints")  # 2 to 4 s of simplex
     threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()

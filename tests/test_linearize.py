@@ -7,8 +7,14 @@ import numpy as np
 import pytest
 
 from flightval.aircraft import Simulation
-from flightval.linearize import (MODE_STATE_SHARE, RIGID_BODY_STATES, actuator_parameters, classify_modes,
-                                 lateral_state_names, linearize)
+from flightval.linearize import (
+    MODE_STATE_SHARE,
+    RIGID_BODY_STATES,
+    actuator_parameters,
+    classify_modes,
+    lateral_state_names,
+    linearize,
+)
 from flightval.runfolder import load_model, save_model
 from flightval.trim import apply_trim, trim
 

@@ -17,8 +17,8 @@ from flightval import cli, plots
 from flightval.aircraft import RigidBodyState
 from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
 from flightval.runfolder import read_time_history
-from flightval.solve import ProgressPrinter
 from flightval.scenario import load_scenario
+from flightval.solve import ProgressPrinter
 from flightval.trim import TrimPoint
 
 #: The figures as drawn, for the test of the figures themselves (the others replace them).

@@ -9,17 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from toy_problems import DEG, WN, ZETA, toy_problem
 
 from flightval.actuator_logic import Limits, exact_successor, simulate
-from flightval.logics.algorithm1 import ALGORITHM1, mode_condition_violation, mode_successor
 from flightval.errors import FlightvalError
-from flightval.pipeline import build_problem
-from flightval.transcription import transcribe
-from flightval.scenario import load_scenario
+from flightval.logics.algorithm1 import ALGORITHM1, mode_condition_violation, mode_successor
 from flightval.options import SolverOptions
+from flightval.pipeline import build_problem
+from flightval.scenario import load_scenario
 from flightval.solve import solve
-
-from toy_problems import DEG, WN, ZETA, toy_problem
+from flightval.transcription import transcribe
 
 
 def _solve(problem, formulation, **kwargs):

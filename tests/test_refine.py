@@ -22,15 +22,28 @@ from flightval.errors import FlightvalError
 from flightval.heuristic import simulated_block_modes
 from flightval.linearize import linearize_along, state_vector
 from flightval.logics.exact import MARGINS, depth_in_margins
+from flightval.objective import Objective
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
-from flightval.transcription import transcribe
-from flightval.objective import Objective
-from flightval.refine import (INITIAL_RADIUS_RAD, SHRINK, TARGET_MARGINS, TOLERANCE, Iteration, Refinement,
-                              logic_actuators, next_radius, refine_formulation, refine_template, saturated_predictions,
-                              terminal_within, time_varying_problem, trust_region)
+from flightval.refine import (
+    INITIAL_RADIUS_RAD,
+    SHRINK,
+    TARGET_MARGINS,
+    TOLERANCE,
+    Iteration,
+    Refinement,
+    logic_actuators,
+    next_radius,
+    refine_formulation,
+    refine_template,
+    saturated_predictions,
+    terminal_within,
+    time_varying_problem,
+    trust_region,
+)
 from flightval.runfolder import read_refinement, read_run, read_time_history
 from flightval.scenario import Scenario, load_scenario
+from flightval.transcription import transcribe
 from flightval.validate import fly, frames_per_sample, validate_run
 
 SHORT = Path(__file__).parent / "scenarios" / "refine_short.toml"

@@ -22,8 +22,8 @@ from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.optimize import run_optimize
-from flightval.scenario import Scenario, load_scenario
 from flightval.runfolder import newest_run_folder, read_run, read_time_history
+from flightval.scenario import Scenario, load_scenario
 from flightval.validate import command_profile, fly, validate_run
 
 DEG = math.radians(1.0)
@@ -155,7 +155,7 @@ def test_the_validation_figures_say_their_flight_keep_legends_off_the_traces_and
         assert len(figure.legends) == 1 and all(ax.get_legend() is None for ax in figure.axes)
     # altitude, airspeed and nz as JSBSim flew them: what explains the loss between predicted and flown
     altitude, airspeed, nz = figures["flight"].axes
-    for name, history in flown.items():
+    for name in flown:
         csv_rows = list(csv.DictReader((run.path / f"{name}_nonlinear.csv").open()))
         for ax, column in ((altitude, "altitude_m"), (airspeed, "airspeed_mps"), (nz, "nz_g")):
             (line,) = [line for line in ax.get_lines() if line.get_label().startswith(plots.entry_label(name))]

@@ -8,8 +8,7 @@ import pytest
 
 from flightval.errors import FlightvalError
 from flightval.options import HEURISTIC_SHARE
-from flightval.scenario import (SHIPPED_SCENARIO_DIR, ActuatorLimits, Scenario, list_shipped_scenarios,
-                                load_scenario)
+from flightval.scenario import SHIPPED_SCENARIO_DIR, ActuatorLimits, Scenario, list_shipped_scenarios, load_scenario
 
 REFERENCE_FILE = SHIPPED_SCENARIO_DIR / "reference.toml"
 REFERENCE_TEXT = REFERENCE_FILE.read_text()

@@ -1,24 +1,30 @@
 """The search strategy: one budget every phase draws from, the MIP starts, the repair of the incumbent."""
 
 import dataclasses
+
 import numpy as np
 import pytest
+from toy_problems import ManualClock
 
 import flightval.solve
 from flightval.budget import Budget, Grant
 from flightval.errors import FlightvalError
-from flightval.optimize import solve_formulation
-from flightval.options import SolverOptions
-from flightval.pipeline import build_problem
-from flightval.transcription import transcribe
-from flightval.scenario import load_scenario
-from flightval.options import HEURISTIC_SHARE
 from flightval.heuristic import AMPLIFICATIONS, POINT_TOLERANCE, restricted, row_violation
-from flightval.search import (GUIDE_SHARE, LP_START_MARGIN, Guide, guide_transcription, keep_heuristic_incumbent,
-                              mip_start, search)
+from flightval.optimize import solve_formulation
+from flightval.options import HEURISTIC_SHARE, SolverOptions
+from flightval.pipeline import build_problem
+from flightval.scenario import load_scenario
+from flightval.search import (
+    GUIDE_SHARE,
+    LP_START_MARGIN,
+    Guide,
+    guide_transcription,
+    keep_heuristic_incumbent,
+    mip_start,
+    search,
+)
 from flightval.solve import POLISH_SHARE, SolveResult
-
-from toy_problems import ManualClock
+from flightval.transcription import transcribe
 
 
 def test_a_grant_is_a_share_of_what_is_left_and_never_more():

@@ -7,10 +7,8 @@ import pytest
 
 from flightval.heuristic import simulated_block_modes, solution_block_modes
 from flightval.options import SolverOptions
+from flightval.solve import FEASIBILITY_TOLERANCE, FixedBinaryLP, parse_highs_log, polish, solve, write_highs_start
 from flightval.transcription import transcribe
-from flightval.solve import (FEASIBILITY_TOLERANCE, FixedBinaryLP, parse_highs_log, polish, solve,
-                            write_highs_start)
-
 
 OPTIONS = SolverOptions(time_limit_s=60, mip_gap=1e-9)
 

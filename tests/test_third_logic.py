@@ -22,11 +22,11 @@ from flightval.heuristic import POINT_TOLERANCE, carried_pattern, pattern_search
 from flightval.logics import LOGICS
 from flightval.optimize import run_optimize
 from flightval.options import SolverOptions
-from flightval.transcription import transcribe
 from flightval.runfolder import read_run
 from flightval.scenario import load_scenario
 from flightval.search import guide_transcription, search
 from flightval.solve import solve
+from flightval.transcription import transcribe
 from flightval.transcription.cuts import mode_sequence_rows
 from flightval.transcription.dynamics import numeric_predictions
 

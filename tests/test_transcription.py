@@ -13,6 +13,7 @@ from flightval.cli import build_parser
 from flightval.errors import FlightvalError
 from flightval.logics import LOGICS
 from flightval.logics.algorithm1 import mode_condition_violation, mode_successor
+from flightval.logics.exact import EXACT, MARGINS
 from flightval.options import SolverOptions
 from flightval.problem import TimeVaryingModel
 from flightval.scenario import load_scenario
@@ -22,9 +23,13 @@ from flightval.transcription.big_m import encode_big_m
 from flightval.transcription.bounds import state_bounds, state_columns
 from flightval.transcription.dynamics import add_dynamics_rows, predictions
 from flightval.transcription.layout import Layout
-from flightval.logics.exact import EXACT, MARGINS
-from flightval.transcription.logic import (add_logic_rows, allocate_logic, block_disjunctions, logic_actuators,
-                                           trajectory_margins)
+from flightval.transcription.logic import (
+    add_logic_rows,
+    allocate_logic,
+    block_disjunctions,
+    logic_actuators,
+    trajectory_margins,
+)
 from flightval.transcription.rows import Rows
 from flightval.transcription.tighten import add_position_step_rows
 

@@ -4,8 +4,17 @@ import math
 
 import numpy as np
 
-from flightval.units import (FPS_TO_MPS, FT_TO_M, INCH_TO_M, LB_TO_KG, degrees, exact_degrees, inches_from_m,
-                             lbs_from_kg, radians)
+from flightval.units import (
+    FPS_TO_MPS,
+    FT_TO_M,
+    INCH_TO_M,
+    LB_TO_KG,
+    degrees,
+    exact_degrees,
+    inches_from_m,
+    lbs_from_kg,
+    radians,
+)
 
 VALUES = np.random.default_rng(20).uniform(-400.0, 400.0, 20000)
 

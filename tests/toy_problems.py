@@ -52,8 +52,8 @@ class ManualClock:
 def lp_optimum_of(problem):
     """The ``constraints`` optimum of ``problem``: (states, control), deviations (SI)."""
     from flightval.options import SolverOptions
-    from flightval.transcription import transcribe
     from flightval.solve import solve
+    from flightval.transcription import transcribe
 
     tr = transcribe(problem, "constraints")
     X, U, _ = tr.unpack(solve(tr, "highspy", SolverOptions(time_limit_s=60)).z)

@@ -14,8 +14,20 @@ clipped predictions.
 
 from __future__ import annotations
 
-from flightval.actuator_logic import (RULE_ORDER, STOP_NAMES, Clip, Disjunct, Limits, Logic, Margins, ModeSequences,
-                                      exact_mode_successor, exact_regions, rule_mode_name, rule_modes)
+from flightval.actuator_logic import (
+    RULE_ORDER,
+    STOP_NAMES,
+    Clip,
+    Disjunct,
+    Limits,
+    Logic,
+    Margins,
+    ModeSequences,
+    exact_mode_successor,
+    exact_regions,
+    rule_mode_name,
+    rule_modes,
+)
 
 #: The margin δ the MILP keeps from every switching surface a perturbation can move
 #: (docs/design.md, "The margin δ"): 1e-5 rad on conditions on p~ and 1e-4 rad/s on

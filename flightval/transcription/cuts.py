@@ -57,7 +57,7 @@ def mode_sequence_rows(tr: Transcription) -> tuple[sp.csr_matrix, np.ndarray, np
             continue
         d = tr.d_index[a.name]
 
-        def column(group, mode, block):
+        def column(group, mode, block, d=d):  # this actuator's columns, bound now
             return d[group][block, groups[group].index(mode) - 1]
 
         stop_group, lower_stop, upper_stop = rules.stop

@@ -11,8 +11,9 @@ from, the layout for any columns it adds, the dynamics rows) and returns
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
