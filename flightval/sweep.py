@@ -886,6 +886,20 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
     write_table(path, header, [[row.get(key) for key in header] for row in rows])
 
 
+def sweep_caption(run: SweepRun) -> str:
+    """What a sweep's figures say of it: the sweep, its scenario, aircraft and flight condition, and what varies.
+
+    A value of the flight condition that the grid varies is named among the varied keys, not given.
+    """
+    base = run.cases[0].scenario if run.cases else run.spec.base
+    varied = [key for key, values in run.spec.vary.items() if len(values) > 1]
+    condition = [f"{getattr(base.flight_condition, field):g} {unit}"
+                 for field, unit in (("altitude_m", "m"), ("airspeed_mps", "m/s"))
+                 if not any(key.endswith(field) for key in varied)]
+    where = ", ".join([base.aircraft, *condition])
+    return f"{run.spec.name}: scenario {base.name}, {where}; varied: {', '.join(varied) or 'nothing'}"
+
+
 def write_outputs(run: SweepRun) -> None:
     """cases.csv, draws.csv and its percentiles, the figures and summary.json of a finished sweep."""
     from flightval import sweep_plots
@@ -896,14 +910,15 @@ def write_outputs(run: SweepRun) -> None:
     done = [row for row in rows if row["status"] == "done"]
     objective = sweep_objective(run.cases)
     y_label = objective.axis_label if objective else MIXED_OBJECTIVES
-    figures = sweep_plots.plot_envelope(done, keys, run.spec.formulations, y_label) if done and keys else {}
+    caption = sweep_caption(run)
+    figures = sweep_plots.plot_envelope(done, keys, run.spec.formulations, y_label, caption) if done and keys else {}
     percentiles = monte_carlo_percentiles(run)
     if run.spec.monte_carlo is not None and run.draws:
         _write_csv(run.folder / "draws.csv", draw_rows(run))
         _write_csv(run.folder / "draws_percentiles.csv", percentiles)
         nominal = {(i, name): f.get("objective_nonlinear") for i, r in run.records.items()
                    for name, f in r["formulations"].items()}
-        figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label))
+        figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label, caption))
     written = write_figures(run.folder, "sweep", figures)
     write_json(run.folder / "summary.json", {
         "sweep_dir": str(run.folder), "sweep": run.spec.to_dict(),

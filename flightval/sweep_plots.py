@@ -35,7 +35,8 @@ def axis_value(value) -> float | None:
     return None
 
 
-def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str) -> dict[str, Figure]:
+def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str,
+                  caption: str) -> dict[str, Figure]:
     """The objective against the first varied key: per formulation predicted (solid) and flown (dashed).
 
     Parameters
@@ -51,6 +52,9 @@ def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str)
         Formulation names (colours of :mod:`flightval.formulations`).
     y_label : str
         The objective, as the y axis names it (:attr:`flightval.objective.Objective.axis_label`).
+    caption : str
+        The figure's title line: the sweep, its scenario and aircraft, what varies
+        (:func:`flightval.sweep.sweep_caption`).
 
     Returns
     -------
@@ -86,6 +90,7 @@ def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str)
         ax.set_xticks(range(len(rows)), [json.dumps(v) for v in values], rotation=30, fontsize=7)
         ax.set_xlabel(x_key)
     ax.set_ylabel(y_label)
+    fig.suptitle(caption, fontsize=9)
     ax.set_title("Sweep envelope: predicted by the optimizer (solid) and flown in JSBSim (dashed)", fontsize=9)
     ax.grid(True, alpha=0.3, which="both")
     _envelope_legends(fig, entries)
@@ -104,7 +109,7 @@ def _envelope_legends(fig: Figure, entries: list[Line2D]) -> None:
     fig.legend(handles=styles, fontsize=7, loc="outside right lower", handlelength=3.5)
 
 
-def plot_monte_carlo(rows: list[dict], cases, nominal: dict, y_label: str) -> dict[str, Figure]:
+def plot_monte_carlo(rows: list[dict], cases, nominal: dict, y_label: str, caption: str) -> dict[str, Figure]:
     """Spread of the flown objective over the draws: one box per case and formulation (5 to 95 % whiskers).
 
     ``rows`` are the rows of draws.csv (:func:`flightval.sweep.draw_rows`),
@@ -112,7 +117,8 @@ def plot_monte_carlo(rows: list[dict], cases, nominal: dict, y_label: str) -> di
     ``objective_unit``); ``cases`` the sweep's cases, for their labels;
     ``nominal`` maps (case, formulation) to the objective flown without
     perturbation (a black cross); ``y_label`` names the objective
-    (:attr:`flightval.objective.Objective.axis_label`). Returns
+    (:attr:`flightval.objective.Objective.axis_label`); ``caption`` the title
+    line (:func:`flightval.sweep.sweep_caption`). Returns
     ``{"monte_carlo": Figure}``, for :func:`flightval.runfolder.write_figures`.
     """
     labels = {case.index: case.label for case in cases}
@@ -142,6 +148,7 @@ def plot_monte_carlo(rows: list[dict], cases, nominal: dict, y_label: str) -> di
                   ha="right" if len(indices) > 1 else "center")
     ax.set_ylabel(f"{y_label}, flown in JSBSim")
     draws = max((row["draw"] for row in rows), default=-1) + 1
+    fig.suptitle(caption, fontsize=9)
     ax.set_title(f"Monte Carlo: {draws} draws per case (box 25-75 %, whiskers 5-95 %)", fontsize=9)
     ax.grid(True, alpha=0.3, axis="y")
     ax.legend(fontsize=8, loc="best")

@@ -307,6 +307,11 @@ def test_a_sweep_reports_the_objective_asked_for(phi_sweep, monkeypatch, capsys)
                                     f"{flown['objective_nonlinear']:.2f}"]
     assert drawn["envelope"].axes[0].get_ylabel() == "phi(tf) (deg), maximized"
     assert drawn["monte_carlo"].axes[0].get_ylabel() == "phi(tf) (deg), maximized, flown in JSBSim"
+    # each figure names the sweep, its scenario, aircraft and flight condition (the one airspeed is not "varied")
+    base = load_scenario(run_dir / "scenario.toml")
+    caption = (f"phi-sweep: scenario {base.name}, {base.aircraft}, {base.flight_condition.altitude_m:g} m, "
+               f"67 m/s; varied: nothing")
+    assert [drawn[name].get_suptitle() for name in ("envelope", "monte_carlo")] == [caption, caption]
     (spread,) = [line for line in table if "Monte Carlo case 0" in line]
     assert "phi(tf) p5 " in spread and spread.endswith(" deg") and "psi" not in spread
 
