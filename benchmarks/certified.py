@@ -41,7 +41,7 @@ Run one benchmark at a time: HiGHS's times are wall-clock. The JSON (full
 precision floats) is rewritten after every instance; a markdown table goes
 beside it (same name, ``.md``). ``--resume`` keeps the instances the JSON
 already holds (of a run stopped half way) and runs only the others.
-"""
+"""  # noqa: E501 (the first line is --help's description: kept whole)
 
 import argparse
 import dataclasses

@@ -112,7 +112,8 @@ def in_process(args):
                         formulation, switches = CONFIGS[config]
                         guide = None
                         if config in AFTER:
-                            before = solved.get(AFTER[config]) or _solve(problem, *CONFIGS[AFTER[config]], options, lp)[0]
+                            before = (solved.get(AFTER[config])
+                                      or _solve(problem, *CONFIGS[AFTER[config]], options, lp)[0])
                             guide = before.guide
                         result, load, cpu_s = _solve(problem, formulation, switches, options, lp, guide)
                         solved[config] = result

@@ -234,7 +234,8 @@ def parse_arguments():
     parser.add_argument("--scenario", default="reference")
     parser.add_argument("--configs", nargs="+", default=["paper", "exact"], choices=sorted(CONFIGS))
     parser.add_argument("--tightenings", nargs="+", default=["none", "vi", "cuts", "envelope"],
-                        type=tightening_parts, help="each one of " + ", ".join(TIGHTENINGS) + ", or several joined by +")
+                        type=tightening_parts,
+                        help="each one of " + ", ".join(TIGHTENINGS) + ", or several joined by +")
     parser.add_argument("--incumbent", type=float, default=None,
                         help="cutoff for obbt, deg (default: the heuristic's answer within --heuristic-time)")
     parser.add_argument("--heuristic-time", type=float, default=60.0)

@@ -211,8 +211,8 @@ _OPTIMIZE_JSON_KEYS = ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_d
                        "objective_unit", "objective_value", "objective_simulated", "objective_nonlinear", "dual_bound",
                        *_FLOWN_FINAL_KEYS)
 #: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
-_REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "objective_refined", "objective_refined_nonlinear",
-                "refine_iterations", "refine_converged",
+_REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "objective_refined",
+                "objective_refined_nonlinear", "refine_iterations", "refine_converged",
                 "refine_message")
 
 
@@ -361,13 +361,15 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         for name, row in table.items():
             ok = row["status"] == "ok"
             airspeed = "{:.1f} to {:.1f}".format(*row["airspeed_range_mps"]) if ok else "-"
-            print(f"  {name:<{width}s}{_num(row['psi_tf_linear_deg'], '12.3f')}{_num(row['psi_tf_nonlinear_deg'], '11.3f')}"
+            print(f"  {name:<{width}s}{_num(row['psi_tf_linear_deg'], '12.3f')}"
+                  f"{_num(row['psi_tf_nonlinear_deg'], '11.3f')}"
                   f"{_num(row.get('psi_tf_difference_deg'), '+12.3f')}{_final_columns(row, ('linear', 'nonlinear'))}"
                   f"{_num(row.get('altitude_change_tf_m'), '+12.1f')}"
                   f"{airspeed:>15s}  {row['status']}")
         print("  psi(tf): the optimizer's (linear) heading change; nonlinear: the same command in JSBSim;")
         if any(refined_from(name) for name in table):
-            print("  <formulation>-refined: the command refined on JSBSim; its psi(tf) is the refined model's prediction")
+            print("  <formulation>-refined: the command refined on JSBSim; "
+                  "its psi(tf) is the refined model's prediction")
         print("  difference: nonlinear - linear; altitude: change at tf; airspeed: range over the replay")
         print(f"  {_FINAL_LEGEND}: the optimizer's (linear) at tf; flown: the same in JSBSim")
         print(f"  wrote {', '.join(Path(r.files['nonlinear_csv']).name for r in validation.results.values())}, "

@@ -183,7 +183,8 @@ def point_from_command(tr: Transcription, control: np.ndarray) -> SolveResult | 
     return point_from_states(tr, tr.problem.simulate(control)[0], control, modes)
 
 
-def point_from_states(tr: Transcription, states: np.ndarray, control: np.ndarray, pattern: Pattern) -> SolveResult | None:
+def point_from_states(tr: Transcription, states: np.ndarray, control: np.ndarray,
+                      pattern: Pattern) -> SolveResult | None:
     """The point of ``tr`` with this trajectory ((N+1) x n), command and pattern, if it holds every row
     of ``tr`` to :data:`POINT_TOLERANCE` (terminal conditions, the margin δ, blocking); else None.
     No solver runs."""
@@ -224,7 +225,8 @@ def neighbour_moves(pattern: Pattern, mode_names: dict[str, tuple[str, ...]]) ->
     for name, groups in pattern.items():
         for group, modes in groups.items():
             for b, current in enumerate(modes):
-                moves += [(name, group, b, mode) for mode in mode_names[group] if current is not None and mode != current]
+                moves += [(name, group, b, mode) for mode in mode_names[group]
+                          if current is not None and mode != current]
     return moves
 
 

@@ -184,6 +184,8 @@ def _command_events(control: str, command_property: str, scenario: Scenario, dt_
                     command_rad: np.ndarray) -> str:
     """The two events of the ``<run>`` section: the sample number from the time, then its command."""
     table = "\n".join(f"            {k:5d} {_number(v)}" for k, v in enumerate(command_rad))
+    elapsed = ("<difference> <property> simulation/sim-time-sec </property> "
+               f"<value> {_number(dt_s / 2)} </value> </difference>")
     return f"""    <!-- the clock is advanced before the events run: at time t the frame from t - dt to t is flown -->
     <event name="sample of the command profile" continuous="true">
       <condition> simulation/sim-time-sec ge 0.0 </condition>
@@ -191,7 +193,7 @@ def _command_events(control: str, command_property: str, scenario: Scenario, dt_
         <function>
           <floor>
             <quotient>
-              <difference> <property> simulation/sim-time-sec </property> <value> {_number(dt_s / 2)} </value> </difference>
+              {elapsed}
               <value> {_number(scenario.dt_s)} </value>
             </quotient>
           </floor>

@@ -47,7 +47,8 @@ NOT_RUN = "not run"
 def not_run_summary(name: str, objective: Objective) -> dict:
     """The summary of a formulation that was never started: :meth:`FormulationResult.summary`'s keys, no values."""
     return {"formulation": name, "psi_tf_deg": None, "psi_tf_simulated_deg": None, "status": NOT_RUN,
-            "solve_time_s": 0.0, "gap": None, "limit_hit": None, "work": 0, "work_limit": None, "objective_deg": None, "dual_bound_deg": None, "solver": None,
+            "solve_time_s": 0.0, "gap": None, "limit_hit": None, "work": 0, "work_limit": None, "objective_deg": None,
+            "dual_bound_deg": None, "solver": None,
             "size": None, "actuator_models": None, "checks": {}, "heuristic": None,
             **objective.summary_keys(), "objective_value": None, "objective_simulated": None, "dual_bound": None}
 

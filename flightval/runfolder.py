@@ -10,7 +10,8 @@ file                               written by  content
 ``trim.json``                      optimize    the trim (SI, the unit in every key)
 ``linear_model.npz`` / ``.json``   optimize    the closed-loop model at the trim (matrices; names, units, trim)
 ``problem_model.npz`` / ``.json``  optimize    the discrete lateral model and the problem statement solved on it
-``aircraft/<name>/``               optimize    a copy of the aircraft trimmed (model, systems, manifest): what validate flies
+``aircraft/<name>/``               optimize    a copy of the aircraft trimmed (model, systems, manifest): what
+                                               validate flies
 ``<formulation>.csv``              optimize    time history of each solved formulation (columns below)
 ``optimal_*.png`` / ``.pdf``       optimize    figures (:data:`FIGURES`)
 ``<formulation>_refine.csv``       optimize    with refinement: one row per iteration (:func:`write_refinement`)
@@ -18,10 +19,12 @@ file                               written by  content
 ``<formulation>-refined.csv``      optimize    with refinement: the kept refined command's time history, an entry
                                                of its own (:func:`refined_name`) that validate replays too
 ``refine_convergence.png`` / .pdf  optimize    with refinement: predicted and flown objective per iteration
-``summary.json``                   optimize    solver results, the aircraft copy's SHA-256; written last, ``"complete": true``
+``summary.json``                   optimize    solver results, the aircraft copy's SHA-256; written last,
+                                               ``"complete": true``
 ``<formulation>_nonlinear.csv``    validate    the same command flown in JSBSim (columns below)
 ``validation_*.png`` / ``.pdf``    validate    figures (:data:`FIGURES`)
-``jsbsim/``                        validate    a JSBSim root that flies each replay alone (:mod:`flightval.jsbsim_script`)
+``jsbsim/``                        validate    a JSBSim root that flies each replay alone
+                                               (:mod:`flightval.jsbsim_script`)
 ``validation.json``                validate    the comparison; written last, with ``"complete": true``
 ``validation-<n>/``                validate    each later validation (n = 2, 3, ...), the four lines above in it
 =================================  ==========  ===============================================================
@@ -572,7 +575,8 @@ def read_time_history(path: str | Path) -> TimeHistory:
             name, si_unit = _parse_column(column)
         except ValueError:
             raise FlightvalError(f"{path}: column {column} names no unit (<signal>_<unit> with unit one of "
-                                 f"{_UNIT_SUFFIXES}, or <name>_mode); the file is not a flightval time history") from None
+                                 f"{_UNIT_SUFFIXES}, or <name>_mode); "
+                                 "the file is not a flightval time history") from None
         values = [row[i] for row in data]
         if si_unit is None:
             modes[name] = values

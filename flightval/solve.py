@@ -374,7 +374,7 @@ def completed_start(tr: Transcription, z: np.ndarray, options: SolverOptions) ->
 
 def start_result(tr: Transcription, backend: str, z: np.ndarray, message: str,
                  status: str = "time_limit") -> SolveResult:
-    """The MIP start ``z`` (a feasible point of ``tr``) as the answer of a solve that did not run (its limit: ``status``)."""
+    """The MIP start ``z`` (a feasible point of ``tr``) as the answer of a solve not run (its limit: ``status``)."""
     value = float(tr.c @ z) + tr.offset
     return SolveResult(backend, status, True, np.asarray(z, dtype=float), value, None, None, 0.0, 0, message,
                        "HiGHS (not run)", [], None)

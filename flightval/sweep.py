@@ -770,8 +770,8 @@ def _case_finished(run: SweepRun, case: Case, result: dict | None, error: str | 
     done = sum(1 for r in run.records.values() if r["status"] == "done") + 1
     if error is not None:
         run.records[case.index] = {"index": case.index, "folder": case.folder_name, "parameters": case.parameters,
-                                   "label": case.label, "status": "failed", "error": error, "formulations": {}, "errors": [],
-                                   "task": {"attempts": attempts}}
+                                   "label": case.label, "status": "failed", "error": error, "formulations": {},
+                                   "errors": [], "task": {"attempts": attempts}}
         _log(f"case {case.index} ({case.label}) failed {attempts} times: {error}")
         return
     record = write_case(run.folder, case, result, attempts)
@@ -980,7 +980,8 @@ def errors_of(run: SweepRun) -> list[str]:
     failed = [r for r in run.records.values() if r["status"] == "failed"]
     if failed:
         lines.append(f"{len(failed)} of {len(run.cases)} cases failed: " + "; ".join(
-            f"case {r['index']} ({r['label']}): {r['error']}" for r in failed) + f"; {run.folder / 'summary.json'} lists them, a rerun tries them again")
+            f"case {r['index']} ({r['label']}): {r['error']}" for r in failed)
+            + f"; {run.folder / 'summary.json'} lists them, a rerun tries them again")
     draws = [d for d in run.failed if "draw" in d]
     if draws:
         lines.append(f"{len(draws)} Monte Carlo draws failed: " + "; ".join(

@@ -423,7 +423,7 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
 def _replay_formulation(run: RunFolder, folder: Path, name: str, linear: TimeHistory, command: np.ndarray,
                         sim: Simulation, properties: list,
                         envelope: Envelope) -> tuple[FormulationValidation, str | None]:
-    """Fly one formulation's command, write its nonlinear CSV and JSBSim script into ``folder``; (result, error or None)."""
+    """Fly a formulation's command, write its nonlinear CSV and JSBSim script to ``folder``; (result, error or None)."""
     from flightval import jsbsim_script
 
     replay = fly(sim, run.trim, run.scenario, command, envelope)

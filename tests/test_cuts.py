@@ -49,7 +49,8 @@ def test_every_point_of_the_milp_satisfies_the_cuts(toy, formulation):
     A, lower, upper, counts = mode_sequence_rows(tr)
     # leaving a stop: one row per actuator, stop and pair of blocks; travel: one per block of the faulted servo
     assert counts == {"leaving_stop": 2 * 2 * (toy.blocks - 1), "travel": toy.blocks}
-    stop = {"mld-paper": ("mode", "lower_position", "upper_position"), "mld-exact": ("stop", "lower_stop", "upper_stop")}
+    stop = {"mld-paper": ("mode", "lower_position", "upper_position"),
+            "mld-exact": ("stop", "lower_stop", "upper_stop")}
     group, lower_stop, upper_stop = stop[formulation]
     stops_left = 0
     for z in _points(tr, 6, seed=3):

@@ -232,7 +232,8 @@ def test_out_pointing_at_a_read_only_folder_is_one_line(tmp_path, monkeypatch, c
     out_dir = tmp_path / "read-only"
     out_dir.mkdir()
     make_read_only(monkeypatch, out_dir)
-    scenario = ("--scenario", short_scenario, "--formulation", "constraints", "--quiet") if command == "optimize" else ()
+    scenario = (("--scenario", short_scenario, "--formulation", "constraints", "--quiet")
+                if command == "optimize" else ())
     status, out, err = in_process_cli(capsys, command, *scenario, "--out", out_dir)
     assert status == 1 and out == ""
     assert one_line(err).startswith(f"flightval {command}: error: cannot write into {out_dir} (permission denied)")

@@ -396,8 +396,8 @@ def test_the_convergence_figure_draws_every_iteration_predicted_and_flown():
     iterations = [_iteration(0, -43.9, -37.5), _iteration(1, -41.0, -38.9), _iteration(2, -40.0, -39.5, False),
                   _iteration(3, -39.2, -39.15)]
     iterations[0].radius_rad = None
-    figure = plots.refine_figures({"mld-paper": Refinement("mld-paper", Objective("minimize", "psi"), iterations, kept=3,
-                                                                       converged=True)})
+    figure = plots.refine_figures({"mld-paper": Refinement("mld-paper", Objective("minimize", "psi"), iterations,
+                                                           kept=3, converged=True)})
     heading, difference = figure["convergence"].axes
     lines = {line.get_label(): line for line in heading.get_lines()}
     predicted, flown = lines["MLD, Algorithm 1 (MILP), predicted"], lines["MLD, Algorithm 1 (MILP), JSBSim"]

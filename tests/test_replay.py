@@ -219,7 +219,8 @@ def test_a_diverging_replay_stops_with_one_clear_line_and_leaves_readable_files(
     # a scenario that lets the command roll the aircraft over (the command is checked against its bounds)
     scenario_text = (copy / "scenario.toml").read_text()
     assert scenario_text.count("limit_deg = [-45.0, 45.0]") == 1
-    (copy / "scenario.toml").write_text(scenario_text.replace("limit_deg = [-45.0, 45.0]", "limit_deg = [-180.0, 180.0]"))
+    (copy / "scenario.toml").write_text(scenario_text.replace("limit_deg = [-45.0, 45.0]",
+                                                              "limit_deg = [-180.0, 180.0]"))
     source = copy / "constraints.csv"
     with source.open() as f:
         rows = list(csv.reader(f))

@@ -96,7 +96,8 @@ def test_the_optimize_csv_holds_absolute_values_as_solved(optimized):
         path = optimized.run_dir / runfolder.history_file(name)
         assert_reads_back(runfolder.formulation_history(problem, trim, result), path)
         read = read_time_history(path)
-        expected = {f"{problem.control}_cmd": np.append(result.control, result.control[-1]) + trim.value(problem.control)}
+        expected = {f"{problem.control}_cmd": np.append(result.control, result.control[-1])
+                    + trim.value(problem.control)}
         for i, state in enumerate(problem.model.states):
             expected[state.name] = result.states[:, i] + trim.value(state.name)
             expected[f"{state.name}_simulated"] = result.simulated_states[:, i] + trim.value(state.name)

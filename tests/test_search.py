@@ -30,7 +30,8 @@ def test_a_grant_is_a_share_of_what_is_left_and_never_more():
     assert budget.left_s() == 6.0 and not budget.exhausted
     clock.now_s += 7.0
     assert budget.grant("late").seconds == 0.0 and budget.left_s() == 0.0 and budget.exhausted
-    assert budget.grants == [Grant("half", 3.0, 4.0, 6.0), Grant("capped", 1.0, 4.0, 6.0), Grant("late", 0.0, 11.0, 0.0)]
+    assert budget.grants == [Grant("half", 3.0, 4.0, 6.0), Grant("capped", 1.0, 4.0, 6.0),
+                             Grant("late", 0.0, 11.0, 0.0)]
     assert budget.limit_hit == "time"
 
 
@@ -86,7 +87,8 @@ def test_phases_draw_from_one_budget_and_end_within_it_however_long_each_solve_t
     by_phase = {g.phase: g for g in grants}  # the last grant of each
     assert grants[0].seconds == HEURISTIC_SHARE * grants[0].left_s
     assert grants[1].seconds == GUIDE_SHARE * grants[0].seconds
-    assert by_phase["branch and bound"].seconds == pytest.approx((1.0 - POLISH_SHARE) * by_phase["branch and bound"].left_s)
+    assert by_phase["branch and bound"].seconds == pytest.approx(
+        (1.0 - POLISH_SHARE) * by_phase["branch and bound"].left_s)
     # every solve took its whole limit, and the limit still holds
     assert budget.elapsed_s() <= budget.limit_s
     assert found.heuristic["time_s"] <= grants[0].seconds
@@ -143,7 +145,7 @@ def test_the_heuristics_point_replaces_a_lost_or_worse_incumbent_and_only_that()
 
 
 def test_the_time_limit_holds_from_the_transcription_to_the_polished_answer():
-    """The reference on a 2 s horizon: mld-exact took 23 s of a 5 s limit (24 s of 8 s) before its phases shared one budget."""
+    """Reference, 2 s horizon: mld-exact took 23 s of a 5 s limit (24 s of 8 s) before its phases shared one budget."""
     scenario = load_scenario().with_overrides(final_time_s=2.0, samples=100, time_limit_s=8.0)
     options = dataclasses.replace(scenario.solver, work_limit=None)  # counted in seconds, as it was then
     problem = build_problem(scenario).problem

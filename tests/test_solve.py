@@ -184,13 +184,16 @@ def test_the_start_file_is_read_back_as_what_was_written(faulted, tmp_path):
 
 
 def test_the_highs_log_is_read_in_both_versions_formats():
-    log_113 = """MIP start solution is feasible, objective value is -1
-        Nodes      |    B&B Tree     |            Objective Bounds              |  Dynamic Constraints |       Work
-Src  Proc. InQueue |  Leaves   Expl. | BestBound       BestSol              Gap |   Cuts   InLp Confl. | LpIters     Time
-
- J       0       0         0   0.00%   -inf            -2                 Large        0      0      0         0     0.0s
-         1       0         1 100.00%   -2.5            -2                25.00%        0      0      0         0     0.3s
-"""
+    log_113 = ("MIP start solution is feasible, objective value is -1\n"
+               "        Nodes      |    B&B Tree     |            Objective Bounds              |"
+               "  Dynamic Constraints |       Work\n"
+               "Src  Proc. InQueue |  Leaves   Expl. | BestBound       BestSol              Gap |"
+               "   Cuts   InLp Confl. | LpIters     Time\n"
+               "\n"
+               " J       0       0         0   0.00%   -inf            -2                 Large  "
+               "      0      0      0         0     0.0s\n"
+               "         1       0         1 100.00%   -2.5            -2                25.00%  "
+               "      0      0      0         0     0.3s\n")
     assert parse_highs_log(log_113) == [(0.0, -2.0, None), (0.3, -2.0, -2.5)]
     assert parse_highs_log("MIP start solution is feasible: objective value is -3.056\n"
                            "         0       0         0   0.00%   -inf            inf                  inf"

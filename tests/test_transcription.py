@@ -359,8 +359,9 @@ def _allowed(logic_name, p_pred, v_pred, limits):
     """The modes the logic allows at (p~, v~): Algorithm 1's whose condition holds and whose successor lies
     in the physical box; for the exact rule, its one successor's modes, linked by ``only_with``."""
     if logic_name == "algorithm1":
-        return {(m,) for m in LOGICS.find("algorithm1").groups[0][1] if mode_condition_violation(m, p_pred, v_pred, limits)
-                == 0.0 and _inside(mode_successor(m, p_pred, v_pred, limits), limits)}
+        return {(m,) for m in LOGICS.find("algorithm1").groups[0][1]
+                if mode_condition_violation(m, p_pred, v_pred, limits) == 0.0
+                and _inside(mode_successor(m, p_pred, v_pred, limits), limits)}
     valid = EXACT.valid_modes(p_pred, v_pred, limits)
     names = [g for g, _ in EXACT.groups]
     return {c for c in itertools.product(*(valid[g] for g in names))

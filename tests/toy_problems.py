@@ -25,7 +25,8 @@ def toy_problem(surfaces, samples=20, block=2, terminal=None):
         A[p, v] = 1.0
         A[v, p], A[v, v], B[v, 0] = -WN**2, -2 * ZETA * WN, WN**2
         A[n - 1, p] = 1.0
-    states = tuple(Signal(f"{name}_{q}", unit) for name in names for q, unit in (("position", "rad"), ("rate", "rad/s")))
+    states = tuple(Signal(f"{name}_{q}", unit)
+                   for name in names for q, unit in (("position", "rad"), ("rate", "rad/s")))
     model = LinearModel(A, B, np.eye(n), np.zeros((n, 1)), states + (Signal("y", "rad s"),),
                         (Signal("u", "rad"),), tuple(Signal(s.name, s.unit) for s in states) + (Signal("y", "rad s"),))
     actuators = tuple(ActuatorSpec(name, f"{name}_position", f"{name}_rate",
