@@ -106,10 +106,16 @@ def test_each_warm_solve_gets_its_own_time_limit(faulted):
     stop = {"faulted": {"mode": ["free", "upper_position", "upper_position", "free"]},
             "healthy": {"mode": ["free"] * 4}}
     assignments = [np.zeros(int(tr.integer.sum())), tr.fixed_modes(stop).col_lower[tr.integer]]
-    limit_s, statuses = 0.05, []
-    while warm.highs.getRunTime() < 3 * limit_s:
-        statuses.append(warm.solve(assignments[len(statuses) % 2], limit_s).status)
-    assert len(statuses) > 3 and set(statuses) == {"optimal"}
+    # what HiGHS is given, not how long a solve took (a loaded machine once made a 0.05 s limit bite): each solve's
+    # limit is the model's run time so far plus its own, which a limit counted from the model's first run is not
+    limit_s, statuses = 60.0, []
+    for k in range(6):
+        before = warm.highs.getRunTime()
+        statuses.append(warm.solve(assignments[k % 2], limit_s).status)
+        after = warm.highs.getRunTime()
+        given = warm.highs.getOptions().time_limit
+        assert before + limit_s <= given <= after + limit_s
+    assert after > 0.0 and statuses == ["optimal"] * 6
 
 
 def _worse_point(tr):
