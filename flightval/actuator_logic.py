@@ -225,6 +225,20 @@ RULE_ORDER = {"position_clip": ("inside", "below", "above"), "rate_clip": ("mid"
 #: The rule's names of its stop regions and rate clip cases.
 STOP_NAMES = {"lower_stop": "lower_position", "upper_stop": "upper_position"}
 RATE_NAMES = {"low": "lower_rate", "high": "upper_rate"}
+#: The stop group's cases in which the surface moves (not held on a stop).
+_MOVING = ("core", "rising", "falling")
+
+
+#: The margin δ the MILP keeps from every switching surface a perturbation can move
+#: (docs/design.md, "The margin δ"): 1e-5 rad on conditions on p~ and 1e-4 rad/s on
+#: conditions on v~. HiGHS's feasibility tolerance (flightval.solve.FEASIBILITY_TOLERANCE
+#: = 1e-7) holds in its presolved, scaled problem: for v~, whose rows have coefficients up
+#: to 64 (dt wn^2 = 32 on the position), that is up to 6.4e-6 rad/s; with 1e-6 rad on p~
+#: HiGHS 1.16 once accepted a point 1e-6 outside a region (then reported "Solve error"
+#: after postsolve). Each margin stands well above that, so a point the solver accepts on a
+#: region's inner edge is still inside the exact rule's region, and stays below what the
+#: optimum notices (README, "The margin δ and what it costs").
+RULE_MARGINS = Margins(position=1e-5, rate=1e-4)
 
 
 def exact_regions(p_pred, v_pred, limits: Limits, margins: Margins = Margins()):
@@ -320,6 +334,30 @@ class SimulatedActuator:
     position_index: int
     rate_index: int
     limits: Limits
+
+
+def depth_in_margins(p_pred: float, v_pred: float, limits: Limits, margins: Margins) -> float:
+    """How deep inside the exact rule's region (p~ rad, v~ rad/s) lies, in units of ``margins``.
+
+    The largest s such that the point still lies in its region (the rule's
+    stop, else the best of the moving ones, and its rate-clip case unless in
+    a stop) shrunk by s times ``margins``: at least 1 for every prediction of
+    a solution of the MILP. A condition the margins leave alone (a resting
+    surface's pinned p~, the position clip) does not limit it; inf where no
+    condition does.
+    """
+    modes = rule_modes(p_pred, v_pred, limits)
+    plain = [dict(regions) for regions in exact_regions(p_pred, v_pred, limits)]
+    shrunk = [dict(regions) for regions in exact_regions(p_pred, v_pred, limits, margins)]
+
+    def depth(g: int, mode: str) -> float:
+        # each condition is e + s margin <= 0 when shrunk by s margins
+        pairs = [(e, shrunk_e - e) for e, shrunk_e in zip(plain[g][mode], shrunk[g][mode])]
+        return min((-e / margin for e, margin in pairs if margin > 0.0), default=float("inf"))
+
+    in_stop = modes["stop"] in STOP_NAMES
+    stop_depth = depth(2, modes["stop"]) if in_stop else max(depth(2, mode) for mode in _MOVING)
+    return stop_depth if in_stop else min(stop_depth, depth(1, modes["rate_clip"]))
 
 
 def _per_sample(array: np.ndarray | None, samples: int, ndim: int, what: str) -> np.ndarray | None:

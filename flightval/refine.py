@@ -30,13 +30,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightval import interrupt, runfolder
-from flightval.actuator_logic import Limits, Margins
+from flightval.actuator_logic import RULE_MARGINS, Limits, Margins
 from flightval.budget import Budget
 from flightval.formulations import LOGIC_SATURATION
 from flightval.formulations import formulation as find_formulation
 from flightval.heuristic import pattern_search, simulated_block_modes
 from flightval.linearize import TrajectoryLinearization, discrete_matrices, linearize_along
-from flightval.logics.exact import MARGINS
 from flightval.objective import Objective
 from flightval.options import SolverOptions
 from flightval.pipeline import ProblemSetup, problem_from_scenario
@@ -57,9 +56,9 @@ DISCRETIZATION = "zoh"
 #: Converged: the flown objective within this of the prediction, in the objective's unit (deg or deg/s).
 TOLERANCE = 0.1
 #: How far inside the region of its mode the prediction along a flight is put (rad on p~, rad/s on v~):
-#: twice the margin delta the exact logic's MILP keeps (flightval.logics.exact.MARGINS), so that zero
+#: twice the margin delta the exact logic's MILP keeps (flightval.actuator_logic.RULE_MARGINS), so that zero
 #: deviation from the flight is a point of that MILP even after the rounding in c_k.
-TARGET_MARGINS = Margins(2 * MARGINS.position, 2 * MARGINS.rate)
+TARGET_MARGINS = Margins(2 * RULE_MARGINS.position, 2 * RULE_MARGINS.rate)
 #: Trust region of the first iteration: how far the command may move from the one refined around, rad.
 INITIAL_RADIUS_RAD = radians(5.0)
 #: Factors by which the trust region shrinks and grows.
@@ -106,7 +105,7 @@ def saturated_predictions(taylor: np.ndarray, flown: np.ndarray, limits: Limits,
         at least the margin beyond it, otherwise v~ = v+; a free v~ is kept
         the margin inside the rate limits, and p~ the margin below the upper
         limit unless falling, above the lower one unless rising (the moving
-        regions of :func:`flightval.logics.exact.exact_regions`). Each is the point of the
+        regions of :func:`flightval.actuator_logic.exact_regions`). Each is the point of the
         region whose successor is the flown one (docs/design.md, "The exact
         discrete actuator rule") nearest the Taylor prediction, up to the
         margins. Then their successors by the exact rule (N x 2): the flown

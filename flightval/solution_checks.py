@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from flightval.actuator_logic import Logic, Margins, exact_successor
+from flightval.actuator_logic import RULE_MARGINS, Logic, Margins, depth_in_margins, exact_successor
 from flightval.errors import FlightvalError
-from flightval.logics.exact import MARGINS, depth_in_margins
 from flightval.options import SolverOptions
 from flightval.problem import OptimalControlProblem
 from flightval.results import FormulationResult
@@ -121,14 +120,14 @@ def _next_rule_step(problem: OptimalControlProblem, actuator, x: np.ndarray, suc
 def margin_depths(problem: OptimalControlProblem, X: np.ndarray, control: np.ndarray,
                   actuators: list[str]) -> dict[str, float]:
     """Per actuator named, how deep inside the exact rule's regions the predictions of ``X`` (the rule's
-    own trajectory under ``control``) stay, in units of the margin δ (:data:`flightval.logics.exact.MARGINS`):
-    the smallest :func:`flightval.logics.exact.depth_in_margins` over the samples. At least 1: a perturbation
+    own trajectory under ``control``) stay, in units of the margin δ (:data:`flightval.actuator_logic.RULE_MARGINS`):
+    the smallest :func:`flightval.actuator_logic.depth_in_margins` over the samples. At least 1: a perturbation
     that moves no prediction by δ keeps every mode."""
     predicted = numeric_predictions(problem, X, problem.input_sequence(control))
     depths = {}
     for a in problem.simulated_actuators():
         if a.name in actuators:
-            margins = trajectory_margins(problem, a, X, MARGINS)
+            margins = trajectory_margins(problem, a, X, RULE_MARGINS)
             # 0.0 + : a trajectory on a surface (Algorithm 1's) is at depth 0, not -0
             depths[a.name] = 0.0 + min(depth_in_margins(predicted[k, a.position_index], predicted[k, a.rate_index],
                                                         a.limits, margins[k]) for k in range(problem.samples))

@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from flightval import cli, plots
-from flightval.actuator_logic import Limits, exact_successor
+from flightval.actuator_logic import Limits, depth_in_margins, exact_successor
 from flightval.aircraft import rate_state
 from flightval.cli import _print_optimize_table, _refine_line
 from flightval.errors import FlightvalError
 from flightval.heuristic import simulated_block_modes
 from flightval.linearize import linearize_along, state_vector
-from flightval.logics.exact import MARGINS, depth_in_margins
+from flightval.logics.exact import MARGINS
 from flightval.objective import Objective
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem

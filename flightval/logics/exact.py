@@ -15,6 +15,7 @@ clipped predictions.
 from __future__ import annotations
 
 from flightval.actuator_logic import (
+    RULE_MARGINS,
     RULE_ORDER,
     STOP_NAMES,
     Clip,
@@ -26,19 +27,10 @@ from flightval.actuator_logic import (
     exact_mode_successor,
     exact_regions,
     rule_mode_name,
-    rule_modes,
 )
 
-#: The margin δ the MILP keeps from every switching surface a perturbation can move
-#: (docs/design.md, "The margin δ"): 1e-5 rad on conditions on p~ and 1e-4 rad/s on
-#: conditions on v~. HiGHS's feasibility tolerance (flightval.solve.FEASIBILITY_TOLERANCE
-#: = 1e-7) holds in its presolved, scaled problem: for v~, whose rows have coefficients up
-#: to 64 (dt wn^2 = 32 on the position), that is up to 6.4e-6 rad/s; with 1e-6 rad on p~
-#: HiGHS 1.16 once accepted a point 1e-6 outside a region (then reported "Solve error"
-#: after postsolve). Each margin stands well above that, so a point the solver accepts on a
-#: region's inner edge is still inside the exact rule's region, and stays below what the
-#: optimum notices (README, "The margin δ and what it costs").
-MARGINS = Margins(position=1e-5, rate=1e-4)
+#: The margin δ of the exact rule (:data:`flightval.actuator_logic.RULE_MARGINS`): what this logic's MILP keeps.
+MARGINS = RULE_MARGINS
 
 GROUPS = (("position_clip", ("inside", "below", "above", "unused")),
           ("rate_clip", ("mid", "low", "high", "unused")),
@@ -52,7 +44,6 @@ NEAR_SURFACE_ORDER = (("position_clip", ("unused",) + RULE_ORDER["position_clip"
                       ("stop", RULE_ORDER["stop"]))
 #: The rule's modes (Algorithm 1's names) in which a surface is held on a stop.
 STOP_MODES = tuple(STOP_NAMES.values())
-_MOVING = ("core", "rising", "falling")
 #: The rule's names (Algorithm 1's modes) as this logic's modes, one per group: how another logic's point
 #: carries over.
 RULE_MODES_AS_EXACT = {
@@ -62,30 +53,6 @@ RULE_MODES_AS_EXACT = {
     "lower_position": {"position_clip": "unused", "rate_clip": "unused", "stop": "lower_stop"},
     "upper_position": {"position_clip": "unused", "rate_clip": "unused", "stop": "upper_stop"},
 }
-
-
-def depth_in_margins(p_pred: float, v_pred: float, limits: Limits, margins: Margins) -> float:
-    """How deep inside the exact rule's region (p~ rad, v~ rad/s) lies, in units of ``margins``.
-
-    The largest s such that the point still lies in its region (the rule's
-    stop, else the best of the moving ones, and its rate-clip case unless in
-    a stop) shrunk by s times ``margins``: at least 1 for every prediction of
-    a solution of the MILP. A condition the margins leave alone (a resting
-    surface's pinned p~, the position clip) does not limit it; inf where no
-    condition does.
-    """
-    modes = rule_modes(p_pred, v_pred, limits)
-    plain = [dict(regions) for regions in exact_regions(p_pred, v_pred, limits)]
-    shrunk = [dict(regions) for regions in exact_regions(p_pred, v_pred, limits, margins)]
-
-    def depth(g: int, mode: str) -> float:
-        # each condition is e + s margin <= 0 when shrunk by s margins
-        pairs = [(e, shrunk_e - e) for e, shrunk_e in zip(plain[g][mode], shrunk[g][mode])]
-        return min((-e / margin for e, margin in pairs if margin > 0.0), default=float("inf"))
-
-    in_stop = modes["stop"] in STOP_NAMES
-    stop_depth = depth(2, modes["stop"]) if in_stop else max(depth(2, mode) for mode in _MOVING)
-    return stop_depth if in_stop else min(stop_depth, depth(1, modes["rate_clip"]))
 
 
 def exact_disjunctions(p_pred, v_pred, p_next, v_next, q, w, limits: Limits, margins: Margins = MARGINS):
