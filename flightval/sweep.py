@@ -897,7 +897,8 @@ def sweep_caption(run: SweepRun) -> str:
                  for field, unit in (("altitude_m", "m"), ("airspeed_mps", "m/s"))
                  if not any(key.endswith(field) for key in varied)]
     where = ", ".join([base.aircraft, *condition])
-    return f"{run.spec.name}: scenario {base.name}, {where}; varied: {', '.join(varied) or 'nothing'}"
+    # two lines: on one, the varied keys ran under the legend outside the axes
+    return f"{run.spec.name}: scenario {base.name}, {where}\nvaried: {', '.join(varied) or 'nothing'}"
 
 
 def write_outputs(run: SweepRun) -> None:

@@ -310,7 +310,7 @@ def test_a_sweep_reports_the_objective_asked_for(phi_sweep, monkeypatch, capsys)
     # each figure names the sweep, its scenario, aircraft and flight condition (the one airspeed is not "varied")
     base = load_scenario(run_dir / "scenario.toml")
     caption = (f"phi-sweep: scenario {base.name}, {base.aircraft}, {base.flight_condition.altitude_m:g} m, "
-               f"67 m/s; varied: nothing")
+               f"67 m/s\nvaried: nothing")
     assert [drawn[name].get_suptitle() for name in ("envelope", "monte_carlo")] == [caption, caption]
     (spread,) = [line for line in table if "Monte Carlo case 0" in line]
     assert "phi(tf) p5 " in spread and spread.endswith(" deg") and "psi" not in spread
