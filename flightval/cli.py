@@ -24,7 +24,6 @@ from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import choices as formulation_choices
 from flightval.linearize import actuator_parameters, classify_modes
-from flightval.objective import Objective
 from flightval.options import BACKENDS
 from flightval.pipeline import linearize_at
 from flightval.runfolder import (
@@ -223,7 +222,7 @@ _OPTIMIZE_JSON_KEYS = ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_d
 #: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
 _REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "objective_refined",
                 "objective_refined_nonlinear", "refine_iterations", "refine_converged",
-                "refine_message")
+                "refine_stopped_by", "refine_message")
 
 
 def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | None) -> None:
@@ -263,20 +262,8 @@ def _print_optimize_table(scenario, table: dict, refined: dict, flown: str | Non
         flown, "  nonlinear: not flown (--no-validate); `python -m flightval validate` flies it"))
     if refined:
         print("  refined: the command refined on JSBSim (README, \"Refine\"), its prediction; ref. flown: its flight")
-        for name, summary in refined.items():
-            print(f"  {_refine_line(name, summary)}")
-
-
-def _refine_line(name: str, summary: dict) -> str:
-    """How a formulation's refinement ended, in one line."""
-    if summary["refine_message"]:
-        return summary["refine_message"]
-    within = f"{summary['tolerance']:g} {Objective.of(summary).displayed_unit} of"
-    if summary["refine_iterations"] == 0:
-        return f"{name}: the linear optimum flies within {within} its prediction; nothing refined"
-    count = summary["refine_iterations"]
-    return (f"{name}: refinement converged after {count} iteration{'s' if count > 1 else ''} (JSBSim within "
-            f"{within} the prediction)")
+        for summary in refined.values():
+            print(f"  {summary['refine_message']}")
 
 
 def _optimize_interrupted(run, validation, no_validate: bool) -> str:
@@ -505,14 +492,14 @@ def _add_optimize_command(commands) -> None:
                    help="do not fly the optimal commands in JSBSim afterwards (see the validate command)")
     p.add_argument("--refine", type=_positive_int, nargs="?", const=DEFAULT_REFINE_ITERATIONS, default=None,
                    metavar="N",
-                   help="refine each optimal command on the nonlinear aircraft, at most N iterations (default "
-                        f"{DEFAULT_REFINE_ITERATIONS}; the scenario's [refine] otherwise)")
+                   help="refine each optimal command on the nonlinear aircraft until it is stationary, at most N "
+                        f"iterations (default {DEFAULT_REFINE_ITERATIONS}; the scenario's [refine] otherwise)")
     p.add_argument("--refine-time-limit", type=float, default=None, metavar="S",
                    help="seconds the refinement of one formulation may take (default: the scenario's "
                         "[refine] time_limit_s, else the MILP time limit per iteration)")
     p.add_argument("--refine-work-limit", type=_positive_int, default=None, metavar="UNITS",
                    help="work units the refinement of one formulation may take (default: the scenario's "
-                        "[refine] work_limit, else the MILP work limit per iteration)")
+                        "[refine] work_limit, else a tenth of the MILP work limit per iteration)")
     _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the scenario's "
                                    "aircraft key (checked against the scenario as a file would be)")
     p.set_defaults(handler=_cmd_optimize)

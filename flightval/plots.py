@@ -193,50 +193,70 @@ def validation_figures(linear: dict, nonlinear: dict, scenario: Scenario, trim: 
 
 def refine_figures(refinements: dict) -> dict[str, Figure]:
     """The convergence of refinement on the nonlinear aircraft: per formulation and iteration, the predicted
-    and the flown objective (its state at tf, in its unit), and how far apart they are.
+    and the flown objective (its state at tf, in its unit), how far apart they are, and the trust radius.
 
     Parameters
     ----------
     refinements : dict
         Formulation name -> :class:`flightval.refine.Refinement` (``objective``;
         ``iterations``, each with ``number``, ``predicted_objective``,
-        ``flown_objective``, ``accepted``, ``disagreement``; ``kept``; ``tolerance``).
+        ``flown_objective``, ``accepted``, ``disagreement``,
+        ``agreement_tolerance``, ``radius_rad``; ``kept``; ``min_radius_rad``).
 
     Returns
     -------
     dict
         ``convergence``: the objective against iteration (predicted
         dashed, flown solid; a filled marker where an iteration was
-        accepted, a ring around the kept one), and below it |flown -
-        predicted| on a log scale with the tolerance.
+        accepted, a ring around the kept one, the best flown so far as a
+        thin staircase), below it |flown - predicted| on a log scale with
+        the agreement each step needed to be accepted (dotted), and the
+        trust radius of each iteration with the smallest one (at which
+        refinement stops when no step improves).
     """
-    fig = Figure(figsize=(7, 6), layout="tight")
-    heading, difference = fig.subplots(2, 1, sharex=True)
-    tolerance, objective = None, None
+    fig = Figure(figsize=(7, 8), layout="tight")
+    heading, difference, radius = fig.subplots(3, 1, sharex=True, height_ratios=(2, 1.2, 1))
+    objective, smallest = None, None
     for name, refinement in refinements.items():
-        line, tolerance, objective = style(name), refinement.tolerance, refinement.objective
-        flown = [(i.number, i.flown_objective, i.accepted) for i in refinement.iterations
-                 if i.flown_objective is not None]
-        predicted = [(i.number, i.predicted_objective) for i in refinement.iterations
-                     if i.predicted_objective is not None]
-        heading.plot(*zip(*predicted), ls="--", marker="o", mfc="none", label=f"{label(name)}, predicted", **line)
-        heading.plot([k for k, _, _ in flown], [v for _, v, _ in flown], marker="s", mfc="none",
-                     label=f"{label(name)}, JSBSim", **line)
-        accepted = [(k, v) for k, v, ok in flown if ok]
-        heading.plot(*zip(*accepted), ls="none", marker="s", **line)
-        kept = refinement.iterations[refinement.kept]
-        heading.plot([kept.number], [kept.flown_objective], ls="none", marker="o", ms=14, mfc="none",
-                     mew=1.5, **line)
-        apart = [(i.number, max(i.disagreement, 1e-6)) for i in refinement.iterations
+        line, objective, smallest = style(name), refinement.objective, refinement.min_radius_rad
+        _refine_objective(heading, name, refinement, line)
+        apart = [(i.number, max(i.disagreement, 1e-6), i.agreement_tolerance) for i in refinement.iterations
                  if i.disagreement is not None]
-        difference.semilogy(*zip(*apart), marker="o", label=label(name), **line)
-    if tolerance is not None:
-        difference.axhline(tolerance, color="k", lw=0.8, ls="--", label="tolerance")
+        difference.semilogy([k for k, _, _ in apart], [d for _, d, _ in apart], marker="o", label=label(name),
+                            **line)
+        difference.plot([k for k, _, _ in apart], [t for _, _, t in apart], ls=":", drawstyle="steps-mid",
+                        color=line["color"], lw=1.0, label=f"{label(name)}, accepted below")
+        radii = [(i.number, i.radius_rad * RAD_TO_DEG) for i in refinement.iterations if i.radius_rad is not None]
+        if radii:
+            radius.semilogy(*zip(*radii), marker="o", drawstyle="steps-mid", label=label(name), **line)
+    if objective is not None:
         heading.set_ylabel(objective.axis_label)
         difference.set_ylabel(f"|JSBSim − predicted| ({objective.displayed_unit})")
-    difference.set_xlabel("iteration (0: the linear optimum, open loop)")
-    for ax in (heading, difference):
+        radius.axhline(smallest * RAD_TO_DEG, color="k", lw=0.8, ls="--", label="smallest radius")
+    radius.set_ylabel("trust radius (deg)")
+    radius.set_xlabel("iteration (0: the linear optimum, open loop)")
+    for ax in (heading, difference, radius):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=7)
     heading.xaxis.get_major_locator().set_params(integer=True)
     return {"convergence": fig}
+
+
+def _refine_objective(ax, name: str, refinement, line: dict) -> None:
+    """The predicted and flown objective of every iteration of ``refinement``, the accepted ones filled, the
+    kept one ringed, and the best flown so far."""
+    flown = [(i.number, i.flown_objective, i.accepted) for i in refinement.iterations if i.flown_objective is not None]
+    predicted = [(i.number, i.predicted_objective) for i in refinement.iterations if i.predicted_objective is not None]
+    ax.plot(*zip(*predicted), ls="--", marker="o", mfc="none", label=f"{label(name)}, predicted", **line)
+    ax.plot([k for k, _, _ in flown], [v for _, v, _ in flown], marker="s", mfc="none", label=f"{label(name)}, JSBSim",
+            **line)
+    accepted = [(k, v) for k, v, ok in flown if ok]
+    ax.plot(*zip(*accepted), ls="none", marker="s", **line)
+    best, staircase = None, []
+    for number, value, ok in flown:
+        best = value if ok else best
+        staircase.append((number, best))
+    ax.plot(*zip(*staircase), drawstyle="steps-post", color=line["color"], lw=0.6, alpha=0.6,
+            label=f"{label(name)}, best flown so far")
+    kept = refinement.iterations[refinement.kept]
+    ax.plot([kept.number], [kept.flown_objective], ls="none", marker="o", ms=14, mfc="none", mew=1.5, **line)

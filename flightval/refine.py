@@ -15,11 +15,19 @@ formulation's command:
    flown command and its modes (:func:`solve_in_trust_region`);
 4. fly the new command. It is accepted only if JSBSim flies it at least as
    well as the best command so far, judged by the scenario's objective (its
-   state's final value, in its sense), so refinement can only improve the
-   flown objective; the trust region shrinks where flight and prediction
-   disagree. It stops when an accepted command's flight agrees with its
-   prediction within :data:`TOLERANCE` (the objective's unit), after the
-   iterations asked for, or when its time budget is spent.
+   state's final value, in its sense), agrees with its prediction
+   (:func:`agreement_tolerance`) and ends within the terminal tolerance
+   (:class:`TerminalAllowance`), so refinement can only improve the flown
+   objective; the trust region shrinks where flight and prediction disagree,
+   down to its smallest radius.
+
+It stops at stationarity (:func:`stationary`): when an iteration at the
+smallest radius improves the flown objective by less than
+:data:`STATIONARY_TOLERANCE`, or when the time-varying problem's own optimum
+is the command refined around; else when its budget (work, the clock a cap)
+is spent, after the iterations asked for, or at Ctrl-C. Agreement between
+flight and prediction is a condition for accepting a step, not a reason to
+stop.
 """
 
 from __future__ import annotations
@@ -42,7 +50,7 @@ from flightval.pipeline import ProblemSetup, problem_from_scenario
 from flightval.problem import OptimalControlProblem, TimeVaryingModel
 from flightval.results import FormulationResult
 from flightval.runfolder import refined_name
-from flightval.search import HeuristicOutcome, HeuristicRunner, solve_transcription
+from flightval.search import solve_transcription
 from flightval.solution_checks import replay_checks
 from flightval.solve import SolveResult, solve
 from flightval.transcription import Transcription, transcribe
@@ -53,8 +61,14 @@ from flightval.validate import fly
 #: How the model along a flight is sampled: zero-order hold, exact for deviations of the linearized
 #: dynamics over a held command; forward Euler turns the servo's fast mode (40 rad/s) too fast.
 DISCRETIZATION = "zoh"
-#: Converged: the flown objective within this of the prediction, in the objective's unit (deg or deg/s).
+#: A step is accepted only if its flight agrees with its prediction within this share of the predicted
+#: objective (the goal of docs/design.md, "Refining on the nonlinear aircraft": 0.5 %) ...
+AGREEMENT_SHARE = 0.005
+#: ... or within this, in the objective's unit (deg or deg/s), where that share is smaller (a small objective).
 TOLERANCE = 0.1
+#: Stationary: an iteration at the smallest trust radius improved the flown objective by less than this
+#: (its unit); ``[refine] stationary_tolerance`` in a scenario.
+STATIONARY_TOLERANCE = 0.01
 #: How far inside the region of its mode the prediction along a flight is put (rad on p~, rad/s on v~):
 #: twice the margin delta the exact logic's MILP keeps (flightval.actuator_logic.RULE_MARGINS), so that zero
 #: deviation from the flight is a point of that MILP even after the rounding in c_k.
@@ -63,12 +77,15 @@ TARGET_MARGINS = Margins(2 * RULE_MARGINS.position, 2 * RULE_MARGINS.rate)
 INITIAL_RADIUS_RAD = radians(5.0)
 #: Factors by which the trust region shrinks and grows.
 SHRINK, GROW = 0.5, 2.0
+#: The trust region's smallest radius, rad (three halvings of the first); ``[refine] min_radius_deg``.
+MIN_RADIUS_RAD = INITIAL_RADIUS_RAD * SHRINK ** 3
 #: |flown - predicted| over the predicted gain: above the first the region shrinks, below the second it may grow.
 POOR_AGREEMENT, GOOD_AGREEMENT = 0.5, 0.2
 #: At most this share of an iteration's budget for the LP of the modes of the command refined around.
 START_SHARE = 0.4
-#: How much further than the open-loop command's flight a refined command's flight may end from a terminal
-#: condition, in the scenario file's unit of the state (deg, deg/s, m/s, m): the model's error on a step.
+#: Without ``[terminal_tolerance]`` for a state: how much further than the open-loop command's flight
+#: a refined command's flight may end from its terminal condition, in the scenario file's unit of the state
+#: (deg, deg/s, m/s, m).
 TERMINAL_TOLERANCE = 0.1
 #: A flown actuator state within this of a limit is at the limit (JSBSim sets it there exactly), rad or rad/s.
 AT_LIMIT = 1e-12
@@ -186,55 +203,101 @@ def time_varying_problem(template: OptimalControlProblem, flight: TrajectoryLine
     return problem, reference
 
 
-def terminal_within(tr: Transcription, allowed: dict[str, float]) -> Transcription:
-    """A copy of ``tr`` whose terminal states may end within ``allowed`` (SI) of their targets, not exactly on them.
+def terminal_within(tr: Transcription, bands: dict[str, tuple[float, float]]) -> Transcription:
+    """A copy of ``tr`` whose terminal states may end within ``bands`` of their targets, not exactly on them:
+    state -> (lower, upper) offset from its target (SI).
 
     The flights refined end where JSBSim took them, not at the terminal
     values (the reference's linear optimum flies to p(tf) = -4.4 deg/s), and
-    holding the prediction to them exactly costs heading no command near the
-    flight buys back: with the modes it flew, no trust region closes p(tf)
-    and r(tf) (README, "Refine"). So a refined command must end at least as
-    close to each terminal condition as the flights it refines
-    (:meth:`TerminalAllowance.predicted`), and zero deviation from them stays
-    a point of the problem.
+    the model along a flight errs at the end of a step by about what it
+    erred by at the end of the last one. So a refined command's prediction
+    is held in a band about the target shifted by that error
+    (:meth:`TerminalAllowance.predicted`), so that what it predicts plus what
+    the model gets wrong lands within the tolerance; where the flight
+    refined around ends outside that band, the band is widened to it
+    (:func:`solve_in_trust_region`), so that zero deviation stays a point.
     """
     problem, N = tr.problem, tr.problem.samples
     lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
     for state, target in problem.terminal.items():
         column = tr.x_index[N, problem.model.state_index(state)]
-        lower[column], upper[column] = target - allowed[state], target + allowed[state]
+        low, high = bands[state]
+        lower[column], upper[column] = target + low, target + high
     return dataclasses.replace(tr, col_lower=lower, col_upper=upper)
 
 
 @dataclass(frozen=True)
 class TerminalAllowance:
-    """How far from each terminal condition a refined command may end (SI): no further than the open-loop
-    command's flight did, in prediction; in flight, by at most :data:`TERMINAL_TOLERANCE` (in the scenario
-    file's unit of the state: deg, deg/s, m/s, m) more, the model's error on a step.
+    """How far from each terminal condition a refined command may end (SI), in flight and in prediction.
 
-    ``open_loop`` holds the open-loop flight's terminal errors, ``units`` each state's SI unit.
+    ``tolerance`` holds, per terminal state, the most a flight may miss it by:
+    the scenario's ``[terminal_tolerance]``, or for a state it leaves
+    out, the open-loop flight's miss plus :data:`TERMINAL_TOLERANCE` (in the
+    scenario file's unit of the state). A flight is within it, or, while the
+    best command so far is not, no further outside than that one
+    (:meth:`flown`). A prediction is held :meth:`predicted` inside it, by the
+    terminal error the model made on its last step. ``units`` is each state's
+    SI unit.
     """
 
-    open_loop: dict[str, float]
+    tolerance: dict[str, float]
     units: dict[str, str]
 
-    def flown(self, state: str) -> float:
-        """The most a flight may miss the terminal condition of ``state`` by (SI)."""
-        return abs(self.open_loop[state]) + TERMINAL_TOLERANCE / file_unit(self.units[state])[1]
+    @classmethod
+    def of(cls, stated: dict[str, float] | None, open_loop: dict[str, float], units: dict[str, str]):
+        """The allowance of a scenario's ``stated`` tolerances (SI; None: none) about the open-loop flight that
+        missed each terminal condition by ``open_loop`` (SI)."""
+        stated = stated or {}
+        return cls({state: stated[state] if state in stated else
+                    abs(error) + TERMINAL_TOLERANCE / file_unit(units[state])[1]
+                    for state, error in open_loop.items()}, units)
 
-    def predicted(self, best_flown: dict[str, float]) -> dict[str, float]:
-        """The most a prediction may miss each terminal condition by, refined around a flight that
-        ended ``best_flown`` away (SI): the open loop's miss, or that flight's where larger."""
-        return {state: max(abs(error), abs(best_flown[state])) for state, error in self.open_loop.items()}
+    def flown(self, state: str, best_flown: dict[str, float]) -> float:
+        """The most a flight may miss the terminal condition of ``state`` by (SI), refined around a flight
+        that missed it by ``best_flown[state]``: the tolerance, or that flight's miss where larger."""
+        return max(self.tolerance[state], abs(best_flown[state]))
 
-    def violation(self, flown_errors: dict[str, float]) -> str | None:
-        """Which terminal condition a flight missed by more than allowed, in one phrase; None if none."""
+    def predicted(self, model_error: dict[str, float]) -> dict[str, tuple[float, float]]:
+        """Where a prediction may end about each terminal condition: (lower, upper) offsets from its target
+        (SI). With ``model_error``, the flown minus the predicted end the model made on its last step (SI), the
+        band is centred on minus that error, so that prediction plus error lands on the target, and reaches
+        the tolerance less twice that error to either side, at least half the tolerance: the optimum rides the
+        band's edge, and the next step errs differently from the last. Without an estimate, half the
+        tolerance to either side of the target."""
+        bands = {}
+        for state, tolerance in self.tolerance.items():
+            error = model_error.get(state)
+            half_width = 0.5 * tolerance if error is None else max(tolerance - 2.0 * abs(error), 0.5 * tolerance)
+            center = 0.0 if error is None else -error
+            bands[state] = (center - half_width, center + half_width)
+        return bands
+
+    def within(self, flown_errors: dict[str, float]) -> bool:
+        """Whether a flight that missed each terminal condition by ``flown_errors`` (SI) is within the tolerance."""
+        return all(abs(error) <= self.tolerance[state] for state, error in flown_errors.items())
+
+    def violation(self, flown_errors: dict[str, float], best_flown: dict[str, float]) -> str | None:
+        """Which terminal condition a flight missed by more than allowed (:meth:`flown`), in one phrase; None
+        if none."""
         for state, error in flown_errors.items():
-            if abs(error) > self.flown(state):
+            if abs(error) > self.flown(state, best_flown):
                 suffix, factor = file_unit(self.units[state])
                 return (f"ends {abs(error) * factor:.3g} {suffix.replace('_', '/')} from its terminal {state}, "
-                        f"more than {self.flown(state) * factor:.3g}")
+                        f"more than {self.flown(state, best_flown) * factor:.3g}")
         return None
+
+    def to_dict(self) -> dict[str, float]:
+        """The tolerance per terminal state, ``<state>_tf_tolerance_<unit>`` in the scenario file's unit."""
+        return {f"{state}_tf_tolerance_{file_unit(self.units[state])[0]}": value * file_unit(self.units[state])[1]
+                for state, value in self.tolerance.items()}
+
+
+def _ends_within(tr: Transcription, ended: dict[str, float]) -> bool:
+    """Whether ``tr``'s terminal bounds hold a flight that ended ``ended`` (SI) from each terminal condition."""
+    problem, N = tr.problem, tr.problem.samples
+    columns = {state: tr.x_index[N, problem.model.state_index(state)] for state in problem.terminal}
+    return all(tr.col_lower[columns[state]] <= problem.terminal[state] + ended[state] <= tr.col_upper[columns[state]]
+               for state in problem.terminal)
 
 
 def terminal_error(problem: OptimalControlProblem, states: np.ndarray) -> dict[str, float]:
@@ -252,48 +315,53 @@ def trust_region(tr: Transcription, center: np.ndarray, radius_rad: float) -> Tr
 
 
 def solve_in_trust_region(problem: OptimalControlProblem, formulation: str, center: np.ndarray, radius_rad: float,
-                          allowed: dict[str, float], options: SolverOptions, budget: Budget,
+                          allowances: list[dict[str, tuple[float, float]]], options: SolverOptions, budget: Budget,
                           log=None) -> tuple[Transcription, SolveResult]:
     """``formulation`` of ``problem`` solved with its command within ``radius_rad`` of ``center`` (rad, deviations).
 
-    The terminal states may end within ``allowed`` of their targets
-    (:func:`terminal_within`), which holds where the flight refined around
-    ended, so ``center`` with its own modes is a point of the problem. A MILP first
-    solves the LP of those modes (every binary fixed to the mode the exact
-    rule gives ``center`` at each sample; at most :data:`START_SHARE` of
-    ``budget``), then :func:`flightval.search.solve_transcription` runs the
-    pattern search from that LP's command (:func:`flightval.heuristic.pattern_search`,
-    the scenario's ``solver.heuristic_share`` of what is left) and HiGHS the
-    rest, started from the best point found. ``log`` gets the pattern search's lines.
+    The terminal states may end within the first of ``allowances`` (state ->
+    band about its target, SI, :func:`terminal_within`) that has a point: the next one is tried
+    where the LP of ``center``'s own modes (for an LP, the problem itself)
+    has none, so the last should hold where the flight refined around ended,
+    which makes ``center`` with its own modes a point of the problem. An LP is
+    solved by HiGHS. A MILP first solves the LP of those modes (every binary
+    fixed to the mode the exact rule gives ``center`` at each sample; at most
+    :data:`START_SHARE` of ``budget``), then the pattern search runs from that
+    LP's command with the rest (:func:`flightval.heuristic.pattern_search`), and
+    the better of the two is the answer, status ``"heuristic"``. HiGHS's
+    branch and bound is not run: on the reference's one-sample-block MILP its
+    root node alone ran for minutes, bounded by nothing but the clock, where
+    the search had found its point in about 5000 work units (README,
+    "Refine"). ``log`` gets the pattern search's lines.
     """
-    tr = trust_region(terminal_within(transcribe(problem, formulation, encoding=options.encoding), allowed), center,
-                      radius_rad)
-    start, lp_optimum = None, None  # an LP has no heuristic: solve_transcription goes to HiGHS alone
-    if tr.integer.any():
+    region = trust_region(transcribe(problem, formulation, encoding=options.encoding), center, radius_rad)
+    for number, allowed in enumerate(allowances, start=1):
+        tr, last = terminal_within(region, allowed), number == len(allowances)
+        if not tr.integer.any():
+            found = solve_transcription(tr, options, budget if last else budget.phase("terminal", share=0.5))
+            if found.solve.has_solution or last:
+                return tr, found.solve
+            continue
         own_modes = tr.fixed_modes(simulated_block_modes(tr, center, mixed="complement"))
         start = solve(dataclasses.replace(own_modes, integer=np.zeros_like(tr.integer)), "highspy", options,
                       budget=budget.phase("modes of the command refined around", share=START_SHARE))
-        start = start if start.has_solution else None
-        # without the LP's point, the search starts from the command refined around as the exact rule flies it
-        lp_optimum = tr.unpack(start.z)[:2] if start else (problem.simulate(center)[0], center)
-    found = solve_transcription(tr, options, budget, lp_optimum=lp_optimum,
-                                heuristic_runner=_pattern_search_beside(start, log))
-    return tr, found.solve
+        if start.has_solution or last:
+            return tr, _searched_from(tr, start, center, options, budget, log)
+    raise ValueError("solve_in_trust_region needs at least one terminal allowance")
 
 
-def _pattern_search_beside(start: SolveResult | None, log) -> HeuristicRunner:
-    """The heuristic of :func:`solve_in_trust_region`: the pattern search from the command of ``lp_optimum``
-    (the LP of the modes refined around), whose best point is the better of its own and ``start``, that LP's."""
-    def heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], budget: Budget,
-                  options: SolverOptions, _line=None, _guide=None) -> HeuristicOutcome:
-        found = pattern_search(tr, lp_optimum[1], budget, options=options, log=log, amplifications=(1.0,))
-        best = found.best if found.best is not None and (start is None or found.best.objective < start.objective) \
-            else start
-        summary = {"patterns_tried": len(found.tried), "time_s": budget.spent_s(),
-                   "best_deg": None if best is None else best.objective}
-        return HeuristicOutcome(best, summary, list(found.improvements), list(found.points), found.cold_lp_s,
-                                found.cold_lp_work)
-    return heuristic
+def _searched_from(tr: Transcription, start: SolveResult, center: np.ndarray, options: SolverOptions,
+                   budget: Budget, log) -> SolveResult:
+    """The better of ``start`` (the LP of the modes refined around) and the pattern search's best from its
+    command (without a point of that LP, from ``center``), status ``"heuristic"``; ``start`` where neither has
+    a point."""
+    command = tr.unpack(start.z)[1] if start.has_solution else center
+    found = pattern_search(tr, command, budget, options=options, log=log, amplifications=(1.0,))
+    candidates = [r for r in (found.best, start) if r is not None and r.has_solution]
+    if not candidates:
+        return start
+    best = min(candidates, key=lambda result: result.objective)
+    return dataclasses.replace(best, status="heuristic", work=budget.work_spent() - budget.work_started)
 
 
 # --- the iterations ------------------------------------------------------------
@@ -309,8 +377,15 @@ class Iteration:
     Iteration 0 is the open-loop command, the linear optimum, predicted by
     the trim's model. ``radius_rad`` is the trust region the command was
     solved in and ``step_rad`` its largest change from the command refined
-    around; ``accepted`` says whether it became the best. A solve without
-    a command leaves ``command_rad``, the headings and the objective None.
+    around; ``accepted`` says whether it became the best, ``improvement`` by
+    how much its flight bettered the best one before it (the objective's
+    unit; negative: worse), ``predicted_improvement`` by how much its
+    prediction did, ``held_center`` whether the problem it was solved on held
+    the command refined around (its terminal band held where that flight
+    ended), and ``restored`` that it was accepted for ending
+    within the terminal tolerance where that one did not. ``work`` is the
+    work units its solve spent. A solve without a command leaves
+    ``command_rad``, the headings and the objective None.
     """
 
     number: int
@@ -328,6 +403,11 @@ class Iteration:
     time_s: float = 0.0
     predicted_objective: float | None = None
     flown_objective: float | None = None
+    improvement: float | None = None
+    restored: bool = False
+    work: int | None = None
+    predicted_improvement: float | None = None
+    held_center: bool = False
 
     @property
     def disagreement_rad(self) -> float | None:
@@ -338,10 +418,20 @@ class Iteration:
 
     @property
     def disagreement(self) -> float | None:
-        """|flown - predicted| objective at tf, in its unit (None without both): what convergence is judged by."""
+        """|flown - predicted| objective at tf, in its unit (None without both): what agreement is judged by."""
         if self.predicted_objective is None or self.flown_objective is None:
             return None
         return abs(self.flown_objective - self.predicted_objective)
+
+    @property
+    def agreement_tolerance(self) -> float | None:
+        """The disagreement a step may show and be accepted (:func:`agreement_tolerance`; None unpredicted)."""
+        return None if self.predicted_objective is None else agreement_tolerance(self.predicted_objective)
+
+    @property
+    def no_step(self) -> bool:
+        """Whether the solve ended on the command refined around (moved no sample by more than NO_STEP_RAD)."""
+        return self.step_rad is not None and self.step_rad <= NO_STEP_RAD
 
     def to_dict(self) -> dict:
         """The iteration for summary.json (degrees; the objective in its unit; the command is in the CSV files)."""
@@ -350,60 +440,93 @@ class Iteration:
                 "psi_tf_predicted_deg": deg(self.predicted_psi_tf_rad), "psi_tf_flown_deg": deg(self.flown_psi_tf_rad),
                 "difference_deg": deg(self.disagreement_rad), "objective_predicted": self.predicted_objective,
                 "objective_flown": self.flown_objective, "objective_difference": self.disagreement,
-                "accepted": self.accepted,
+                "agreement_tolerance": self.agreement_tolerance, "improvement": self.improvement,
+                "predicted_improvement": self.predicted_improvement, "held_center": self.held_center,
+                "accepted": self.accepted, "restored": self.restored,
                 "step_deg": deg(self.step_rad), "rejected": self.rejected,
                 "predicted_terminal_error": self.predicted_terminal_error,
-                "flown_terminal_error": self.flown_terminal_error, "diverged": self.diverged, "time_s": self.time_s}
+                "flown_terminal_error": self.flown_terminal_error, "diverged": self.diverged, "time_s": self.time_s,
+                "work": self.work}
+
+
+def agreement_tolerance(predicted_objective: float) -> float:
+    """How far a step's flight may end from its predicted objective and be accepted, in the objective's unit:
+    :data:`AGREEMENT_SHARE` of the prediction, at least :data:`TOLERANCE`."""
+    return max(TOLERANCE, AGREEMENT_SHARE * abs(predicted_objective))
 
 
 def _degrees_or_none(value: float | None) -> float | None:
     return None if value is None else degrees(value)
 
 
+#: Why a refinement stopped (:attr:`Refinement.stopped_by`).
+STOPS = ("stationary", "work", "time", "iterations", "interrupted", "not flown")
+
+
 @dataclass
 class Refinement:
-    """A formulation's command refined: every iteration, which one is kept and whether it converged.
+    """A formulation's command refined: every iteration, which one is kept and why it stopped.
 
     ``kept`` indexes ``iterations``: the best flown command (0, the open
-    loop, when no refined command flew better). ``result`` is the kept
-    refined command as a formulation result on the model it was solved on
-    (``problem``), None when the open loop is kept. ``message`` is one line
-    when refinement did not converge.
+    loop, when no refined command flew better). ``stopped_by`` is one of
+    :data:`STOPS`: at stationarity (:func:`stationary`), its budget spent
+    (work, or the clock's cap), the iterations asked for run, Ctrl-C, or the
+    open-loop command could not be flown. ``result`` is the kept refined
+    command as a formulation result on the model it was solved on
+    (``problem``), None when the open loop is kept. ``message`` says in one
+    line how it ended. ``allowance`` is the terminal tolerance it judged by.
     """
 
     formulation: str
     objective: Objective
     iterations: list[Iteration]
     kept: int
-    converged: bool
+    stopped_by: str
     result: FormulationResult | None = None
     problem: OptimalControlProblem | None = None
     message: str | None = None
     time_s: float = 0.0
-    #: Ctrl-C ended it: the iterations are the ones done before (:mod:`flightval.interrupt`)
-    interrupted: bool = False
+    stationary_tolerance: float = STATIONARY_TOLERANCE
+    min_radius_rad: float = MIN_RADIUS_RAD
+    allowance: TerminalAllowance | None = None
+    work: int | None = None
 
     @property
     def best(self) -> Iteration:
         return self.iterations[self.kept]
 
     @property
-    def tolerance(self) -> float:
-        """The agreement that counts as converged, in the objective's unit (:data:`TOLERANCE`)."""
-        return TOLERANCE
+    def converged(self) -> bool:
+        """Whether it stopped at stationarity."""
+        return self.stopped_by == "stationary"
+
+    @property
+    def interrupted(self) -> bool:
+        """Whether Ctrl-C ended it: the iterations are the ones done before (:mod:`flightval.interrupt`)."""
+        return self.stopped_by == "interrupted"
 
     def summary(self) -> dict:
-        """For summary.json and ``--json`` (degrees; ``objective_*`` and ``tolerance`` in ``objective_unit``): the
-        kept command's prediction and flight, every iteration."""
-        best = self.best
+        """For summary.json and ``--json`` (degrees; ``objective_*``, ``improvement`` and the tolerances in
+        ``objective_unit``): the kept command's prediction and flight, how it stopped, every iteration."""
+        best, final = self.best, self.iterations[-1]
+        allowance = self.allowance
         return {"psi_tf_refined_deg": _degrees_or_none(best.predicted_psi_tf_rad),
                 "psi_tf_refined_nonlinear_deg": _degrees_or_none(best.flown_psi_tf_rad),
                 **self.objective.summary_keys(), "objective_refined": best.predicted_objective,
                 "objective_refined_nonlinear": best.flown_objective,
                 "refine_iterations": len(self.iterations) - 1, "kept_iteration": self.kept,
-                "refine_converged": self.converged, "refine_message": self.message,
-                "refine_interrupted": self.interrupted, "time_s": self.time_s,
+                "refine_converged": self.converged, "refine_stopped_by": self.stopped_by,
+                "refine_message": self.message, "refine_interrupted": self.interrupted, "time_s": self.time_s,
+                "work": self.work, "stationary_tolerance": self.stationary_tolerance,
+                "min_radius_deg": degrees(self.min_radius_rad), "agreement_share": AGREEMENT_SHARE,
                 "tolerance": TOLERANCE,
+                "last_improvement": best.improvement if self.kept else None,
+                "last_improvement_radius_deg": _degrees_or_none(best.radius_rad),
+                "final_improvement": final.improvement if final.number else None,
+                "final_radius_deg": _degrees_or_none(final.radius_rad),
+                "terminal_tolerance": None if allowance is None else allowance.to_dict(),
+                "kept_within_terminal_tolerance": (None if allowance is None or best.flown_objective is None
+                                                   else allowance.within(best.flown_terminal_error)),
                 "iterations": [iteration.to_dict() for iteration in self.iterations]}
 
 
@@ -433,6 +556,10 @@ class _Refiner:
         scenario = setup.scenario
         self.objective = scenario.objective
         self.budget = Budget(scenario.refine_time_limit_s, work_limit=scenario.refine_work_limit)
+        settings = scenario.refine
+        self.stationary_tolerance = (STATIONARY_TOLERANCE if settings.stationary_tolerance is None
+                                     else settings.stationary_tolerance)
+        self.min_radius_rad = MIN_RADIUS_RAD if settings.min_radius_rad is None else settings.min_radius_rad
         # the LPs of these problems are solved cold a few times each: the interior point is the quicker
         self.options = scenario.solver.with_interior_point()
         self.offset = setup.trim.value(template.control)
@@ -440,6 +567,7 @@ class _Refiner:
         self.units = {state: template.model.states[template.model.state_index(state)].unit
                       for state in template.terminal}
         self.allowance: TerminalAllowance | None = None  # set once the open loop has flown
+        self.model_error: dict[str, float] | None = None  # the last step's terminal error, flown - predicted (SI)
         self.flight = None       # the best command's flight, with JSBSim's state at every sample
         self.model = None        # (problem, flown states) linearized along self.flight, made when needed
         # the pattern search's lines, named as the search's are (its own lines carry no formulation, no clock)
@@ -460,21 +588,35 @@ class _Refiner:
         return replay
 
     def judge(self, iteration: Iteration, best: Iteration) -> None:
-        """Accept ``iteration`` if it flew the objective at least as well as ``best`` within the terminal allowance;
-        else say why."""
-        if iteration.step_rad is not None and iteration.step_rad <= NO_STEP_RAD:
-            # the solve ended on the command it started from (out of work or time): its prediction is that
-            # very flight, so it "agrees" without being refined at all
-            limit = "work" if self.budget.in_work else "time"
-            iteration.rejected = f"no other command found within the iteration's {limit}"
+        """Accept ``iteration`` if it flew the objective at least as well as ``best`` (or brought the terminal
+        conditions within their tolerance where ``best`` was not), ends within the terminal allowance and
+        agrees with its prediction (:func:`agreement_tolerance`); else say why."""
+        unit = self.objective.displayed_unit
+        iteration.predicted_improvement = self.objective.sign * (best.flown_objective - iteration.predicted_objective)
+        if iteration.no_step:
+            # the solve ended on the command it started from: its prediction is that very flight, so it
+            # "agrees" without being refined at all
+            iteration.rejected = ("the time-varying problem's optimum is the command refined around"
+                                  if iteration.status == "optimal" else
+                                  f"no other command found within the iteration's {self._currency()}")
         elif iteration.flown_objective is None:
             iteration.rejected = f"left the envelope {iteration.diverged}"
-        elif self.objective.sign * (iteration.flown_objective - best.flown_objective) > 0.0:
-            side = "above" if self.objective.sign > 0 else "below"
-            iteration.rejected = f"flew {self.objective.state}(tf) {side} iteration {best.number}'s"
         else:
-            iteration.rejected = self.allowance.violation(iteration.flown_terminal_error)
+            iteration.improvement = self.objective.sign * (best.flown_objective - iteration.flown_objective)
+            allowance, ended = self.allowance, iteration.flown_terminal_error
+            iteration.restored = not allowance.within(best.flown_terminal_error) and allowance.within(ended)
+            if iteration.improvement < 0.0 and not iteration.restored:
+                side = "above" if self.objective.sign > 0 else "below"
+                iteration.rejected = f"flew {self.objective.state}(tf) {side} iteration {best.number}'s"
+            elif (violation := allowance.violation(ended, best.flown_terminal_error)) is not None:
+                iteration.rejected = violation
+            elif iteration.disagreement > iteration.agreement_tolerance:
+                iteration.rejected = (f"flew {iteration.disagreement:.3g} {unit} from its prediction, more than "
+                                      f"{iteration.agreement_tolerance:.3g}")
         iteration.accepted = iteration.rejected is None
+
+    def _currency(self) -> str:
+        return "work" if self.budget.in_work else "time"
 
     def linearized(self) -> tuple[OptimalControlProblem, np.ndarray]:
         """The problem on the model linearized along the best command's flight (made once per best command)."""
@@ -483,15 +625,25 @@ class _Refiner:
             self.model = time_varying_problem(self.template, flight, self.setup.trim, self.logic)
         return self.model
 
+    def allowances(self, best: Iteration) -> list[dict[str, tuple[float, float]]]:
+        """The terminal bands of a step around ``best`` (SI offsets from the targets), tightest first:
+        :meth:`TerminalAllowance.predicted` with the terminal error of the last step flown, then, where
+        ``best`` itself ends outside it, widened to where ``best`` ends."""
+        tight = self.allowance.predicted(self.model_error or {})
+        ended = best.flown_terminal_error
+        relaxed = {state: (min(low, ended[state]), max(high, ended[state])) for state, (low, high) in tight.items()}
+        return [tight] if relaxed == tight else [tight, relaxed]
+
     def solve(self, number: int, best: Iteration, radius_rad: float, budget: Budget):
         """Iteration ``number``'s command, refined around ``best`` within ``radius_rad``: (Iteration, result or
         None)."""
         problem, _ = self.linearized()
         tr, solved = solve_in_trust_region(problem, self.formulation, best.command_rad - self.offset, radius_rad,
-                                           self.allowance.predicted(best.flown_terminal_error), self.options, budget,
+                                           self.allowances(best), self.options, budget,
                                            self.heuristic_log)
+        work = budget.work_spent() - budget.work_started if budget.in_work else None
         if not solved.has_solution:
-            return Iteration(number, radius_rad, solved.status, None, None), None
+            return Iteration(number, radius_rad, solved.status, None, None, work=work), None
         result = FormulationResult(refined_name(self.formulation), tr, solved,
                                    np.arange(problem.samples + 1) * problem.dt_s)
         result.states, result.control, result.modes = tr.unpack(solved.z)
@@ -502,9 +654,9 @@ class _Refiner:
                               float(result.states[-1, problem.model.state_index("psi")]),
                               step_rad=float(np.max(np.abs(command - best.command_rad))),
                               predicted_terminal_error=terminal_error(problem, result.states),
-                              predicted_objective=result.objective_tf())
+                              predicted_objective=result.objective_tf(), work=work,
+                              held_center=_ends_within(tr, best.flown_terminal_error))
         return iteration, result
-
 
     def iterate(self, number: int, best: Iteration, radius_rad: float, budget: Budget):
         """Iteration ``number``: solved around ``best``, flown and judged; (Iteration, result, replay), the
@@ -518,6 +670,9 @@ class _Refiner:
             return None
         if candidate is not None:
             self.judge(iteration, best)
+            if iteration.flown_objective is not None and not iteration.no_step:
+                self.model_error = {state: iteration.flown_terminal_error[state] - predicted
+                                    for state, predicted in iteration.predicted_terminal_error.items()}
         iteration.time_s = self.budget.elapsed_s()
         return iteration, candidate, replay
 
@@ -526,31 +681,46 @@ class _Refiner:
 NO_STEP_RAD = 1e-9
 
 
-def agrees(iteration: Iteration) -> bool:
-    """Whether ``iteration`` converged: its flown objective within :data:`TOLERANCE` of its prediction."""
-    difference = iteration.disagreement
-    return difference is not None and difference <= TOLERANCE
+def stationary(iteration: Iteration, min_radius_rad: float, tolerance: float) -> bool:
+    """Whether refinement stops at ``iteration`` (``tolerance`` in the objective's unit).
+
+    Either the time-varying problem's optimum within the trust region, proven
+    (the solve ended optimal on a problem that held the command refined
+    around: its terminal band held where that flight ended), betters the best flight by less than
+    ``tolerance`` in prediction and the flight does not better it by as much:
+    no step the model knows of is worth flying, and none in a smaller region
+    either (the command refined around as its optimum is the extreme case); or
+    the iteration was solved at the smallest radius ``min_radius_rad`` and
+    bettered the flown objective by less than ``tolerance`` (a rejected one by
+    nothing). An iteration that brought the terminal conditions within their
+    tolerance is progress, whatever it cost.
+    """
+    if iteration.restored:
+        return False
+    improved = iteration.accepted and iteration.improvement >= tolerance
+    proven = (iteration.status == "optimal" and iteration.held_center and iteration.predicted_improvement is not None
+              and iteration.predicted_improvement < tolerance)
+    at_smallest = iteration.radius_rad is not None and iteration.radius_rad <= min_radius_rad * (1.0 + 1e-9)
+    return not improved and (proven or at_smallest)
 
 
-def next_radius(radius_rad: float, iteration: Iteration, best: Iteration, widest_rad: float) -> float:
-    """The trust region after ``iteration``, refined around ``best``.
+def next_radius(radius_rad: float, iteration: Iteration, best: Iteration, widest_rad: float,
+                smallest_rad: float = MIN_RADIUS_RAD) -> float:
+    """The trust region after ``iteration``, refined around ``best``, within [``smallest_rad``, ``widest_rad``].
 
     The flown objective's gain over ``best`` against the predicted gain: where they
     differ by more than :data:`POOR_AGREEMENT` of the predicted gain (or the
-    flight was rejected) the model is not to be trusted that far and the
-    region shrinks; where they agree to within :data:`GOOD_AGREEMENT` of it
-    and the step used the whole region, it grows (to at most ``widest_rad``).
-    A disagreement within :data:`TOLERANCE` never shrinks it. A solve
-    that found no command leaves it as it was.
+    flight was rejected, or the solve found no command) the model is not to be
+    trusted that far and the region shrinks; where they agree to within
+    :data:`GOOD_AGREEMENT` of it and the step used the whole region, it grows.
+    A disagreement within :data:`TOLERANCE` never shrinks it.
     """
-    if iteration.command_rad is None:
-        return radius_rad
-    if not iteration.accepted:
-        return radius_rad * SHRINK
+    if iteration.command_rad is None or not iteration.accepted:
+        return max(radius_rad * SHRINK, smallest_rad)
     predicted_gain = abs(best.flown_objective - iteration.predicted_objective)
     relative = iteration.disagreement / max(predicted_gain, TOLERANCE)
     if relative > POOR_AGREEMENT and iteration.disagreement > TOLERANCE:
-        return radius_rad * SHRINK
+        return max(radius_rad * SHRINK, smallest_rad)
     if relative < GOOD_AGREEMENT and iteration.step_rad >= 0.9 * radius_rad:
         return min(radius_rad * GROW, widest_rad)
     return radius_rad
@@ -584,60 +754,51 @@ def refine_formulation(setup: ProblemSetup, result: FormulationResult, template:
                           accepted=True, predicted_terminal_error=dict(result.checks["terminal_error"]),
                           predicted_objective=result.objective_tf())
     refiner.flight = refiner.fly(open_loop)
-    unrefined = _not_to_refine(name, refiner.objective, open_loop, refiner.flight.interrupted)
-    if unrefined is not None:
-        unrefined.time_s = refiner.budget.elapsed_s()
-        return unrefined
-    refiner.allowance = TerminalAllowance(open_loop.flown_terminal_error, refiner.units)
+    if refiner.flight.interrupted or open_loop.flown_objective is None:
+        interrupted = refiner.flight.interrupted
+        why = (f"{interrupt.cause()} during the flight of its open-loop command" if interrupted else
+               f"its open-loop command leaves the envelope in JSBSim {open_loop.diverged}")
+        return Refinement(name, refiner.objective, [open_loop], 0, "interrupted" if interrupted else "not flown",
+                          message=f"{name}: not refined: {why}", time_s=refiner.budget.elapsed_s())
+    refiner.allowance = TerminalAllowance.of(setup.scenario.terminal_tolerance, open_loop.flown_terminal_error,
+                                             refiner.units)
     return _iterated(refiner, open_loop, setup.scenario.refine.iterations)
 
 
 def _iterated(refiner: _Refiner, open_loop: Iteration, asked: int) -> Refinement:
     """The iterations of ``refiner`` from ``open_loop`` (flown: ``refiner.flight``), up to ``asked`` of them,
-    each with an equal share of what is left of its budget, until an accepted command flies as predicted
-    (:func:`agrees`), the budget is spent or Ctrl-C comes; the refinement they make."""
-    name, iterations = refiner.formulation, [open_loop]
-    kept, kept_result, kept_problem, converged, interrupted = 0, None, None, False, False
+    each with an equal share of what is left of its budget, until :func:`stationary`, the budget is spent or
+    Ctrl-C comes; the refinement they make."""
+    name, iterations, budget = refiner.formulation, [open_loop], refiner.budget
+    kept, kept_result, kept_problem, stopped_by = 0, None, None, "iterations"
     radius, widest = INITIAL_RADIUS_RAD, float(np.diff(refiner.template.control_bounds)[0])
     for number in range(1, asked + 1):
-        interrupted = interrupt.requested()
-        if refiner.budget.exhausted:  # out of time, or Ctrl-C
+        if budget.exhausted:  # out of work or time, or Ctrl-C
+            stopped_by = "interrupted" if interrupt.requested() else budget.limit_hit or refiner._currency()
             break
         best = iterations[kept]
-        part = refiner.budget.phase(f"iteration {number}", share=1.0 / (asked - number + 1))
-        done = refiner.iterate(number, best, radius, part)
+        done = refiner.iterate(number, best, radius,
+                               budget.phase(f"iteration {number}", share=1.0 / (asked - number + 1)))
         if done is None:  # Ctrl-C cut it short: not an iteration done
-            interrupted = True
+            stopped_by = "interrupted"
             break
         iteration, candidate, replay = done
         iterations.append(iteration)
         if refiner.log:
             refiner.log(f"  [{name}] refine {_iteration_line(iteration)}")
-        radius = next_radius(radius, iteration, best, widest)
         if iteration.accepted:
             kept, kept_result, kept_problem = number, candidate, refiner.model[0]
             refiner.flight, refiner.model = replay, None
-            if agrees(iteration):
-                converged = True
-                break
-    message = None if converged else _not_converged(name, refiner.objective, iterations, kept, asked,
-                                                    refiner.budget.exhausted, interrupted)
-    return Refinement(name, refiner.objective, iterations, kept, converged, kept_result, kept_problem, message,
-                      refiner.budget.elapsed_s(), interrupted)
-
-
-def _not_to_refine(name: str, objective: Objective, open_loop: Iteration, interrupted: bool) -> Refinement | None:
-    """The refinement that ends with the open-loop flight ``open_loop``, if it does: cut short by Ctrl-C,
-    left the envelope, or already flew within the tolerance of its prediction (converged); else None."""
-    if interrupted:
-        return Refinement(name, objective, [open_loop], 0, False, interrupted=True, message=(
-            f"{name}: not refined: {interrupt.cause()} during the flight of its open-loop command"))
-    if open_loop.flown_objective is None:
-        return Refinement(name, objective, [open_loop], 0, False, message=(
-            f"{name}: not refined: its open-loop command leaves the envelope in JSBSim {open_loop.diverged}"))
-    if agrees(open_loop):  # the linear optimum already flies as predicted
-        return Refinement(name, objective, [open_loop], 0, True)
-    return None
+        if stationary(iteration, refiner.min_radius_rad, refiner.stationary_tolerance):
+            stopped_by = "stationary"
+            break
+        radius = next_radius(radius, iteration, best, widest, refiner.min_radius_rad)
+    refinement = Refinement(name, refiner.objective, iterations, kept, stopped_by, kept_result, kept_problem,
+                            time_s=budget.elapsed_s(), stationary_tolerance=refiner.stationary_tolerance,
+                            min_radius_rad=refiner.min_radius_rad, allowance=refiner.allowance,
+                            work=budget.work_spent() if budget.in_work else None)
+    refinement.message = _ending(refinement)
+    return refinement
 
 
 def _iteration_line(iteration: Iteration) -> str:
@@ -651,17 +812,35 @@ def _iteration_line(iteration: Iteration) -> str:
     return f"{iteration.number}{radius}: predicted {iteration.predicted_objective:.3f}, {flown}, {verdict}"
 
 
-def _not_converged(name: str, objective: Objective, iterations: list[Iteration], kept: int, asked: int,
-                   out_of_time: bool, interrupted: bool = False) -> str:
-    """The one line for a refinement that did not converge: why, the last two iterations, what is kept."""
-    done = len(iterations) - 1
-    why = (f"{interrupt.cause()} after {done} iteration{'s' if done != 1 else ''} done" if interrupted else
-           "its time limit ran out" if out_of_time and done < asked else f"{asked} iterations")
-    last = "; ".join(_iteration_line(i) for i in iterations[-2:])
-    unit = objective.displayed_unit
-    return (f"{name}: refinement did not converge within {TOLERANCE:g} {unit} of {objective.state}(tf) ({why}): "
-            f"iteration {last}; keeping iteration {kept}'s command, which flew {iterations[kept].flown_objective:.3f} "
-            f"{unit}")
+def _ending(refinement: Refinement) -> str:
+    """The one line on how ``refinement`` ended: why it stopped, with the evidence, and what is kept."""
+    name, objective, done = refinement.formulation, refinement.objective, len(refinement.iterations) - 1
+    unit, final, best = objective.displayed_unit, refinement.iterations[-1], refinement.best
+    count = f"{done} iteration{'s' if done != 1 else ''}"
+    if refinement.stopped_by == "stationary":
+        gained = f"{max(final.improvement, 0.0) if final.accepted else 0.0:.3g} {unit}"
+        tolerance = f"less than {refinement.stationary_tolerance:g}"
+        at_smallest = final.radius_rad <= refinement.min_radius_rad * (1.0 + 1e-9)
+        why = (f"stationary after {count}: iteration {final.number}'s time-varying problem has the command "
+               "refined around as its optimum" if final.no_step and final.status == "optimal" else
+               f"stationary after {count}: iteration {final.number} at the smallest radius "
+               f"{degrees(refinement.min_radius_rad):.3g} deg bettered {objective.state}(tf) by {gained}, {tolerance}"
+               if at_smallest else
+               f"stationary after {count}: the optimum of iteration {final.number} within "
+               f"{degrees(final.radius_rad):.3g} deg bettered {objective.state}(tf) by "
+               f"{final.predicted_improvement:.3g} {unit} predicted and {gained} flown, {tolerance}")
+    elif refinement.stopped_by == "interrupted":
+        why = f"stopped by {interrupt.cause()} after {count} done"
+    elif refinement.stopped_by == "iterations":
+        why = f"not stationary after the {count} asked for (iteration {_iteration_line(final)})"
+    else:
+        why = f"stopped, not stationary: its {refinement.stopped_by} budget was spent after {count}"
+    if refinement.kept == 0:
+        return (f"{name}: refinement {why}; no refined command flew better: keeping iteration 0's command (the "
+                f"open loop's), flown {best.flown_objective:.3f} {unit}")
+    return (f"{name}: refinement {why}; keeping iteration {best.number}'s command, predicted "
+            f"{best.predicted_objective:.3f} and flown {best.flown_objective:.3f} {unit} (last improvement "
+            f"{best.improvement:.3g} {unit} within {degrees(best.radius_rad):.3g} deg)")
 
 
 # --- a run's refinements ---------------------------------------------------------

@@ -637,8 +637,11 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
         ``objective``, ``iterations`` (each with number, status, radius_rad,
         predicted and flown psi_tf_rad, accepted, step_rad, terminal errors
         in SI, time_s, diverged, command_rad; predicted and flown objective
-        and their disagreement, in the objective's unit, in the columns
-        ``objective_{predicted,flown,difference}_<unit>``) and ``kept``.
+        and their disagreement, the agreement a step needed and its improvement
+        on the best before it, in the objective's unit, in the columns
+        ``objective_{predicted,flown,difference,agreement_tolerance,improvement}_<unit>``;
+        whether it was accepted for restoring the terminal tolerance; its
+        work units) and ``kept``.
     control : str
         The command's name (its column ``<control>_cmd_iteration_<k>_deg``).
     time_s : ndarray
@@ -651,7 +654,9 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
     header = (["iteration", "status", "radius_deg", "psi_tf_predicted_deg", "psi_tf_flown_deg", "difference_deg",
                "step_deg", "accepted", "rejected", "kept", "time_s", "diverged"]
               + [f"{state}_tf_{what}_error_{suffix[state][0]}" for what in ("predicted", "flown") for state in terminal]
-              + [f"objective_{what}_{refinement.objective.unit}" for what in ("predicted", "flown", "difference")])
+              + [f"objective_{what}_{refinement.objective.unit}"
+                 for what in ("predicted", "flown", "difference", "agreement_tolerance", "improvement")]
+              + ["restored", "work"])
 
     def cell(value, factor=FILE_UNITS["rad"][1]):
         return "" if value is None else _number(value * factor)
@@ -663,7 +668,9 @@ def write_refinement(run_dir: Path, formulation: str, refinement, control: str, 
                      it.rejected or "", it.number == refinement.kept, _number(it.time_s), it.diverged or ""]
                     + [cell(errors.get(state), suffix[state][1])
                        for errors in (it.predicted_terminal_error, it.flown_terminal_error) for state in terminal]
-                    + [cell(value, 1.0) for value in (it.predicted_objective, it.flown_objective, it.disagreement)])
+                    + [cell(value, 1.0) for value in (it.predicted_objective, it.flown_objective, it.disagreement,
+                                                      it.agreement_tolerance, it.improvement)]
+                    + [it.restored, "" if it.work is None else it.work])
     table = write_table(Path(run_dir) / refine_file(formulation), header, rows)
     held = np.minimum(np.arange(len(time_s)), len(time_s) - 2)
     signals, units = {"time": np.asarray(time_s, dtype=float)}, {"time": "s"}

@@ -70,6 +70,9 @@ TRIM = "trim"
 
 _TOP_KEYS = ("name", "description", "aircraft", "flight_condition", "horizon", "controls",
              "fixed_commands", "terminal", "objective", "actuators", "solver")
+#: Tables a scenario may leave out: [terminal_tolerance] (how closely a flight must end at the terminal
+#: conditions; without it refinement holds the open-loop flight's miss) and [refine].
+_OPTIONAL_TOP_KEYS = ("terminal_tolerance", "refine")
 _FLIGHT_CONDITION_KEYS = ("altitude_m", "airspeed_mps")
 _HORIZON_KEYS = ("final_time_s", "samples", "binary_block_samples", "discretization")
 _CONTROL_KEYS = ("limit_deg",)
@@ -79,10 +82,15 @@ _FIXED_COMMAND_KEYS = ("lateral_load_factor_g", "normal_load_factor_g")
 _OBJECTIVE_KEYS = ("sense", "state")
 _ACTUATOR_KEYS = ("position_limit_deg", "rate_limit_deg_s", "saturation")
 _SOLVER_KEYS = ("time_limit_s", "mip_gap", "threads", "backend", "encoding")
-#: The optional [refine] table: ``iterations`` required, ``time_limit_s`` and ``work_limit`` optional.
-_REFINE_KEYS = ("iterations", "time_limit_s", "work_limit")
-#: Iterations of refinement when ``--refine`` is given without a number.
-DEFAULT_REFINE_ITERATIONS = 5
+#: The optional [refine] table: ``iterations`` required, the others optional (:class:`RefineSettings`).
+_REFINE_KEYS = ("iterations", "time_limit_s", "work_limit", "stationary_tolerance", "min_radius_deg")
+#: Iterations of refinement when ``--refine`` is given without a number: at most so many, since refinement stops
+#: at stationarity (flightval.refine.stationary).
+DEFAULT_REFINE_ITERATIONS = 20
+#: Without ``[refine] work_limit``, each refinement iteration may spend this share of ``solver.work_limit``: an
+#: iteration's solve is an LP, or for a MILP the LP of the flown modes and the pattern search from it (no branch
+#: and bound), which on the reference found its point within 5000 of the MILP's 100000 units.
+REFINE_ITERATION_WORK_SHARE = 0.1
 #: Keys a [solver] table may leave out, with the value it then gets.
 _SOLVER_DEFAULTS = {"lp_time_limit_s": SolverOptions.lp_time_limit_s, "heuristic_share": HEURISTIC_SHARE}
 
@@ -185,11 +193,17 @@ class RefineSettings:
     """Refinement of each formulation's command on the nonlinear aircraft (docs/design.md, "Refining on the
     nonlinear aircraft"): at most ``iterations`` iterations, all of them within ``time_limit_s`` seconds
     and ``work_limit`` work units per formulation (None: the solver's limit per iteration, see
-    :attr:`Scenario.refine_time_limit_s` and :attr:`Scenario.refine_work_limit`)."""
+    :attr:`Scenario.refine_time_limit_s` and :attr:`Scenario.refine_work_limit`).
+
+    It stops earlier at stationarity (:func:`flightval.refine.stationary`), judged with the smallest
+    trust radius ``min_radius_rad`` and ``stationary_tolerance`` (the objective's unit). None: the
+    defaults of :mod:`flightval.refine` (``MIN_RADIUS_RAD``, ``STATIONARY_TOLERANCE``)."""
 
     iterations: int
     time_limit_s: float | None = None
     work_limit: int | None = None
+    stationary_tolerance: float | None = None
+    min_radius_rad: float | None = None
 
 
 @dataclass(frozen=True)
@@ -216,6 +230,7 @@ class Scenario:
     actuators: dict[str, ActuatorLimits]
     solver: SolverOptions
     refine: RefineSettings | None = None  # the [refine] table; None: no refinement
+    terminal_tolerance: dict[str, float] | None = None  # the [terminal_tolerance] table (SI); None: not stated
     source: str | None = field(default=None, compare=False, repr=False)
 
     @property
@@ -236,14 +251,17 @@ class Scenario:
 
     @property
     def refine_work_limit(self) -> int | None:
-        """Work units the refinement of one formulation may take: ``[refine] work_limit``, else the solver's
-        work limit for each iteration. None without refinement, or without a work limit (counted in seconds).
+        """Work units the refinement of one formulation may take: ``[refine] work_limit``, else
+        :data:`REFINE_ITERATION_WORK_SHARE` of the solver's work limit for each iteration. None without
+        refinement, or without a work limit (counted in seconds).
         """
         if self.refine is None:
             return None
         if self.refine.work_limit is not None:
             return self.refine.work_limit
-        return None if self.solver.work_limit is None else self.refine.iterations * self.solver.work_limit
+        if self.solver.work_limit is None:
+            return None
+        return self.refine.iterations * max(round(REFINE_ITERATION_WORK_SHARE * self.solver.work_limit), 1)
 
     def to_dict(self) -> dict:
         """The scenario in its file's layout and units (degrees, g, the unit in every key), for JSON.
@@ -264,8 +282,7 @@ class Scenario:
             "controls": {name: _control_dict(c) for name, c in self.controls.items()},
             "fixed_commands": {"lateral_load_factor_g": self.fixed_commands.lateral_load_factor_g,
                                "normal_load_factor_g": TRIM if normal is None else normal},
-            "terminal": {f"{state}_{STATE_UNITS[state]}": _UNIT_CONVERSIONS[STATE_UNITS[state]][1](value)
-                         for state, value in self.terminal.items()},
+            "terminal": _state_values_dict(self.terminal),
             "objective": {"sense": self.objective.sense, "state": self.objective.state},
             "actuators": {name: {"position_limit_deg": _degrees_range(a.position_min_rad, a.position_max_rad),
                                  "rate_limit_deg_s": _degrees_range(a.rate_min_rad_s, a.rate_max_rad_s),
@@ -276,10 +293,9 @@ class Scenario:
                        "encoding": self.solver.encoding, "lp_time_limit_s": self.solver.lp_time_limit_s,
                        "heuristic_share": self.solver.heuristic_share,
                        **({} if self.solver.work_limit is None else {"work_limit": self.solver.work_limit})},
-            **({} if self.refine is None else {"refine": {
-                "iterations": self.refine.iterations,
-                **({} if self.refine.time_limit_s is None else {"time_limit_s": self.refine.time_limit_s}),
-                **({} if self.refine.work_limit is None else {"work_limit": self.refine.work_limit})}}),
+            **({} if self.terminal_tolerance is None else {
+                "terminal_tolerance": _state_values_dict(self.terminal_tolerance)}),
+            **({} if self.refine is None else {"refine": _refine_dict(self.refine)}),
         }
 
     @classmethod
@@ -456,6 +472,20 @@ def _overridden(data: dict, aircraft: str | None, tables: dict[str, dict]) -> di
     return data
 
 
+def _refine_dict(refine: RefineSettings) -> dict:
+    """The [refine] table in its file's layout and units: only the keys given."""
+    given = {"iterations": refine.iterations, "time_limit_s": refine.time_limit_s, "work_limit": refine.work_limit,
+             "stationary_tolerance": refine.stationary_tolerance,
+             "min_radius_deg": None if refine.min_radius_rad is None else exact_degrees(refine.min_radius_rad)}
+    return {key: value for key, value in given.items() if value is not None}
+
+
+def _state_values_dict(values: dict[str, float]) -> dict[str, float]:
+    """State -> SI value as a file's table holds it: ``<state>_<unit>`` -> value in that unit."""
+    return {f"{state}_{STATE_UNITS[state]}": _UNIT_CONVERSIONS[STATE_UNITS[state]][1](value)
+            for state, value in values.items()}
+
+
 # --- reading ---------------------------------------------------------------
 
 def _parse(data: dict, label: str) -> Scenario:
@@ -463,29 +493,50 @@ def _parse(data: dict, label: str) -> Scenario:
     try:
         if not isinstance(data, dict):
             raise Invalid(f"a scenario must be a table, got {describe(data)}")
-        required = {key: value for key, value in data.items() if key != "refine"}
-        return replace(_build(Table(required, "", _TOP_KEYS)), refine=_refine(data.get("refine")))
+        required = {key: value for key, value in data.items() if key not in _OPTIONAL_TOP_KEYS}
+        scenario = _build(Table(required, "", _TOP_KEYS))
+        return replace(scenario, refine=_refine(data.get("refine")),
+                       terminal_tolerance=_terminal_tolerance(data.get("terminal_tolerance"), scenario.terminal))
     except Invalid as issue:
         raise FlightvalError(f"scenario {label}: {issue}") from None
 
 
 def _refine(data) -> RefineSettings | None:
-    """The optional [refine] table: ``iterations`` (at least 1), optionally ``time_limit_s`` (positive)."""
+    """The optional [refine] table: ``iterations`` (at least 1), the other keys optional (:class:`RefineSettings`)."""
     if data is None:
         return None
     present = tuple(key for key in _REFINE_KEYS if key == "iterations" or (isinstance(data, dict) and key in data))
     unknown = [key for key in (data if isinstance(data, dict) else ()) if key not in _REFINE_KEYS]
     if unknown:
-        raise Invalid(f"unknown key 'refine.{unknown[0]}' (known: {', '.join(_REFINE_KEYS)}; "
-                      "time_limit_s and work_limit are optional)")
-    if isinstance(data, dict) and "iterations" not in data:
-        raise Invalid("missing key 'refine.iterations' (a [refine] table needs it; time_limit_s and work_limit "
+        raise Invalid(f"unknown key 'refine.{unknown[0]}' (known: {', '.join(_REFINE_KEYS)}; all but iterations "
                       "are optional)")
+    if isinstance(data, dict) and "iterations" not in data:
+        raise Invalid("missing key 'refine.iterations' (a [refine] table needs it; the other keys are optional)")
     r = Table(data, "refine", present)
     limit = (_within(r, "time_limit_s", r.positive("time_limit_s"), (0.0, MAX_TIME_LIMIT_S),
                      "a week at most, as for solver.time_limit_s", " s") if "time_limit_s" in present else None)
     work = _work_limit(r) if "work_limit" in present else None
-    return RefineSettings(iterations=r.integer("iterations"), time_limit_s=limit, work_limit=work)
+    stationary = r.positive("stationary_tolerance") if "stationary_tolerance" in present else None
+    radius = (radians(_within(r, "min_radius_deg", r.positive("min_radius_deg"), (0.0, MAX_ANGLE_DEG),
+                              "a change of the command per sample", " deg"))
+              if "min_radius_deg" in present else None)
+    return RefineSettings(iterations=r.integer("iterations"), time_limit_s=limit, work_limit=work,
+                          stationary_tolerance=stationary, min_radius_rad=radius)
+
+
+def _terminal_tolerance(data, terminal: dict[str, float]) -> dict[str, float] | None:
+    """The optional [terminal_tolerance] table: ``<state>_<unit> = positive value`` for terminal states only."""
+    if data is None:
+        return None
+    tolerance = _state_values(data, "terminal_tolerance")
+    for key, value in data.items():
+        if not value > 0.0:
+            raise Invalid(f"terminal_tolerance.{key} must be positive, got {describe(value)}")
+    for state in tolerance:
+        if state not in terminal:
+            raise Invalid(f"terminal_tolerance: {state} has no terminal condition (terminal: "
+                          f"{', '.join(terminal) or 'none'}); a tolerance is for a terminal state")
+    return tolerance
 
 
 def _work_limit(table: Table) -> int:
@@ -535,7 +586,7 @@ def _build(top: Table) -> Scenario:
 
     fixed = _fixed_commands(top.table("fixed_commands", _FIXED_COMMAND_KEYS))
 
-    terminal = _terminal(top.data["terminal"])
+    terminal = _state_values(top.data["terminal"])
 
     o = top.table("objective", _OBJECTIVE_KEYS)
     objective = Objective(sense=o.choice("sense", SENSES), state=_objective_state(o))
@@ -658,13 +709,13 @@ def _solver(s: Table) -> SolverOptions:
                          backend=s.choice("backend", BACKENDS), encoding=s.choice("encoding", ENCODERS.names()))
 
 
-def _terminal(data) -> dict[str, float]:
-    """Terminal conditions: ``<state>_<unit> = value`` -> {state: SI value}."""
+def _state_values(data, table: str = "terminal") -> dict[str, float]:
+    """A table of state values, as the terminal conditions: ``<state>_<unit> = value`` -> {state: SI value}."""
     if not isinstance(data, dict):
-        raise Invalid(f"terminal must be a table, got {describe(data)}")
+        raise Invalid(f"{table} must be a table, got {describe(data)}")
     terminal = {}
     for key, value in data.items():
-        where = f"terminal.{key}"
+        where = f"{table}.{key}"
         # state names hold no underscore, so the first one starts the unit suffix
         state, _, unit = key.partition("_")
         _refuse_longitudinal(where, state)
@@ -700,7 +751,10 @@ def _key_comments() -> dict[str, str]:
         # a key of the same name in another table: its table's path first
         "refine.time_limit_s": "all iterations of one formulation (optional; default iterations x solver's)",
         "refine.work_limit": ("work units of all iterations of one formulation (optional; default iterations x "
-                              "solver's)"),
+                              "a tenth of solver's)"),
+        "stationary_tolerance": ("optional: stop when an iteration at the smallest radius improves the flown "
+                                 "objective by less (its unit)"),
+        "min_radius_deg": "optional: the trust region's smallest radius",
     }
 
 

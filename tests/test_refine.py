@@ -17,7 +17,7 @@ import pytest
 from flightval import cli, plots
 from flightval.actuator_logic import Limits, depth_in_margins, exact_successor
 from flightval.aircraft import rate_state
-from flightval.cli import _print_optimize_table, _refine_line
+from flightval.cli import _print_optimize_table
 from flightval.errors import FlightvalError
 from flightval.heuristic import simulated_block_modes
 from flightval.linearize import linearize_along, state_vector
@@ -27,16 +27,21 @@ from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
 from flightval.refine import (
     INITIAL_RADIUS_RAD,
+    MIN_RADIUS_RAD,
     SHRINK,
+    STATIONARY_TOLERANCE,
     TARGET_MARGINS,
     TOLERANCE,
     Iteration,
     Refinement,
+    TerminalAllowance,
+    agreement_tolerance,
     logic_actuators,
     next_radius,
     refine_formulation,
     refine_template,
     saturated_predictions,
+    stationary,
     terminal_within,
     time_varying_problem,
     trust_region,
@@ -119,8 +124,9 @@ def _holds_every_row_at_zero_deviation(problem, formulation, states, command) ->
     """The largest violation of a row or bound of ``formulation`` on ``problem`` at (``states``, ``command``)
     and the exact rule's modes, the command fixed by a trust region of zero and the terminal states allowed
     where ``states`` end."""
-    allowed = {s: abs(states[-1, problem.model.state_index(s)] - v) for s, v in problem.terminal.items()}
-    tr = trust_region(terminal_within(transcribe(problem, formulation), allowed), command, 0.0)
+    ended = {s: states[-1, problem.model.state_index(s)] - v for s, v in problem.terminal.items()}
+    tr = trust_region(terminal_within(transcribe(problem, formulation), {s: (e, e) for s, e in ended.items()}),
+                      command, 0.0)
     z = tr.mip_start(states, command, simulated_block_modes(tr, command, "complement"))
     rows = tr.A @ z
     return float(max(np.max(np.maximum(tr.row_lower - rows, rows - tr.row_upper)),
@@ -268,11 +274,80 @@ def test_the_trust_region_shrinks_where_flight_and_prediction_disagree():
     # within the tolerance it never shrinks, however small the predicted gain
     assert next_radius(radius, _iteration(1, -37.51, -37.51 - 0.8 * TOLERANCE, step_deg=1.0),
                        best, widest) == radius
+    # a solve that found no command shrinks it too (the same solve again would find the same nothing), and it
+    # never shrinks below the smallest radius
+    nothing = Iteration(1, radius, "work_limit", None, None)
+    assert next_radius(radius, nothing, best, widest) == radius * SHRINK
+    assert next_radius(MIN_RADIUS_RAD, nothing, best, widest) == MIN_RADIUS_RAD
+    assert next_radius(1.5 * MIN_RADIUS_RAD, _iteration(1, -39.5, -37.0, accepted=False), best,
+                       widest) == MIN_RADIUS_RAD
+
+
+def test_refinement_stops_at_stationarity_at_the_smallest_radius_or_where_the_models_optimum_gains_nothing():
+    smallest, tolerance = MIN_RADIUS_RAD, STATIONARY_TOLERANCE
+    radius_deg = math.degrees(smallest)
+
+    def judged(improvement, accepted=True, radius=radius_deg, **changes):
+        iteration = _iteration(1, -40.0, -40.0, accepted=accepted, step_deg=radius, radius_deg=radius)
+        return dataclasses.replace(iteration, **{"improvement": improvement, "status": "work_limit", **changes})
+
+    # at the smallest radius: a step that improves by less than the tolerance, or none, is the end
+    assert stationary(judged(0.5 * tolerance), smallest, tolerance)
+    assert stationary(judged(None, accepted=False), smallest, tolerance)
+    assert stationary(judged(-1.0, accepted=False), smallest, tolerance)
+    assert not stationary(judged(2.0 * tolerance), smallest, tolerance)
+    # one that brought the terminal conditions within their tolerance is progress, whatever it cost
+    assert not stationary(judged(-1.0, restored=True), smallest, tolerance)
+    # above the smallest radius a step that gains little is not the end while the solve proved nothing
+    wide = 4.0 * radius_deg
+    assert not stationary(judged(0.0, radius=wide, predicted_improvement=0.0), smallest, tolerance)
+    assert not stationary(judged(None, accepted=False, radius=wide), smallest, tolerance)
+    # ... but where the model's optimum within the region, proven, gains less than the tolerance, and so does
+    # the flight, no step is worth flying at any radius: the command refined around as its optimum is the
+    # extreme case
+    proven = {"status": "optimal", "radius": wide, "held_center": True}
+    assert stationary(judged(0.5 * tolerance, predicted_improvement=0.5 * tolerance, **proven), smallest, tolerance)
+    assert stationary(judged(None, accepted=False, predicted_improvement=0.0, step_rad=0.0, **proven), smallest,
+                      tolerance)
+    assert not stationary(judged(2.0 * tolerance, predicted_improvement=0.5 * tolerance, **proven), smallest,
+                          tolerance)
+    assert not stationary(judged(0.0, predicted_improvement=2.0 * tolerance, **proven), smallest, tolerance)
+    # a problem whose terminal band left out where the flight refined around ended proves nothing of it
+    assert not stationary(judged(0.0, predicted_improvement=-0.5 * tolerance, **{**proven, "held_center": False}),
+                          smallest, tolerance)
+
+
+def test_the_terminal_allowance_is_the_stated_tolerance_or_the_open_loops_miss_and_never_worse_than_the_best():
+    units = {"phi": "rad", "p": "rad/s"}
+    open_loop = {"phi": math.radians(0.3), "p": math.radians(-2.0)}
+    allowance = TerminalAllowance.of({"p": math.radians(1.0)}, open_loop, units)
+    # phi has no stated tolerance: the open loop's miss plus 0.1 deg; p its stated 1 deg/s
+    assert allowance.tolerance == pytest.approx({"phi": math.radians(0.4), "p": math.radians(1.0)})
+    assert allowance.to_dict() == pytest.approx({"phi_tf_tolerance_deg": 0.4, "p_tf_tolerance_deg_s": 1.0})
+    # the open loop ends outside p's tolerance: a flight refined around it may end as far, not further
+    assert allowance.flown("p", open_loop) == pytest.approx(math.radians(2.0))
+    assert not allowance.within(open_loop)
+    worse = {"phi": 0.0, "p": math.radians(2.5)}
+    assert allowance.violation(worse, open_loop) == "ends 2.5 deg/s from its terminal p, more than 2"
+    assert allowance.violation({"phi": 0.0, "p": math.radians(1.9)}, open_loop) is None
+    # a prediction is held in a band shifted by the error the model made at the end of its last step, reaching
+    # the tolerance less twice that error either side, at least half the tolerance; with no estimate, half of it
+    bands = allowance.predicted({"p": math.radians(0.25), "phi": math.radians(-0.5)})
+    assert bands["p"] == pytest.approx((math.radians(-0.25 - 0.5), math.radians(-0.25 + 0.5)))
+    assert bands["phi"] == pytest.approx((math.radians(0.5 - 0.2), math.radians(0.5 + 0.2)))
+    assert allowance.predicted({})["p"] == pytest.approx((math.radians(-0.5), math.radians(0.5)))
+
+
+def test_a_step_is_accepted_only_where_its_flight_agrees_with_its_prediction():
+    assert agreement_tolerance(-41.0) == pytest.approx(0.005 * 41.0)
+    assert agreement_tolerance(-4.0) == TOLERANCE  # a small objective: the floor
+    assert _iteration(1, -41.0, -40.9).agreement_tolerance == pytest.approx(0.205)
 
 
 def test_the_refine_key_is_read_checked_and_written():
     scenario = load_scenario(SHORT)
-    assert (scenario.refine.iterations, scenario.refine.time_limit_s, scenario.refine_work_limit) == (5, 600.0, 40000)
+    assert (scenario.refine.iterations, scenario.refine.time_limit_s, scenario.refine_work_limit) == (5, 1800.0, 40000)
+    assert scenario.terminal_tolerance == {"phi": math.radians(1.0)}
     assert load_scenario().refine is None
     written = scenario.to_toml()
     assert "[refine]" in written and Scenario.from_dict(scenario.to_dict()) == scenario
@@ -286,9 +361,20 @@ def test_the_refine_key_is_read_checked_and_written():
                          ({"iterations": 2, "time_limit_s": -1.0}, "refine.time_limit_s must be positive"),
                          ({"time_limit_s": 3.0}, "missing key 'refine.iterations'"),
                          ({"iterations": 2, "radius": 1.0}, "unknown key 'refine.radius'"),
+                         ({"iterations": 2, "stationary_tolerance": 0.0},
+                          "refine.stationary_tolerance must be positive"),
+                         ({"iterations": 2, "min_radius_deg": 200.0}, "refine.min_radius_deg must be within 0 to 180"),
                          (5, "refine must be a table")):
         with pytest.raises(FlightvalError, match=message):
             Scenario.from_dict({**data, "refine": bad})
+    stationary_keys = {**data, "refine": {"iterations": 2, "stationary_tolerance": 0.05, "min_radius_deg": 0.25}}
+    assert (Scenario.from_dict(stationary_keys).refine.stationary_tolerance,
+            Scenario.from_dict(stationary_keys).refine.min_radius_rad) == (0.05, math.radians(0.25))
+    for bad, message in (({"beta_deg": 1.0}, "terminal_tolerance: beta has no terminal condition"),
+                         ({"phi_deg": 0.0}, "terminal_tolerance.phi_deg must be positive"),
+                         ({"phi": 1.0}, "terminal_tolerance.phi: no unit suffix")):
+        with pytest.raises(FlightvalError, match=message):
+            Scenario.from_dict({**data, "terminal_tolerance": bad})
 
 
 def test_refine_on_the_command_line_must_be_a_positive_number(tmp_path):
@@ -298,20 +384,47 @@ def test_refine_on_the_command_line_must_be_a_positive_number(tmp_path):
     assert len(done.stderr.strip().splitlines()) == 1
 
 
-def test_a_refinement_that_does_not_converge_says_so_and_keeps_the_open_loop():
-    """One iteration of the short scenario's LP: the refined command turns further but ends 1 deg banked, beyond
-    the open loop's 0.1 deg and the tolerance, so it is rejected and the open-loop command is kept."""
-    scenario = load_scenario(SHORT).with_overrides(refine_iterations=1)
+def test_a_step_rejected_for_its_terminal_state_says_which_by_how_much_and_what_was_allowed():
+    """One iteration of the short scenario's LP without a stated terminal tolerance: the refined command turns
+    further but ends 1.15 deg banked (measured), beyond the open loop's miss plus 0.1 deg, so it is rejected for
+    that, and the open-loop command is kept."""
+    data = load_scenario(SHORT).with_overrides(refine_iterations=1).to_dict()
+    del data["terminal_tolerance"]
+    scenario = Scenario.from_dict(data)
     setup = build_problem(scenario)
     optimum = solve_formulation(setup.problem, "constraints", scenario.solver, progress=False)
     refinement = refine_formulation(setup, optimum)
-    assert not refinement.converged and refinement.kept == 0 and refinement.result is None
-    first = refinement.iterations[1]
-    assert not first.accepted and "terminal phi" in first.rejected
-    assert "did not converge" in refinement.message and "keeping iteration 0's command" in refinement.message
-    assert f"predicted {math.degrees(first.predicted_psi_tf_rad):.3f}" in refinement.message
-    open_loop_flown_deg = math.degrees(refinement.iterations[0].flown_psi_tf_rad)
-    assert refinement.summary()["psi_tf_refined_nonlinear_deg"] == open_loop_flown_deg
+    assert refinement.stopped_by == "iterations" and refinement.kept == 0 and refinement.result is None
+    open_loop, first = refinement.iterations
+    allowed_deg = abs(math.degrees(open_loop.flown_terminal_error["phi"])) + 0.1
+    assert refinement.summary()["terminal_tolerance"] == pytest.approx({"phi_tf_tolerance_deg": allowed_deg})
+    ended_deg = abs(math.degrees(first.flown_terminal_error["phi"]))
+    assert ended_deg > allowed_deg and not first.accepted and first.improvement > 0.0  # it did turn further
+    assert first.rejected == f"ends {ended_deg:.3g} deg from its terminal phi, more than {allowed_deg:.3g}"
+    assert "keeping iteration 0's command" in refinement.message
+    assert refinement.summary()["psi_tf_refined_nonlinear_deg"] == math.degrees(open_loop.flown_psi_tf_rad)
+
+
+def test_refinement_stops_where_the_time_varying_problems_optimum_gains_nothing():
+    """2 s, no terminal condition, the roll command within [-2, 0] deg: the linear optimum banks left as far as
+    it may at almost every sample, and the model along its flight agrees: the LP's optimum within the first
+    trust region, proven, betters the flight by a thousandth of a degree (measured), in prediction and in flight.
+    No step is worth flying, at this radius or a smaller one, so refinement stops there and says so."""
+    data = load_scenario(SHORT).with_overrides(final_time_s=2.0, samples=100).to_dict()
+    data["terminal"], data["controls"]["roll_angle"]["limit_deg"] = {}, [-2.0, 0.0]
+    del data["terminal_tolerance"]
+    scenario = Scenario.from_dict(data)
+    setup = build_problem(scenario)
+    optimum = solve_formulation(setup.problem, "constraints", scenario.solver, progress=False)
+    refinement = refine_formulation(setup, optimum)
+    open_loop, final = refinement.iterations[0], refinement.iterations[-1]
+    assert refinement.stopped_by == "stationary" and final.number == 1 and final.radius_rad == INITIAL_RADIUS_RAD
+    assert final.status == "optimal"
+    assert final.predicted_improvement == pytest.approx(open_loop.flown_objective - final.predicted_objective)
+    assert 0.0 <= final.predicted_improvement < STATIONARY_TOLERANCE
+    assert abs(final.improvement) < STATIONARY_TOLERANCE
+    assert f"the optimum of iteration 1 within {math.degrees(INITIAL_RADIUS_RAD):.3g} deg bettered" in \
+        refinement.message
 
 
 @pytest.fixture(scope="module")
@@ -325,31 +438,39 @@ def refined_run(tmp_path_factory):
 
 
 @pytest.mark.parametrize("formulation", ["constraints", "mld-paper"])
-def test_refinement_converges_and_flies_the_prediction(refined_run, formulation):
-    """Every iteration of this run ends on a command and flies it, so each is checked: its step within its
-    radius, accepted exactly when not rejected and only when it flew the objective at least as far as the best
-    before it; the refinement stops at the first accepted iteration whose flight agrees with its prediction
-    within TOLERANCE, measured here from the rows, and keeps it."""
+def test_every_iteration_follows_the_rules_and_the_stop_is_the_one_the_rows_call_for(refined_run, formulation):
+    """Every iteration of this run ends on a command and flies it, so each is checked from its row: its step within
+    its radius and the radius never below the smallest; accepted exactly when not rejected, and only when it flew
+    the objective better than the best before it, ended within the terminal tolerance and flew its prediction
+    within the agreement it needed; the kept command is the last accepted. Why refinement stopped is worked out
+    again from the rows (the rule of refine.stationary, or the iterations asked for) and must be what it said."""
     result = refined_run[formulation]
-    before = abs(result["psi_tf_deg"] - result["psi_tf_nonlinear_deg"])
-    after = abs(result["psi_tf_refined_deg"] - result["psi_tf_refined_nonlinear_deg"])
-    assert result["refine_converged"] and result["refine_iterations"] >= 1
-    assert after <= TOLERANCE and after < before
-    assert result["psi_tf_refined_nonlinear_deg"] <= result["psi_tf_nonlinear_deg"]  # turns at least as far left
+    summary = read_run(refined_run["run_dir"]).summary["formulations"][formulation]["refine"]
     rows = read_refinement(refined_run["run_dir"], formulation)
-    refined = rows[1:]
-    assert len(refined) == result["refine_iterations"] >= 1
+    refined, smallest = rows[1:], summary["min_radius_deg"]
+    assert len(refined) == result["refine_iterations"] >= 1 and smallest == 0.3125  # refine_short.toml's
     assert all(row["psi_tf_flown_deg"] is not None and row["objective_flown_deg"] is not None for row in refined)
     assert all(row["step_deg"] <= row["radius_deg"] * (1 + 1e-9) for row in refined)
+    assert all(row["radius_deg"] >= smallest * (1 - 1e-9) for row in refined)
     assert all(row["accepted"] == (row["rejected"] is None) for row in refined)
-    accepted = [row for row in rows if row["accepted"]]  # iteration 0, the open loop, is the first best
-    flown = [row["objective_flown_deg"] for row in accepted]
-    assert len(accepted) >= 2 and all(later <= earlier for earlier, later in zip(flown, flown[1:]))
-    agreement = [abs(row["objective_predicted_deg"] - row["objective_flown_deg"]) for row in accepted[1:]]
-    assert agreement[-1] <= TOLERANCE and all(earlier > TOLERANCE for earlier in agreement[:-1])
+    tolerance = summary["terminal_tolerance"]["phi_tf_tolerance_deg"]
+    assert tolerance == 1.0  # refine_short.toml's [terminal_tolerance]
+    best = rows[0]
+    for row in refined:
+        improvement = best["objective_flown_deg"] - row["objective_flown_deg"]  # minimized: positive is better
+        assert row["objective_improvement_deg"] == pytest.approx(improvement, abs=1e-12)
+        fits = (improvement >= 0.0 and abs(row["phi_tf_flown_error_deg"]) <= tolerance
+                and row["objective_difference_deg"] <= row["objective_agreement_tolerance_deg"])
+        assert row["accepted"] == fits, row
+        best = row if row["accepted"] else best
     (kept,) = [row for row in rows if row["kept"]]
-    assert kept is accepted[-1] is rows[-1]  # converged: the last iteration, no further one run
-    assert kept["psi_tf_flown_deg"] == pytest.approx(result["psi_tf_refined_nonlinear_deg"])
+    assert kept is best and kept["psi_tf_flown_deg"] == pytest.approx(result["psi_tf_refined_nonlinear_deg"])
+    last = refined[-1]
+    at_the_end = (last["radius_deg"] <= smallest * (1 + 1e-9)
+                  and not (last["accepted"] and last["objective_improvement_deg"] >= summary["stationary_tolerance"]))
+    expected = "stationary" if at_the_end else "iterations" if len(refined) == 5 else "budget"
+    assert result["refine_stopped_by"] == expected and result["refine_converged"] == (expected == "stationary")
+    assert result["refine_message"].startswith(f"{formulation}: refinement ")
 
 
 def test_validate_flies_the_refined_command_as_refinement_did(refined_run):
@@ -407,20 +528,27 @@ def test_every_iteration_is_in_the_run_folder(refined_run):
 
 def test_the_convergence_figure_draws_every_iteration_predicted_and_flown():
     iterations = [_iteration(0, -43.9, -37.5), _iteration(1, -41.0, -38.9), _iteration(2, -40.0, -39.5, False),
-                  _iteration(3, -39.2, -39.15)]
+                  _iteration(3, -39.2, -39.15, radius_deg=2.5)]
     iterations[0].radius_rad = None
     figure = plots.refine_figures({"mld-paper": Refinement("mld-paper", Objective("minimize", "psi"), iterations,
-                                                           kept=3, converged=True)})
-    heading, difference = figure["convergence"].axes
+                                                           kept=3, stopped_by="stationary")})
+    heading, difference, radius = figure["convergence"].axes
     lines = {line.get_label(): line for line in heading.get_lines()}
     predicted, flown = lines["MLD, Algorithm 1 (MILP), predicted"], lines["MLD, Algorithm 1 (MILP), JSBSim"]
     assert predicted.get_xdata().tolist() == flown.get_xdata().tolist() == [0, 1, 2, 3]
     assert predicted.get_ydata() == pytest.approx([-43.9, -41.0, -40.0, -39.2])
     assert flown.get_ydata() == pytest.approx([-37.5, -38.9, -39.5, -39.15])
-    apart = next(line for line in difference.get_lines() if line.get_label() == "MLD, Algorithm 1 (MILP)")
-    assert apart.get_ydata() == pytest.approx([6.4, 2.1, 0.5, 0.05])
-    tolerance = next(line for line in difference.get_lines() if line.get_label() == "tolerance")
-    assert tolerance.get_ydata()[0] == pytest.approx(TOLERANCE)
+    # the best flown so far stays on iteration 1's flight through the rejected iteration 2
+    best = lines["MLD, Algorithm 1 (MILP), best flown so far"]
+    assert best.get_ydata() == pytest.approx([-37.5, -38.9, -38.9, -39.15])
+    below = {line.get_label(): line for line in difference.get_lines()}
+    assert below["MLD, Algorithm 1 (MILP)"].get_ydata() == pytest.approx([6.4, 2.1, 0.5, 0.05])
+    needed = below["MLD, Algorithm 1 (MILP), accepted below"].get_ydata()
+    assert needed == pytest.approx([0.005 * 43.9, 0.005 * 41.0, 0.005 * 40.0, 0.005 * 39.2])
+    radii = {line.get_label(): line for line in radius.get_lines()}
+    assert radii["MLD, Algorithm 1 (MILP)"].get_xdata().tolist() == [1, 2, 3]
+    assert radii["MLD, Algorithm 1 (MILP)"].get_ydata() == pytest.approx([5.0, 5.0, 2.5])
+    assert radii["smallest radius"].get_ydata()[0] == pytest.approx(math.degrees(MIN_RADIUS_RAD))
     assert (heading.get_ylabel(), difference.get_ylabel()) == ("psi(tf) (deg), minimized", "|JSBSim − predicted| (deg)")
 
 
@@ -464,7 +592,7 @@ def test_the_optimize_table_has_the_refined_columns(refined_run, capsys):
         row = next(line.split() for line in lines if line.split()[:1] == [name])
         assert row[3:6] == [f"{refined_run[name][key]:.3f}" for key in
                             ("objective_nonlinear", "objective_refined", "objective_refined_nonlinear")]
-        assert any(line.strip().startswith(f"{name}: refinement converged after") for line in lines)
+        assert f"  {refined_run[name]['refine_message']}" in lines
 
 
 def test_ctrl_c_during_refinement_keeps_the_iterations_done_and_says_so(tmp_path):
@@ -484,7 +612,8 @@ def test_ctrl_c_during_refinement_keeps_the_iterations_done_and_says_so(tmp_path
     refine = formulations["mld-paper"]["refine"]
     assert (refine["refine_interrupted"], refine["refine_converged"], refine["refine_iterations"]) == (True, False, 0)
     assert [row["iteration"] for row in read_refinement(run_dir, "mld-paper")] == [0]  # iteration 1 dropped
-    assert "(Ctrl-C after 0 iterations done)" in refine["refine_message"]
+    assert "refinement stopped by Ctrl-C after 0 iterations done" in refine["refine_message"]
+    assert refine["refine_stopped_by"] == "interrupted"
     assert "keeping iteration 0's command" in refine["refine_message"]
     assert "refine" not in formulations["mld-exact"]  # never started
     assert line.startswith(f"{INTERRUPTED_LINE}during the refinement of mld-paper; kept constraints optimal"), line
@@ -494,28 +623,14 @@ def test_ctrl_c_during_refinement_keeps_the_iterations_done_and_says_so(tmp_path
     assert read_run(run_dir).solved[:3] == ("constraints", "mld-paper", "mld-exact")
 
 
-def test_a_command_that_flies_as_predicted_is_not_refined():
-    """Wings level at the trim: JSBSim flies the prediction (no turn) within the tolerance, so iteration 0 is all."""
-    scenario = load_scenario(SHORT)
-    setup = build_problem(scenario)
-    optimum = solve_formulation(setup.problem, "constraints", scenario.solver, progress=False)
-    level = dataclasses.replace(optimum, control=np.zeros_like(optimum.control), states=np.zeros_like(optimum.states))
-    refinement = refine_formulation(setup, level)
-    assert refinement.converged and refinement.kept == 0 and refinement.result is None
-    assert [i.number for i in refinement.iterations] == [0]
-    assert abs(refinement.iterations[0].flown_psi_tf_rad) < math.radians(TOLERANCE)
-    summary = refinement.summary()
-    assert (summary["refine_iterations"], summary["psi_tf_refined_deg"]) == (0, 0.0)
-    assert _refine_line("constraints", summary).endswith("of its prediction; nothing refined")
-
-
 def test_refinement_judges_by_the_objective_asked_for_not_the_heading(tmp_path, monkeypatch, capsys):
     """Maximize p(tf) over 2 s, no terminal condition, one LP iteration: the refined command rolls faster at tf in
     JSBSim but turns further left, so it is accepted as judged by p(tf) (a judge by the heading, in the sense
     asked, refused it: measured p 36.52 -> 36.79 deg/s, psi -1.42 -> -1.78 deg)."""
     text = load_scenario(SHORT).with_overrides(final_time_s=2.0, samples=100).to_toml()
-    assert "phi_deg = 0.0" in text and 'state = "psi"' in text
-    text = text.replace("phi_deg = 0.0", "").replace('sense = "minimize"', 'sense = "maximize"', 1)
+    assert "phi_deg = 0.0" in text and 'state = "psi"' in text and "[terminal_tolerance]\nphi_deg = 1.0\n" in text
+    text = text.replace("[terminal_tolerance]\nphi_deg = 1.0\n", "").replace("phi_deg = 0.0", "")
+    text = text.replace('sense = "minimize"', 'sense = "maximize"', 1)
     scenario = tmp_path / "p.toml"
     scenario.write_text(text.replace('state = "psi"', 'state = "p"', 1))
     drawn, refine_figures = {}, plots.refine_figures
@@ -541,6 +656,6 @@ def test_refinement_judges_by_the_objective_asked_for_not_the_heading(tmp_path, 
     assert [row["objective_flown_deg_s"] for row in rows] == pytest.approx([open_loop.flown_objective,
                                                                             refined.flown_objective], abs=1e-9)
     assert rows[1]["objective_difference_deg_s"] == pytest.approx(refined.disagreement, abs=1e-9)
-    heading, difference = refine_figures(drawn)["convergence"].axes
+    heading, difference, _ = refine_figures(drawn)["convergence"].axes
     assert (heading.get_ylabel(), difference.get_ylabel()) == ("p(tf) (deg/s), maximized",
                                                                "|JSBSim − predicted| (deg/s)")

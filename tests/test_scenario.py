@@ -107,11 +107,21 @@ def test_round_trip_is_exact_for_awkward_values(tmp_path):
 
 
 def test_empty_terminal_table_round_trips(tmp_path):
-    text = edited(("phi_deg = 0.0\np_deg_s = 0.0\nr_deg_s = 0.0\n", ""))
+    tolerance = REFERENCE_TEXT[REFERENCE_TEXT.index("[terminal_tolerance]"):REFERENCE_TEXT.index("[objective]")]
+    text = edited(("phi_deg = 0.0\np_deg_s = 0.0\nr_deg_s = 0.0\n", ""), (tolerance, ""))
     scenario = load_scenario(write(tmp_path, text))
     assert scenario.terminal == {}
     assert "[terminal]" in scenario.to_toml()
     assert load_scenario(write(tmp_path, scenario.to_toml(), "again.toml")) == scenario
+
+
+def test_a_terminal_tolerance_is_for_terminal_states_only(tmp_path):
+    """The reference's [terminal_tolerance] holds each of its terminal states within 1 deg or 1 deg/s; a tolerance
+    on a state without a terminal condition is refused, naming it."""
+    one_degree = math.radians(1.0)
+    assert load_scenario().terminal_tolerance == pytest.approx({"phi": one_degree, "p": one_degree, "r": one_degree})
+    with pytest.raises(FlightvalError, match="terminal_tolerance: p has no terminal condition"):
+        load_scenario(write(tmp_path, edited(("p_deg_s = 0.0\n", ""))))
 
 
 def test_round_trip_through_json():
@@ -438,9 +448,9 @@ def test_a_work_limit_is_read_written_back_and_absent_means_counted_in_seconds(t
     absent, scenario = _optional_solver_key(tmp_path, "work_limit", 123456)
     assert absent is None
     assert scenario.with_overrides(work_limit=7).solver.work_limit == 7
-    # refinement's work: its own key, else the solver's per iteration
+    # refinement's work: its own key, else a tenth of the solver's per iteration
     refined = scenario.with_overrides(refine_iterations=3)
-    assert refined.refine_work_limit == 3 * 123456
+    assert refined.refine_work_limit == 3 * 12346
     assert refined.with_overrides(refine_work_limit=99).refine_work_limit == 99
 
 
