@@ -19,11 +19,15 @@ own that ends no later than this one). Neither ever gives more than is left,
 so a sequence of phases, each solving within its grant, ends within the
 limits by construction. Every grant is recorded, in order, in ``grants``
 (shared by a budget and all its parts), which is what the tests check; the
-clock is injectable for that.
+clock is injectable for that. Where the clock stops a phase, the phase is
+counted in :attr:`Budget.clock_stops`, named by the part it was drawn from
+(``"native search: pattern"``, ``"pattern: branch and bound root"``), since
+"time" alone does not say which solve made the answer depend on the machine.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 from collections.abc import Callable
@@ -41,6 +45,8 @@ MINIMUM_SOLVE_S = 0.1
 #: A solve given fewer work units than this is not worth starting (a warm pattern LP that improved
 #: took 150 to 1100 iterations on the reference).
 MINIMUM_SOLVE_WORK = 100
+#: How :attr:`Budget.clock_stops` names a part whose clock ran out before its next solve could start.
+NO_TIME_LEFT = "no time left"
 
 
 @dataclass(frozen=True)
@@ -67,11 +73,13 @@ class Grant:
 
 @dataclass
 class _Ledger:
-    """What a budget and all its parts share: the grants, the work spent, and which limits stopped a phase."""
+    """What a budget and all its parts share: the grants, the work spent, which limits stopped a phase, and
+    how often the clock stopped each phase."""
 
     grants: list = field(default_factory=list)
     work_spent: int = 0
     hits: set = field(default_factory=set)
+    clock_stops: collections.Counter = field(default_factory=collections.Counter)
 
 
 class Budget:
@@ -87,6 +95,9 @@ class Budget:
     work_limit : int, optional
         The work the solve may spend, in work units (:data:`WORK_UNIT`); None
         counts the budget in seconds.
+
+    A part (:meth:`phase`) has the ``name`` of its phase; the outermost
+    budget has none.
 
     Raises
     ------
@@ -108,6 +119,8 @@ class Budget:
         self._ledger = _Ledger()
         self.work_started = 0
         self.work_end = math.inf if work_limit is None else work_limit
+        self.name: str | None = None
+        self._ran_out_of_time = False
 
     @property
     def grants(self) -> list[Grant]:
@@ -147,7 +160,9 @@ class Budget:
         if interrupt.requested():
             return True
         if self.left_s() < MINIMUM_SOLVE_S:
-            self._ledger.hits.add("time")
+            if not self._ran_out_of_time:  # a search loop asks again and again: one stop per part
+                self._ran_out_of_time = True
+                self.charge(0, stopped_by="time", phase=NO_TIME_LEFT)
             return True
         if self.work_left() < MINIMUM_SOLVE_WORK:
             self._ledger.hits.add("work")
@@ -161,11 +176,23 @@ class Budget:
         hits = self._ledger.hits
         return "time" if "time" in hits else "work" if "work" in hits else None
 
-    def charge(self, work: int, *, stopped_by: str | None = None) -> None:
-        """Record ``work`` units spent by a solve, and the limit that stopped it (``"time"``, ``"work"`` or None)."""
+    @property
+    def clock_stops(self) -> dict[str, int]:
+        """How often the clock stopped each phase (:meth:`charge`), by phase, in the order they first
+        stopped; empty where no clock decided anything."""
+        return dict(self._ledger.clock_stops)
+
+    def charge(self, work: int, *, stopped_by: str | None = None, phase: str | None = None) -> None:
+        """Record ``work`` units spent by a solve, and the limit that stopped it (``"time"``, ``"work"`` or
+        None). A stop by ``"time"`` is counted in :attr:`clock_stops` under ``phase`` (the name the
+        solve's allowance was granted under), prefixed by this part's name; without a ``phase``, under the
+        part's name."""
         self._ledger.work_spent += int(work)
         if stopped_by is not None:
             self._ledger.hits.add(stopped_by)
+        if stopped_by == "time":
+            named = [name for name in (self.name, phase) if name is not None]
+            self._ledger.clock_stops[": ".join(named) or "unnamed phase"] += 1
 
     def _allow(self, phase: str, share: float, at_most_s: float, at_most_work: int | None) -> Allowance:
         if not 0.0 <= share <= 1.0:
@@ -209,6 +236,7 @@ class Budget:
         allowance = self._allow(phase, share, at_most_s, at_most_work)
         part = object.__new__(Budget)
         part.__dict__.update(self.__dict__)
+        part.name, part._ran_out_of_time = phase, False
         part.started_s = self.clock()
         part.deadline_s = part.started_s + allowance.seconds
         part.limit_s = allowance.seconds

@@ -365,7 +365,8 @@ class _PatternSearch:
                                           at_most_work=None if cold else WARM_ITERATION_LIMIT)
             result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work)
             lost = in_work and not cold and result.status == "time_limit" and self._lost_its_way(result)
-            self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" and not lost else None)
+            self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" and not lost else None,
+                               phase="pattern")
             if cold:
                 self.cold_lp_s, self.cold_lp_work = result.solve_time_s, result.work
         # "lost": a warm LP the clock stopped after its dual simplex lost its way (_lost_its_way)

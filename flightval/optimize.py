@@ -47,8 +47,8 @@ NOT_RUN = "not run"
 def not_run_summary(name: str, objective: Objective) -> dict:
     """The summary of a formulation that was never started: :meth:`FormulationResult.summary`'s keys, no values."""
     return {"formulation": name, "psi_tf_deg": None, "psi_tf_simulated_deg": None, "status": NOT_RUN,
-            "solve_time_s": 0.0, "gap": None, "limit_hit": None, "work": 0, "work_limit": None, "objective_deg": None,
-            "dual_bound_deg": None, "solver": None,
+            "solve_time_s": 0.0, "gap": None, "limit_hit": None, "clock_stops": {}, "work": 0, "work_limit": None,
+            "objective_deg": None, "dual_bound_deg": None, "solver": None,
             "size": None, "actuator_models": None, "checks": {}, "heuristic": None,
             **objective.summary_keys(), "objective_value": None, "objective_simulated": None, "dual_bound": None}
 
@@ -140,7 +140,7 @@ def solve_formulation(problem: OptimalControlProblem, name: str, options: Solver
         result.states, result.control, result.modes = found.transcription.unpack(found.solve.z)
         result.simulated_states, result.checks = replay_checks(problem, result)
     result.total_time_s = budget.elapsed_s()
-    result.limit_hit = budget.limit_hit
+    result.limit_hit, result.clock_stops = budget.limit_hit, budget.clock_stops
     result.work, result.work_limit = budget.work_spent(), budget.work_limit
     if log:
         log(_outcome(result, is_milp, budget))

@@ -38,6 +38,8 @@ class FormulationResult:
     guide: Guide | None = None  # its points, for another formulation's heuristic
     #: what stopped the search: "time" (the clock: not reproducible), "work" (its work limit), None (it ended)
     limit_hit: str | None = None
+    #: which phases the clock stopped, and how often (flightval.budget.Budget.clock_stops); empty: none
+    clock_stops: dict = field(default_factory=dict)
     work: int = 0               # work units spent (flightval.budget.WORK_UNIT)
     work_limit: int | None = None  # the work it could spend (None: counted in seconds)
 
@@ -97,7 +99,7 @@ class FormulationResult:
         return {"formulation": self.name, "psi_tf_deg": self.psi_tf_deg,
                 "psi_tf_simulated_deg": self.psi_tf_simulated_deg, "status": self.solve.status,
                 "solve_time_s": self.total_time_s, "gap": self.solve.gap, "limit_hit": self.limit_hit,
-                "work": self.work, "work_limit": self.work_limit,
+                "clock_stops": self.clock_stops, "work": self.work, "work_limit": self.work_limit,
                 "objective_deg": self.solve.objective, "dual_bound_deg": self.solve.dual_bound,
                 "solver": self.solve.to_dict(), "size": self.transcription.stats,
                 "actuator_models": self.actuator_models(),

@@ -70,8 +70,10 @@ is refused too.
 versions and thread count give the same answer on any machine), ``"time"``
 (the clock stopped a phase, the time limit being the budget or its safety
 cap: that answer is not reproducible) or null (every phase ended by itself),
-with ``"work"`` (work units spent) and ``"work_limit"`` (null: the budget was
-counted in seconds). A branch and bound stopped by its work ends with status
+with ``"clock_stops"`` (which phases the clock stopped and how often, by the
+part of the budget each was drawn from, e.g. ``{"native search: pattern": 2,
+"branch and bound root": 1}``; empty where none), ``"work"`` (work units
+spent) and ``"work_limit"`` (null: the budget was counted in seconds). A branch and bound stopped by its work ends with status
 ``"work_limit"``.
 
 **Interrupted runs.** Ctrl-C, SIGTERM or SIGHUP (:mod:`flightval.interrupt`)

@@ -219,15 +219,18 @@ def solve(tr: Transcription, backend: str, options: SolverOptions, *, progress: 
                            "not started: interrupted", "")
     is_mip = bool(tr.integer.any())
     start, start_objective, start_work = _completed_mip_start(tr, mip_start if is_mip else None, options)
-    allowance = budget.grant("branch and bound" if is_mip else "lp", share=1.0 - POLISH_SHARE if is_mip else 1.0)
+    phase = "branch and bound" if is_mip else "lp"
+    allowance = budget.grant(phase, share=1.0 - POLISH_SHARE if is_mip else 1.0)
     too_little, status = _too_little(allowance, setup_s, is_mip, setup_work)
     if start is not None and too_little:
-        budget.charge(start_work, stopped_by=_stopped_by(status))
+        budget.charge(start_work, stopped_by=_stopped_by(status), phase=f"{phase} (not started)")
         return dataclasses.replace(start_result(tr, backend, start, f"no branch and bound: {too_little}", status),
                                    start_objective=start_objective, work=start_work)
     result = _run_backend(tr, backend, options, allowance, start, highs, progress)
     result = dataclasses.replace(result, start_objective=start_objective, work=result.work + start_work)
-    budget.charge(result.work, stopped_by=_stopped_by(result.status))
+    # a branch and bound stopped before its first node is stopped in its root node, which no node limit bounds
+    budget.charge(result.work, stopped_by=_stopped_by(result.status),
+                  phase=f"{phase} root" if is_mip and result.nodes == 0 else phase)
     if not (is_mip and result.has_solution) or result.status == "interrupted":
         return result
     return _finished_mip(tr, backend, options, result, start, budget, setup_s, highs)

@@ -360,7 +360,7 @@ def case_task(task: dict) -> dict:
                            aircraft_dir=aircraft_dir, progress=False)
         optimized = time.perf_counter()
         numbers = {name: {key: r.summary()[key] for key in ("psi_tf_deg", "psi_tf_simulated_deg", "status", "gap",
-                                                            "solve_time_s", "dual_bound_deg", "limit_hit", "work",
+                                                            "solve_time_s", "dual_bound_deg", "limit_hit", "clock_stops", "work",
                                                             *OBJECTIVE_KEYS[:-1])}
                    for name, r in run.results.items()}
         errors, commands = list(run.errors), {}
@@ -861,9 +861,11 @@ def case_rows(run: SweepRun) -> list[dict]:
         for name in run.spec.formulations:
             numbers = record["formulations"].get(name, {})
             for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg",
-                        "status", "gap", "dual_bound_deg", "solve_time_s", "limit_hit", "work", "replay",
+                        "status", "gap", "dual_bound_deg", "solve_time_s", "limit_hit", "clock_stops", "work", "replay",
                         *OBJECTIVE_KEYS):
-                row[f"{name}_{key}"] = numbers.get(key)
+                value = numbers.get(key)
+                # a phase -> count table (clock_stops) in one cell, as JSON like the varied values
+                row[f"{name}_{key}"] = json.dumps(value) if isinstance(value, dict) else value
         row["task_time_s"] = record.get("task", {}).get("task_s")
         rows.append(row)
     return rows

@@ -46,6 +46,29 @@ def test_the_clock_cap_is_recorded_as_what_stopped_a_budget_counted_in_work():
     assert budget.limit_hit == "time"
 
 
+def test_clock_stops_name_the_phase_the_clock_stopped_by_the_part_it_was_drawn_from_and_count_them():
+    clock = ManualClock()
+    budget = Budget(10.0, clock, work_limit=10_000)
+    native = budget.phase("native search")
+    native.charge(300, stopped_by="time", phase="pattern")
+    native.charge(300, stopped_by="time", phase="pattern")
+    native.charge(300, stopped_by="work", phase="pattern")  # a work limit is reproducible: no clock stop
+    budget.charge(50, stopped_by="time", phase="branch and bound root")
+    assert budget.clock_stops == {"native search: pattern": 2, "branch and bound root": 1}
+    clock.now_s += 10.0
+    # a search loop asks whether its part is exhausted again and again: one stop per part that ran out
+    assert native.exhausted and native.exhausted and budget.exhausted
+    assert native.clock_stops == {"native search: pattern": 2, "branch and bound root": 1,
+                                  "native search: no time left": 1, "no time left": 1}
+    assert budget.limit_hit == "time" and budget.work_spent() == 950
+
+
+def test_without_a_clock_stop_clock_stops_is_empty_even_where_work_stopped_phases():
+    budget = Budget(10.0, ManualClock(), work_limit=1_000)
+    budget.charge(1_000, stopped_by="work", phase="pattern")
+    assert budget.exhausted and budget.limit_hit == "work" and budget.clock_stops == {}
+
+
 def test_a_budget_in_seconds_passes_a_work_cap_through_and_never_runs_out_of_work():
     budget = Budget(10.0, work_limit=None)
     assert not budget.in_work and budget.work_left() == math.inf
@@ -94,6 +117,28 @@ def test_counted_in_work_the_answer_is_the_same_whatever_the_clock_does(faulted,
         assert budget.work_spent() == first_budget.work_spent()
         assert [g.work for g in budget.grants] == [g.work for g in first_budget.grants]
         assert [entry[1:] for entry in result.timeline] == [entry[1:] for entry in first.timeline]
+
+
+class JumpingClock:
+    """A clock that moves ``step_s`` ahead at every reading (a machine so loaded that every look at it costs time)."""
+
+    def __init__(self, step_s: float):
+        self.now_s, self.step_s = 0.0, step_s
+
+    def __call__(self):
+        self.now_s += self.step_s
+        return self.now_s
+
+
+def test_where_the_safety_cap_bites_clock_stops_names_the_phases_it_stopped(faulted, faulted_lp_optimum, monkeypatch):
+    clock = JumpingClock(0.5)
+    monkeypatch.setattr(flightval.solve, "time", types.SimpleNamespace(perf_counter=clock))
+    budget = Budget(5.0, clock, work_limit=1_000_000)  # work enough for everything: only the clock can stop it
+    result = search(faulted, "mld-paper", SolverOptions(work_limit=1_000_000), budget, lp_optimum=faulted_lp_optimum)
+    assert budget.limit_hit == "time" and result.solve.has_solution
+    # the heuristic's parts ran out of time, and branch and bound, with nothing left, was not started
+    assert budget.clock_stops["guide: no time left"] == 1 and budget.clock_stops["native search: no time left"] == 1
+    assert budget.clock_stops["branch and bound (not started)"] == 1
 
 
 def _search(faulted, faulted_lp_optimum, work_limit):

@@ -145,6 +145,8 @@ def test_optimize_reference_end_to_end(tmp_path):
     # the search of a 10 s horizon does not end by itself within 20000 work units: a limit stopped it and the
     # JSON says which (the work limit, or a pattern LP's 10 s safety cap on a slow machine)
     assert mld["work_limit"] == 20000 and mld["limit_hit"] is not None and lp["limit_hit"] is None
+    # the phases a clock stopped are named exactly when the clock stopped any
+    assert (mld["limit_hit"] == "time") == bool(mld["clock_stops"]) and lp["clock_stops"] == {}
     # Algorithm 1's relaxation is weak: its root LP bounds psi(tf) far below the incumbent, and the gap
     # is HiGHS's |incumbent - bound| / |incumbent|
     assert mld["status"] == "work_limit"

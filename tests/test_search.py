@@ -160,6 +160,7 @@ def test_the_time_limit_holds_from_the_transcription_to_the_polished_answer():
     assert result.total_time_s <= options.time_limit_s + 3.0
     assert result.heuristic["time_s"] <= HEURISTIC_SHARE * options.time_limit_s
     assert result.limit_hit == "time" and result.work_limit is None
+    assert sum(result.clock_stops.values()) >= 1  # and which phases the clock stopped
     # at least the fallback start's heading (the LP's command scaled by 1 - LP_START_MARGIN)
     assert result.psi_tf_deg <= (1.0 - LP_START_MARGIN) * lp.psi_tf_deg + 1e-9
     times = [t for t, _, _ in result.timeline]
