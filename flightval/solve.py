@@ -47,6 +47,14 @@ POLISH_SHARE = 0.1
 #: iterations HiGHS reports. The root node, before the first branching, is bounded by no node
 #: limit: README, "Same inputs, same answer".
 BRANCH_AND_BOUND_NODE_WORK = 2000
+#: Work units one MIP callback of HiGHS's root node is granted for. Counted in work, branch and bound's root
+#: node (presolve, root LP, cut rounds, restarts), which no node limit bounds, is stopped at its callback number
+#: ``allowance // ROOT_CALLBACK_WORK``: HiGHS calls back in its root between cut rounds and heuristics, at
+#: points its algorithm sets, not its clock, so the same root stops at the same point on any machine, with
+#: the same bound (README, "Same inputs, same answer"). Its callbacks report no LP iterations (HiGHS 1.16);
+#: the solve is charged those HiGHS reports at its end. CasADi's HiGHS calls nothing back: its root stays
+#: bounded by the clock.
+ROOT_CALLBACK_WORK = 500
 #: Work units of one interior-point iteration: a factorization, where a simplex iteration is an
 #: update. On the reference's pattern LP a cold interior-point solve with crossover took 1.3 s of CPU
 #: for about 30 iterations, the dual simplex 2.0 s for about 6000 (solve.FixedBinaryLP): one
@@ -259,8 +267,9 @@ def _run_backend(tr: Transcription, backend: str, options: SolverOptions, allowa
                            extra=extra)
     if progress is not None and is_mip:
         progress.line(_branch_and_bound_line(start is not None, allowance))
-    run = _solve_highspy if backend == "highspy" else _solve_casadi
-    return run(tr, values, progress, start)
+    if backend == "casadi":
+        return _solve_casadi(tr, values, progress, start)
+    return _solve_highspy(tr, values, progress, start, root_callbacks=_root_callbacks(allowance) if is_mip else None)
 
 
 def _finished_mip(tr: Transcription, backend: str, options: SolverOptions, result: SolveResult,
@@ -308,6 +317,27 @@ def _too_little(allowance: Allowance, setup_s: float, is_mip: bool, setup_work: 
 def _nodes(allowance: Allowance) -> int:
     """The nodes branch and bound may explore within ``allowance`` (counted in work)."""
     return max(allowance.work // BRANCH_AND_BOUND_NODE_WORK, 1)
+
+
+def _root_callbacks(allowance: Allowance) -> int | None:
+    """The MIP callbacks HiGHS's root node may make within ``allowance`` (:data:`ROOT_CALLBACK_WORK`); None
+    counted in seconds."""
+    return None if allowance.work is None else max(allowance.work // ROOT_CALLBACK_WORK, 1)
+
+
+class _RootLimit:
+    """Stops a MIP at its root node's callback number ``limit`` (None: never): see :data:`ROOT_CALLBACK_WORK`."""
+
+    def __init__(self, limit: int | None):
+        self.limit, self.callbacks, self.stopped = limit, 0, False
+
+    def reached(self, nodes: int) -> bool:
+        """Whether the MIP, called back having explored ``nodes`` nodes, is to stop here."""
+        if self.limit is None or nodes > 0:
+            return False
+        self.callbacks += 1
+        self.stopped = self.callbacks > self.limit
+        return self.stopped
 
 
 #: HiGHS's primal heuristics, off in a branch and bound counted in work: their sub-MIPs ran minutes
@@ -529,7 +559,7 @@ def interruptible(h, on_mip=None) -> None:
     interior point iterations and between MIP nodes; a stopped run ends with
     status "interrupted" and keeps its incumbent and bound as they were.
     ``on_mip(data_out)``, if given, also gets every MIP callback's output
-    (progress).
+    (progress), and stops the run where it returns True.
     """
     import highspy
 
@@ -539,8 +569,8 @@ def interruptible(h, on_mip=None) -> None:
     def callback(callback_type, message, data_out, data_in, user_data):
         if interrupt.requested():
             data_in.user_interrupt = True  # and no more progress: the command prints one line when it stops
-        elif on_mip is not None and callback_type == mip:
-            on_mip(data_out)
+        elif on_mip is not None and callback_type == mip and on_mip(data_out):
+            data_in.user_interrupt = True
 
     h.setCallback(callback, None)
     for kind in (kinds.kCallbackSimplexInterrupt, kinds.kCallbackIpmInterrupt, mip):
@@ -671,8 +701,10 @@ def write_highs_start(path: Path, z: np.ndarray, tr: Transcription) -> Path:
     return path
 
 
-def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> SolveResult:
-    """``tr`` solved by highspy's HiGHS with the options ``values`` (a node limit ends it with status "work_limit")."""
+def _solve_highspy(tr: Transcription, values: dict, progress, mip_start, *,
+                   root_callbacks: int | None = None) -> SolveResult:
+    """``tr`` solved by highspy's HiGHS with the options ``values``; a MIP's root node stopped at its callback
+    number ``root_callbacks`` (None: not). A node limit or the root's ends it with status "work_limit"."""
     import highspy
 
     is_mip = bool(tr.integer.any())
@@ -682,7 +714,7 @@ def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> Solv
         start.col_value = list(mip_start)
         start.value_valid = True
         h.setSolution(start)
-    history = []
+    history, root = [], _RootLimit(root_callbacks)
     if is_mip:
         # HiGHS's MIP calls back far more often with its log on (into nothing here): progress and Ctrl-C
         h.setOptionValue("output_flag", True)
@@ -695,15 +727,20 @@ def _solve_highspy(tr: Transcription, values: dict, progress, mip_start) -> Solv
                 history.append((data_out.running_time, primal, dual))
             if progress is not None:
                 progress(data_out.running_time, primal, dual)
+            return root.reached(int(data_out.mip_node_count))
 
         interruptible(h, on_mip=report)
     start_time = time.perf_counter()
     run_highs(h)
     elapsed = time.perf_counter() - start_time
     ended = _highs_ending(h, incumbent_counts=True)
+    if root.stopped and ended.status == "interrupted" and not interrupt.requested():
+        ended = dataclasses.replace(ended, status="work_limit")
     info = ended.info
-    status_text = (f"work limit reached ({int(info.mip_node_count)} nodes)" if ended.status == "work_limit"
-                   else ended.status_text)
+    status_text = ended.status_text
+    if ended.status == "work_limit":
+        status_text = (f"work limit reached in the root node ({root.limit} callbacks)" if root.stopped
+                       else f"work limit reached ({int(info.mip_node_count)} nodes)")
     dual = _finite_or_none(info.mip_dual_bound) if is_mip else ended.objective
     gap = (_finite_or_none(info.mip_gap) if ended.has_solution else None) if is_mip else None
     nodes = int(info.mip_node_count) if is_mip else None

@@ -5,9 +5,22 @@ import dataclasses
 import numpy as np
 import pytest
 
+from toy_problems import DEG, toy_problem
+
+from flightval.budget import Budget
 from flightval.heuristic import simulated_block_modes, solution_block_modes
 from flightval.options import SolverOptions
-from flightval.solve import FEASIBILITY_TOLERANCE, FixedBinaryLP, parse_highs_log, polish, solve, write_highs_start
+from flightval.solve import (
+    FEASIBILITY_TOLERANCE,
+    POLISH_SHARE,
+    ROOT_CALLBACK_WORK,
+    FixedBinaryLP,
+    _RootLimit,
+    parse_highs_log,
+    polish,
+    solve,
+    write_highs_start,
+)
 from flightval.transcription import transcribe
 
 OPTIONS = SolverOptions(time_limit_s=60, mip_gap=1e-9)
@@ -212,3 +225,33 @@ def test_a_solve_shorter_than_the_setup_returns_the_start_without_branch_and_bou
     assert result.status == "time_limit" and result.has_solution and result.dual_bound is None
     assert np.array_equal(result.z, start.z) and result.objective == pytest.approx(start.objective, rel=1e-12)
     assert result.message.startswith("no branch and bound")
+
+
+def _root_limited(tr, work_limit, time_limit_s):
+    budget = Budget(time_limit_s, work_limit=work_limit)
+    return solve(tr, "highspy", SolverOptions(time_limit_s=time_limit_s, work_limit=work_limit), budget=budget), budget
+
+
+def test_counted_in_work_the_root_node_stops_at_its_callback_number_whatever_the_clock_allows():
+    # a root node that makes many callbacks before its first branching (90 and more on this toy)
+    tr = transcribe(toy_problem([("faulted", 2 * DEG), ("healthy", 20 * DEG)], samples=60, block=5), "mld-paper")
+    allowance_work = int((1.0 - POLISH_SHARE) * 20_000)
+    stopped = [_root_limited(tr, 20_000, time_limit_s) for time_limit_s in (60.0, 1e6)]
+    (first, first_budget), (other, other_budget) = stopped
+    limit = allowance_work // ROOT_CALLBACK_WORK
+    assert first.status == "work_limit" and first.message.startswith(f"work limit reached in the root node ({limit} ")
+    # a safety cap 16000 times longer changes nothing: the root stopped at the same callback, on the same bound
+    assert other.status == first.status and other.message == first.message
+    assert other.dual_bound == first.dual_bound and other.work == first.work
+    assert first.has_solution and np.array_equal(other.z, first.z)
+    assert first_budget.limit_hit == other_budget.limit_hit == "work" and first_budget.clock_stops == {}
+    # with more work the root goes further: its bound (of the minimized objective) is at least as tight
+    further, _ = _root_limited(tr, 200_000, 60.0)
+    assert further.dual_bound >= first.dual_bound - 1e-9
+
+
+def test_the_root_limit_counts_only_callbacks_before_the_first_branching():
+    root = _RootLimit(2)
+    assert [root.reached(0), root.reached(0), root.reached(5)] == [False, False, False]
+    assert root.reached(0) and root.stopped and root.callbacks == 3
+    assert not _RootLimit(None).reached(0)
