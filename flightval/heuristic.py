@@ -57,7 +57,11 @@ PATTERN_TIME_LIMIT_S = 10.0
 WARM_CAP_COLD_LPS = 10.0
 #: A warm pattern LP the cap stops having done fewer work units per second than the cold LP divided
 #: by this has lost its way (legitimate ones ran at 0.4 to 1.3 times the cold rate, idle or loaded;
-#: the lost one at 1/360): it is refuted, as it would be idle, and is not a limit the clock decided.
+#: the lost one at 1/360): it is refuted, as it would be idle, charged its whole allowance, and is not a
+#: limit the clock decided. This is a rate against the clock: HiGHS 1.16 offers no deterministic stop
+#: for it, since its dual simplex calls back on few warm LPs (on the reference's 2 s horizon 17 of 118,
+#: with ``simplex_callback_frequency`` 1), and none of the slow ones (350 to 1100 iterations in 10 s)
+#: called back at all; the iteration limit bounds their iterations, not their seconds.
 LOST_RATE_FACTOR = 10.0
 #: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
 #: to 1100 and a cold solve about 6300; a time cap instead (the cold solve's time) cut off, on a
@@ -365,7 +369,10 @@ class _PatternSearch:
                                           at_most_work=None if cold else WARM_ITERATION_LIMIT)
             result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work)
             lost = in_work and not cold and result.status == "time_limit" and self._lost_its_way(result)
-            self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" and not lost else None,
+            # a lost LP is charged its whole allowance, not the iterations it did before the clock cut it: where
+            # the cap fell would otherwise move every later grant (README, "Same inputs, same answer")
+            self.budget.charge(allowance.work if lost else result.work,
+                               stopped_by="time" if result.status == "time_limit" and not lost else None,
                                phase="pattern")
             if cold:
                 self.cold_lp_s, self.cold_lp_work = result.solve_time_s, result.work
@@ -382,7 +389,8 @@ class _PatternSearch:
     def _pattern_cap_s(self, in_seconds_s: float) -> float:
         """The clock cap of the next pattern's solve, s: counted in seconds ``in_seconds_s``; counted in work,
         none for the cold LP, then :data:`WARM_CAP_COLD_LPS` cold LPs, at least :data:`PATTERN_TIME_LIMIT_S`
-        (a sub-MILP's root node, like a lost LP, is bounded by nothing else)."""
+        (a lost LP is bounded by nothing else; a sub-MILP's root node is stopped at its callback number,
+        :data:`flightval.solve.ROOT_CALLBACK_WORK`, and the cap is only its safety)."""
         if not self.budget.in_work:
             return in_seconds_s
         return math.inf if self.cold_lp_s is None else max(PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS * self.cold_lp_s)

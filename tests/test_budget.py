@@ -1,5 +1,6 @@
 """A budget counted in work: shares of the work left, the clock as a cap, and which limit stopped a phase."""
 
+import dataclasses
 import math
 import random
 import types
@@ -184,3 +185,32 @@ def test_counted_in_work_a_pattern_lps_clock_cap_scales_with_the_cold_lps_time(f
             warm_cap_s = max(PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS * cold.solve_time_s)
             expected_s = [budget.limit_s] + [warm_cap_s] * len(warm)
         assert [cold_cap_s] + [cap_s for cap_s, _ in warm] == pytest.approx(expected_s, rel=1e-3)
+
+
+def test_a_pattern_lp_lost_when_the_clock_cut_it_costs_the_same_wherever_the_cut_fell(faulted, faulted_lp_optimum,
+                                                                                      monkeypatch):
+    solve_lp = flightval.solve.FixedBinaryLP.solve
+    found = []
+    for iterations_before_the_cut in (17, 230):
+        calls = []
+
+        def lost_third(lp, binaries, time_limit_s, iteration_limit=None, done=iterations_before_the_cut):
+            result = solve_lp(lp, binaries, time_limit_s, iteration_limit)
+            calls.append(iteration_limit)
+            if len(calls) != 3:
+                return result
+            # the dual simplex lost its way: the clock cap stopped it after some iterations, far slower than cold
+            return dataclasses.replace(result, status="time_limit", has_solution=False, z=None, objective=None,
+                                       solve_time_s=1e4, work=done)
+
+        monkeypatch.setattr(flightval.solve.FixedBinaryLP, "solve", lost_third)
+        budget = Budget(1e6, work_limit=20_000)
+        result = search(faulted, "mld-paper", SolverOptions(work_limit=20_000), budget, lp_optimum=faulted_lp_optimum)
+        assert len(calls) > 3 and calls[2] is not None  # the third LP was a warm one, with an iteration limit
+        found.append((result, budget))
+    (first, first_budget), (other, other_budget) = found
+    assert first.heuristic["pattern_lps_lost"] == other.heuristic["pattern_lps_lost"] == 1
+    assert first_budget.clock_stops == other_budget.clock_stops == {}  # refuted as idle: not the clock's decision
+    assert [g.work for g in first_budget.grants] == [g.work for g in other_budget.grants]
+    assert first_budget.work_spent() == other_budget.work_spent()
+    assert np.array_equal(first.solve.z, other.solve.z)
