@@ -217,8 +217,9 @@ _FLOWN_FINAL_KEYS = tuple(final_state_key(state, "nonlinear") for state in FINAL
 #: What ``optimize --json`` says of each formulation: ``psi_tf_*`` are the heading change whatever the objective,
 #: ``objective_*`` and ``dual_bound`` the objective's state in its unit (``objective_unit``) and sense.
 _OPTIMIZE_JSON_KEYS = ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "status", "solve_time_s", "gap",
-                       "dual_bound_deg", "limit_hit", "clock_stops", "work", "work_limit", "objective_state", "objective_sense",
-                       "objective_unit", "objective_value", "objective_simulated", "objective_nonlinear", "dual_bound",
+                       "dual_bound_deg", "limit_hit", "clock_stops", "work", "work_limit", "objective_state",
+                       "objective_sense", "objective_unit", "objective_value", "objective_simulated",
+                       "objective_nonlinear", "dual_bound",
                        *_FLOWN_FINAL_KEYS)
 #: What ``optimize --json`` adds per formulation when it was refined on the nonlinear aircraft.
 _REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "objective_refined",

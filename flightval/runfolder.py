@@ -73,8 +73,9 @@ cap: that answer is not reproducible) or null (every phase ended by itself),
 with ``"clock_stops"`` (which phases the clock stopped and how often, by the
 part of the budget each was drawn from, e.g. ``{"native search: pattern": 2,
 "branch and bound root": 1}``; empty where none), ``"work"`` (work units
-spent) and ``"work_limit"`` (null: the budget was counted in seconds). A branch and bound stopped by its work ends with status
-``"work_limit"``.
+spent) and ``"work_limit"`` (null: the budget was counted in seconds). A
+branch and bound stopped by its work (its nodes, or its root node's
+callbacks) ends with status ``"work_limit"``.
 
 **Interrupted runs.** Ctrl-C, SIGTERM or SIGHUP (:mod:`flightval.interrupt`)
 stops a run, which then still writes summary.json last, every file it lists

@@ -360,7 +360,8 @@ def case_task(task: dict) -> dict:
                            aircraft_dir=aircraft_dir, progress=False)
         optimized = time.perf_counter()
         numbers = {name: {key: r.summary()[key] for key in ("psi_tf_deg", "psi_tf_simulated_deg", "status", "gap",
-                                                            "solve_time_s", "dual_bound_deg", "limit_hit", "clock_stops", "work",
+                                                            "solve_time_s", "dual_bound_deg", "limit_hit",
+                                                            "clock_stops", "work",
                                                             *OBJECTIVE_KEYS[:-1])}
                    for name, r in run.results.items()}
         errors, commands = list(run.errors), {}

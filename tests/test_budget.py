@@ -194,7 +194,7 @@ def test_a_pattern_lp_lost_when_the_clock_cut_it_costs_the_same_wherever_the_cut
     for iterations_before_the_cut in (17, 230):
         calls = []
 
-        def lost_third(lp, binaries, time_limit_s, iteration_limit=None, done=iterations_before_the_cut):
+        def lost_third(lp, binaries, time_limit_s, iteration_limit=None, done=iterations_before_the_cut, calls=calls):
             result = solve_lp(lp, binaries, time_limit_s, iteration_limit)
             calls.append(iteration_limit)
             if len(calls) != 3:

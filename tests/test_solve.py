@@ -4,7 +4,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from toy_problems import DEG, toy_problem
 
 from flightval.budget import Budget
