@@ -23,6 +23,13 @@ does, in perturbed conditions:
   It moves mass, CG and inertia together, as real payload does; the CG
   shift is m·d/(M + m).
 
+A **discrete gust** (:class:`Gust`) is no draw's but the worst-case
+search's (:mod:`flightval.worst_case`): the standard 1-cosine gust, vertical
+and lateral, which :func:`flightval.validate.fly` applies sample by sample
+through JSBSim's ``atmosphere/gust-*-fps``; JSBSim adds them to the steady
+wind and the turbulence (``FGWinds``: total = wind + gust + cosine gust +
+turbulence), so a gust leaves both as they were.
+
 Every draw is reproducible: draw k of case c takes its values and its JSBSim
 seed from ``numpy.random.SeedSequence(seed, spawn_key=(c, k))``, so it does
 not depend on which worker flies it, or when.
@@ -39,7 +46,7 @@ import numpy as np
 from flightval.aircraft import PAYLOAD_KEY, AircraftSpec, Simulation
 from flightval.errors import FlightvalError
 from flightval.trim import TrimPoint, apply_trim
-from flightval.units import INCH_TO_M, MPS_TO_FPS, degrees, inches_from_m, lbs_from_kg
+from flightval.units import FPS_TO_MPS, INCH_TO_M, MPS_TO_FPS, degrees, inches_from_m, lbs_from_kg
 
 #: ``atmosphere/turb-type`` of JSBSim's Dryden model in its MIL-STD-1797A form.
 TURBULENCE_MILSPEC = 3
@@ -239,3 +246,54 @@ def mass_properties(sim: Simulation) -> dict[str, float]:
     """Mass (kg) and CG (m, structural frame: x aft, y right, z up) of ``sim`` now."""
     return {"mass_kg": sim.mass_kg(), **{f"cg_{axis}_m": sim.get(f"inertia/cg-{axis}-in") * INCH_TO_M
                                          for axis in "xyz"}}
+
+
+#: JSBSim's gust components, north-east-down, ft/s: added to the steady wind and the turbulence, kept until written.
+GUST_PROPERTIES = tuple(f"atmosphere/gust-{axis}-fps" for axis in ("north", "east", "down"))
+#: What a flight with a :class:`Gust` records at each sample besides its signals: the air's velocity JSBSim flew
+#: the sample's last frame in (steady wind, turbulence and gust together), north-east-down, SI.
+WIND_SIGNALS = {"wind_north": "m/s", "wind_east": "m/s", "wind_down": "m/s"}
+
+
+@dataclass(frozen=True)
+class Gust:
+    """The standard 1-cosine discrete gust, vertical and lateral, over a flight (SI).
+
+    Each component is ``amplitude / 2 * (1 - cos(2 pi (t - start_s) / duration_s))``
+    from ``start_s`` to ``start_s + duration_s`` and zero outside: its peak
+    (the amplitude) is in the middle. ``vertical_mps`` is positive up (it
+    raises the angle of attack); ``lateral_mps`` is horizontal, positive
+    towards the right of ``heading_rad`` (the trim's heading, fixed in
+    north-east axes while the aircraft turns). A gust of length L met at
+    airspeed V lasts L / V.
+    """
+
+    vertical_mps: float
+    lateral_mps: float
+    duration_s: float
+    start_s: float
+    heading_rad: float
+
+    #: the signals :meth:`sample` adds to each sample of a flight, with their SI units
+    signals = WIND_SIGNALS
+
+    def shape(self, time_s: float) -> float:
+        """The 1-cosine profile at ``time_s``: 0 outside the gust, 1 at its middle."""
+        phase = (time_s - self.start_s) / self.duration_s
+        return 0.5 * (1.0 - math.cos(2.0 * math.pi * phase)) if 0.0 <= phase <= 1.0 else 0.0
+
+    def velocity_ned_mps(self, time_s: float) -> tuple[float, float, float]:
+        """The gust at ``time_s`` in north-east-down axes, m/s."""
+        shape = self.shape(time_s)
+        lateral, up = self.lateral_mps * shape, self.vertical_mps * shape
+        return -lateral * math.sin(self.heading_rad), lateral * math.cos(self.heading_rad), -up
+
+    def apply(self, sim: Simulation, time_s: float) -> None:
+        """Set JSBSim's gust to its value at ``time_s``; zero too, since JSBSim keeps a gust until it is written."""
+        for prop, value_mps in zip(GUST_PROPERTIES, self.velocity_ned_mps(time_s)):
+            sim.set(prop, value_mps * MPS_TO_FPS)
+
+    def sample(self, sim: Simulation) -> dict[str, float]:
+        """:data:`WIND_SIGNALS` now: JSBSim's total wind (``atmosphere/total-wind-*-fps``), m/s."""
+        return {name: sim.get(f"atmosphere/total-wind-{name.removeprefix('wind_')}-fps") * FPS_TO_MPS
+                for name in WIND_SIGNALS}

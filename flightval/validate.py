@@ -35,6 +35,7 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -342,8 +343,40 @@ def signal_units(sim: Simulation, scenario: Scenario) -> dict[str, str]:
     return units
 
 
-def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
-    """The airframe and surface signals now; heading unwrapped from ``psi_before``."""
+class Disturbance(Protocol):
+    """What acts on a flight sample by sample besides its command, e.g. a gust
+    (:class:`flightval.perturbations.Gust`), and what it records of itself."""
+
+    #: name -> SI unit of the signals :meth:`sample` adds to every sample
+    signals: dict[str, str]
+
+    def apply(self, sim: Simulation, time_s: float) -> None:
+        """Set ``sim`` for the sample held around ``time_s`` (s from the flight's start)."""
+
+    def sample(self, sim: Simulation) -> dict[str, float]:
+        """Its signals now, SI."""
+
+
+class _NoDisturbance:
+    """A flight with nothing but its command: it sets and records nothing."""
+
+    signals: dict[str, str] = {}
+
+    def apply(self, sim: Simulation, time_s: float) -> None:
+        """Nothing to set."""
+
+    def sample(self, sim: Simulation) -> dict[str, float]:
+        """Nothing recorded."""
+        return {}
+
+
+#: :func:`fly`'s default: every flight without a disturbance sets no property more than before it had the hook.
+NO_DISTURBANCE = _NoDisturbance()
+
+
+def _sample(sim: Simulation, psi_before: float | None,
+            disturbance: Disturbance = NO_DISTURBANCE) -> dict[str, float]:
+    """The airframe and surface signals now, and the disturbance's; heading unwrapped from ``psi_before``."""
     body = sim.rigid_body()
     psi = body.psi_rad if psi_before is None else psi_before + math.remainder(body.psi_rad - psi_before,
                                                                                2.0 * math.pi)
@@ -359,11 +392,13 @@ def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
         values[f"{name}_position"] = fcs[position_state(name)]
         values[f"{name}_rate"] = fcs[rate_state(name)]
         values[f"{name}_cmd"] = sim.get(surface.prop("cmd-rad"))
+    values.update(disturbance.sample(sim))
     return values
 
 
 def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.ndarray,
-        envelope: Envelope = DEFAULT_ENVELOPE, save_states: bool = False) -> Replay:
+        envelope: Envelope = DEFAULT_ENVELOPE, save_states: bool = False,
+        disturbance: Disturbance = NO_DISTURBANCE) -> Replay:
     """Fly a command profile open loop in JSBSim from the trim, zero-order hold at the scenario's dt.
 
     Parameters
@@ -381,6 +416,10 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     save_states : bool
         Also keep JSBSim's full state at every sample (``Replay.saved_states``),
         what :func:`flightval.linearize.linearize_along` restores.
+    disturbance : Disturbance
+        Applied before each sample is flown, at the sample's middle (a
+        zero-order hold is closest to a continuous disturbance there); its
+        signals are recorded with the others. By default none (:data:`NO_DISTURBANCE`).
 
     Returns
     -------
@@ -394,21 +433,22 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     apply_trim(sim, start)
     frames = frames_per_sample(scenario, sim)
     (control,) = scenario.controls
-    rows = [_sample(sim, None)]
+    rows = [_sample(sim, None, disturbance)]
     saved = [sim.save_state()] if save_states else []
     diverged = None
     for k, command in enumerate(command_rad):
         if interrupt.requested():
             break
         sim.set_command(control, float(command))
+        disturbance.apply(sim, (k + 0.5) * scenario.dt_s)
         sim.step(frames)
-        rows.append(_sample(sim, rows[-1]["psi"]))
+        rows.append(_sample(sim, rows[-1]["psi"], disturbance))
         saved += [sim.save_state()] if save_states else []
         why = envelope.violation(rows[-1], start)
         if why is not None:
             diverged = f"at t = {(k + 1) * scenario.dt_s:.2f} s: {why}"
             break
-    units = signal_units(sim, scenario)
+    units = {**signal_units(sim, scenario), **disturbance.signals}
     signals = {"time": np.arange(len(rows)) * scenario.dt_s,
                # row k holds the command flown from sample k on; the last row repeats it
                f"{control}_cmd": np.asarray(command_rad, dtype=float)[np.minimum(np.arange(len(rows)),
