@@ -96,24 +96,44 @@ class MonteCarlo:
     turbulence: str
     ranges: dict[str, tuple[float, float]]
 
-    def draw(self, case_index: int, draw_index: int) -> Perturbation:
-        """The conditions of draw ``draw_index`` of case ``case_index``: a pure function of (seed, case, draw)."""
+    def unit_coordinates(self, case_index: int, draw_index: int) -> tuple[int, np.ndarray]:
+        """(JSBSim seed, one uniform number in [0, 1) per name of :data:`RANGES`) of draw ``draw_index`` of case
+        ``case_index``: a pure function of (seed, case, draw)."""
         sequence = np.random.SeedSequence(self.seed, spawn_key=(case_index, draw_index))
         jsbsim_sequence, value_sequence = sequence.spawn(2)
-        rng = np.random.default_rng(value_sequence)
         # every range is drawn, perturbed or not, so a draw's values never depend on which others are
-        values = {name: float(rng.uniform(*self.ranges[name])) for name in RANGES}
-        return Perturbation(
-            jsbsim_seed=int(jsbsim_sequence.generate_state(1)[0]) & _SEED_MASK,
-            turbulence=self.turbulence,
-            wind_north_mps=values["wind_north_mps"], wind_east_mps=values["wind_east_mps"],
-            payload_mass_kg=values["payload_mass_kg"],
-            payload_offset_m=(values["payload_x_m"], values["payload_y_m"], values["payload_z_m"]))
+        units = np.random.default_rng(value_sequence).random(len(RANGES))
+        return int(jsbsim_sequence.generate_state(1)[0]) & _SEED_MASK, units
+
+    def draw(self, case_index: int, draw_index: int) -> Perturbation:
+        """The conditions of draw ``draw_index`` of case ``case_index``: its :meth:`unit_coordinates` in the
+        ranges."""
+        jsbsim_seed, units = self.unit_coordinates(case_index, draw_index)
+        return perturbation_at(self.ranges, dict(zip(RANGES, units)), jsbsim_seed, self.turbulence)
 
     def to_dict(self) -> dict:
         """The ``[monte_carlo]`` table as used."""
         return {"draws": self.draws, "seed": self.seed, "turbulence": self.turbulence,
                 **{name: list(self.ranges[name]) for name in RANGES}}
+
+
+def from_unit(bounds: tuple[float, float], unit: float) -> float:
+    """The point ``unit`` (0 to 1) of ``bounds`` (lower, upper): numpy's uniform's own arithmetic, so a number
+    numpy drew in [0, 1) is the value its ``uniform`` would have drawn in the bounds, to the last bit."""
+    lower, upper = bounds
+    return float(lower + (upper - lower) * unit)
+
+
+def perturbation_at(ranges: dict[str, tuple[float, float]], units: dict[str, float], jsbsim_seed: int,
+                    turbulence: str) -> Perturbation:
+    """The conditions at ``units`` (name of :data:`RANGES` -> 0 to 1, :func:`from_unit`) of ``ranges`` (SI), with
+    the turbulence ``turbulence`` seeded by ``jsbsim_seed``."""
+    values = {name: from_unit(ranges[name], units[name]) for name in RANGES}
+    return Perturbation(
+        jsbsim_seed=jsbsim_seed, turbulence=turbulence,
+        wind_north_mps=values["wind_north_mps"], wind_east_mps=values["wind_east_mps"],
+        payload_mass_kg=values["payload_mass_kg"],
+        payload_offset_m=(values["payload_x_m"], values["payload_y_m"], values["payload_z_m"]))
 
 
 def monte_carlo_from_dict(data: dict, where: str) -> MonteCarlo:

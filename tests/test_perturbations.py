@@ -9,7 +9,7 @@ import pytest
 
 from flightval.aircraft import Simulation, load_spec
 from flightval.errors import FlightvalError
-from flightval.perturbations import Perturbation, monte_carlo_from_dict, payload_index, perturb
+from flightval.perturbations import RANGES, Perturbation, from_unit, monte_carlo_from_dict, payload_index, perturb
 from flightval.scenario import load_scenario
 from flightval.validate import fly
 
@@ -120,3 +120,20 @@ def test_bad_monte_carlo_tables_are_one_line(table, says):
     with pytest.raises(FlightvalError, match=re.escape(says)) as error:
         monte_carlo_from_dict(table, "sweep s.toml")
     assert "\n" not in str(error.value) and str(error.value).startswith("sweep s.toml: ")
+
+
+def test_a_draw_is_numpys_uniform_draw_and_the_point_of_its_unit_coordinates():
+    """What the worst-case search relies on to seed its population with draws: the unit coordinates of a draw
+    give back its values to the last bit, and they are those numpy's own uniform draws from the same stream."""
+    ranges = {"wind_north_mps": [-4.0, 4.0], "wind_east_mps": [-3.3, 7.1], "payload_mass_kg": [0.0, 200.0],
+              "payload_x_m": [-1.0, 1.0], "payload_y_m": [-0.5, 0.5]}
+    mc = monte_carlo_from_dict({"draws": 50, "seed": 11, **ranges}, "test")
+    for k in range(50):
+        sequence = np.random.SeedSequence(11, spawn_key=(3, k)).spawn(2)[1]
+        rng = np.random.default_rng(sequence)
+        drawn = [float(rng.uniform(*mc.ranges[name])) for name in RANGES]
+        values = mc.draw(3, k).to_dict()
+        assert [values[name] for name in RANGES] == drawn
+        seed, units = mc.unit_coordinates(3, k)
+        assert seed == values["jsbsim_seed"] and np.all((units >= 0.0) & (units < 1.0))
+        assert [from_unit(mc.ranges[name], u) for name, u in zip(RANGES, units)] == drawn
