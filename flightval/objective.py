@@ -12,14 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from flightval.linearize import LATERAL_STATES, RIGID_BODY_UNITS
-from flightval.units import file_unit
+from flightval.units import displayed_unit, file_unit
 
 SENSES = ("minimize", "maximize")
 #: States the objective may name: the lateral problem's rigid-body states (the model has no others).
 OBJECTIVE_STATES = LATERAL_STATES
-
-#: How a unit suffix reads in a table's header or a figure's axis.
-_DISPLAYED_UNITS = {"deg": "deg", "deg_s": "deg/s"}
 
 
 @dataclass(frozen=True)
@@ -51,7 +48,7 @@ class Objective:
     @property
     def displayed_unit(self) -> str:
         """:attr:`unit` as a table, a progress line or a figure's axis writes it: ``"deg"`` or ``"deg/s"``."""
-        return _DISPLAYED_UNITS.get(self.unit, self.unit)
+        return displayed_unit(self.unit)
 
     @property
     def label(self) -> str:

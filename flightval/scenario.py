@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from flightval import __version__
+from flightval.criteria import Criterion, criteria_from_table, criteria_to_table
 from flightval.errors import FlightvalError
 from flightval.formulations import CONSTRAINT_SATURATION, LOGIC_SATURATION, SATURATIONS
 from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
@@ -70,6 +71,8 @@ TRIM = "trim"
 
 _TOP_KEYS = ("name", "description", "aircraft", "flight_condition", "horizon", "controls",
              "fixed_commands", "terminal", "objective", "actuators", "solver")
+#: The optional tables: refinement on the nonlinear aircraft and the clearance criteria.
+_OPTIONAL_TOP_KEYS = ("refine", "criteria")
 _FLIGHT_CONDITION_KEYS = ("altitude_m", "airspeed_mps")
 _HORIZON_KEYS = ("final_time_s", "samples", "binary_block_samples", "discretization")
 _CONTROL_KEYS = ("limit_deg",)
@@ -198,7 +201,9 @@ class Scenario:
 
     ``terminal`` maps a state name (see :data:`STATE_UNITS`) to its required
     final value in SI; ``controls`` and ``actuators`` map names to limits.
-    ``refine`` is the optional ``[refine]`` table (None without one).
+    ``refine`` is the optional ``[refine]`` table (None without one);
+    ``criteria`` the optional ``[criteria]`` table's clearance criteria
+    (:mod:`flightval.criteria`; empty without one), which every flight is judged by.
     ``source`` is the file it was read from (not part of equality).
     Build one with :func:`load_scenario`, :meth:`from_dict` or
     :meth:`with_overrides`, which validate it; not by hand.
@@ -216,6 +221,7 @@ class Scenario:
     actuators: dict[str, ActuatorLimits]
     solver: SolverOptions
     refine: RefineSettings | None = None  # the [refine] table; None: no refinement
+    criteria: tuple[Criterion, ...] = ()
     source: str | None = field(default=None, compare=False, repr=False)
 
     @property
@@ -280,6 +286,7 @@ class Scenario:
                 "iterations": self.refine.iterations,
                 **({} if self.refine.time_limit_s is None else {"time_limit_s": self.refine.time_limit_s}),
                 **({} if self.refine.work_limit is None else {"work_limit": self.refine.work_limit})}}),
+            **({"criteria": criteria_to_table(self.criteria)} if self.criteria else {}),
         }
 
     @classmethod
@@ -463,8 +470,9 @@ def _parse(data: dict, label: str) -> Scenario:
     try:
         if not isinstance(data, dict):
             raise Invalid(f"a scenario must be a table, got {describe(data)}")
-        required = {key: value for key, value in data.items() if key != "refine"}
-        return replace(_build(Table(required, "", _TOP_KEYS)), refine=_refine(data.get("refine")))
+        required = {key: value for key, value in data.items() if key not in _OPTIONAL_TOP_KEYS}
+        return replace(_build(Table(required, "", _TOP_KEYS)), refine=_refine(data.get("refine")),
+                       criteria=criteria_from_table(data["criteria"]) if "criteria" in data else ())
     except Invalid as issue:
         raise FlightvalError(f"scenario {label}: {issue}") from None
 

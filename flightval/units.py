@@ -49,6 +49,28 @@ def file_unit(si_unit: str) -> tuple[str, float]:
         raise ValueError(f"no file unit for SI unit '{si_unit}' (known: {', '.join(FILE_UNITS)})") from None
 
 
+#: How a file unit suffix reads in a table, a message or a figure's axis (a suffix not here reads as itself).
+_DISPLAYED_UNITS = {"deg_s": "deg/s", "mps": "m/s"}
+
+
+def displayed_unit(suffix: str) -> str:
+    """A file unit suffix as text shows it: ``"deg_s"`` -> ``"deg/s"``, ``"mps"`` -> ``"m/s"``, ``"deg"`` as it is."""
+    return _DISPLAYED_UNITS.get(suffix, suffix)
+
+
+def from_file_unit(value: float, si_unit: str) -> float:
+    """A value written in the file unit of ``si_unit`` (:data:`FILE_UNITS`), in SI: an angle by :func:`radians`."""
+    _, factor = file_unit(si_unit)
+    return radians(value) if factor == RAD_TO_DEG else value / factor
+
+
+def to_file_unit(value_si: float, si_unit: str) -> float:
+    """A value in SI, in the file unit of ``si_unit``; :func:`from_file_unit` of it is ``value_si`` exactly
+    (an angle by :func:`exact_degrees`)."""
+    _, factor = file_unit(si_unit)
+    return exact_degrees(value_si) if factor == RAD_TO_DEG else value_si * factor
+
+
 def degrees(value_rad):
     """An angle (rad) or angular rate (rad/s), a float or an array, in deg (or deg/s): ``math.degrees``'s value."""
     return value_rad * RAD_TO_DEG

@@ -456,3 +456,16 @@ def test_a_bad_work_limit_names_file_and_key(tmp_path, value, message):
     with pytest.raises(FlightvalError) as error:
         load_scenario(path)
     assert str(error.value).startswith(f"scenario {path}: ") and message in str(error.value)
+
+
+def test_a_criteria_table_in_a_file_is_read_and_a_bad_key_names_the_file(tmp_path):
+    good = write(tmp_path, REFERENCE_TEXT + "\n[criteria]\nphi_tf_abs_max_deg = 2.5\nairspeed_min_mps = 55.0\n")
+    scenario = load_scenario(good)
+    assert [(c.name, c.limit_si) for c in scenario.criteria] == [("phi_tf_abs_max", math.radians(2.5)),
+                                                                 ("airspeed_min", 55.0)]
+    assert load_scenario(write(tmp_path, scenario.to_toml(), "again.toml")) == scenario
+    bad = write(tmp_path, REFERENCE_TEXT + "\n[criteria]\nphi_tf_abs_max_rad = 0.04\n", "bad.toml")
+    with pytest.raises(FlightvalError) as error:
+        load_scenario(bad)
+    assert str(error.value) == (f"scenario {bad}: criteria.phi_tf_abs_max_rad: unit suffix '_rad' for phi_tf_abs; "
+                                "write phi_tf_abs_max_deg (phi_tf_abs is in deg)")
