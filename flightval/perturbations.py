@@ -74,6 +74,15 @@ class Perturbation:
     payload_mass_kg: float
     payload_offset_m: tuple[float, float, float]
 
+    @classmethod
+    def of(cls, values: dict[str, float], jsbsim_seed: int, turbulence: str) -> Perturbation:
+        """The conditions of ``values`` (each name of :data:`RANGES` -> its value, SI) in ``turbulence`` seeded by
+        ``jsbsim_seed``."""
+        return cls(jsbsim_seed=jsbsim_seed, turbulence=turbulence,
+                   wind_north_mps=values["wind_north_mps"], wind_east_mps=values["wind_east_mps"],
+                   payload_mass_kg=values["payload_mass_kg"],
+                   payload_offset_m=(values["payload_x_m"], values["payload_y_m"], values["payload_z_m"]))
+
     def to_dict(self) -> dict:
         """Plain data for a CSV row or JSON (SI, the unit in every key)."""
         x, y, z = self.payload_offset_m
@@ -128,12 +137,7 @@ def perturbation_at(ranges: dict[str, tuple[float, float]], units: dict[str, flo
                     turbulence: str) -> Perturbation:
     """The conditions at ``units`` (name of :data:`RANGES` -> 0 to 1, :func:`from_unit`) of ``ranges`` (SI), with
     the turbulence ``turbulence`` seeded by ``jsbsim_seed``."""
-    values = {name: from_unit(ranges[name], units[name]) for name in RANGES}
-    return Perturbation(
-        jsbsim_seed=jsbsim_seed, turbulence=turbulence,
-        wind_north_mps=values["wind_north_mps"], wind_east_mps=values["wind_east_mps"],
-        payload_mass_kg=values["payload_mass_kg"],
-        payload_offset_m=(values["payload_x_m"], values["payload_y_m"], values["payload_z_m"]))
+    return Perturbation.of({name: from_unit(ranges[name], units[name]) for name in RANGES}, jsbsim_seed, turbulence)
 
 
 def monte_carlo_from_dict(data: dict, where: str) -> MonteCarlo:
@@ -169,19 +173,25 @@ def monte_carlo_from_dict(data: dict, where: str) -> MonteCarlo:
     if turbulence not in TURBULENCE_INTENSITIES:
         raise FlightvalError(f"{where}: monte_carlo.turbulence must be one of {', '.join(TURBULENCE_INTENSITIES)}, "
                              f"got {turbulence!r}")
-    ranges = {}
-    for name in RANGES:
-        value = data.get(name, [0.0, 0.0])
-        if not (isinstance(value, list) and len(value) == 2
-                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
-                and value[0] <= value[1]):
-            raise FlightvalError(f"{where}: monte_carlo.{name} must be [lower, upper], two numbers with "
-                                 f"lower <= upper, got {value!r}")
-        ranges[name] = (float(value[0]), float(value[1]))
-    if ranges["payload_mass_kg"][0] < 0.0:
-        raise FlightvalError(f"{where}: monte_carlo.payload_mass_kg must not be negative (a payload adds mass), "
-                             f"got {list(ranges['payload_mass_kg'])}")
+    ranges = {name: range_from(data.get(name, [0.0, 0.0]), f"monte_carlo.{name}", where) for name in RANGES}
     return MonteCarlo(draws, seed, turbulence, ranges)
+
+
+def range_from(value, key: str, where: str) -> tuple[float, float]:
+    """A ``[lower, upper]`` of a table (``key`` its dotted name, ``where`` the file), as floats.
+
+    Raises
+    ------
+    FlightvalError
+        Not two finite numbers with lower <= upper, or a negative payload mass.
+    """
+    if not (isinstance(value, list) and len(value) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+            and value[0] <= value[1]):
+        raise FlightvalError(f"{where}: {key} must be [lower, upper], two numbers with lower <= upper, got {value!r}")
+    if key.endswith("payload_mass_kg") and value[0] < 0.0:
+        raise FlightvalError(f"{where}: {key} must not be negative (a payload adds mass), got {value}")
+    return float(value[0]), float(value[1])
 
 
 def payload_index(spec: AircraftSpec) -> int:

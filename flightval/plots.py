@@ -240,3 +240,48 @@ def refine_figures(refinements: dict) -> dict[str, Figure]:
         ax.legend(loc="best", fontsize=7)
     heading.xaxis.get_major_locator().set_params(integer=True)
     return {"convergence": fig}
+
+
+#: The worst-case figure's panels: (signal, axis label, factor from SI); the heading is drawn as its change.
+_WORST_CASE = (("psi", "heading change Ψ (deg)", RAD_TO_DEG), ("phi", "roll angle Φ (deg)", RAD_TO_DEG),
+               ("beta", "sideslip β (deg)", RAD_TO_DEG), ("alpha", "angle of attack α (deg)", RAD_TO_DEG),
+               ("nz", "normal load factor nz (g)", 1.0))
+_WINDS = (("wind_north", "north"), ("wind_east", "east"), ("wind_down", "down"))
+
+
+def worst_case_figures(worst, nominal, scenario: Scenario, trim: TrimPoint, title: str) -> dict[str, Figure]:
+    """The worst case's flight against the same command flown in still air: attitude, α, nz and the wind.
+
+    Parameters
+    ----------
+    worst, nominal : TimeHistory
+        The worst case's flight (with the wind it flew in, ``wind_*``, m/s
+        north-east-down) and the case's own replay (None when it has none).
+    scenario, trim : Scenario, TrimPoint
+        The case's; the trim's heading is the zero of the heading change.
+    title : str
+        What the worst case is (the quantity's value and the parameters).
+
+    Returns
+    -------
+    dict
+        ``flight``: one panel per signal of :data:`_WORST_CASE` and the wind.
+    """
+    fig = Figure(figsize=(7, 1.8 * (len(_WORST_CASE) + 1)), layout="constrained")
+    axes = fig.subplots(len(_WORST_CASE) + 1, 1, sharex=True)
+    fig.suptitle(f"{caption(scenario, trim)}\n{title}", fontsize=8)
+    flights = [(worst, "worst case, JSBSim", {"color": "C3", "lw": 1.4})]
+    flights += [(nominal, "still air, JSBSim", {"color": "0.4", "lw": 1.0, "ls": "--"})] if nominal is not None else []
+    for history, text, line in flights:
+        for ax, (signal, _, factor) in zip(axes, _WORST_CASE):
+            values = trim.heading_change_rad(history[signal]) if signal == "psi" else history[signal]
+            ax.plot(history["time"], values * factor, label=text, **line)
+    for (signal, direction), colour in zip(_WINDS, ("C0", "C1", "C2")):
+        axes[-1].plot(worst["time"], worst[signal], color=colour, lw=1.2, label=direction)
+    axes[-1].legend(fontsize=7, loc="upper right")
+    for ax, text in zip(axes, [text for _, text, _ in _WORST_CASE] + ["wind flown (m/s)"]):
+        ax.set_ylabel(text, fontsize=8)
+        ax.grid(True, alpha=0.3)
+    _legend_below(fig, axes[0])
+    axes[-1].set_xlabel("time (s)")
+    return {"flight": fig}

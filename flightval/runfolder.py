@@ -144,6 +144,7 @@ FIGURES = {
     "refine": {"convergence": "refine_convergence"},
     "notebook": {"heading": "linear_vs_nonlinear_heading"},
     "sweep": {"envelope": "envelope", "monte_carlo": "monte_carlo"},
+    "worst_case": {"flight": "worst_case_flight"},
 }
 _FIGURE_FORMATS = (("png", 200), ("pdf", None))
 

@@ -41,7 +41,6 @@ import logging
 import os
 import re
 import shutil
-import socket
 import sys
 import tempfile
 import time
@@ -52,7 +51,6 @@ from pathlib import Path
 import numpy as np
 
 from flightval import interrupt
-from flightval.console import c_output_to
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.objective import Objective
@@ -61,7 +59,9 @@ from flightval.runfolder import (
     DEFAULT_RUNS_DIR,
     history_file,
     make_folder,
+    nonlinear_file,
     read_run,
+    read_time_history,
     versions,
     write_figures,
     write_json,
@@ -69,11 +69,22 @@ from flightval.runfolder import (
     write_text,
 )
 from flightval.scenario import Scenario, load_scenario
+from flightval.tasks import pack, quiet_worker, unpack, worker_name
+from flightval.trim import TrimPoint
 from flightval.units import RAD_TO_DEG, radians
+from flightval.worst_case import (
+    WorstCase,
+    read_result,
+    result_lines,
+    result_row,
+    search,
+    worst_case_from_dict,
+    write_result,
+)
 
 #: Where the shipped sweeps live; a bare name given to :func:`load_sweep` is looked up here.
 SHIPPED_SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
-SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "monte_carlo")
+SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "monte_carlo", "worst_case")
 #: HiGHS threads of every case: one per task, so that workers sharing a machine do not fight over its cores.
 CASE_THREADS = 1
 #: A failed task is submitted again this many times before it is reported.
@@ -102,6 +113,7 @@ class SweepSpec:
     solver: dict
     vary: dict[str, list]
     monte_carlo: MonteCarlo | None = None
+    worst_case: WorstCase | None = None
 
     def to_dict(self) -> dict:
         """The sweep as used, in its file's layout."""
@@ -109,6 +121,8 @@ class SweepSpec:
                 "formulations": list(self.formulations), "solver": dict(self.solver), "vary": dict(self.vary)}
         if self.monte_carlo is not None:
             data["monte_carlo"] = self.monte_carlo.to_dict()
+        if self.worst_case is not None:
+            data["worst_case"] = self.worst_case.to_dict()
         return data
 
     def to_toml(self) -> str:
@@ -162,17 +176,19 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
         formulations = tuple(expand(formulations))
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
-    monte_carlo = data.get("monte_carlo")
     try:
         base = load_scenario(scenario_ref)
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
+    monte_carlo = None if "monte_carlo" not in data else monte_carlo_from_dict(data["monte_carlo"], where)
+    worst_case = None if "worst_case" not in data else worst_case_from_dict(
+        data["worst_case"], monte_carlo, tuple(c.name for c in base.criteria), where)
     return SweepSpec(name=_string(data, "name", where, default=file.stem),
                      description=_string(data, "description", where, default=""),
                      source=str(file), scenario_ref=scenario_ref, base=base,
                      formulations=formulations, solver=_solver_overrides(data.get("solver", {}), where),
                      vary=_vary(data.get("vary", {}), where),
-                     monte_carlo=None if monte_carlo is None else monte_carlo_from_dict(monte_carlo, where))
+                     monte_carlo=monte_carlo, worst_case=worst_case)
 
 
 def _string(data: dict, key: str, where: str, default: str | None = None) -> str:
@@ -295,33 +311,6 @@ def _check_path(data: dict, key: str, where: str) -> None:
 
 # --- tasks (run on the workers) ------------------------------------------------
 
-def _pack(folder: Path) -> dict[str, bytes]:
-    """Every file under ``folder`` by its relative path (POSIX), as bytes."""
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def _unpack(files: dict[str, bytes], folder: Path) -> Path:
-    for relative, data in files.items():
-        path = folder / relative
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
-    return folder
-
-
-def _quiet_worker():
-    """Descriptors 1 and 2 to /dev/null for a task's ``with`` block: JSBSim and HiGHS print to them (HiGHS's
-    banner on 2).
-
-    A task's outcome travels back as its result or its exception, never as
-    text on a worker's console, which is the client's own on a local cluster.
-    """
-    return c_output_to("devnull", (1, 2))
-
-
-def _worker_name() -> str:
-    return f"{socket.gethostname()}:{os.getpid()}"
-
-
 def case_task(task: dict) -> dict:
     """Trim, linearize, optimize and replay one case in a temporary folder; return its files and numbers.
 
@@ -330,7 +319,7 @@ def case_task(task: dict) -> dict:
     task : dict
         ``scenario`` (the case's scenario, :meth:`Scenario.to_dict` layout),
         ``formulations`` (names), ``aircraft`` (the aircraft folder as
-        :func:`_pack` gives it, so a remote worker flies the client's
+        :func:`flightval.tasks.pack` gives it, so a remote worker flies the client's
         aircraft), ``label`` (for messages).
 
     Returns
@@ -354,8 +343,8 @@ def case_task(task: dict) -> dict:
     started = time.perf_counter()
     scenario = Scenario.from_dict(task["scenario"], source=task["label"])
     (control,) = scenario.controls
-    with tempfile.TemporaryDirectory(prefix="flightval-case-") as tmp, _quiet_worker():
-        aircraft_dir = _unpack(task["aircraft"], Path(tmp) / "aircraft")
+    with tempfile.TemporaryDirectory(prefix="flightval-case-") as tmp, quiet_worker():
+        aircraft_dir = unpack(task["aircraft"], Path(tmp) / "aircraft")
         run = run_optimize(scenario, list(task["formulations"]), out=Path(tmp) / "runs",
                            aircraft_dir=aircraft_dir, progress=False)
         optimized = time.perf_counter()
@@ -375,10 +364,10 @@ def case_task(task: dict) -> dict:
                                      else float(replay.signals["phi"][-1] * RAD_TO_DEG),
                                      replay="diverged" if replay.diverged else "ok")
                 commands[name] = (flown.linear[f"{control}_cmd"][:-1] * RAD_TO_DEG).tolist()
-        files = _pack(run.run_dir)
+        files = pack(run.run_dir)
     done = time.perf_counter()
     return {"files": files, "formulations": numbers, "errors": errors, "trim": run.trim.to_dict(),
-            "commands_deg": commands, "worker": _worker_name(),
+            "commands_deg": commands, "worker": worker_name(),
             "times": {"task_s": done - started, "optimize_s": optimized - started, "validate_s": done - optimized}}
 
 
@@ -410,8 +399,8 @@ def draw_task(task: dict) -> dict:
     trim = TrimPoint.from_dict(task["trim"])
     perturbation = monte_carlo_from_dict(task["monte_carlo"], task["label"]).draw(task["case"], task["draw"])
     flights = {}
-    with tempfile.TemporaryDirectory(prefix="flightval-draw-") as tmp, _quiet_worker():
-        spec = load_spec(scenario.aircraft, _unpack(task["aircraft"], Path(tmp) / "aircraft"))
+    with tempfile.TemporaryDirectory(prefix="flightval-draw-") as tmp, quiet_worker():
+        spec = load_spec(scenario.aircraft, unpack(task["aircraft"], Path(tmp) / "aircraft"))
         for name, command_deg in task["commands_deg"].items():
             sim = Simulation(spec)  # a fresh JSBSim per flight: it keeps turbulence states across flights
             start, mass = perturb(sim, trim, perturbation)
@@ -422,7 +411,7 @@ def draw_task(task: dict) -> dict:
                              **scenario.objective.summary_keys(),
                              "objective_nonlinear": scenario.objective.final_value(replay.signals) if ok else None,
                              "status": "ok" if ok else "diverged", "diverged": replay.diverged, **mass}
-    return {"perturbation": perturbation.to_dict(), "flights": flights, "worker": _worker_name(),
+    return {"perturbation": perturbation.to_dict(), "flights": flights, "worker": worker_name(),
             "times": {"task_s": time.perf_counter() - started}}
 
 
@@ -557,7 +546,7 @@ def write_case(folder: Path, case: Case, result: dict, attempts: int) -> dict:
     partial = case_dir.with_name(f".{case_dir.name}.partial")
     for stale in (partial, case_dir):  # an interrupted earlier write of this case
         shutil.rmtree(stale, ignore_errors=True)
-    _unpack(result["files"], partial)
+    unpack(result["files"], partial)
     os.replace(partial, case_dir)
     record = {"index": case.index, "folder": case.folder_name, "parameters": case.parameters, "status": "done",
               "error": None, "scenario": case.scenario.to_dict(), "formulations": result["formulations"],
@@ -596,6 +585,8 @@ class SweepRun:
     reused: list[int]
     tasks: list[dict] = field(default_factory=list)
     wall_time_s: float = 0.0
+    #: (case index, formulation) -> its worst case (:func:`flightval.worst_case.search`'s result, or a failure)
+    worst: dict[tuple[int, str], dict] = field(default_factory=dict)
 
     @property
     def failed(self) -> list[dict]:
@@ -689,14 +680,19 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike | None = None, workers: in
         raise FlightvalError(f"--workers must be at least 1, got {workers}")
     cases = expand_cases(spec)
     aircraft_spec = load_spec(spec.base.aircraft, aircraft_dir)
-    if spec.monte_carlo is not None and spec.monte_carlo.ranges["payload_mass_kg"][1] > 0.0:
+    if any(table is not None and table.ranges.get("payload_mass_kg", (0.0, 0.0))[1] > 0.0
+           for table in (spec.monte_carlo, spec.worst_case)):
         payload_index(aircraft_spec)  # refused here, in one line, rather than in every draw
     folder = prepare_sweep_dir(spec, out)
     aircraft_folder = aircraft_spec.directory
-    aircraft = {f"{aircraft_folder.name}/{name}": data for name, data in _pack(aircraft_folder).items()}
+    aircraft = {f"{aircraft_folder.name}/{name}": data for name, data in pack(aircraft_folder).items()}
     records = {c.index: r for c in cases if (r := read_case(folder, c)) is not None}
     draws = {c.index: d for c in cases if c.index in records and (d := read_draws(folder, c)) is not None}
     run = SweepRun(spec, folder, cases, records, draws, {}, reused=sorted(records))
+    for case, name in _worst_cases_to_search(run):
+        found = read_result(folder / "cases" / case.folder_name, name, _worst_case_tables(run, case))
+        if found is not None:
+            run.worst[(case.index, name)] = found
     if run.reused:
         _log(f"{len(run.reused)} of {len(cases)} cases read back from {folder / 'cases'} (done before)")
     if _nothing_left(run):
@@ -715,7 +711,8 @@ def _nothing_left(run: SweepRun) -> bool:
     """Whether every case was read back, with its Monte Carlo draws where it has any to fly."""
     mc = run.spec.monte_carlo
     return len(run.records) == len(run.cases) and all(
-        mc is None or index in run.draws or not record["commands_deg"] for index, record in run.records.items())
+        mc is None or index in run.draws or not record["commands_deg"] for index, record in run.records.items()
+    ) and not list(_worst_cases_to_search(run))
 
 
 def _compute(run: SweepRun, workers: int | None, scheduler: str | None, aircraft: dict) -> None:
@@ -729,6 +726,7 @@ def _compute(run: SweepRun, workers: int | None, scheduler: str | None, aircraft
         tasks = _Tasks(client)
         try:
             _schedule(run, tasks, aircraft)
+            _search_worst_cases(run, client, aircraft)
         except KeyboardInterrupt:
             tasks.cancel()
             done = sum(1 for r in run.records.values() if r["status"] == "done")
@@ -773,6 +771,49 @@ def _schedule(run: SweepRun, tasks: _Tasks, aircraft: dict) -> None:
             pending_draws[case_index][k] = result or {"error": error}
             if len(pending_draws[case_index]) == run.spec.monte_carlo.draws:
                 _draws_finished(run, by_index[case_index], pending_draws.pop(case_index))
+
+
+def _worst_cases_to_search(run: SweepRun):
+    """Yield (case, formulation) of every command of a done case whose worst case ``run`` lacks (none without a
+    ``[worst_case]`` table); with ``[monte_carlo]``, only once the case's draws are back, which start it."""
+    if run.spec.worst_case is None:
+        return
+    for case in run.cases:
+        record = run.records.get(case.index, {"status": "not run"})
+        if record["status"] != "done" or (run.spec.monte_carlo is not None and case.index not in run.draws):
+            continue
+        yield from ((case, name) for name in record["commands_deg"] if (case.index, name) not in run.worst)
+
+
+def _worst_case_tables(run: SweepRun, case: Case) -> dict:
+    """What a case's worst case answers: the sweep's ``worst_case`` and ``monte_carlo`` tables, its scenario
+    and trim."""
+    record = run.records[case.index]
+    return {"worst_case": run.spec.worst_case.to_dict(), "scenario": record["scenario"], "trim": record["trim"],
+            "monte_carlo": None if run.spec.monte_carlo is None else run.spec.monte_carlo.to_dict()}
+
+
+def _search_worst_cases(run: SweepRun, client, aircraft: dict) -> None:
+    """Search every command's worst case, one search after another: each flies a whole population at a time,
+    which is wider than the cluster; a search that fails is reported, the others go on."""
+    for case, name in list(_worst_cases_to_search(run)):
+        record, case_dir = run.records[case.index], run.folder / "cases" / case.folder_name
+        flight = {"scenario": record["scenario"], "trim": record["trim"], "command_deg": record["commands_deg"][name],
+                  "aircraft": aircraft, "label": f"of sweep {run.spec.source}, case {case.index}"}
+        try:
+            result, flown = search(client, run.spec.worst_case, run.spec.monte_carlo, case.index, name, flight,
+                                   run.draws.get(case.index, []), _log)
+        except Exception as error:  # noqa: BLE001 - a flight's exception, or a lost worker: reported, not raised
+            run.worst[(case.index, name)] = {"case": case.index, "formulation": name, "status": "failed",
+                                             "error": _one_line(error)}
+            _log(f"worst case, case {case.index}, {name}: failed: {_one_line(error)}")
+            continue
+        nominal = case_dir / nonlinear_file(name)
+        result = write_result(case_dir, _worst_case_tables(run, case), result, flown,
+                              read_time_history(nominal) if nominal.is_file() else None)
+        run.worst[(case.index, name)] = result
+        _log("\n".join(result_lines(result, case.scenario, TrimPoint.from_dict(record["trim"])))
+             .replace("  Worst case", "worst case", 1))
 
 
 def _case_finished(run: SweepRun, case: Case, result: dict | None, error: str | None, attempts: int) -> None:
@@ -921,6 +962,9 @@ def write_outputs(run: SweepRun) -> None:
                    for name, f in r["formulations"].items()}
         figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label, caption))
     written = write_figures(run.folder, "sweep", figures)
+    worst = [run.worst[key] for key in sorted(run.worst)]
+    if run.spec.worst_case is not None:
+        _write_csv(run.folder / "worst_case.csv", [result_row(result) for result in worst])
     write_json(run.folder / "summary.json", {
         "sweep_dir": str(run.folder), "sweep": run.spec.to_dict(),
         "versions": {**versions(), "dask": importlib.metadata.version("dask"),
@@ -933,6 +977,7 @@ def write_outputs(run: SweepRun) -> None:
         "draws_failed": [{"case": d["case"], "draw": d["draw"], "error": d["error"]} for d in run.failed
                          if "draw" in d],
         "monte_carlo": percentiles, "tasks": run.tasks,
+        **({} if run.spec.worst_case is None else {"worst_case": worst}),
         "figures": [p.name for p in written],
         "notes": {"psi": "psi_tf_*_deg: heading change at tf; JSBSim heading is clockwise positive, so a turn "
                          "to the left is negative",
@@ -995,6 +1040,10 @@ def format_table(run: SweepRun) -> list[str]:
                                                      f"p95 {_deg(row['phi_tf_p95_deg'])} deg")
         lines.append(f"  Monte Carlo case {row['case']}, {row['formulation']}: {row['flown']} of {row['draws']} draws "
                      f"flown, {_objective_spread(row, objective)}{bank}")
+    by_index = {case.index: case for case in run.cases}
+    for (index, _), result in sorted(run.worst.items()):
+        record = run.records[index]
+        lines += result_lines(result, by_index[index].scenario, TrimPoint.from_dict(record["trim"]))
     lines.append(f"  wrote {run.folder} (cases.csv, summary.json, figures, one run folder per case in cases/)")
     return lines
 
@@ -1013,4 +1062,7 @@ def errors_of(run: SweepRun) -> list[str]:
             f"case {d['case']} draw {d['draw']}: {d['error']}" for d in draws))
     for record in run.records.values():
         lines += [f"case {record['index']}: {message}" for message in record["errors"]]
+    for (index, name), result in sorted(run.worst.items()):
+        problems = [result["error"]] if result["status"] == "failed" else result["errors"]
+        lines += [f"case {index}, worst case of {name}: {message}" for message in problems]
     return lines

@@ -25,6 +25,8 @@ INCH_TO_M = FT_TO_M / 12.0
 #: m/s per ft/s, and ft/s per m/s: JSBSim's velocities and winds are in ft/s.
 FPS_TO_MPS = FT_TO_M
 MPS_TO_FPS = M_TO_FT
+#: Knots per m/s (a knot is 1852 m per hour, exactly): winds as a pilot reads them.
+MPS_TO_KT = 3600.0 / 1852.0
 #: Kilograms per pound (exact, the international avoirdupois pound): JSBSim's weights and fuel.
 LB_TO_KG = 0.45359237
 #: Kilograms per slug: JSBSim's mass.

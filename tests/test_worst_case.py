@@ -1,14 +1,22 @@
 """The worst-case search: the 1-cosine gust flown through JSBSim's wind, and differential evolution on Dask."""
 
+import csv
+import json
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from flightval.aircraft import Simulation
 from flightval.perturbations import Gust, Perturbation, perturb
-from flightval.scenario import load_scenario
+from flightval.runfolder import read_time_history
+from flightval.scenario import Scenario, load_scenario
+from flightval.trim import TrimPoint
 from flightval.validate import fly
+from flightval.worst_case import conditions
 
 #: 2 s of wings-level flight at the reference's 0.02 s samples: the gust tests' horizon.
 GUST_SCENARIO = load_scenario().with_overrides(final_time_s=2.0, samples=100)
@@ -70,3 +78,122 @@ def test_a_flight_without_a_disturbance_is_the_flight_it_was(spec, reference_tri
     assert set(nothing.signals) - set(calm.signals) == {"wind_north", "wind_east", "wind_down"}
     for name, values in calm.signals.items():
         np.testing.assert_array_equal(nothing.signals[name], values, err_msg=name)
+
+
+# --- the search ------------------------------------------------------------------
+
+#: A 1 s case of the reference (N = 50), three draws in moderate turbulence, and a small search over their wind
+#: and payload and a vertical and lateral gust: 7 dimensions, a population of 14, 3 populations (42 flights).
+SWEEP = """
+scenario = "{scenario}"
+formulations = ["constraints"]
+
+[solver]
+work_limit = 10000
+time_limit_s = 60.0
+
+[vary]
+"actuators.aileron_left.position_limit_deg" = [[-2.0, 2.0]]
+"horizon.final_time_s" = [1.0]
+"horizon.samples" = [50]
+
+[monte_carlo]
+draws = 3
+seed = 11
+turbulence = "moderate"
+wind_north_mps = [-4.0, 4.0]
+payload_mass_kg = [0.0, 200.0]
+payload_x_m = [-1.0, 1.0]
+
+[worst_case]
+seed = 3
+popsize = 2
+generations = 2
+gust_vertical_mps = [-5.0, 5.0]
+gust_lateral_mps = [0.0, 3.0]
+gust_length_m = [20.0, 100.0]
+gust_start_s = [0.0, 0.5]
+"""
+
+
+def sweep(*args):
+    return subprocess.run([sys.executable, "-m", "flightval", "sweep", *map(str, args)], capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def searched(tmp_path_factory):
+    """The sweep run twice into two folders: (folders, the runs' --json)."""
+    folder = tmp_path_factory.mktemp("worst")
+    path = folder / "worst.toml"
+    path.write_text(SWEEP.format(scenario="reference"))
+    runs = []
+    for k in range(2):
+        result = sweep(path, "--workers", 2, "--out", folder / f"out{k}")
+        assert result.returncode == 0, result.stderr
+        runs.append(result)
+    return [folder / "out0", folder / "out1"], runs
+
+
+def test_the_search_is_no_better_than_the_worst_draw_it_started_from(searched):
+    (out, _), (run, _) = searched
+    (result,) = json.loads((out / "summary.json").read_text())["worst_case"]
+    draws = [float(row["objective_nonlinear"]) for row in csv.DictReader((out / "draws.csv").open())]
+    assert len(draws) == 3 and result["errors"] == []
+    # psi(tf) minimized: the worst flight turns least to the left, the largest psi(tf)
+    assert result["worst_draw"]["value"] == max(draws)
+    assert result["value"] >= result["worst_draw"]["value"]
+    assert result["flights"] == {"draws": 3, "search": 42, "worst_case": 1, "total": 46}
+    assert (result["population"], result["generations"], result["seeded_draws"]) == (14, 2, 3)
+    assert result["dimensions"] == ["wind_north_mps", "payload_mass_kg", "payload_x_m", *GUST_DIMENSIONS]
+    # the wind of the worst draw's turbulence, which every flight of the search flies
+    (worst_draw,) = [row for row in csv.DictReader((out / "draws.csv").open())
+                     if float(row["objective_nonlinear"]) == max(draws)]
+    assert result["jsbsim_seed"] == int(worst_draw["jsbsim_seed"]) and result["turbulence"] == "moderate"
+    assert "Worst case, case 0, constraints: psi(tf) " in run.stdout
+    lines = run.stdout.splitlines()
+    (at,) = [k for k, line in enumerate(lines) if line.startswith("  Worst case")]
+    assert lines[at + 1].strip().startswith("wind N ") and "gust up " in lines[at + 1]
+
+
+GUST_DIMENSIONS = ["gust_vertical_mps", "gust_lateral_mps", "gust_length_m", "gust_start_s"]
+
+
+def test_the_worst_parameters_flown_again_give_the_reported_value_to_the_last_digit(searched, spec):
+    (out, _), _ = searched
+    (result,) = json.loads((out / "summary.json").read_text())["worst_case"]
+    case_dir = out / "cases" / os.listdir(out / "cases")[0]
+    record = json.loads((case_dir / "case.json").read_text())
+    scenario, trim = Scenario.from_dict(record["scenario"]), TrimPoint.from_dict(record["trim"])
+    perturbation, gust = conditions(result["parameters"], trim, result["turbulence"], result["jsbsim_seed"])
+    sim = Simulation(spec)
+    start, _ = perturb(sim, trim, perturbation)
+    replay = fly(sim, start, scenario, np.radians(record["commands_deg"]["constraints"]), disturbance=gust)
+    assert replay.diverged is None
+    assert scenario.objective.final_value(replay.signals) == result["value"]
+    # its files: the time history at full precision, the figure
+    history = read_time_history(case_dir / "worst_case-constraints" / "constraints_worst_case.csv")
+    for name in ("nz", "airspeed", "wind_down"):  # SI in the file: the very floats
+        np.testing.assert_array_equal(history[name], replay.signals[name], err_msg=name)
+    for name in ("psi", "phi"):  # degrees in the file: read back to radians within an ulp
+        np.testing.assert_allclose(history[name], replay.signals[name], rtol=4e-16, atol=0, err_msg=name)
+    assert (case_dir / "worst_case-constraints" / "worst_case_flight.png").stat().st_size > 20_000
+    assert result["display"]["wind_north_kt"] == pytest.approx(result["parameters"]["wind_north_mps"] * 1.943844)
+    assert result["display"]["gust_duration_s"] == pytest.approx(result["parameters"]["gust_length_m"] / 67.0)
+
+
+def test_the_same_seed_gives_the_same_worst_case(searched):
+    folders, _ = searched
+    first, second = (list(csv.DictReader((out / "worst_case.csv").open())) for out in folders)
+    for row in (*first, *second):
+        row.pop("wall_time_s")
+    assert first == second and len(first) == 1
+
+
+def test_a_rerun_reads_the_worst_case_back(searched):
+    (out, _), (first, _) = searched
+    path = out.parent / "worst.toml"
+    again = sweep(path, "--out", out)
+    assert again.returncode == 0, again.stderr
+    assert "nothing left to compute: no cluster started" in again.stderr
+    assert again.stdout.splitlines()[-5:] == first.stdout.splitlines()[-5:]
