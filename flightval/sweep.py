@@ -2,15 +2,18 @@
 
 A sweep file names a base scenario, a ``[vary]`` table of dotted scenario keys
 with lists of values (the cases are their product), ``[solver]`` overrides,
-the formulations and an optional ``[monte_carlo]`` table
-(:mod:`flightval.perturbations`). Every case is validated as a scenario
+the formulations, an optional ``[monte_carlo]`` table
+(:mod:`flightval.perturbations`) and an optional ``[worst_case]`` table
+(:mod:`flightval.worst_case`). Every case is validated as a scenario
 before anything is submitted.
 
 Each case is one task (:func:`case_task`): trim, linearize, optimize every
 formulation and replay in JSBSim, in a temporary folder on the worker, whose
 files come back as bytes with the case's numbers; the client writes them
 into the sweep folder. Each Monte Carlo draw is one task (:func:`draw_task`)
-flying the case's commands in perturbed conditions. Tasks are pure functions
+flying the case's commands in perturbed conditions. Once a case's draws are
+back, each of its commands has its worst case searched, one search after
+another, each population a batch of flight tasks. Tasks are pure functions
 of their inputs, with one HiGHS thread each. The engine is Dask
 (``dask.distributed``): a ``LocalCluster`` by default, or the scheduler at
 ``--scheduler``.
@@ -22,6 +25,9 @@ The sweep folder::
                               case.json (written last: the case is complete), monte_carlo.json
     cases.csv                 one row per case
     draws.csv, draws_percentiles.csv        Monte Carlo: one row per draw and formulation; percentiles
+    cases/NNN-<parameters>/worst_case-<formulation>/   with [worst_case]: the worst flight's CSV and figure,
+                              worst_case.json (written last)
+    worst_case.csv            with [worst_case]: one row per case and formulation
     envelope.png/.pdf, monte_carlo.png/.pdf figures (:mod:`flightval.sweep_plots`)
     summary.json              versions, engine, workers, wall time, per-task times, failures
 
@@ -689,10 +695,7 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike | None = None, workers: in
     records = {c.index: r for c in cases if (r := read_case(folder, c)) is not None}
     draws = {c.index: d for c in cases if c.index in records and (d := read_draws(folder, c)) is not None}
     run = SweepRun(spec, folder, cases, records, draws, {}, reused=sorted(records))
-    for case, name in _worst_cases_to_search(run):
-        found = read_result(folder / "cases" / case.folder_name, name, _worst_case_tables(run, case))
-        if found is not None:
-            run.worst[(case.index, name)] = found
+    _read_worst_cases(run)
     if run.reused:
         _log(f"{len(run.reused)} of {len(cases)} cases read back from {folder / 'cases'} (done before)")
     if _nothing_left(run):
@@ -783,6 +786,14 @@ def _worst_cases_to_search(run: SweepRun):
         if record["status"] != "done" or (run.spec.monte_carlo is not None and case.index not in run.draws):
             continue
         yield from ((case, name) for name in record["commands_deg"] if (case.index, name) not in run.worst)
+
+
+def _read_worst_cases(run: SweepRun) -> None:
+    """The worst cases a finished search wrote for the same tables, read back into ``run``."""
+    for case, name in list(_worst_cases_to_search(run)):
+        found = read_result(run.folder / "cases" / case.folder_name, name, _worst_case_tables(run, case))
+        if found is not None:
+            run.worst[(case.index, name)] = found
 
 
 def _worst_case_tables(run: SweepRun, case: Case) -> dict:

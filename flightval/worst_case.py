@@ -169,6 +169,7 @@ class SearchSpace:
 
     @property
     def dimensions(self) -> tuple[str, ...]:
+        """The names searched, in :attr:`bounds`' order: each one coordinate of a point."""
         return tuple(name for name, (lower, upper) in self.bounds.items() if lower < upper)
 
     def values(self, point) -> dict[str, float]:

@@ -107,6 +107,7 @@ def test_tiny_sweep_writes_each_case_as_its_run_folder_says(tiny):
     assert len({t["worker"] for t in tasks}) == 2  # one case on each worker, side by side
     assert all(0.0 < t["task_time_s"] <= t["wall_time_s"] for t in tasks)
     assert summary["engine"]["version"] == summary["versions"]["distributed"]
+    assert "worst_case" not in summary and not (out / "worst_case.csv").exists()  # no [worst_case], no search
     assert (out / "envelope.png").stat().st_size > 10_000 and (out / "sweep.toml").is_file()
 
 

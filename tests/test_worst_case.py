@@ -4,19 +4,22 @@ import csv
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from flightval.aircraft import Simulation
-from flightval.perturbations import Gust, Perturbation, perturb
+from flightval.aircraft import Simulation, load_spec
+from flightval.errors import FlightvalError
+from flightval.perturbations import RANGES, Gust, Perturbation, monte_carlo_from_dict, perturb
 from flightval.runfolder import read_time_history
 from flightval.scenario import Scenario, load_scenario
+from flightval.tasks import pack
 from flightval.trim import TrimPoint
 from flightval.validate import fly
-from flightval.worst_case import conditions
+from flightval.worst_case import SearchSpace, conditions, search, worst_case_from_dict
 
 #: 2 s of wings-level flight at the reference's 0.02 s samples: the gust tests' horizon.
 GUST_SCENARIO = load_scenario().with_overrides(final_time_s=2.0, samples=100)
@@ -197,3 +200,84 @@ def test_a_rerun_reads_the_worst_case_back(searched):
     assert again.returncode == 0, again.stderr
     assert "nothing left to compute: no cluster started" in again.stderr
     assert again.stdout.splitlines()[-5:] == first.stdout.splitlines()[-5:]
+
+
+MC = {"draws": 3, "seed": 1, "wind_north_mps": [-4.0, 4.0]}
+
+
+@pytest.mark.parametrize("table, says", [
+    ({"popsize": 2}, "worst_case.seed must be an integer of at least 0, got None"),
+    ({"seed": 1, "generations": -1}, "worst_case.generations must be an integer of at least 0"),
+    ({"seed": 1, "quantity": "phi_abs_max"}, 'worst_case.quantity must be "objective" or a criterion of the '
+                                             "scenario's [criteria] (it has none), got 'phi_abs_max'"),
+    ({"seed": 1, "wind_east_mps": [-3.0, 3.0]}, "worst_case.wind_east_mps: the search's wind and payload ranges "
+                                                "are [monte_carlo]'s"),
+    ({"seed": 1, "gust_vertical_mps": [1.0, 5.0], "gust_length_m": [20.0, 90.0], "gust_start_s": [0.0, 1.0]},
+     "worst_case.gust_vertical_mps must be [0, A], [-A, 0] or [-A, A], got [1.0, 5.0]"),
+    ({"seed": 1, "gust_vertical_mps": [-5.0, 5.0], "gust_start_s": [0.0, 1.0]},
+     "a gust needs gust_start_s and one of gust_length_m or gust_duration_s"),
+    ({"seed": 1, "gust_start_s": [0.0, 1.0]}, "worst_case.gust_start_s without a gust amplitude"),
+    ({"seed": 1, "gust": 3.0}, "unknown key 'worst_case.gust'"),
+])
+def test_bad_worst_case_tables_are_one_line(table, says):
+    with pytest.raises(FlightvalError, match=re.escape(says)) as error:
+        worst_case_from_dict(table, monte_carlo_from_dict(MC, "sweep s.toml"), (), "sweep s.toml")
+    assert "\n" not in str(error.value) and str(error.value).startswith("sweep s.toml: ")
+
+
+def test_without_monte_carlo_the_table_gives_the_box_and_with_nothing_to_vary_it_is_refused():
+    table = {"seed": 1, "payload_mass_kg": [0.0, 100.0], "wind_east_mps": [2.0, 2.0]}
+    worst_case = worst_case_from_dict(table, None, (), "s")
+    space = SearchSpace(worst_case.bounds(None))
+    assert space.dimensions == ("payload_mass_kg",)
+    assert space.values([0.25]) == {"wind_north_mps": 0.0, "wind_east_mps": 2.0, "payload_mass_kg": 25.0,
+                                    "payload_x_m": 0.0, "payload_y_m": 0.0, "payload_z_m": 0.0}
+    with pytest.raises(FlightvalError, match="nothing to search"):
+        worst_case_from_dict({"seed": 1, "wind_east_mps": [2.0, 2.0]}, None, (), "s")
+
+
+@pytest.mark.parametrize("amplitude", [[0.0, 4.0], [-4.0, 0.0], [-4.0, 4.0]])
+def test_a_draw_is_a_point_of_the_search_with_no_gust(amplitude):
+    mc = monte_carlo_from_dict({**MC, "payload_mass_kg": [0.0, 200.0]}, "s")
+    worst_case = worst_case_from_dict({"seed": 1, "gust_vertical_mps": amplitude, "gust_duration_s": [0.5, 2.0],
+                                       "gust_start_s": [1.0, 1.0]}, mc, (), "s")
+    space = SearchSpace(worst_case.bounds(mc))
+    assert space.dimensions == ("wind_north_mps", "payload_mass_kg", "gust_vertical_mps", "gust_duration_s")
+    _, units = mc.unit_coordinates(0, 2)
+    values = space.values(space.draw_point(dict(zip(RANGES, units))))
+    drawn = mc.draw(0, 2).to_dict()
+    assert {name: values[name] for name in RANGES} == {name: drawn[name] for name in RANGES}
+    assert values["gust_vertical_mps"] == 0.0 and values["gust_start_s"] == 1.0
+
+
+def test_a_criterions_margin_is_searched_least(searched, tmp_path):
+    """quantity = a criterion: the search minimizes its margin, on a LocalCluster of this process."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    (out, _), _ = searched
+    case_dir = out / "cases" / os.listdir(out / "cases")[0]
+    record = json.loads((case_dir / "case.json").read_text())
+    scenario = {**record["scenario"], "criteria": {"nz_max_g": 1.3}}
+    mc = monte_carlo_from_dict(MC | {"draws": 3, "seed": 11, "turbulence": "moderate",
+                                     "payload_mass_kg": [0.0, 200.0], "payload_x_m": [-1.0, 1.0]}, "test")
+    worst_case = worst_case_from_dict({"seed": 3, "popsize": 1, "generations": 1, "quantity": "nz_max",
+                                       "gust_vertical_mps": [0.0, 6.0], "gust_duration_s": [0.2, 1.0],
+                                       "gust_start_s": [0.0, 0.5]}, mc, ("nz_max",), "test")
+    aircraft_dir = load_spec("twin_turboprop").directory
+    flight = {"scenario": scenario, "trim": record["trim"], "command_deg": record["commands_deg"]["constraints"],
+              "aircraft": {f"{aircraft_dir.name}/{name}": data for name, data in pack(aircraft_dir).items()},
+              "label": "test"}
+    draws = json.loads((case_dir / "monte_carlo.json").read_text())["draws"]
+    lines = []
+    with dask.config.set({"temporary-directory": str(tmp_path)}), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None) as cluster, Client(cluster) as client:
+        result, flown = search(client, worst_case, mc, 0, "constraints", flight, draws, lines.append)
+    assert (result["quantity"], result["unit"], result["errors"]) == ("nz_max", "g", [])
+    assert result["value"] == max(flown["signals"]["nz"]) and result["margin"] == 1.3 - result["value"]
+    assert result["margin"] <= result["worst_draw"]["margin"]
+    assert result["passed"] is (result["margin"] >= 0.0)
+    # a gust of up to 6 m/s pushes nz above what the draws' turbulence gives
+    assert result["parameters"]["gust_vertical_mps"] > 0.0 and result["margin"] < result["worst_draw"]["margin"]
+    assert len(lines) == 2 and result["flights"]["search"] == 12  # 6 dimensions, 2 populations
