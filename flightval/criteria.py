@@ -142,10 +142,24 @@ class Criterion:
         shown = self.limit if value is None else value
         return f"{QUANTITIES[self.quantity].words} {self.symbol} {shown:.4g} {self.displayed_unit}"
 
+    def margin(self, value: float) -> float:
+        """How far ``value`` (in :attr:`unit`) is inside the limit, in :attr:`unit`: negative beyond it."""
+        return self.limit - value if self.bound == "max" else value - self.limit
+
+    @property
+    def larger_is_worse(self) -> bool:
+        """Whether a larger value is nearer the limit (a ``max`` bound)."""
+        return self.bound == "max"
+
+    def column(self, kind: str) -> str:
+        """A flight's column of this criterion: ``kind`` "value" or "margin" (``<name>_<kind>_<unit>``), or
+        "passed" (``<name>_passed``)."""
+        return f"{self.name}_passed" if kind == "passed" else f"{self.name}_{kind}_{self.unit}"
+
     def to_dict(self) -> dict:
         """What a summary says of the criterion (its limit in :attr:`unit`)."""
         return {"name": self.name, "key": self.key, "quantity": self.quantity, "bound": self.bound,
-                "limit": self.limit, "unit": self.unit, "words": self.words()}
+                "limit": self.limit, "unit": self.unit, "displayed_unit": self.displayed_unit, "words": self.words()}
 
 
 @dataclass(frozen=True)
@@ -187,9 +201,51 @@ def evaluate(criteria, signals: dict, trim: TrimPoint) -> dict[str, CriterionRes
         series = QUANTITIES[criterion.quantity].series(signals, trim)
         value_si = float(series.max() if criterion.bound == "max" else series.min())
         value = value_si * criterion.factor
-        margin = criterion.limit - value if criterion.bound == "max" else value - criterion.limit
+        margin = criterion.margin(value)
         results[criterion.name] = CriterionResult(value_si, value, margin, margin >= 0.0)
     return results
+
+
+#: A flight's column that says whether it passed every criterion.
+ALL_PASSED = "criteria_passed"
+
+
+def flight_columns(criteria, signals: dict | None, trim: TrimPoint) -> dict:
+    """Each criterion on one flight as flat columns, for a table row or JSON.
+
+    Parameters
+    ----------
+    criteria : sequence of Criterion
+    signals : dict or None
+        As :func:`evaluate` takes them; None for a flight that did not reach tf
+        (it left the envelope): every criterion fails, with no value or margin.
+    trim : TrimPoint
+        As :func:`evaluate` takes it.
+
+    Returns
+    -------
+    dict
+        Per criterion its value and margin in its unit and whether it passed
+        (:meth:`Criterion.column`), then :data:`ALL_PASSED`; empty without criteria.
+    """
+    results = evaluate(criteria, signals, trim) if signals is not None else {}
+    columns = {}
+    for criterion in criteria:
+        result = results.get(criterion.name)
+        columns[criterion.column("value")] = None if result is None else result.value
+        columns[criterion.column("margin")] = None if result is None else result.margin
+        columns[criterion.column("passed")] = result is not None and result.passed
+    if criteria:
+        columns[ALL_PASSED] = all(columns[criterion.column("passed")] for criterion in criteria)
+    return columns
+
+
+def tightest(criteria, columns: dict) -> Criterion | None:
+    """The criterion of a flight's ``columns`` (:func:`flight_columns`) nearest to failing, or furthest past it:
+    the smallest margin relative to its limit (margins in different units compare so); None with no margin."""
+    scored = [(columns[c.column("margin")] / (abs(c.limit) or 1.0), c) for c in criteria
+              if columns.get(c.column("margin")) is not None]
+    return min(scored, key=lambda pair: pair[0])[1] if scored else None
 
 
 # --- reading ---------------------------------------------------------------

@@ -38,6 +38,7 @@ import numpy as np
 
 from flightval.aircraft import PAYLOAD_KEY, AircraftSpec, Simulation
 from flightval.errors import FlightvalError
+from flightval.order_statistics import DEFAULT_CONFIDENCE, DEFAULT_COVERAGE, ToleranceBound, draws_needed, percent
 from flightval.trim import TrimPoint, apply_trim
 from flightval.units import INCH_TO_M, MPS_TO_FPS, degrees, inches_from_m, lbs_from_kg
 
@@ -81,13 +82,23 @@ class MonteCarlo:
     """How many draws, their seed, and the distribution of each draw's conditions.
 
     ``ranges`` maps each name of :data:`RANGES` to (lower, upper), SI; a
-    quantity not perturbed has (0, 0).
+    quantity not perturbed has (0, 0). ``coverage`` and ``confidence`` are the
+    statement the draws are to support (:mod:`flightval.order_statistics`), as
+    the table gave them (None: not given, :attr:`bound` takes 95 %/95 %).
     """
 
     draws: int
     seed: int
     turbulence: str
     ranges: dict[str, tuple[float, float]]
+    coverage: float | None = None
+    confidence: float | None = None
+
+    @property
+    def bound(self) -> ToleranceBound:
+        """What the draws say: the order statistic that bounds the ``coverage``-quantile with ``confidence``."""
+        return ToleranceBound.of(self.draws, DEFAULT_COVERAGE if self.coverage is None else self.coverage,
+                                 DEFAULT_CONFIDENCE if self.confidence is None else self.confidence)
 
     def draw(self, case_index: int, draw_index: int) -> Perturbation:
         """The conditions of draw ``draw_index`` of case ``case_index``: a pure function of (seed, case, draw)."""
@@ -105,17 +116,24 @@ class MonteCarlo:
 
     def to_dict(self) -> dict:
         """The ``[monte_carlo]`` table as used."""
+        # the statement only where the table gave one: an earlier sweep's folder reads back as the same sweep
+        stated = {key: value for key, value in (("coverage", self.coverage), ("confidence", self.confidence))
+                  if value is not None}
         return {"draws": self.draws, "seed": self.seed, "turbulence": self.turbulence,
-                **{name: list(self.ranges[name]) for name in RANGES}}
+                **{name: list(self.ranges[name]) for name in RANGES}, **stated}
 
 
 def monte_carlo_from_dict(data: dict, where: str) -> MonteCarlo:
-    """Validate a ``[monte_carlo]`` table: ``draws``, ``seed``, optional turbulence, wind and payload.
+    """Validate a ``[monte_carlo]`` table: ``draws`` or the statement they are for, ``seed``, optional turbulence,
+    wind and payload.
 
     Parameters
     ----------
     data : dict
-        The table: ``draws`` (at least 1), ``seed`` (an integer of at least 0),
+        The table: ``draws`` (at least 1) and/or ``coverage`` and ``confidence``
+        (fractions in (0, 1); left out, 0.95: without ``draws``, the draws are
+        the fewest that make the statement, :func:`flightval.order_statistics.draws_needed`),
+        ``seed`` (an integer of at least 0),
         ``turbulence`` (a key of :data:`TURBULENCE_INTENSITIES`, default
         ``"none"``) and any of :data:`RANGES` as ``[lower, upper]`` (a
         quantity left out is not perturbed).
@@ -129,11 +147,12 @@ def monte_carlo_from_dict(data: dict, where: str) -> MonteCarlo:
     """
     if not isinstance(data, dict):
         raise FlightvalError(f"{where}: [monte_carlo] must be a table")
-    known = ("draws", "seed", "turbulence", *RANGES)
+    known = ("draws", "coverage", "confidence", "seed", "turbulence", *RANGES)
     for key in data:
         if key not in known:
             raise FlightvalError(f"{where}: unknown key 'monte_carlo.{key}' (known: {', '.join(known)})")
-    draws, seed = (data.get(key) for key in ("draws", "seed"))
+    coverage, confidence = (_fraction(data, key, where) for key in ("coverage", "confidence"))
+    draws, seed = _draws(data, coverage, confidence, where), data.get("seed")
     for key, value, minimum in (("draws", draws, 1), ("seed", seed, 0)):
         if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
             raise FlightvalError(f"{where}: monte_carlo.{key} must be an integer of at least {minimum}, "
@@ -154,7 +173,40 @@ def monte_carlo_from_dict(data: dict, where: str) -> MonteCarlo:
     if ranges["payload_mass_kg"][0] < 0.0:
         raise FlightvalError(f"{where}: monte_carlo.payload_mass_kg must not be negative (a payload adds mass), "
                              f"got {list(ranges['payload_mass_kg'])}")
-    return MonteCarlo(draws, seed, turbulence, ranges)
+    return MonteCarlo(draws, seed, turbulence, ranges, coverage, confidence)
+
+
+def _fraction(data: dict, key: str, where: str) -> float | None:
+    """``coverage`` or ``confidence`` of the table: a fraction strictly between 0 and 1, or None if not given."""
+    value = data.get(key)
+    if value is None:
+        return None
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 < value < 1.0):
+        raise FlightvalError(f"{where}: monte_carlo.{key} must be a fraction between 0 and 1 (0.95 for 95 %), "
+                             f"got {value!r}")
+    return float(value)
+
+
+def _draws(data: dict, coverage: float | None, confidence: float | None, where: str):
+    """``draws`` as given (checked by the caller), or the fewest the statement asked needs; refused when
+    neither is given, or when the draws given are too few for the statement the table asks."""
+    if coverage is None and confidence is None:
+        if "draws" not in data:
+            raise FlightvalError(f"{where}: monte_carlo: give draws, or coverage and confidence (e.g. 0.95 and "
+                                 "0.95) for the fewest draws that state them")
+        return data["draws"]
+    coverage = DEFAULT_COVERAGE if coverage is None else coverage
+    confidence = DEFAULT_CONFIDENCE if confidence is None else confidence
+    try:
+        needed = draws_needed(coverage, confidence)
+    except ValueError as error:
+        raise FlightvalError(f"{where}: monte_carlo: {error}; ask for less") from None
+    draws = data.get("draws", needed)
+    if isinstance(draws, int) and not isinstance(draws, bool) and 1 <= draws < needed:
+        raise FlightvalError(f"{where}: monte_carlo.draws = {draws} is too few for {percent(coverage)} % of "
+                             f"flights with {percent(confidence)} % confidence: it needs at least {needed} "
+                             "(leave draws out for exactly that many)")
+    return draws
 
 
 def payload_index(spec: AircraftSpec) -> int:

@@ -143,7 +143,7 @@ FIGURES = {
     "validate": {"attitude": "validation_attitude", "actuators": "validation_actuators", "flight": "validation_flight"},
     "refine": {"convergence": "refine_convergence"},
     "notebook": {"heading": "linear_vs_nonlinear_heading"},
-    "sweep": {"envelope": "envelope", "monte_carlo": "monte_carlo"},
+    "sweep": {"envelope": "envelope", "monte_carlo": "monte_carlo", "criteria_map": "criteria_map"},
 }
 _FIGURE_FORMATS = (("png", 200), ("pdf", None))
 

@@ -22,7 +22,8 @@ The sweep folder::
                               case.json (written last: the case is complete), monte_carlo.json
     cases.csv                 one row per case
     draws.csv, draws_percentiles.csv        Monte Carlo: one row per draw and formulation; percentiles
-    envelope.png/.pdf, monte_carlo.png/.pdf figures (:mod:`flightval.sweep_plots`)
+    envelope.png/.pdf, monte_carlo.png/.pdf figures (:mod:`flightval.sweep_plots`), and
+    criteria_map.png/.pdf                   with a [criteria] table: which cases pass
     summary.json              versions, engine, workers, wall time, per-task times, failures
 
 A sweep resumes: a case with its ``case.json`` is read back, not computed
@@ -46,13 +47,15 @@ import sys
 import tempfile
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from flightval import interrupt
+from flightval.clearance import criteria_summary, statements, summary_line
 from flightval.console import c_output_to
+from flightval.criteria import ALL_PASSED, Criterion, criteria_from_table, flight_columns
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.objective import Objective
@@ -69,11 +72,12 @@ from flightval.runfolder import (
     write_text,
 )
 from flightval.scenario import Scenario, load_scenario
-from flightval.units import RAD_TO_DEG, radians
+from flightval.toml_table import Invalid
+from flightval.units import RAD_TO_DEG, degrees, radians
 
 #: Where the shipped sweeps live; a bare name given to :func:`load_sweep` is looked up here.
 SHIPPED_SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
-SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "monte_carlo")
+SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "criteria", "monte_carlo")
 #: HiGHS threads of every case: one per task, so that workers sharing a machine do not fight over its cores.
 CASE_THREADS = 1
 #: A failed task is submitted again this many times before it is reported.
@@ -91,7 +95,11 @@ class SweepInterrupted(Exception):
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A sweep file, validated: base scenario, formulations, solver overrides, grid, Monte Carlo."""
+    """A sweep file, validated: base scenario, formulations, solver overrides, grid, criteria, Monte Carlo.
+
+    ``criteria`` is the sweep's ``[criteria]`` table as the file gives it (:mod:`flightval.criteria`): every
+    case's scenario takes the base scenario's criteria with these added (a key of both: the sweep's value).
+    """
 
     name: str
     description: str
@@ -102,11 +110,14 @@ class SweepSpec:
     solver: dict
     vary: dict[str, list]
     monte_carlo: MonteCarlo | None = None
+    criteria: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The sweep as used, in its file's layout."""
         data = {"name": self.name, "description": self.description, "scenario": self.scenario_ref,
                 "formulations": list(self.formulations), "solver": dict(self.solver), "vary": dict(self.vary)}
+        if self.criteria:  # only where given: an earlier sweep's folder reads back as the same sweep
+            data["criteria"] = dict(self.criteria)
         if self.monte_carlo is not None:
             data["monte_carlo"] = self.monte_carlo.to_dict()
         return data
@@ -162,16 +173,19 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
         formulations = tuple(expand(formulations))
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
-    monte_carlo = data.get("monte_carlo")
+    monte_carlo, criteria = data.get("monte_carlo"), data.get("criteria", {})
     try:
         base = load_scenario(scenario_ref)
+        criteria_from_table(criteria)  # checked here, then again in each case's scenario
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
+    except Invalid as issue:
+        raise FlightvalError(f"{where}: {issue}") from None
     return SweepSpec(name=_string(data, "name", where, default=file.stem),
                      description=_string(data, "description", where, default=""),
                      source=str(file), scenario_ref=scenario_ref, base=base,
                      formulations=formulations, solver=_solver_overrides(data.get("solver", {}), where),
-                     vary=_vary(data.get("vary", {}), where),
+                     vary=_vary(data.get("vary", {}), where), criteria=dict(criteria),
                      monte_carlo=None if monte_carlo is None else monte_carlo_from_dict(monte_carlo, where))
 
 
@@ -253,6 +267,8 @@ def expand_cases(spec: SweepSpec) -> list[Case]:
         index and the key.
     """
     base = spec.base.to_dict()
+    if spec.criteria:
+        base["criteria"] = {**base.get("criteria", {}), **spec.criteria}
     where = f"sweep {spec.source}"
     for key in spec.solver:
         if key not in base["solver"]:
@@ -369,11 +385,7 @@ def case_task(task: dict) -> dict:
             errors += validation.errors
             for name, flown in validation.results.items():
                 replay = flown.replay
-                numbers[name].update(psi_tf_nonlinear_deg=flown.psi_tf_nonlinear_deg,
-                                     objective_nonlinear=flown.objective_nonlinear(scenario.objective),
-                                     phi_tf_nonlinear_deg=None if replay.diverged
-                                     else float(replay.signals["phi"][-1] * RAD_TO_DEG),
-                                     replay="diverged" if replay.diverged else "ok")
+                numbers[name].update(flight_numbers(scenario, replay), replay="diverged" if replay.diverged else "ok")
                 commands[name] = (flown.linear[f"{control}_cmd"][:-1] * RAD_TO_DEG).tolist()
         files = _pack(run.run_dir)
     done = time.perf_counter()
@@ -416,14 +428,35 @@ def draw_task(task: dict) -> dict:
             sim = Simulation(spec)  # a fresh JSBSim per flight: it keeps turbulence states across flights
             start, mass = perturb(sim, trim, perturbation)
             replay = fly(sim, start, scenario, radians(np.asarray(command_deg, dtype=float)))
-            ok = replay.diverged is None
-            flights[name] = {"psi_tf_nonlinear_deg": float(replay.heading_change_rad[-1] * RAD_TO_DEG) if ok else None,
-                             "phi_tf_nonlinear_deg": float(replay.signals["phi"][-1] * RAD_TO_DEG) if ok else None,
-                             **scenario.objective.summary_keys(),
-                             "objective_nonlinear": scenario.objective.final_value(replay.signals) if ok else None,
-                             "status": "ok" if ok else "diverged", "diverged": replay.diverged, **mass}
+            flights[name] = {**scenario.objective.summary_keys(), **flight_numbers(scenario, replay),
+                             "status": "ok" if replay.diverged is None else "diverged", "diverged": replay.diverged,
+                             **mass}
     return {"perturbation": perturbation.to_dict(), "flights": flights, "worker": _worker_name(),
             "times": {"task_s": time.perf_counter() - started}}
+
+
+def flight_numbers(scenario: Scenario, replay) -> dict:
+    """What a sweep records of one flight in JSBSim, a case's nominal one or a draw's.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The case's: its objective and criteria.
+    replay : flightval.validate.Replay
+        The flight; its ``start`` is the reference of heading change and altitude lost.
+
+    Returns
+    -------
+    dict
+        ``psi_tf_nonlinear_deg`` and ``phi_tf_nonlinear_deg`` (deg), ``objective_nonlinear`` (in the objective's
+        unit), None where the flight did not reach tf, and each criterion's columns
+        (:func:`flightval.criteria.flight_columns`).
+    """
+    ok = replay.status == "ok"
+    return {"psi_tf_nonlinear_deg": float(degrees(replay.heading_change_rad[-1])) if ok else None,
+            "phi_tf_nonlinear_deg": float(degrees(replay.signals["phi"][-1])) if ok else None,
+            "objective_nonlinear": scenario.objective.final_value(replay.signals) if ok else None,
+            **flight_columns(scenario.criteria, replay.signals if ok else None, replay.start)}
 
 
 # --- the engine ----------------------------------------------------------------
@@ -804,7 +837,7 @@ def _draws_finished(run: SweepRun, case: Case, results: dict[int, dict]) -> None
         write_json(run.folder / "cases" / case.folder_name / MONTE_CARLO_FILE,
                    {"monte_carlo": run.spec.monte_carlo.to_dict(), "draws": draws})
     spread = ", ".join(f"{row['formulation']} {_objective_spread(row, case.scenario.objective)}"
-                       for row in draw_percentiles(case, draws))
+                       for row in draw_percentiles(case, draws, run.spec.monte_carlo))
     _log(f"case {case.index} Monte Carlo: {len(draws)} draws ({len(failed)} failed): flown {spread}")
 
 
@@ -824,10 +857,12 @@ SPREAD_QUANTITIES = (("psi_tf_nonlinear_deg", "psi_tf", "_deg"), ("phi_tf_nonlin
 DRAW_OBJECTIVE_KEYS = ("objective_state", "objective_sense", "objective_unit", "objective_nonlinear")
 
 
-def draw_percentiles(case: Case, draws: list[dict]) -> list[dict]:
+def draw_percentiles(case: Case, draws: list[dict], monte_carlo: MonteCarlo) -> list[dict]:
     """Per formulation, percentiles over the draws that flew of :data:`SPREAD_QUANTITIES` at tf: Ψ and Φ
     (``psi_tf_p<k>_deg``, ``phi_tf_p<k>_deg``), and the case's objective (``objective_p<k>``, in
-    ``objective_unit``, beside ``objective_state`` and ``objective_sense``); None where none flew."""
+    ``objective_unit``, beside ``objective_state`` and ``objective_sense``); None where none flew. Then the
+    statement ``monte_carlo`` asks for, on the objective and each criterion of the case, over the draws flown
+    and diverged (:func:`flightval.clearance.statements`)."""
     rows = []
     names = dict.fromkeys(name for d in draws for name in d.get("flights", {}))
     for name in names:
@@ -840,6 +875,8 @@ def draw_percentiles(case: Case, draws: list[dict]) -> list[dict]:
             values = np.array([f[flight_key] for f in flown])
             for p in PERCENTILES:
                 row[f"{prefix}_p{p}{suffix}"] = float(np.percentile(values, p)) if values.size else None
+        bound = replace(monte_carlo, draws=len(flights)).bound
+        row.update(statements(bound, case.scenario.objective, case.scenario.criteria, flights))
         rows.append(row)
     return rows
 
@@ -847,12 +884,34 @@ def draw_percentiles(case: Case, draws: list[dict]) -> list[dict]:
 def monte_carlo_percentiles(run: SweepRun) -> list[dict]:
     """:func:`draw_percentiles` of every case with draws, in case order."""
     cases = {case.index: case for case in run.cases}
-    return [row for i in sorted(run.draws) for row in draw_percentiles(cases[i], run.draws[i])]
+    return [row for i in sorted(run.draws) for row in draw_percentiles(cases[i], run.draws[i], run.spec.monte_carlo)]
+
+
+def sweep_criteria(run: SweepRun) -> list[Criterion]:
+    """Every criterion the cases ask, by name in the order the cases name them (the first case's limit where a
+    ``[vary]`` key changes it; each flight is judged by its own case's)."""
+    found = {}
+    for case in run.cases:
+        for criterion in case.scenario.criteria:
+            found.setdefault(criterion.name, criterion)
+    return list(found.values())
+
+
+def sweep_flights(run: SweepRun) -> list[tuple[dict, dict]]:
+    """Every flight of the sweep as (where, numbers): each case's nominal flight per formulation, then each
+    draw's; ``where`` holds ``case``, ``draw`` (None: nominal), ``formulation``."""
+    nominal = [({"case": i, "draw": None, "formulation": name}, numbers) for i, record in sorted(run.records.items())
+               for name, numbers in record["formulations"].items() if "replay" in numbers]
+    drawn = [({"case": i, "draw": d["draw"], "formulation": name}, flight) for i in sorted(run.draws)
+             for d in run.draws[i] for name, flight in d.get("flights", {}).items()]
+    return nominal + drawn
 
 
 def case_rows(run: SweepRun) -> list[dict]:
     """One row per case for cases.csv: index, folder, the varied values, status, per formulation the numbers."""
     rows = []
+    criteria = [key for c in sweep_criteria(run) for key in (c.column("value"), c.column("margin"), c.column("passed"))]
+    criteria += [ALL_PASSED] if criteria else []
     for case in run.cases:
         record = run.records.get(case.index, {"status": "not run", "error": None, "formulations": {}, "errors": []})
         row = {"case": case.index, "folder": f"cases/{case.folder_name}",
@@ -862,7 +921,7 @@ def case_rows(run: SweepRun) -> list[dict]:
             numbers = record["formulations"].get(name, {})
             for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg",
                         "status", "gap", "dual_bound_deg", "solve_time_s", "limit_hit", "work", "replay",
-                        *OBJECTIVE_KEYS):
+                        *OBJECTIVE_KEYS, *criteria):
                 row[f"{name}_{key}"] = numbers.get(key)
         row["task_time_s"] = record.get("task", {}).get("task_s")
         rows.append(row)
@@ -920,6 +979,9 @@ def write_outputs(run: SweepRun) -> None:
         nominal = {(i, name): f.get("objective_nonlinear") for i, r in run.records.items()
                    for name, f in r["formulations"].items()}
         figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label, caption))
+    criteria = sweep_criteria(run)
+    if criteria and done:
+        figures.update(sweep_plots.plot_criteria_map(done, keys, run.spec.formulations, criteria, caption))
     written = write_figures(run.folder, "sweep", figures)
     write_json(run.folder / "summary.json", {
         "sweep_dir": str(run.folder), "sweep": run.spec.to_dict(),
@@ -932,7 +994,7 @@ def write_outputs(run: SweepRun) -> None:
                                                    if "index" in r]},
         "draws_failed": [{"case": d["case"], "draw": d["draw"], "error": d["error"]} for d in run.failed
                          if "draw" in d],
-        "monte_carlo": percentiles, "tasks": run.tasks,
+        "monte_carlo": percentiles, "criteria": criteria_summary(criteria, sweep_flights(run)), "tasks": run.tasks,
         "figures": [p.name for p in written],
         "notes": {"psi": "psi_tf_*_deg: heading change at tf; JSBSim heading is clockwise positive, so a turn "
                          "to the left is negative",
@@ -940,6 +1002,11 @@ def write_outputs(run: SweepRun) -> None:
                                "and its state at tf, in objective_unit: objective_p<k> are the percentiles of "
                                "draws.csv's objective_nonlinear",
                   "threads": f"every case ran {CASE_THREADS} HiGHS thread",
+                  "criteria": "per criterion over every flight (each case's nominal flight per formulation, each "
+                              "draw's): margins in the criterion's unit, positive inside the limit; a flight that "
+                              "left the envelope fails every criterion, with no margin",
+                  "statements": "monte_carlo: the k-th worst of n draws bounds the coverage-quantile with the "
+                                "confidence stated (order statistics, non-parametric; README, \"Sweep\")",
                   "tasks": "task_time_s: on the worker; wall_time_s: from submission to the result on the client, "
                            "queueing behind other tasks included; attempts: 2 when the first one failed"}})
 
@@ -995,6 +1062,9 @@ def format_table(run: SweepRun) -> list[str]:
                                                      f"p95 {_deg(row['phi_tf_p95_deg'])} deg")
         lines.append(f"  Monte Carlo case {row['case']}, {row['formulation']}: {row['flown']} of {row['draws']} draws "
                      f"flown, {_objective_spread(row, objective)}{bank}")
+        lines += [f"    {row[key]}" for key in row if key.endswith("statement")]
+    criteria = criteria_summary(sweep_criteria(run), sweep_flights(run))
+    lines += ["  criteria over every flight:"] * bool(criteria) + [f"    {summary_line(entry)}" for entry in criteria]
     lines.append(f"  wrote {run.folder} (cases.csv, summary.json, figures, one run folder per case in cases/)")
     return lines
 

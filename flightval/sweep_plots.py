@@ -1,4 +1,5 @@
-"""Figures of a sweep: the envelope of the objective over the grid, and the Monte Carlo spread of the flown objective.
+"""Figures of a sweep: the envelope of the objective over the grid, the Monte Carlo spread of the flown objective,
+and the map of which cases pass their clearance criteria.
 
 Drawn with matplotlib's object-oriented :class:`~matplotlib.figure.Figure`
 (no pyplot, no global state) and returned by name;
@@ -11,9 +12,11 @@ from __future__ import annotations
 import itertools
 import json
 
+import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from flightval.criteria import ALL_PASSED, tightest
 from flightval.formulations import formulation
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
@@ -135,9 +138,13 @@ def plot_monte_carlo(rows: list[dict], cases, nominal: dict, y_label: str, capti
         if not kept:
             continue
         color = formulation(name).color
-        ax.boxplot([d for _, d in kept], positions=[p for p, _ in kept], widths=0.9 * width, whis=(5, 95),
-                   patch_artist=True, boxprops={"facecolor": color, "alpha": 0.4}, medianprops={"color": color},
-                   flierprops={"markersize": 3})
+        # the box and whiskers drawn from the percentiles draws_percentiles.csv holds (matplotlib's own whiskers
+        # end on a draw, which with a few draws is the box's edge), and every draw as a dot: none is an outlier
+        ax.bxp([box_statistics(d) for _, d in kept], positions=[p for p, _ in kept], widths=0.9 * width,
+               patch_artist=True, showfliers=False, boxprops={"facecolor": color, "alpha": 0.4},
+               medianprops={"color": color})
+        for p, d in kept:
+            ax.plot([p] * len(d), d, ".", color=color, ms=4, label="_draws")
         ax.plot([], [], "s", color=color, alpha=0.6, label=name)
         crosses = [(p, nominal[i, name]) for p, i in zip(positions, indices) if nominal.get((i, name)) is not None]
         if crosses:
@@ -149,7 +156,87 @@ def plot_monte_carlo(rows: list[dict], cases, nominal: dict, y_label: str, capti
     ax.set_ylabel(f"{y_label}, flown in JSBSim")
     draws = max((row["draw"] for row in rows), default=-1) + 1
     fig.suptitle(caption, fontsize=9)
-    ax.set_title(f"Monte Carlo: {draws} draws per case (box 25-75 %, whiskers 5-95 %)", fontsize=9)
+    ax.set_title(f"Monte Carlo: {draws} draws per case, a dot each\nbox 25-75 %, whiskers 5-95 % (interpolated, as "
+                 "draws_percentiles.csv has them)", fontsize=9)
     ax.grid(True, alpha=0.3, axis="y")
     ax.legend(fontsize=8, loc="best")
     return {"monte_carlo": fig}
+
+
+def box_statistics(values) -> dict:
+    """A box of :meth:`~matplotlib.axes.Axes.bxp` from ``values``: median, quartiles and whiskers at their 5 and
+    95 % percentiles, interpolated (:func:`numpy.percentile`, as draws_percentiles.csv), no outliers."""
+    p5, q1, median, q3, p95 = np.percentile(np.asarray(values, dtype=float), (5, 25, 50, 75, 95))
+    return {"whislo": p5, "q1": q1, "med": median, "q3": q3, "whishi": p95, "fliers": []}
+
+
+#: Colour and marker of a case that passed every criterion, failed one, or was not flown to tf.
+_VERDICTS = {True: ("tab:green", "o", "passes every criterion"), False: ("tab:red", "X", "fails a criterion")}
+
+
+def _grid_positions(values: list) -> tuple[list[float], list[float] | None, list[str] | None]:
+    """Where each varied value sits on its axis: by :func:`axis_value`, or (not numbers) by the order of first
+    appearance with those values as tick labels; (positions, ticks or None, labels or None)."""
+    if all(axis_value(v) is not None for v in values):
+        return [axis_value(v) for v in values], None, None
+    distinct = list(dict.fromkeys(json.dumps(v) for v in values))
+    return [float(distinct.index(json.dumps(v))) for v in values], list(map(float, range(len(distinct)))), distinct
+
+
+def plot_criteria_map(rows: list[dict], keys: list[str], formulations, criteria, caption: str) -> dict[str, Figure]:
+    """Which cases' nominal flights pass every criterion, over the first two varied keys: one panel per formulation.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The done rows of cases.csv (:func:`flightval.sweep.case_rows`): the varied values as JSON text and, per
+        formulation, ``<formulation>_criteria_passed`` and each criterion's margin.
+    keys : list of str
+        The varied keys: the first is the x axis, the second (if any) the y axis.
+    formulations : sequence of str
+        One panel each.
+    criteria : sequence of Criterion
+        The sweep's (:func:`flightval.sweep.sweep_criteria`).
+    caption : str
+        The figure's title line (:func:`flightval.sweep.sweep_caption`).
+
+    Returns
+    -------
+    dict
+        ``{"criteria_map": Figure}``: a green dot per case that passes, a red cross per case that fails, and
+        beside each the criterion nearest to failing (or furthest past it) with its margin (a flight that
+        left the envelope fails every criterion, with no margin); a case whose formulation was not flown
+        (no solution) is a grey cross.
+    """
+    xs, x_ticks, x_labels = _grid_positions([json.loads(row[keys[0]]) for row in rows])
+    ys, y_ticks, y_labels = _grid_positions([json.loads(row[keys[1]]) for row in rows] if len(keys) > 1
+                                            else [0.0] * len(rows))
+    fig = Figure(figsize=(4.6 * len(formulations) + 1.0, 4.4), layout="constrained")
+    axes = fig.subplots(1, len(formulations), sharey=True, squeeze=False)[0]
+    for ax, name in zip(axes, formulations):
+        for x, y, row in zip(xs, ys, rows):
+            columns = {c.column("margin"): row.get(f"{name}_{c.column('margin')}") for c in criteria}
+            color, marker, _ = _VERDICTS.get(row.get(f"{name}_{ALL_PASSED}") if columns else None,
+                                             ("tab:gray", "x", "not flown"))
+            ax.plot([x], [y], marker, color=color, ms=8, linestyle="none")
+            nearest = tightest(criteria, columns)
+            if nearest is not None:
+                ax.annotate(f"{nearest.name}\n{columns[nearest.column('margin')]:+.3g} {nearest.displayed_unit}",
+                            (x, y), textcoords="offset points", xytext=(6, 4), fontsize=6)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel(keys[0])
+        if x_ticks is not None:
+            ax.set_xticks(x_ticks, x_labels, rotation=30, fontsize=7)
+        ax.grid(True, alpha=0.3)
+        ax.margins(0.2)
+    axes[0].set_ylabel(keys[1] if len(keys) > 1 else "")
+    if y_ticks is not None:
+        axes[0].set_yticks(y_ticks, y_labels, fontsize=7)
+    if len(keys) < 2:
+        axes[0].set_yticks([])
+    fig.legend(handles=[Line2D([], [], marker=m, color=c, linestyle="none", label=what)
+                        for c, m, what in (*_VERDICTS.values(), ("tab:gray", "x", "not flown"))],
+               fontsize=7, loc="outside right upper")
+    fig.suptitle(caption + "\nclearance criteria of each case's nominal flight; beside it the criterion nearest "
+                 "to failing and its margin", fontsize=9)
+    return {"criteria_map": fig}

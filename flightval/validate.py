@@ -40,6 +40,7 @@ import numpy as np
 
 from flightval import interrupt, runfolder
 from flightval.aircraft import AircraftSpec, SavedState, Simulation, load_spec, position_state, rate_state
+from flightval.criteria import flight_columns
 from flightval.errors import FlightvalError
 from flightval.objective import Objective
 from flightval.pipeline import held_commands
@@ -211,6 +212,9 @@ class FormulationValidation:
                "objective_nonlinear": self.objective_nonlinear(objective),
                "status": self.replay.status, "diverged": self.replay.diverged,
                "flown_until_s": float(self.replay.time_s[-1]), "files": self.files}
+        if scenario.criteria:  # as a sweep's columns: a flight that did not reach tf fails each, with no margin
+            out["criteria"] = flight_columns(scenario.criteria, self.replay.signals if self.replay.status == "ok"
+                                             else None, self.replay.start)
         if self.replay.status != "ok":
             return out
         s, start = self.replay.signals, self.replay.start
@@ -615,10 +619,15 @@ def _write_validation_json(validation: Validation, sim: Simulation, envelope: En
         "aircraft": {"name": spec.name, "flown": str(spec.directory), "differs_from_run": validation.aircraft_differs},
         "jsbsim_dt_s": sim.dt_s, "frames_per_sample": frames_per_sample(run.scenario, sim),
         "envelope": envelope.to_dict(),
+        **({"criteria": [c.to_dict() for c in run.scenario.criteria]} if run.scenario.criteria else {}),
         "formulations": formulations,
         "figures": [p.name for p in validation.figures], "errors": validation.errors,
         "notes": {"psi": "psi_tf_*_deg: heading change from the trim at tf; JSBSim heading is clockwise "
-                         "positive, so a turn to the left is negative"}}, interrupted=validation.interrupted)
+                         "positive, so a turn to the left is negative",
+                  **({"criteria": "formulations.<name>.criteria: each criterion's value and margin in its unit "
+                                  "(positive inside its limit) and whether it passed; the envelope's own checks "
+                                  "are apart (status, diverged)"} if run.scenario.criteria else {})}},
+        interrupted=validation.interrupted)
 
 
 def _note(message: str) -> None:

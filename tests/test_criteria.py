@@ -1,4 +1,5 @@
-"""Clearance criteria: reading the [criteria] table, and each criterion on a flight whose values are known."""
+"""Clearance criteria: reading the [criteria] table, each criterion on a flight whose values are known, and the
+order-statistics statements on Monte Carlo draws (Wilks's numbers, the binomial formula)."""
 
 import math
 from dataclasses import replace
@@ -8,6 +9,8 @@ import pytest
 
 from flightval.criteria import QUANTITIES, Criterion, criteria_from_table, criteria_to_table, evaluate
 from flightval.errors import FlightvalError
+from flightval.order_statistics import ToleranceBound, confidence_of, draws_needed, order_for
+from flightval.perturbations import monte_carlo_from_dict
 from flightval.scenario import Scenario, load_scenario
 from flightval.toml_table import Invalid
 
@@ -110,3 +113,65 @@ def test_a_scenario_reads_writes_and_refuses_its_criteria(tmp_path):
     assert load_scenario(path) == scenario
     with pytest.raises(FlightvalError, match=r"^scenario bad: unknown criterion 'criteria.heading_min_deg'"):
         Scenario.from_dict({**reference.to_dict(), "criteria": {"heading_min_deg": 30.0}}, source="bad")
+
+
+# --- order statistics ----------------------------------------------------------
+
+@pytest.mark.parametrize("coverage, confidence, order, draws", [
+    # published one-sided Wilks sample sizes (e.g. Wilks 1941; the nuclear safety tables of Guba, Makai and Pal 2003)
+    (0.95, 0.95, 1, 59), (0.95, 0.95, 2, 93), (0.95, 0.95, 3, 124), (0.95, 0.99, 1, 90),
+    (0.90, 0.99, 1, 44), (0.95, 0.90, 1, 45), (0.90, 0.90, 1, 22), (0.99, 0.99, 1, 459),
+])
+def test_the_draws_needed_are_wilks_numbers(coverage, confidence, order, draws):
+    assert draws_needed(coverage, confidence, order) == draws
+    assert confidence_of(draws, order, coverage) >= confidence > confidence_of(draws - 1, order, coverage)
+    assert order_for(draws, coverage, confidence) == order
+
+
+def test_the_confidence_is_the_binomial_sum_and_for_the_worst_draw_one_minus_p_to_the_n():
+    assert confidence_of(59, 1, 0.95) == pytest.approx(1.0 - 0.95**59, rel=1e-12)  # 0.9515
+    assert confidence_of(59, 1, 0.95) == pytest.approx(0.95151, abs=1e-5)
+    for n, k, p in ((93, 2, 0.95), (124, 3, 0.95), (10, 4, 0.5)):
+        beyond = sum(math.comb(n, i) * (1 - p) ** i * p ** (n - i) for i in range(k))
+        assert confidence_of(n, k, p) == pytest.approx(1.0 - beyond, rel=1e-10)
+    assert draws_needed(0.95, 0.95) == math.ceil(math.log(1 - 0.95) / math.log(0.95))
+
+
+def test_a_bound_is_the_kth_worst_the_diverged_counted_worst_and_says_so_in_words():
+    bound = ToleranceBound.of(93, 0.95, 0.95)
+    assert (bound.order, bound.needed) == (2, 59)
+    values = [float(v) for v in range(91)] + [None, 200.0]  # one flight diverged: the worst; 200 the 2nd worst
+    assert bound.worst(values, larger_is_worse=True) == 200.0
+    assert bound.worst(values, larger_is_worse=False) == 0.0  # the smallest is the worst; the diverged one first
+    assert bound.words("keep x <= 200") == ("95 % of flights keep x <= 200 with 95 % confidence "
+                                            "(the 2nd worst of 93 draws)")
+    few = ToleranceBound.of(4, 0.95, 0.95)
+    assert (few.order, few.worst([1.0, 2.0, 3.0, 4.0], True)) == (None, None)
+    assert few.words("keep x <= 4") == "the statement on 95 % of flights with 95 % confidence needs 59 draws, 4 flown"
+    assert ToleranceBound.of(59, 0.95, 0.95).words(None) == ("no statement on 95 % of flights with 95 % confidence: "
+                                                            "the worst of 59 draws did not reach tf")
+
+
+def test_monte_carlo_draws_follow_from_the_statement_asked():
+    base = {"seed": 1}
+    assert monte_carlo_from_dict({**base, "coverage": 0.95, "confidence": 0.95}, "test").draws == 59
+    assert monte_carlo_from_dict({**base, "coverage": 0.95, "confidence": 0.99}, "test").draws == 90
+    given = monte_carlo_from_dict({**base, "draws": 4}, "test")
+    assert (given.draws, given.bound.order, given.bound.needed) == (4, None, 59)  # 95/95 asked by default
+    assert "coverage" not in given.to_dict()  # written as given: an earlier sweep reads back the same
+    asked = monte_carlo_from_dict({**base, "draws": 100, "coverage": 0.9}, "test")
+    assert (asked.bound.coverage, asked.bound.confidence, asked.bound.order) == (0.9, 0.95, order_for(100, 0.9, 0.95))
+    assert monte_carlo_from_dict(asked.to_dict(), "test") == asked
+
+
+@pytest.mark.parametrize("table, says", [
+    ({"seed": 1}, "test: monte_carlo: give draws, or coverage and confidence"),
+    ({"seed": 1, "draws": 20, "coverage": 0.95, "confidence": 0.95},
+     "test: monte_carlo.draws = 20 is too few for 95 % of flights with 95 % confidence: it needs at least 59"),
+    ({"seed": 1, "coverage": 95}, "test: monte_carlo.coverage must be a fraction between 0 and 1 (0.95 for 95 %)"),
+    ({"seed": 1, "confidence": 1.0}, "test: monte_carlo.confidence must be a fraction between 0 and 1"),
+])
+def test_a_bad_statement_is_one_line(table, says):
+    with pytest.raises(FlightvalError) as error:
+        monte_carlo_from_dict(table, "test")
+    assert str(error.value).startswith(says) and "\n" not in str(error.value)
