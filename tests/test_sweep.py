@@ -44,6 +44,14 @@ payload_mass_kg = [0.0, 200.0]
 payload_x_m = [-1.0, 1.0]
 """
 
+#: Criteria of the tiny sweep, each passed or failed by construction on its 1 s flights from a trim at 67 m/s.
+CRITERIA = """
+[criteria]
+airspeed_max_mps = 60.0             # fails: every flight starts at 67 m/s
+psi_tf_left_min_deg = 0.0           # passes: every optimum turns left
+altitude_lost_max_m = 20.0          # passes: 1 s of a turn loses centimetres
+"""
+
 
 def sweep_file(folder, name, jams="[[-1.0, 1.0], [-5.0, 5.0]]", airspeeds="[67.0]", vary="", extra="",
                formulations='["constraints", "mld"]'):
@@ -64,7 +72,7 @@ def error_lines(result):
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("tiny")
-    path, out = sweep_file(folder, "tiny"), folder / "out"
+    path, out = sweep_file(folder, "tiny", extra=CRITERIA), folder / "out"
     return path, out, sweep(path, "--workers", 2, "--out", out, "--json")
 
 
@@ -275,8 +283,10 @@ def phi_sweep(tmp_path_factory, objective_scenario):
     folder = tmp_path_factory.mktemp("phi")
     scenario = objective_scenario(folder, "phi", "maximize")
     path, out = folder / "phi-sweep.toml", folder / "out"
+    # 25 % of flights with 80 % confidence: P(Bin(3, 0.75) >= 2) = 0.84, so the 2nd worst of the 3 draws bounds it
     path.write_text(f'scenario = "{scenario.name}"\nformulations = ["constraints"]\n\n[solver]\ntime_limit_s = 5.0\n\n'
-                    '[vary]\n"flight_condition.airspeed_mps" = [67.0]\n' + MONTE_CARLO.format(seed=5))
+                    '[vary]\n"flight_condition.airspeed_mps" = [67.0]\n' + MONTE_CARLO.format(seed=5)
+                    + "coverage = 0.25\nconfidence = 0.8\n\n[criteria]\nphi_tf_abs_max_deg = 90.0\n")
     result = sweep(path, "--workers", 1, "--out", out, "--json")
     assert result.returncode == 0, result.stderr
     return path, out, json.loads(result.stdout)
@@ -349,3 +359,82 @@ def test_monte_carlo_reports_the_objective_asked_for(phi_sweep):
     for p in (5, 25, 50, 75, 95):
         assert float(spread[f"objective_p{p}"]) == summary[f"objective_p{p}"] == float(np.percentile(phi, p))
         assert summary[f"psi_tf_p{p}_deg"] == float(np.percentile(psi, p)) != summary[f"objective_p{p}"]
+
+
+def flown_history(path):
+    """A flight's CSV as columns of floats."""
+    rows = list(csv.DictReader(path.open()))
+    return {key: np.array([float(row[key]) for row in rows]) for key in rows[0]}
+
+
+def test_each_criterion_of_a_case_is_its_own_flight_against_the_limit(tiny):
+    """cases.csv's margins are the limits against the extremes of each flight's CSV; summary.json's worst is the
+    least of them, where it was flown; the pass/fail map is written."""
+    _, out, result = tiny
+    assert result.returncode == 0, result.stderr
+    margins = {}
+    for row in csv.DictReader((out / "cases.csv").open()):
+        trim = json.loads((out / row["folder"] / "trim.json").read_text())
+        trim_psi_deg = math.degrees(trim["rigid_body"]["psi_rad"])
+        for name in ("constraints", "mld-paper"):
+            flown = flown_history(out / row["folder"] / f"{name}_nonlinear.csv")
+            expected = {"airspeed_max_margin_mps": 60.0 - flown["airspeed_mps"].max(),
+                        "psi_tf_left_min_margin_deg": -(flown["psi_deg"][-1] - trim_psi_deg) - 0.0,
+                        "altitude_lost_max_margin_m": 20.0 - (trim["altitude_m"] - flown["altitude_m"].min())}
+            for column, margin in expected.items():
+                assert float(row[f"{name}_{column}"]) == pytest.approx(margin, rel=1e-9, abs=1e-9), column
+                margins.setdefault(column, []).append((margin, int(row["case"]), name))
+            assert float(row[f"{name}_airspeed_max_value_mps"]) == pytest.approx(flown["airspeed_mps"].max(), rel=1e-12)
+            passed = [row[f"{name}_{key}_passed"] for key in ("airspeed_max", "psi_tf_left_min", "altitude_lost_max")]
+            assert passed == ["False", "True", "True"] and row[f"{name}_criteria_passed"] == "False"
+    summary = {entry["name"]: entry for entry in json.loads((out / "summary.json").read_text())["criteria"]}
+    assert list(summary) == ["airspeed_max", "psi_tf_left_min", "altitude_lost_max"]
+    assert [(summary[n]["passed"], summary[n]["flights"]) for n in summary] == [(0, 4), (4, 4), (4, 4)]
+    worst, case, name = min(margins["airspeed_max_margin_mps"])
+    assert summary["airspeed_max"]["worst"]["margin"] == pytest.approx(worst, rel=1e-9)
+    assert (summary["airspeed_max"]["worst"]["case"], summary["airspeed_max"]["worst"]["formulation"],
+            summary["airspeed_max"]["worst"]["draw"]) == (case, name, None)
+    assert (out / "criteria_map.png").stat().st_size > 10_000
+
+
+def test_the_pass_fail_map_marks_each_case_and_its_nearest_criterion(tiny, monkeypatch):
+    path, out, _ = tiny
+    drawn = figures_of_a_rerun(path, out, monkeypatch)["criteria_map"]
+    rows = list(csv.DictReader((out / "cases.csv").open()))
+    assert [ax.get_title() for ax in drawn.axes] == ["constraints", "mld-paper"]
+    for ax, name in zip(drawn.axes, ("constraints", "mld-paper")):
+        markers = [(line.get_xdata()[0], line.get_marker(), line.get_color()) for line in ax.get_lines()]
+        assert markers == [(1.0, "X", "tab:red"), (5.0, "X", "tab:red")]  # at the jams' half widths: both fail
+        # the airspeed fails by 7 m/s, the most of the three relative to its limit
+        texts = [text.get_text() for text in ax.texts]
+        assert texts == [f"airspeed_max\n{float(row[f'{name}_airspeed_max_margin_mps']):+.3g} m/s" for row in rows]
+
+
+def test_the_statement_is_the_order_statistic_it_names(phi_sweep):
+    """25 % of flights with 80 % confidence from 3 draws: the 2nd worst draw, for the maximized phi(tf) the 2nd
+    smallest, for |phi(tf)| <= 90 deg the 2nd largest; in draws_percentiles.csv, summary.json and words."""
+    _, out, _ = phi_sweep
+    phi = sorted(float(row["objective_nonlinear"]) for row in csv.DictReader((out / "draws.csv").open()))
+    (row,) = csv.DictReader((out / "draws_percentiles.csv").open())
+    (summary,) = json.loads((out / "summary.json").read_text())["monte_carlo"]
+    assert (row["statement_order"], row["statement_coverage"], row["statement_confidence"]) == ("2", "0.25", "0.8")
+    assert float(row["objective_bound"]) == summary["objective_bound"] == phi[1]
+    assert row["objective_statement"] == (f"25 % of flights reach phi(tf) >= {phi[1]:.4g} deg with 80 % confidence "
+                                          "(the 2nd worst of 3 draws)")
+    magnitudes = sorted(abs(v) for v in phi)
+    assert float(row["phi_tf_abs_max_bound_deg"]) == pytest.approx(magnitudes[1], rel=1e-12)
+    assert float(row["phi_tf_abs_max_bound_margin_deg"]) == pytest.approx(90.0 - magnitudes[1], rel=1e-12)
+    assert row["phi_tf_abs_max_passed_draws"] == "3"
+    assert row["phi_tf_abs_max_statement"].startswith(f"25 % of flights keep |phi(tf)| <= {magnitudes[1]:.4g} deg")
+
+
+def test_the_monte_carlo_whiskers_are_the_percentiles_and_every_draw_is_drawn(phi_sweep, monkeypatch):
+    path, out, _ = phi_sweep
+    ax = figures_of_a_rerun(path, out, monkeypatch)["monte_carlo"].axes[0]
+    (row,) = csv.DictReader((out / "draws_percentiles.csv").open())
+    p5, p25, p75, p95 = (float(row[f"objective_p{p}"]) for p in (5, 25, 75, 95))
+    ys = [list(line.get_ydata()) for line in ax.get_lines()]
+    assert [p25, p5] in ys and [p75, p95] in ys  # the whiskers, from the box to the interpolated 5 and 95 %
+    draws = [float(r["objective_nonlinear"]) for r in csv.DictReader((out / "draws.csv").open())]
+    assert draws in ys  # a dot per draw
+    assert min(draws) < p5 < p25  # with 3 draws the interpolated 5 % point lies above the lowest draw
