@@ -1062,7 +1062,8 @@ def format_table(run: SweepRun) -> list[str]:
                                                      f"p95 {_deg(row['phi_tf_p95_deg'])} deg")
         lines.append(f"  Monte Carlo case {row['case']}, {row['formulation']}: {row['flown']} of {row['draws']} draws "
                      f"flown, {_objective_spread(row, objective)}{bank}")
-        lines += [f"    {row[key]}" for key in row if key.endswith("statement")]
+        stated = row["statement_order"] is not None  # too few draws: one line says how many it needs
+        lines += [f"    {row[key]}" for key in row if key.endswith("statement")][:None if stated else 1]
     criteria = criteria_summary(sweep_criteria(run), sweep_flights(run))
     lines += ["  criteria over every flight:"] * bool(criteria) + [f"    {summary_line(entry)}" for entry in criteria]
     lines.append(f"  wrote {run.folder} (cases.csv, summary.json, figures, one run folder per case in cases/)")
