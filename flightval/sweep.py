@@ -2,15 +2,18 @@
 
 A sweep file names a base scenario, a ``[vary]`` table of dotted scenario keys
 with lists of values (the cases are their product), ``[solver]`` overrides,
-the formulations and an optional ``[monte_carlo]`` table
-(:mod:`flightval.perturbations`). Every case is validated as a scenario
+the formulations, an optional ``[monte_carlo]`` table
+(:mod:`flightval.perturbations`) and an optional ``[worst_case]`` table
+(:mod:`flightval.worst_case`). Every case is validated as a scenario
 before anything is submitted.
 
 Each case is one task (:func:`case_task`): trim, linearize, optimize every
 formulation and replay in JSBSim, in a temporary folder on the worker, whose
 files come back as bytes with the case's numbers; the client writes them
 into the sweep folder. Each Monte Carlo draw is one task (:func:`draw_task`)
-flying the case's commands in perturbed conditions. Tasks are pure functions
+flying the case's commands in perturbed conditions. Once a case's draws are
+back, each of its commands has its worst case searched, one search after
+another, each population a batch of flight tasks. Tasks are pure functions
 of their inputs, with one HiGHS thread each. The engine is Dask
 (``dask.distributed``): a ``LocalCluster`` by default, or the scheduler at
 ``--scheduler``.
@@ -22,7 +25,11 @@ The sweep folder::
                               case.json (written last: the case is complete), monte_carlo.json
     cases.csv                 one row per case
     draws.csv, draws_percentiles.csv        Monte Carlo: one row per draw and formulation; percentiles
-    envelope.png/.pdf, monte_carlo.png/.pdf figures (:mod:`flightval.sweep_plots`)
+    cases/NNN-<parameters>/worst_case-<formulation>/   with [worst_case]: the worst flight's CSV and figure,
+                              worst_case.json (written last)
+    worst_case.csv            with [worst_case]: one row per case and formulation
+    envelope.png/.pdf, monte_carlo.png/.pdf figures (:mod:`flightval.sweep_plots`), and
+    criteria_map.png/.pdf                   with a [criteria] table: which cases pass
     summary.json              versions, engine, workers, wall time, per-task times, failures
 
 A sweep resumes: a case with its ``case.json`` is read back, not computed
@@ -41,18 +48,18 @@ import logging
 import os
 import re
 import shutil
-import socket
 import sys
 import tempfile
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from flightval import interrupt
-from flightval.console import c_output_to
+from flightval.clearance import criteria_summary, statements, summary_line
+from flightval.criteria import ALL_PASSED, Criterion, criteria_from_table, flight_columns
 from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.objective import Objective
@@ -61,7 +68,9 @@ from flightval.runfolder import (
     DEFAULT_RUNS_DIR,
     history_file,
     make_folder,
+    nonlinear_file,
     read_run,
+    read_time_history,
     versions,
     write_figures,
     write_json,
@@ -69,11 +78,24 @@ from flightval.runfolder import (
     write_text,
 )
 from flightval.scenario import Scenario, load_scenario
-from flightval.units import RAD_TO_DEG, radians
+from flightval.tasks import pack, quiet_worker, unpack, worker_name
+from flightval.toml_table import Invalid
+from flightval.trim import TrimPoint
+from flightval.units import RAD_TO_DEG, degrees, radians
+from flightval.worst_case import (
+    WorstCase,
+    read_result,
+    result_lines,
+    result_row,
+    search,
+    worst_case_from_dict,
+    write_result,
+)
 
 #: Where the shipped sweeps live; a bare name given to :func:`load_sweep` is looked up here.
 SHIPPED_SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
-SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "monte_carlo")
+SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "criteria", "monte_carlo",
+              "worst_case")
 #: HiGHS threads of every case: one per task, so that workers sharing a machine do not fight over its cores.
 CASE_THREADS = 1
 #: A failed task is submitted again this many times before it is reported.
@@ -91,7 +113,11 @@ class SweepInterrupted(Exception):
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """A sweep file, validated: base scenario, formulations, solver overrides, grid, Monte Carlo."""
+    """A sweep file, validated: base scenario, formulations, solver overrides, grid, criteria, Monte Carlo.
+
+    ``criteria`` is the sweep's ``[criteria]`` table as the file gives it (:mod:`flightval.criteria`): every
+    case's scenario takes the base scenario's criteria with these added (a key of both: the sweep's value).
+    """
 
     name: str
     description: str
@@ -102,13 +128,19 @@ class SweepSpec:
     solver: dict
     vary: dict[str, list]
     monte_carlo: MonteCarlo | None = None
+    criteria: dict = field(default_factory=dict)
+    worst_case: WorstCase | None = None
 
     def to_dict(self) -> dict:
         """The sweep as used, in its file's layout."""
         data = {"name": self.name, "description": self.description, "scenario": self.scenario_ref,
                 "formulations": list(self.formulations), "solver": dict(self.solver), "vary": dict(self.vary)}
+        if self.criteria:  # only where given: an earlier sweep's folder reads back as the same sweep
+            data["criteria"] = dict(self.criteria)
         if self.monte_carlo is not None:
             data["monte_carlo"] = self.monte_carlo.to_dict()
+        if self.worst_case is not None:
+            data["worst_case"] = self.worst_case.to_dict()
         return data
 
     def to_toml(self) -> str:
@@ -162,17 +194,23 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
         formulations = tuple(expand(formulations))
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
-    monte_carlo = data.get("monte_carlo")
+    criteria = data.get("criteria", {})
     try:
         base = load_scenario(scenario_ref)
+        criteria_from_table(criteria)  # checked here, then again in each case's scenario
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
+    except Invalid as issue:
+        raise FlightvalError(f"{where}: {issue}") from None
+    monte_carlo = None if "monte_carlo" not in data else monte_carlo_from_dict(data["monte_carlo"], where)
+    worst_case = None if "worst_case" not in data else worst_case_from_dict(
+        data["worst_case"], monte_carlo, tuple(c.name for c in (*base.criteria, *criteria_from_table(criteria))), where)
     return SweepSpec(name=_string(data, "name", where, default=file.stem),
                      description=_string(data, "description", where, default=""),
                      source=str(file), scenario_ref=scenario_ref, base=base,
                      formulations=formulations, solver=_solver_overrides(data.get("solver", {}), where),
-                     vary=_vary(data.get("vary", {}), where),
-                     monte_carlo=None if monte_carlo is None else monte_carlo_from_dict(monte_carlo, where))
+                     vary=_vary(data.get("vary", {}), where), criteria=dict(criteria),
+                     monte_carlo=monte_carlo, worst_case=worst_case)
 
 
 def _string(data: dict, key: str, where: str, default: str | None = None) -> str:
@@ -253,6 +291,8 @@ def expand_cases(spec: SweepSpec) -> list[Case]:
         index and the key.
     """
     base = spec.base.to_dict()
+    if spec.criteria:
+        base["criteria"] = {**base.get("criteria", {}), **spec.criteria}
     where = f"sweep {spec.source}"
     for key in spec.solver:
         if key not in base["solver"]:
@@ -295,33 +335,6 @@ def _check_path(data: dict, key: str, where: str) -> None:
 
 # --- tasks (run on the workers) ------------------------------------------------
 
-def _pack(folder: Path) -> dict[str, bytes]:
-    """Every file under ``folder`` by its relative path (POSIX), as bytes."""
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def _unpack(files: dict[str, bytes], folder: Path) -> Path:
-    for relative, data in files.items():
-        path = folder / relative
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
-    return folder
-
-
-def _quiet_worker():
-    """Descriptors 1 and 2 to /dev/null for a task's ``with`` block: JSBSim and HiGHS print to them (HiGHS's
-    banner on 2).
-
-    A task's outcome travels back as its result or its exception, never as
-    text on a worker's console, which is the client's own on a local cluster.
-    """
-    return c_output_to("devnull", (1, 2))
-
-
-def _worker_name() -> str:
-    return f"{socket.gethostname()}:{os.getpid()}"
-
-
 def case_task(task: dict) -> dict:
     """Trim, linearize, optimize and replay one case in a temporary folder; return its files and numbers.
 
@@ -330,7 +343,7 @@ def case_task(task: dict) -> dict:
     task : dict
         ``scenario`` (the case's scenario, :meth:`Scenario.to_dict` layout),
         ``formulations`` (names), ``aircraft`` (the aircraft folder as
-        :func:`_pack` gives it, so a remote worker flies the client's
+        :func:`flightval.tasks.pack` gives it, so a remote worker flies the client's
         aircraft), ``label`` (for messages).
 
     Returns
@@ -354,8 +367,8 @@ def case_task(task: dict) -> dict:
     started = time.perf_counter()
     scenario = Scenario.from_dict(task["scenario"], source=task["label"])
     (control,) = scenario.controls
-    with tempfile.TemporaryDirectory(prefix="flightval-case-") as tmp, _quiet_worker():
-        aircraft_dir = _unpack(task["aircraft"], Path(tmp) / "aircraft")
+    with tempfile.TemporaryDirectory(prefix="flightval-case-") as tmp, quiet_worker():
+        aircraft_dir = unpack(task["aircraft"], Path(tmp) / "aircraft")
         run = run_optimize(scenario, list(task["formulations"]), out=Path(tmp) / "runs",
                            aircraft_dir=aircraft_dir, progress=False)
         optimized = time.perf_counter()
@@ -370,16 +383,12 @@ def case_task(task: dict) -> dict:
             errors += validation.errors
             for name, flown in validation.results.items():
                 replay = flown.replay
-                numbers[name].update(psi_tf_nonlinear_deg=flown.psi_tf_nonlinear_deg,
-                                     objective_nonlinear=flown.objective_nonlinear(scenario.objective),
-                                     phi_tf_nonlinear_deg=None if replay.diverged
-                                     else float(replay.signals["phi"][-1] * RAD_TO_DEG),
-                                     replay="diverged" if replay.diverged else "ok")
+                numbers[name].update(flight_numbers(scenario, replay), replay="diverged" if replay.diverged else "ok")
                 commands[name] = (flown.linear[f"{control}_cmd"][:-1] * RAD_TO_DEG).tolist()
-        files = _pack(run.run_dir)
+        files = pack(run.run_dir)
     done = time.perf_counter()
     return {"files": files, "formulations": numbers, "errors": errors, "trim": run.trim.to_dict(),
-            "commands_deg": commands, "worker": _worker_name(),
+            "commands_deg": commands, "worker": worker_name(),
             "times": {"task_s": done - started, "optimize_s": optimized - started, "validate_s": done - optimized}}
 
 
@@ -411,20 +420,41 @@ def draw_task(task: dict) -> dict:
     trim = TrimPoint.from_dict(task["trim"])
     perturbation = monte_carlo_from_dict(task["monte_carlo"], task["label"]).draw(task["case"], task["draw"])
     flights = {}
-    with tempfile.TemporaryDirectory(prefix="flightval-draw-") as tmp, _quiet_worker():
-        spec = load_spec(scenario.aircraft, _unpack(task["aircraft"], Path(tmp) / "aircraft"))
+    with tempfile.TemporaryDirectory(prefix="flightval-draw-") as tmp, quiet_worker():
+        spec = load_spec(scenario.aircraft, unpack(task["aircraft"], Path(tmp) / "aircraft"))
         for name, command_deg in task["commands_deg"].items():
             sim = Simulation(spec)  # a fresh JSBSim per flight: it keeps turbulence states across flights
             start, mass = perturb(sim, trim, perturbation)
             replay = fly(sim, start, scenario, radians(np.asarray(command_deg, dtype=float)))
-            ok = replay.diverged is None
-            flights[name] = {"psi_tf_nonlinear_deg": float(replay.heading_change_rad[-1] * RAD_TO_DEG) if ok else None,
-                             "phi_tf_nonlinear_deg": float(replay.signals["phi"][-1] * RAD_TO_DEG) if ok else None,
-                             **scenario.objective.summary_keys(),
-                             "objective_nonlinear": scenario.objective.final_value(replay.signals) if ok else None,
-                             "status": "ok" if ok else "diverged", "diverged": replay.diverged, **mass}
-    return {"perturbation": perturbation.to_dict(), "flights": flights, "worker": _worker_name(),
+            flights[name] = {**scenario.objective.summary_keys(), **flight_numbers(scenario, replay),
+                             "status": "ok" if replay.diverged is None else "diverged", "diverged": replay.diverged,
+                             **mass}
+    return {"perturbation": perturbation.to_dict(), "flights": flights, "worker": worker_name(),
             "times": {"task_s": time.perf_counter() - started}}
+
+
+def flight_numbers(scenario: Scenario, replay) -> dict:
+    """What a sweep records of one flight in JSBSim, a case's nominal one or a draw's.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The case's: its objective and criteria.
+    replay : flightval.validate.Replay
+        The flight; its ``start`` is the reference of heading change and altitude lost.
+
+    Returns
+    -------
+    dict
+        ``psi_tf_nonlinear_deg`` and ``phi_tf_nonlinear_deg`` (deg), ``objective_nonlinear`` (in the objective's
+        unit), None where the flight did not reach tf, and each criterion's columns
+        (:func:`flightval.criteria.flight_columns`).
+    """
+    ok = replay.status == "ok"
+    return {"psi_tf_nonlinear_deg": float(degrees(replay.heading_change_rad[-1])) if ok else None,
+            "phi_tf_nonlinear_deg": float(degrees(replay.signals["phi"][-1])) if ok else None,
+            "objective_nonlinear": scenario.objective.final_value(replay.signals) if ok else None,
+            **flight_columns(scenario.criteria, replay.signals if ok else None, replay.start)}
 
 
 # --- the engine ----------------------------------------------------------------
@@ -558,7 +588,7 @@ def write_case(folder: Path, case: Case, result: dict, attempts: int) -> dict:
     partial = case_dir.with_name(f".{case_dir.name}.partial")
     for stale in (partial, case_dir):  # an interrupted earlier write of this case
         shutil.rmtree(stale, ignore_errors=True)
-    _unpack(result["files"], partial)
+    unpack(result["files"], partial)
     os.replace(partial, case_dir)
     record = {"index": case.index, "folder": case.folder_name, "parameters": case.parameters, "status": "done",
               "error": None, "scenario": case.scenario.to_dict(), "formulations": result["formulations"],
@@ -597,6 +627,8 @@ class SweepRun:
     reused: list[int]
     tasks: list[dict] = field(default_factory=list)
     wall_time_s: float = 0.0
+    #: (case index, formulation) -> its worst case (:func:`flightval.worst_case.search`'s result, or a failure)
+    worst: dict[tuple[int, str], dict] = field(default_factory=dict)
 
     @property
     def failed(self) -> list[dict]:
@@ -690,14 +722,16 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike | None = None, workers: in
         raise FlightvalError(f"--workers must be at least 1, got {workers}")
     cases = expand_cases(spec)
     aircraft_spec = load_spec(spec.base.aircraft, aircraft_dir)
-    if spec.monte_carlo is not None and spec.monte_carlo.ranges["payload_mass_kg"][1] > 0.0:
+    if any(table is not None and table.ranges.get("payload_mass_kg", (0.0, 0.0))[1] > 0.0
+           for table in (spec.monte_carlo, spec.worst_case)):
         payload_index(aircraft_spec)  # refused here, in one line, rather than in every draw
     folder = prepare_sweep_dir(spec, out)
     aircraft_folder = aircraft_spec.directory
-    aircraft = {f"{aircraft_folder.name}/{name}": data for name, data in _pack(aircraft_folder).items()}
+    aircraft = {f"{aircraft_folder.name}/{name}": data for name, data in pack(aircraft_folder).items()}
     records = {c.index: r for c in cases if (r := read_case(folder, c)) is not None}
     draws = {c.index: d for c in cases if c.index in records and (d := read_draws(folder, c)) is not None}
     run = SweepRun(spec, folder, cases, records, draws, {}, reused=sorted(records))
+    _read_worst_cases(run)
     if run.reused:
         _log(f"{len(run.reused)} of {len(cases)} cases read back from {folder / 'cases'} (done before)")
     if _nothing_left(run):
@@ -716,7 +750,8 @@ def _nothing_left(run: SweepRun) -> bool:
     """Whether every case was read back, with its Monte Carlo draws where it has any to fly."""
     mc = run.spec.monte_carlo
     return len(run.records) == len(run.cases) and all(
-        mc is None or index in run.draws or not record["commands_deg"] for index, record in run.records.items())
+        mc is None or index in run.draws or not record["commands_deg"] for index, record in run.records.items()
+    ) and not list(_worst_cases_to_search(run))
 
 
 def _compute(run: SweepRun, workers: int | None, scheduler: str | None, aircraft: dict) -> None:
@@ -730,6 +765,7 @@ def _compute(run: SweepRun, workers: int | None, scheduler: str | None, aircraft
         tasks = _Tasks(client)
         try:
             _schedule(run, tasks, aircraft)
+            _search_worst_cases(run, client, aircraft)
         except KeyboardInterrupt:
             tasks.cancel()
             done = sum(1 for r in run.records.values() if r["status"] == "done")
@@ -776,6 +812,57 @@ def _schedule(run: SweepRun, tasks: _Tasks, aircraft: dict) -> None:
                 _draws_finished(run, by_index[case_index], pending_draws.pop(case_index))
 
 
+def _worst_cases_to_search(run: SweepRun):
+    """Yield (case, formulation) of every command of a done case whose worst case ``run`` lacks (none without a
+    ``[worst_case]`` table); with ``[monte_carlo]``, only once the case's draws are back, which start it."""
+    if run.spec.worst_case is None:
+        return
+    for case in run.cases:
+        record = run.records.get(case.index, {"status": "not run"})
+        if record["status"] != "done" or (run.spec.monte_carlo is not None and case.index not in run.draws):
+            continue
+        yield from ((case, name) for name in record["commands_deg"] if (case.index, name) not in run.worst)
+
+
+def _read_worst_cases(run: SweepRun) -> None:
+    """The worst cases a finished search wrote for the same tables, read back into ``run``."""
+    for case, name in list(_worst_cases_to_search(run)):
+        found = read_result(run.folder / "cases" / case.folder_name, name, _worst_case_tables(run, case))
+        if found is not None:
+            run.worst[(case.index, name)] = found
+
+
+def _worst_case_tables(run: SweepRun, case: Case) -> dict:
+    """What a case's worst case answers: the sweep's ``worst_case`` and ``monte_carlo`` tables, its scenario
+    and trim."""
+    record = run.records[case.index]
+    return {"worst_case": run.spec.worst_case.to_dict(), "scenario": record["scenario"], "trim": record["trim"],
+            "monte_carlo": None if run.spec.monte_carlo is None else run.spec.monte_carlo.to_dict()}
+
+
+def _search_worst_cases(run: SweepRun, client, aircraft: dict) -> None:
+    """Search every command's worst case, one search after another: each flies a whole population at a time,
+    which is wider than the cluster; a search that fails is reported, the others go on."""
+    for case, name in list(_worst_cases_to_search(run)):
+        record, case_dir = run.records[case.index], run.folder / "cases" / case.folder_name
+        flight = {"scenario": record["scenario"], "trim": record["trim"], "command_deg": record["commands_deg"][name],
+                  "aircraft": aircraft, "label": f"of sweep {run.spec.source}, case {case.index}"}
+        try:
+            result, flown = search(client, run.spec.worst_case, run.spec.monte_carlo, case.index, name, flight,
+                                   run.draws.get(case.index, []), _log)
+        except Exception as error:  # noqa: BLE001 - a flight's exception, or a lost worker: reported, not raised
+            run.worst[(case.index, name)] = {"case": case.index, "formulation": name, "status": "failed",
+                                             "error": _one_line(error)}
+            _log(f"worst case, case {case.index}, {name}: failed: {_one_line(error)}")
+            continue
+        nominal = case_dir / nonlinear_file(name)
+        result = write_result(case_dir, _worst_case_tables(run, case), result, flown,
+                              read_time_history(nominal) if nominal.is_file() else None)
+        run.worst[(case.index, name)] = result
+        _log("\n".join(result_lines(result, case.scenario, TrimPoint.from_dict(record["trim"])))
+             .replace("  Worst case", "worst case", 1))
+
+
 def _case_finished(run: SweepRun, case: Case, result: dict | None, error: str | None, attempts: int) -> None:
     done = sum(1 for r in run.records.values() if r["status"] == "done") + 1
     if error is not None:
@@ -805,7 +892,7 @@ def _draws_finished(run: SweepRun, case: Case, results: dict[int, dict]) -> None
         write_json(run.folder / "cases" / case.folder_name / MONTE_CARLO_FILE,
                    {"monte_carlo": run.spec.monte_carlo.to_dict(), "draws": draws})
     spread = ", ".join(f"{row['formulation']} {_objective_spread(row, case.scenario.objective)}"
-                       for row in draw_percentiles(case, draws))
+                       for row in draw_percentiles(case, draws, run.spec.monte_carlo))
     _log(f"case {case.index} Monte Carlo: {len(draws)} draws ({len(failed)} failed): flown {spread}")
 
 
@@ -825,10 +912,12 @@ SPREAD_QUANTITIES = (("psi_tf_nonlinear_deg", "psi_tf", "_deg"), ("phi_tf_nonlin
 DRAW_OBJECTIVE_KEYS = ("objective_state", "objective_sense", "objective_unit", "objective_nonlinear")
 
 
-def draw_percentiles(case: Case, draws: list[dict]) -> list[dict]:
+def draw_percentiles(case: Case, draws: list[dict], monte_carlo: MonteCarlo) -> list[dict]:
     """Per formulation, percentiles over the draws that flew of :data:`SPREAD_QUANTITIES` at tf: Ψ and Φ
     (``psi_tf_p<k>_deg``, ``phi_tf_p<k>_deg``), and the case's objective (``objective_p<k>``, in
-    ``objective_unit``, beside ``objective_state`` and ``objective_sense``); None where none flew."""
+    ``objective_unit``, beside ``objective_state`` and ``objective_sense``); None where none flew. Then the
+    statement ``monte_carlo`` asks for, on the objective and each criterion of the case, over the draws flown
+    and diverged (:func:`flightval.clearance.statements`)."""
     rows = []
     names = dict.fromkeys(name for d in draws for name in d.get("flights", {}))
     for name in names:
@@ -841,6 +930,8 @@ def draw_percentiles(case: Case, draws: list[dict]) -> list[dict]:
             values = np.array([f[flight_key] for f in flown])
             for p in PERCENTILES:
                 row[f"{prefix}_p{p}{suffix}"] = float(np.percentile(values, p)) if values.size else None
+        bound = replace(monte_carlo, draws=len(flights)).bound
+        row.update(statements(bound, case.scenario.objective, case.scenario.criteria, flights))
         rows.append(row)
     return rows
 
@@ -848,12 +939,34 @@ def draw_percentiles(case: Case, draws: list[dict]) -> list[dict]:
 def monte_carlo_percentiles(run: SweepRun) -> list[dict]:
     """:func:`draw_percentiles` of every case with draws, in case order."""
     cases = {case.index: case for case in run.cases}
-    return [row for i in sorted(run.draws) for row in draw_percentiles(cases[i], run.draws[i])]
+    return [row for i in sorted(run.draws) for row in draw_percentiles(cases[i], run.draws[i], run.spec.monte_carlo)]
+
+
+def sweep_criteria(run: SweepRun) -> list[Criterion]:
+    """Every criterion the cases ask, by name in the order the cases name them (the first case's limit where a
+    ``[vary]`` key changes it; each flight is judged by its own case's)."""
+    found = {}
+    for case in run.cases:
+        for criterion in case.scenario.criteria:
+            found.setdefault(criterion.name, criterion)
+    return list(found.values())
+
+
+def sweep_flights(run: SweepRun) -> list[tuple[dict, dict]]:
+    """Every flight of the sweep as (where, numbers): each case's nominal flight per formulation, then each
+    draw's; ``where`` holds ``case``, ``draw`` (None: nominal), ``formulation``."""
+    nominal = [({"case": i, "draw": None, "formulation": name}, numbers) for i, record in sorted(run.records.items())
+               for name, numbers in record["formulations"].items() if "replay" in numbers]
+    drawn = [({"case": i, "draw": d["draw"], "formulation": name}, flight) for i in sorted(run.draws)
+             for d in run.draws[i] for name, flight in d.get("flights", {}).items()]
+    return nominal + drawn
 
 
 def case_rows(run: SweepRun) -> list[dict]:
     """One row per case for cases.csv: index, folder, the varied values, status, per formulation the numbers."""
     rows = []
+    criteria = [key for c in sweep_criteria(run) for key in (c.column("value"), c.column("margin"), c.column("passed"))]
+    criteria += [ALL_PASSED] if criteria else []
     for case in run.cases:
         record = run.records.get(case.index, {"status": "not run", "error": None, "formulations": {}, "errors": []})
         row = {"case": case.index, "folder": f"cases/{case.folder_name}",
@@ -863,7 +976,7 @@ def case_rows(run: SweepRun) -> list[dict]:
             numbers = record["formulations"].get(name, {})
             for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg",
                         "status", "gap", "dual_bound_deg", "solve_time_s", "limit_hit", "clock_stops", "work", "replay",
-                        *OBJECTIVE_KEYS):
+                        *OBJECTIVE_KEYS, *criteria):
                 value = numbers.get(key)
                 # a phase -> count table (clock_stops) in one cell, as JSON like the varied values
                 row[f"{name}_{key}"] = json.dumps(value) if isinstance(value, dict) else value
@@ -923,7 +1036,13 @@ def write_outputs(run: SweepRun) -> None:
         nominal = {(i, name): f.get("objective_nonlinear") for i, r in run.records.items()
                    for name, f in r["formulations"].items()}
         figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label, caption))
+    criteria = sweep_criteria(run)
+    if criteria and done:
+        figures.update(sweep_plots.plot_criteria_map(done, keys, run.spec.formulations, criteria, caption))
     written = write_figures(run.folder, "sweep", figures)
+    worst = [run.worst[key] for key in sorted(run.worst)]
+    if run.spec.worst_case is not None:
+        _write_csv(run.folder / "worst_case.csv", [result_row(result) for result in worst])
     write_json(run.folder / "summary.json", {
         "sweep_dir": str(run.folder), "sweep": run.spec.to_dict(),
         "versions": {**versions(), "dask": importlib.metadata.version("dask"),
@@ -935,7 +1054,9 @@ def write_outputs(run: SweepRun) -> None:
                                                    if "index" in r]},
         "draws_failed": [{"case": d["case"], "draw": d["draw"], "error": d["error"]} for d in run.failed
                          if "draw" in d],
-        "monte_carlo": percentiles, "tasks": run.tasks,
+        "monte_carlo": percentiles,
+        "criteria": criteria_summary(criteria, sweep_flights(run)), "tasks": run.tasks,
+        **({} if run.spec.worst_case is None else {"worst_case": worst}),
         "figures": [p.name for p in written],
         "notes": {"psi": "psi_tf_*_deg: heading change at tf; JSBSim heading is clockwise positive, so a turn "
                          "to the left is negative",
@@ -943,6 +1064,11 @@ def write_outputs(run: SweepRun) -> None:
                                "and its state at tf, in objective_unit: objective_p<k> are the percentiles of "
                                "draws.csv's objective_nonlinear",
                   "threads": f"every case ran {CASE_THREADS} HiGHS thread",
+                  "criteria": "per criterion over every flight (each case's nominal flight per formulation, each "
+                              "draw's): margins in the criterion's unit, positive inside the limit; a flight that "
+                              "left the envelope fails every criterion, with no margin",
+                  "statements": "monte_carlo: the k-th worst of n draws bounds the coverage-quantile with the "
+                                "confidence stated (order statistics, non-parametric; README, \"Sweep\")",
                   "tasks": "task_time_s: on the worker; wall_time_s: from submission to the result on the client, "
                            "queueing behind other tasks included; attempts: 2 when the first one failed"}})
 
@@ -998,6 +1124,14 @@ def format_table(run: SweepRun) -> list[str]:
                                                      f"p95 {_deg(row['phi_tf_p95_deg'])} deg")
         lines.append(f"  Monte Carlo case {row['case']}, {row['formulation']}: {row['flown']} of {row['draws']} draws "
                      f"flown, {_objective_spread(row, objective)}{bank}")
+        stated = row["statement_order"] is not None  # too few draws: one line says how many it needs
+        lines += [f"    {row[key]}" for key in row if key.endswith("statement")][:None if stated else 1]
+    criteria = criteria_summary(sweep_criteria(run), sweep_flights(run))
+    lines += ["  criteria over every flight:"] * bool(criteria) + [f"    {summary_line(entry)}" for entry in criteria]
+    by_index = {case.index: case for case in run.cases}
+    for (index, _), result in sorted(run.worst.items()):
+        record = run.records[index]
+        lines += result_lines(result, by_index[index].scenario, TrimPoint.from_dict(record["trim"]))
     lines.append(f"  wrote {run.folder} (cases.csv, summary.json, figures, one run folder per case in cases/)")
     return lines
 
@@ -1016,4 +1150,7 @@ def errors_of(run: SweepRun) -> list[str]:
             f"case {d['case']} draw {d['draw']}: {d['error']}" for d in draws))
     for record in run.records.values():
         lines += [f"case {record['index']}: {message}" for message in record["errors"]]
+    for (index, name), result in sorted(run.worst.items()):
+        problems = [result["error"]] if result["status"] == "failed" else result["errors"]
+        lines += [f"case {index}, worst case of {name}: {message}" for message in problems]
     return lines

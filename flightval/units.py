@@ -25,6 +25,8 @@ INCH_TO_M = FT_TO_M / 12.0
 #: m/s per ft/s, and ft/s per m/s: JSBSim's velocities and winds are in ft/s.
 FPS_TO_MPS = FT_TO_M
 MPS_TO_FPS = M_TO_FT
+#: Knots per m/s (a knot is 1852 m per hour, exactly): winds as a pilot reads them.
+MPS_TO_KT = 3600.0 / 1852.0
 #: Kilograms per pound (exact, the international avoirdupois pound): JSBSim's weights and fuel.
 LB_TO_KG = 0.45359237
 #: Kilograms per slug: JSBSim's mass.
@@ -47,6 +49,28 @@ def file_unit(si_unit: str) -> tuple[str, float]:
         return FILE_UNITS[si_unit]
     except KeyError:
         raise ValueError(f"no file unit for SI unit '{si_unit}' (known: {', '.join(FILE_UNITS)})") from None
+
+
+#: How a file unit suffix reads in a table, a message or a figure's axis (a suffix not here reads as itself).
+_DISPLAYED_UNITS = {"deg_s": "deg/s", "mps": "m/s"}
+
+
+def displayed_unit(suffix: str) -> str:
+    """A file unit suffix as text shows it: ``"deg_s"`` -> ``"deg/s"``, ``"mps"`` -> ``"m/s"``, ``"deg"`` as it is."""
+    return _DISPLAYED_UNITS.get(suffix, suffix)
+
+
+def from_file_unit(value: float, si_unit: str) -> float:
+    """A value written in the file unit of ``si_unit`` (:data:`FILE_UNITS`), in SI: an angle by :func:`radians`."""
+    _, factor = file_unit(si_unit)
+    return radians(value) if factor == RAD_TO_DEG else value / factor
+
+
+def to_file_unit(value_si: float, si_unit: str) -> float:
+    """A value in SI, in the file unit of ``si_unit``; :func:`from_file_unit` of it is ``value_si`` exactly
+    (an angle by :func:`exact_degrees`)."""
+    _, factor = file_unit(si_unit)
+    return exact_degrees(value_si) if factor == RAD_TO_DEG else value_si * factor
 
 
 def degrees(value_rad):
