@@ -70,9 +70,12 @@ is refused too.
 versions and thread count give the same answer on any machine), ``"time"``
 (the clock stopped a phase, the time limit being the budget or its safety
 cap: that answer is not reproducible) or null (every phase ended by itself),
-with ``"work"`` (work units spent) and ``"work_limit"`` (null: the budget was
-counted in seconds). A branch and bound stopped by its work ends with status
-``"work_limit"``.
+with ``"clock_stops"`` (which phases the clock stopped and how often, by the
+part of the budget each was drawn from, e.g. ``{"native search: pattern": 2,
+"branch and bound root": 1}``; empty where none), ``"work"`` (work units
+spent) and ``"work_limit"`` (null: the budget was counted in seconds). A
+branch and bound stopped by its work (its nodes, or its root node's
+callbacks) ends with status ``"work_limit"``.
 
 **Interrupted runs.** Ctrl-C, SIGTERM or SIGHUP (:mod:`flightval.interrupt`)
 stops a run, which then still writes summary.json last, every file it lists
@@ -143,7 +146,8 @@ FIGURES = {
     "validate": {"attitude": "validation_attitude", "actuators": "validation_actuators", "flight": "validation_flight"},
     "refine": {"convergence": "refine_convergence"},
     "notebook": {"heading": "linear_vs_nonlinear_heading"},
-    "sweep": {"envelope": "envelope", "monte_carlo": "monte_carlo"},
+    "sweep": {"envelope": "envelope", "monte_carlo": "monte_carlo", "criteria_map": "criteria_map"},
+    "worst_case": {"flight": "worst_case_flight"},
 }
 _FIGURE_FORMATS = (("png", 200), ("pdf", None))
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from flightval import __version__
+from flightval.criteria import Criterion, criteria_from_table, criteria_to_table
 from flightval.errors import FlightvalError
 from flightval.formulations import CONSTRAINT_SATURATION, LOGIC_SATURATION, SATURATIONS
 from flightval.objective import OBJECTIVE_STATES, SENSES, Objective
@@ -71,8 +72,9 @@ TRIM = "trim"
 _TOP_KEYS = ("name", "description", "aircraft", "flight_condition", "horizon", "controls",
              "fixed_commands", "terminal", "objective", "actuators", "solver")
 #: Tables a scenario may leave out: [terminal_tolerance] (how closely a flight must end at the terminal
-#: conditions; without it refinement holds the open-loop flight's miss) and [refine].
-_OPTIONAL_TOP_KEYS = ("terminal_tolerance", "refine")
+#: conditions; without it refinement holds the open-loop flight's miss), [refine] (refinement on the nonlinear
+#: aircraft) and [criteria] (the clearance criteria).
+_OPTIONAL_TOP_KEYS = ("terminal_tolerance", "refine", "criteria")
 _FLIGHT_CONDITION_KEYS = ("altitude_m", "airspeed_mps")
 _HORIZON_KEYS = ("final_time_s", "samples", "binary_block_samples", "discretization")
 _CONTROL_KEYS = ("limit_deg",)
@@ -212,7 +214,9 @@ class Scenario:
 
     ``terminal`` maps a state name (see :data:`STATE_UNITS`) to its required
     final value in SI; ``controls`` and ``actuators`` map names to limits.
-    ``refine`` is the optional ``[refine]`` table (None without one).
+    ``refine`` is the optional ``[refine]`` table (None without one);
+    ``criteria`` the optional ``[criteria]`` table's clearance criteria
+    (:mod:`flightval.criteria`; empty without one), which every flight is judged by.
     ``source`` is the file it was read from (not part of equality).
     Build one with :func:`load_scenario`, :meth:`from_dict` or
     :meth:`with_overrides`, which validate it; not by hand.
@@ -231,6 +235,7 @@ class Scenario:
     solver: SolverOptions
     refine: RefineSettings | None = None  # the [refine] table; None: no refinement
     terminal_tolerance: dict[str, float] | None = None  # the [terminal_tolerance] table (SI); None: not stated
+    criteria: tuple[Criterion, ...] = ()
     source: str | None = field(default=None, compare=False, repr=False)
 
     @property
@@ -296,6 +301,7 @@ class Scenario:
             **({} if self.terminal_tolerance is None else {
                 "terminal_tolerance": _state_values_dict(self.terminal_tolerance)}),
             **({} if self.refine is None else {"refine": _refine_dict(self.refine)}),
+            **({"criteria": criteria_to_table(self.criteria)} if self.criteria else {}),
         }
 
     @classmethod
@@ -496,7 +502,8 @@ def _parse(data: dict, label: str) -> Scenario:
         required = {key: value for key, value in data.items() if key not in _OPTIONAL_TOP_KEYS}
         scenario = _build(Table(required, "", _TOP_KEYS))
         return replace(scenario, refine=_refine(data.get("refine")),
-                       terminal_tolerance=_terminal_tolerance(data.get("terminal_tolerance"), scenario.terminal))
+                       terminal_tolerance=_terminal_tolerance(data.get("terminal_tolerance"), scenario.terminal),
+                       criteria=criteria_from_table(data["criteria"]) if "criteria" in data else ())
     except Invalid as issue:
         raise FlightvalError(f"scenario {label}: {issue}") from None
 

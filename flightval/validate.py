@@ -35,11 +35,13 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from flightval import interrupt, runfolder
 from flightval.aircraft import AircraftSpec, SavedState, Simulation, load_spec, position_state, rate_state
+from flightval.criteria import flight_columns
 from flightval.errors import FlightvalError
 from flightval.objective import Objective
 from flightval.pipeline import held_commands
@@ -211,6 +213,9 @@ class FormulationValidation:
                "objective_nonlinear": self.objective_nonlinear(objective),
                "status": self.replay.status, "diverged": self.replay.diverged,
                "flown_until_s": float(self.replay.time_s[-1]), "files": self.files}
+        if scenario.criteria:  # as a sweep's columns: a flight that did not reach tf fails each, with no margin
+            out["criteria"] = flight_columns(scenario.criteria, self.replay.signals if self.replay.status == "ok"
+                                             else None, self.replay.start)
         if self.replay.status != "ok":
             return out
         s, start = self.replay.signals, self.replay.start
@@ -342,8 +347,40 @@ def signal_units(sim: Simulation, scenario: Scenario) -> dict[str, str]:
     return units
 
 
-def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
-    """The airframe and surface signals now; heading unwrapped from ``psi_before``."""
+class Disturbance(Protocol):
+    """What acts on a flight sample by sample besides its command, e.g. a gust
+    (:class:`flightval.perturbations.Gust`), and what it records of itself."""
+
+    #: name -> SI unit of the signals :meth:`sample` adds to every sample
+    signals: dict[str, str]
+
+    def apply(self, sim: Simulation, time_s: float) -> None:
+        """Set ``sim`` for the sample held around ``time_s`` (s from the flight's start)."""
+
+    def sample(self, sim: Simulation) -> dict[str, float]:
+        """Its signals now, SI."""
+
+
+class _NoDisturbance:
+    """A flight with nothing but its command: it sets and records nothing."""
+
+    signals: dict[str, str] = {}
+
+    def apply(self, sim: Simulation, time_s: float) -> None:
+        """Nothing to set."""
+
+    def sample(self, sim: Simulation) -> dict[str, float]:
+        """Nothing recorded."""
+        return {}
+
+
+#: :func:`fly`'s default: every flight without a disturbance sets no property more than before it had the hook.
+NO_DISTURBANCE = _NoDisturbance()
+
+
+def _sample(sim: Simulation, psi_before: float | None,
+            disturbance: Disturbance = NO_DISTURBANCE) -> dict[str, float]:
+    """The airframe and surface signals now, and the disturbance's; heading unwrapped from ``psi_before``."""
     body = sim.rigid_body()
     psi = body.psi_rad if psi_before is None else psi_before + math.remainder(body.psi_rad - psi_before,
                                                                                2.0 * math.pi)
@@ -359,11 +396,13 @@ def _sample(sim: Simulation, psi_before: float | None) -> dict[str, float]:
         values[f"{name}_position"] = fcs[position_state(name)]
         values[f"{name}_rate"] = fcs[rate_state(name)]
         values[f"{name}_cmd"] = sim.get(surface.prop("cmd-rad"))
+    values.update(disturbance.sample(sim))
     return values
 
 
 def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.ndarray,
-        envelope: Envelope = DEFAULT_ENVELOPE, save_states: bool = False) -> Replay:
+        envelope: Envelope = DEFAULT_ENVELOPE, save_states: bool = False,
+        disturbance: Disturbance = NO_DISTURBANCE) -> Replay:
     """Fly a command profile open loop in JSBSim from the trim, zero-order hold at the scenario's dt.
 
     Parameters
@@ -381,6 +420,10 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     save_states : bool
         Also keep JSBSim's full state at every sample (``Replay.saved_states``),
         what :func:`flightval.linearize.linearize_along` restores.
+    disturbance : Disturbance
+        Applied before each sample is flown, at the sample's middle (a
+        zero-order hold is closest to a continuous disturbance there); its
+        signals are recorded with the others. By default none (:data:`NO_DISTURBANCE`).
 
     Returns
     -------
@@ -394,21 +437,22 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
     apply_trim(sim, start)
     frames = frames_per_sample(scenario, sim)
     (control,) = scenario.controls
-    rows = [_sample(sim, None)]
+    rows = [_sample(sim, None, disturbance)]
     saved = [sim.save_state()] if save_states else []
     diverged = None
     for k, command in enumerate(command_rad):
         if interrupt.requested():
             break
         sim.set_command(control, float(command))
+        disturbance.apply(sim, (k + 0.5) * scenario.dt_s)
         sim.step(frames)
-        rows.append(_sample(sim, rows[-1]["psi"]))
+        rows.append(_sample(sim, rows[-1]["psi"], disturbance))
         saved += [sim.save_state()] if save_states else []
         why = envelope.violation(rows[-1], start)
         if why is not None:
             diverged = f"at t = {(k + 1) * scenario.dt_s:.2f} s: {why}"
             break
-    units = signal_units(sim, scenario)
+    units = {**signal_units(sim, scenario), **disturbance.signals}
     signals = {"time": np.arange(len(rows)) * scenario.dt_s,
                # row k holds the command flown from sample k on; the last row repeats it
                f"{control}_cmd": np.asarray(command_rad, dtype=float)[np.minimum(np.arange(len(rows)),
@@ -615,10 +659,15 @@ def _write_validation_json(validation: Validation, sim: Simulation, envelope: En
         "aircraft": {"name": spec.name, "flown": str(spec.directory), "differs_from_run": validation.aircraft_differs},
         "jsbsim_dt_s": sim.dt_s, "frames_per_sample": frames_per_sample(run.scenario, sim),
         "envelope": envelope.to_dict(),
+        **({"criteria": [c.to_dict() for c in run.scenario.criteria]} if run.scenario.criteria else {}),
         "formulations": formulations,
         "figures": [p.name for p in validation.figures], "errors": validation.errors,
         "notes": {"psi": "psi_tf_*_deg: heading change from the trim at tf; JSBSim heading is clockwise "
-                         "positive, so a turn to the left is negative"}}, interrupted=validation.interrupted)
+                         "positive, so a turn to the left is negative",
+                  **({"criteria": "formulations.<name>.criteria: each criterion's value and margin in its unit "
+                                  "(positive inside its limit) and whether it passed; the envelope's own checks "
+                                  "are apart (status, diverged)"} if run.scenario.criteria else {})}},
+        interrupted=validation.interrupted)
 
 
 def _note(message: str) -> None:

@@ -1,5 +1,6 @@
 """A budget counted in work: shares of the work left, the clock as a cap, and which limit stopped a phase."""
 
+import dataclasses
 import math
 import random
 import types
@@ -44,6 +45,29 @@ def test_the_clock_cap_is_recorded_as_what_stopped_a_budget_counted_in_work():
     # the clock wins over work in the record: that answer is not reproducible
     budget.charge(10_000, stopped_by="work")
     assert budget.limit_hit == "time"
+
+
+def test_clock_stops_name_the_phase_the_clock_stopped_by_the_part_it_was_drawn_from_and_count_them():
+    clock = ManualClock()
+    budget = Budget(10.0, clock, work_limit=10_000)
+    native = budget.phase("native search")
+    native.charge(300, stopped_by="time", phase="pattern")
+    native.charge(300, stopped_by="time", phase="pattern")
+    native.charge(300, stopped_by="work", phase="pattern")  # a work limit is reproducible: no clock stop
+    budget.charge(50, stopped_by="time", phase="branch and bound root")
+    assert budget.clock_stops == {"native search: pattern": 2, "branch and bound root": 1}
+    clock.now_s += 10.0
+    # a search loop asks whether its part is exhausted again and again: one stop per part that ran out
+    assert native.exhausted and native.exhausted and budget.exhausted
+    assert native.clock_stops == {"native search: pattern": 2, "branch and bound root": 1,
+                                  "native search: no time left": 1, "no time left": 1}
+    assert budget.limit_hit == "time" and budget.work_spent() == 950
+
+
+def test_without_a_clock_stop_clock_stops_is_empty_even_where_work_stopped_phases():
+    budget = Budget(10.0, ManualClock(), work_limit=1_000)
+    budget.charge(1_000, stopped_by="work", phase="pattern")
+    assert budget.exhausted and budget.limit_hit == "work" and budget.clock_stops == {}
 
 
 def test_a_budget_in_seconds_passes_a_work_cap_through_and_never_runs_out_of_work():
@@ -96,6 +120,28 @@ def test_counted_in_work_the_answer_is_the_same_whatever_the_clock_does(faulted,
         assert [entry[1:] for entry in result.timeline] == [entry[1:] for entry in first.timeline]
 
 
+class JumpingClock:
+    """A clock that moves ``step_s`` ahead at every reading (a machine so loaded that every look at it costs time)."""
+
+    def __init__(self, step_s: float):
+        self.now_s, self.step_s = 0.0, step_s
+
+    def __call__(self):
+        self.now_s += self.step_s
+        return self.now_s
+
+
+def test_where_the_safety_cap_bites_clock_stops_names_the_phases_it_stopped(faulted, faulted_lp_optimum, monkeypatch):
+    clock = JumpingClock(0.5)
+    monkeypatch.setattr(flightval.solve, "time", types.SimpleNamespace(perf_counter=clock))
+    budget = Budget(5.0, clock, work_limit=1_000_000)  # work enough for everything: only the clock can stop it
+    result = search(faulted, "mld-paper", SolverOptions(work_limit=1_000_000), budget, lp_optimum=faulted_lp_optimum)
+    assert budget.limit_hit == "time" and result.solve.has_solution
+    # the heuristic's parts ran out of time, and branch and bound, with nothing left, was not started
+    assert budget.clock_stops["guide: no time left"] == 1 and budget.clock_stops["native search: no time left"] == 1
+    assert budget.clock_stops["branch and bound (not started)"] == 1
+
+
 def _search(faulted, faulted_lp_optimum, work_limit):
     budget = Budget(1e6, work_limit=work_limit)
     options = SolverOptions(work_limit=work_limit)
@@ -139,3 +185,32 @@ def test_counted_in_work_a_pattern_lps_clock_cap_scales_with_the_cold_lps_time(f
             warm_cap_s = max(PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS * cold.solve_time_s)
             expected_s = [budget.limit_s] + [warm_cap_s] * len(warm)
         assert [cold_cap_s] + [cap_s for cap_s, _ in warm] == pytest.approx(expected_s, rel=1e-3)
+
+
+def test_a_pattern_lp_lost_when_the_clock_cut_it_costs_the_same_wherever_the_cut_fell(faulted, faulted_lp_optimum,
+                                                                                      monkeypatch):
+    solve_lp = flightval.solve.FixedBinaryLP.solve
+    found = []
+    for iterations_before_the_cut in (17, 230):
+        calls = []
+
+        def lost_third(lp, binaries, time_limit_s, iteration_limit=None, done=iterations_before_the_cut, calls=calls):
+            result = solve_lp(lp, binaries, time_limit_s, iteration_limit)
+            calls.append(iteration_limit)
+            if len(calls) != 3:
+                return result
+            # the dual simplex lost its way: the clock cap stopped it after some iterations, far slower than cold
+            return dataclasses.replace(result, status="time_limit", has_solution=False, z=None, objective=None,
+                                       solve_time_s=1e4, work=done)
+
+        monkeypatch.setattr(flightval.solve.FixedBinaryLP, "solve", lost_third)
+        budget = Budget(1e6, work_limit=20_000)
+        result = search(faulted, "mld-paper", SolverOptions(work_limit=20_000), budget, lp_optimum=faulted_lp_optimum)
+        assert len(calls) > 3 and calls[2] is not None  # the third LP was a warm one, with an iteration limit
+        found.append((result, budget))
+    (first, first_budget), (other, other_budget) = found
+    assert first.heuristic["pattern_lps_lost"] == other.heuristic["pattern_lps_lost"] == 1
+    assert first_budget.clock_stops == other_budget.clock_stops == {}  # refuted as idle: not the clock's decision
+    assert [g.work for g in first_budget.grants] == [g.work for g in other_budget.grants]
+    assert first_budget.work_spent() == other_budget.work_spent()
+    assert np.array_equal(first.solve.z, other.solve.z)
