@@ -501,15 +501,22 @@ def _parse(data: dict, label: str) -> Scenario:
             raise Invalid(f"a scenario must be a table, got {describe(data)}")
         required = {key: value for key, value in data.items() if key not in _OPTIONAL_TOP_KEYS}
         scenario = _build(Table(required, "", _TOP_KEYS))
-        return replace(scenario, refine=_refine(data.get("refine")),
+        return replace(scenario, refine=refine_from_table(data.get("refine")),
                        terminal_tolerance=_terminal_tolerance(data.get("terminal_tolerance"), scenario.terminal),
                        criteria=criteria_from_table(data["criteria"]) if "criteria" in data else ())
     except Invalid as issue:
         raise FlightvalError(f"scenario {label}: {issue}") from None
 
 
-def _refine(data) -> RefineSettings | None:
-    """The optional [refine] table: ``iterations`` (at least 1), the other keys optional (:class:`RefineSettings`)."""
+def refine_from_table(data) -> RefineSettings | None:
+    """The optional [refine] table of a scenario or sweep file: ``iterations`` (at least 1), the other keys
+    optional (:class:`RefineSettings`; ``time_limit_s`` in s, ``min_radius_deg`` in deg). None for None.
+
+    Raises
+    ------
+    Invalid
+        An unknown or missing key, a value out of range.
+    """
     if data is None:
         return None
     present = tuple(key for key in _REFINE_KEYS if key == "iterations" or (isinstance(data, dict) and key in data))

@@ -2,7 +2,9 @@
 
 A sweep file names a base scenario, a ``[vary]`` table of dotted scenario keys
 with lists of values (the cases are their product), ``[solver]`` overrides,
-the formulations, an optional ``[monte_carlo]`` table
+the formulations, an optional ``[criteria]`` table (:mod:`flightval.criteria`),
+an optional ``[refine]`` table (a scenario's: each case's commands refined on
+JSBSim, :mod:`flightval.refine`), an optional ``[monte_carlo]`` table
 (:mod:`flightval.perturbations`) and an optional ``[worst_case]`` table
 (:mod:`flightval.worst_case`). Every case is validated as a scenario
 before anything is submitted.
@@ -10,8 +12,10 @@ before anything is submitted.
 Each case is one task (:func:`case_task`): trim, linearize, optimize every
 formulation and replay in JSBSim, in a temporary folder on the worker, whose
 files come back as bytes with the case's numbers; the client writes them
-into the sweep folder. Each Monte Carlo draw is one task (:func:`draw_task`)
-flying the case's commands in perturbed conditions. Once a case's draws are
+into the sweep folder. With ``[refine]`` a case's refined commands are entries
+of their own, ``<formulation>-refined``, flown like the others. Each Monte
+Carlo draw is one task (:func:`draw_task`) flying the case's commands, the
+refined ones too, in perturbed conditions. Once a case's draws are
 back, each of its commands has its worst case searched, one search after
 another, each population a batch of flight tasks. Tasks are pure functions
 of their inputs, with one HiGHS thread each. The engine is Dask
@@ -71,13 +75,14 @@ from flightval.runfolder import (
     nonlinear_file,
     read_run,
     read_time_history,
+    refined_name,
     versions,
     write_figures,
     write_json,
     write_table,
     write_text,
 )
-from flightval.scenario import Scenario, load_scenario
+from flightval.scenario import Scenario, load_scenario, refine_from_table
 from flightval.tasks import pack, quiet_worker, unpack, worker_name
 from flightval.toml_table import Invalid
 from flightval.trim import TrimPoint
@@ -94,14 +99,16 @@ from flightval.worst_case import (
 
 #: Where the shipped sweeps live; a bare name given to :func:`load_sweep` is looked up here.
 SHIPPED_SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
-SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "criteria", "monte_carlo",
-              "worst_case")
+SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "criteria", "refine",
+              "monte_carlo", "worst_case")
 #: HiGHS threads of every case: one per task, so that workers sharing a machine do not fight over its cores.
 CASE_THREADS = 1
 #: A failed task is submitted again this many times before it is reported.
 RETRIES = 1
 PERCENTILES = (5, 25, 50, 75, 95)
 CASE_MARK = "case.json"
+#: A sweep file's tables that each case's scenario takes, added to the base scenario's tables of the same name.
+SCENARIO_TABLES = ("criteria", "refine")
 MONTE_CARLO_FILE = "monte_carlo.json"
 
 
@@ -117,6 +124,8 @@ class SweepSpec:
 
     ``criteria`` is the sweep's ``[criteria]`` table as the file gives it (:mod:`flightval.criteria`): every
     case's scenario takes the base scenario's criteria with these added (a key of both: the sweep's value).
+    ``refine`` is its ``[refine]`` table as the file gives it (a scenario's keys), added to the base scenario's
+    ``[refine]`` in the same way; empty: each case refines as its base scenario says.
     """
 
     name: str
@@ -130,13 +139,15 @@ class SweepSpec:
     monte_carlo: MonteCarlo | None = None
     criteria: dict = field(default_factory=dict)
     worst_case: WorstCase | None = None
+    refine: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The sweep as used, in its file's layout."""
         data = {"name": self.name, "description": self.description, "scenario": self.scenario_ref,
                 "formulations": list(self.formulations), "solver": dict(self.solver), "vary": dict(self.vary)}
-        if self.criteria:  # only where given: an earlier sweep's folder reads back as the same sweep
-            data["criteria"] = dict(self.criteria)
+        for table in SCENARIO_TABLES:  # only where given: an earlier sweep's folder reads back as the same sweep
+            if getattr(self, table):
+                data[table] = dict(getattr(self, table))
         if self.monte_carlo is not None:
             data["monte_carlo"] = self.monte_carlo.to_dict()
         if self.worst_case is not None:
@@ -194,10 +205,12 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
         formulations = tuple(expand(formulations))
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
-    criteria = data.get("criteria", {})
+    criteria, refine = data.get("criteria", {}), data.get("refine", {})
     try:
         base = load_scenario(scenario_ref)
         criteria_from_table(criteria)  # checked here, then again in each case's scenario
+        if "refine" in data:
+            refine_from_table(refine)
     except FlightvalError as error:
         raise FlightvalError(f"{where}: {error}") from None
     except Invalid as issue:
@@ -209,7 +222,7 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
                      description=_string(data, "description", where, default=""),
                      source=str(file), scenario_ref=scenario_ref, base=base,
                      formulations=formulations, solver=_solver_overrides(data.get("solver", {}), where),
-                     vary=_vary(data.get("vary", {}), where), criteria=dict(criteria),
+                     vary=_vary(data.get("vary", {}), where), criteria=dict(criteria), refine=dict(refine),
                      monte_carlo=monte_carlo, worst_case=worst_case)
 
 
@@ -291,8 +304,9 @@ def expand_cases(spec: SweepSpec) -> list[Case]:
         index and the key.
     """
     base = spec.base.to_dict()
-    if spec.criteria:
-        base["criteria"] = {**base.get("criteria", {}), **spec.criteria}
+    for table in SCENARIO_TABLES:
+        if getattr(spec, table):
+            base[table] = {**base.get(table, {}), **getattr(spec, table)}
     where = f"sweep {spec.source}"
     for key in spec.solver:
         if key not in base["solver"]:
@@ -372,11 +386,7 @@ def case_task(task: dict) -> dict:
         run = run_optimize(scenario, list(task["formulations"]), out=Path(tmp) / "runs",
                            aircraft_dir=aircraft_dir, progress=False)
         optimized = time.perf_counter()
-        numbers = {name: {key: r.summary()[key] for key in ("psi_tf_deg", "psi_tf_simulated_deg", "status", "gap",
-                                                            "solve_time_s", "dual_bound_deg", "limit_hit",
-                                                            "clock_stops", "work",
-                                                            *OBJECTIVE_KEYS[:-1])}
-                   for name, r in run.results.items()}
+        numbers = optimized_numbers(run)
         errors, commands = list(run.errors), {}
         if any((run.run_dir / history_file(name)).is_file() for name in run.results):
             validation = validate_run(run.run_dir, aircraft_dir=aircraft_dir)
@@ -390,6 +400,36 @@ def case_task(task: dict) -> dict:
     return {"files": files, "formulations": numbers, "errors": errors, "trim": run.trim.to_dict(),
             "commands_deg": commands, "worker": worker_name(),
             "times": {"task_s": done - started, "optimize_s": optimized - started, "validate_s": done - optimized}}
+
+
+#: Each formulation's objective in a case's numbers, cases.csv and ``sweep --json``: what was asked (in that case's
+#: scenario) and its state at tf predicted and flown, in ``objective_unit``.
+OBJECTIVE_KEYS = ("objective_state", "objective_sense", "objective_unit", "objective_value", "objective_nonlinear")
+#: What a case records of each formulation's solve (and of each refined command's, on its time-varying model).
+SOLVE_KEYS = ("psi_tf_deg", "psi_tf_simulated_deg", "status", "gap", "solve_time_s", "dual_bound_deg", "limit_hit",
+              "clock_stops", "work", *OBJECTIVE_KEYS[:-1])
+#: What a case records of each formulation's refinement (:meth:`flightval.refine.Refinement.summary`, degrees and
+#: the objective's unit): the kept command's prediction and flight, why it stopped, the iterations it ran.
+REFINE_KEYS = ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "objective_refined",
+               "objective_refined_nonlinear", "refine_stopped_by", "refine_iterations")
+
+
+def optimized_numbers(run) -> dict[str, dict]:
+    """A case's numbers before its flights, by entry: per formulation :data:`SOLVE_KEYS` and, where it was
+    refined, :data:`REFINE_KEYS`; per kept refined command its entry ``<formulation>-refined`` with
+    :data:`SOLVE_KEYS` of its solve.
+
+    Parameters
+    ----------
+    run : flightval.optimize.OptimizeRun
+        The case's optimize run (its results and refinements).
+    """
+    kept = {refined_name(name): r.result for name, r in run.refinements.items() if r.result is not None}
+    numbers = {name: {key: result.summary()[key] for key in SOLVE_KEYS}
+               for name, result in {**run.results, **kept}.items()}
+    for name, refinement in run.refinements.items():
+        numbers[name].update({key: refinement.summary()[key] for key in REFINE_KEYS})
+    return numbers
 
 
 def draw_task(task: dict) -> dict:
@@ -962,9 +1002,16 @@ def sweep_flights(run: SweepRun) -> list[tuple[dict, dict]]:
     return nominal + drawn
 
 
+def refines(run: SweepRun) -> bool:
+    """Whether the cases refine their commands on JSBSim: the sweep's ``[refine]``, or its base scenario's."""
+    return any(case.scenario.refine is not None for case in run.cases)
+
+
 def case_rows(run: SweepRun) -> list[dict]:
-    """One row per case for cases.csv: index, folder, the varied values, status, per formulation the numbers."""
+    """One row per case for cases.csv: index, folder, the varied values, status, per formulation the numbers
+    (where the cases refine, :data:`REFINE_KEYS` too)."""
     rows = []
+    refined = REFINE_KEYS if refines(run) else ()
     criteria = [key for c in sweep_criteria(run) for key in (c.column("value"), c.column("margin"), c.column("passed"))]
     criteria += [ALL_PASSED] if criteria else []
     for case in run.cases:
@@ -976,7 +1023,7 @@ def case_rows(run: SweepRun) -> list[dict]:
             numbers = record["formulations"].get(name, {})
             for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg",
                         "status", "gap", "dual_bound_deg", "solve_time_s", "limit_hit", "clock_stops", "work", "replay",
-                        *OBJECTIVE_KEYS, *criteria):
+                        *OBJECTIVE_KEYS, *criteria, *refined):
                 value = numbers.get(key)
                 # a phase -> count table (clock_stops) in one cell, as JSON like the varied values
                 row[f"{name}_{key}"] = json.dumps(value) if isinstance(value, dict) else value
@@ -1074,7 +1121,8 @@ def write_outputs(run: SweepRun) -> None:
 
 
 def summary_for_json(run: SweepRun) -> dict:
-    """What ``sweep --json`` prints: the folder, the engine and each case's numbers by formulation."""
+    """What ``sweep --json`` prints: the folder, the engine and each case's numbers by formulation and refined
+    entry; where the cases refine, each formulation's :data:`REFINE_KEYS`."""
     cases = []
     for case in run.cases:
         record = run.records.get(case.index, {"status": "not run", "formulations": {}, "error": None})
@@ -1082,15 +1130,12 @@ def summary_for_json(run: SweepRun) -> dict:
         cases.append({"index": case.index, "folder": f"cases/{case.folder_name}", "parameters": case.parameters,
                       "status": record["status"], "error": record.get("error"),
                       **{key: {name: numbers[name].get(key) for name in numbers}
-                         for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", *OBJECTIVE_KEYS)}})
+                         for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", *OBJECTIVE_KEYS)},
+                      # each refined formulation's refinement, where the cases refine
+                      **{key: {name: numbers[name][key] for name in numbers if key in numbers[name]}
+                         for key in REFINE_KEYS if refines(run)}})
     return {"sweep_dir": str(run.folder), "engine": run.engine, "cases": cases,
             "wall_time_s": run.wall_time_s, "reused": run.reused}
-
-
-
-#: Each formulation's objective in a case's numbers, cases.csv and ``sweep --json``: what was asked (in that case's
-#: scenario) and its state at tf predicted and flown, in ``objective_unit``.
-OBJECTIVE_KEYS = ("objective_state", "objective_sense", "objective_unit", "objective_value", "objective_nonlinear")
 
 
 def sweep_objective(cases: list[Case]) -> Objective | None:
