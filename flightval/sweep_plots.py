@@ -17,12 +17,17 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from flightval.criteria import ALL_PASSED, tightest
-from flightval.formulations import formulation
+from flightval.plots import style
+from flightval.runfolder import refined_name
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 #: The envelope's two line styles: what the optimizer predicted and what JSBSim flew, by cases.csv's column.
 ENVELOPE_STYLES = (("objective_value", "-", "predicted by the optimizer"),
                    ("objective_nonlinear", "--", "flown in JSBSim"))
+#: A refined command's line in the envelope: its flight (cases.csv's column), dashed as every flight, in the
+#: formulation's colour darkened (:func:`flightval.plots.style`); its prediction, on a model along an earlier
+#: flight, is left out.
+REFINED_ENVELOPE_STYLES = (("objective_refined_nonlinear", "--", "flown in JSBSim"),)
 
 
 def axis_value(value) -> float | None:
@@ -40,14 +45,16 @@ def axis_value(value) -> float | None:
 
 def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str,
                   caption: str) -> dict[str, Figure]:
-    """The objective against the first varied key: per formulation predicted (solid) and flown (dashed).
+    """The objective against the first varied key: per formulation predicted (solid) and flown (dashed), and
+    where the cases refine, its refined command flown (dashed, darker).
 
     Parameters
     ----------
     rows : list of dict
         The rows of cases.csv (:func:`flightval.sweep.case_rows`): the varied
         values as JSON text, ``<formulation>_objective_value`` and
-        ``<formulation>_objective_nonlinear``.
+        ``<formulation>_objective_nonlinear``, and where the cases refine
+        ``<formulation>_objective_refined_nonlinear``.
     keys : list of str
         The varied keys; the first is the x axis, each combination of the
         others is one line (one marker).
@@ -71,18 +78,34 @@ def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str,
     ax = fig.subplots()
     groups = list(dict.fromkeys(tuple(row[k] for k in others) for row in rows))
     entries = []
-    for (group, marker), name in itertools.product(zip(groups, itertools.cycle(_MARKERS)), formulations):
+    refined = bool(rows) and all(f"{name}_{REFINED_ENVELOPE_STYLES[0][0]}" in rows[0] for name in formulations)
+    traced = [(name, name, ENVELOPE_STYLES) for name in formulations]
+    traced += [(refined_name(name), name, REFINED_ENVELOPE_STYLES) for name in formulations] if refined else []
+    for (group, marker), (entry, name, styles) in itertools.product(zip(groups, itertools.cycle(_MARKERS)), traced):
         members = [(i, row) for i, row in enumerate(rows) if tuple(row[k] for k in others) == group]
         xs = [axis_value(values[i]) if numeric else i for i, _ in members]
         suffix = ", ".join(f"{k.rsplit('.', 1)[-1]} {row_value}" for k, row_value in zip(others, group))
-        color = formulation(name).color
-        for column, style, _ in ENVELOPE_STYLES:
+        color = style(entry)["color"]
+        for column, line_style, _ in styles:
             points = [(x, row[f"{name}_{column}"]) for x, (_, row) in zip(xs, members)
                       if row[f"{name}_{column}"] is not None]
             if points:
-                ax.plot(*zip(*points), style, marker=marker, color=color, ms=5)
+                ax.plot(*zip(*points), line_style, marker=marker, color=color, ms=5, label=entry)
         entries.append(Line2D([], [], linestyle="none", marker=marker, color=color, ms=5,
-                              label=name + (f" ({suffix})" if suffix else "")))
+                              label=entry + (f" ({suffix})" if suffix else "")))
+    _envelope_x_axis(ax, x_key, values, numeric)
+    ax.set_ylabel(y_label)
+    fig.suptitle(caption, fontsize=9)
+    ax.set_title("Sweep envelope: predicted by the optimizer (solid) and flown in JSBSim (dashed)"
+                 + ("; refined on JSBSim and flown (darker)" if refined else ""), fontsize=9)
+    ax.grid(True, alpha=0.3, which="both")
+    _envelope_legends(fig, entries)
+    return {"envelope": fig}
+
+
+def _envelope_x_axis(ax, x_key: str, values: list, numeric: bool) -> None:
+    """The envelope's x axis: the varied values by :func:`axis_value` (logarithmic over a decade or more of
+    positive ones), else one tick per case labelled with its value."""
     if numeric:
         positive = [axis_value(v) for v in values if axis_value(v) > 0]
         if positive and len(positive) == len(values) and max(positive) >= 10 * min(positive):
@@ -90,14 +113,8 @@ def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str,
         is_range = isinstance(values[0], list)
         ax.set_xlabel(f"{x_key}" + (" (half width of the range)" if is_range else ""))
     else:
-        ax.set_xticks(range(len(rows)), [json.dumps(v) for v in values], rotation=30, fontsize=7)
+        ax.set_xticks(range(len(values)), [json.dumps(v) for v in values], rotation=30, fontsize=7)
         ax.set_xlabel(x_key)
-    ax.set_ylabel(y_label)
-    fig.suptitle(caption, fontsize=9)
-    ax.set_title("Sweep envelope: predicted by the optimizer (solid) and flown in JSBSim (dashed)", fontsize=9)
-    ax.grid(True, alpha=0.3, which="both")
-    _envelope_legends(fig, entries)
-    return {"envelope": fig}
 
 
 def _envelope_legends(fig: Figure, entries: list[Line2D]) -> None:
@@ -137,7 +154,7 @@ def plot_monte_carlo(rows: list[dict], cases, nominal: dict, y_label: str, capti
         kept = [(p, d) for p, d in zip(positions, data) if d]
         if not kept:
             continue
-        color = formulation(name).color
+        color = style(name)["color"]
         # the box and whiskers drawn from the percentiles draws_percentiles.csv holds (matplotlib's own whiskers
         # end on a draw, which with a few draws is the box's edge), and every draw as a dot: none is an outlier
         ax.bxp([box_statistics(d) for _, d in kept], positions=[p for p, _ in kept], widths=0.9 * width,
