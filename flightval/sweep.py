@@ -1149,18 +1149,24 @@ MIXED_OBJECTIVES = "each case's objective at tf, in its unit"
 
 
 def format_table(run: SweepRun) -> list[str]:
-    """The sweep as text: one line per case with the objective predicted and flown per formulation, then the
-    folder."""
-    names, objective = run.spec.formulations, sweep_objective(run.cases)
+    """The sweep as text: one line per case with the objective predicted and flown per formulation (and where the
+    cases refine, per formulation its refined command's, the open loop's where no refined one flew better), then
+    the folder."""
+    objective = sweep_objective(run.cases)
+    # (column, formulation, its predicted and flown key)
+    columns = [(name, name, "objective_value", "objective_nonlinear") for name in run.spec.formulations]
+    columns += [(refined_name(name), name, "objective_refined", "objective_refined_nonlinear")
+                for name in run.spec.formulations if refines(run)]
     lines = [f"Sweep '{run.spec.name}': {len(run.cases)} cases of scenario '{run.spec.base.name}' on "
              f"{run.engine['name']} {run.engine['version']} ({run.engine['workers']} workers), "
              f"{run.wall_time_s:.1f} s; {objective.label if objective else MIXED_OBJECTIVES}, predicted / flown "
              "in JSBSim",
-             "  case  " + "".join(f"{name:>22s}" for name in names) + "  status  parameters"]
+             "  case  " + "".join(f"{column:>22s}" for column, *_ in columns) + "  status  parameters"]
     for case in run.cases:
         record = run.records.get(case.index, {"status": "not run", "formulations": {}})
-        cells = "".join(f"{_deg(f.get('objective_value')):>11s} /{_deg(f.get('objective_nonlinear')):>8s}  "
-                        for f in (record["formulations"].get(name, {}) for name in names))
+        cells = "".join(f"{_deg(f.get(predicted)):>11s} /{_deg(f.get(flown)):>8s}  "
+                        for f, predicted, flown in ((record["formulations"].get(name, {}), predicted, flown)
+                                                    for _, name, predicted, flown in columns))
         lines.append(f"  {case.index:4d}  {cells}  {record['status']:<6s}  {case.label}")
     for row in monte_carlo_percentiles(run):
         objective = Objective.of(row)

@@ -97,7 +97,8 @@ def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str,
     ax.set_ylabel(y_label)
     fig.suptitle(caption, fontsize=9)
     ax.set_title("Sweep envelope: predicted by the optimizer (solid) and flown in JSBSim (dashed)"
-                 + ("; refined on JSBSim and flown (darker)" if refined else ""), fontsize=9)
+                 + ("\neach formulation's command refined on JSBSim, flown (dashed, darker)" if refined else ""),
+                 fontsize=9)
     ax.grid(True, alpha=0.3, which="both")
     _envelope_legends(fig, entries)
     return {"envelope": fig}
