@@ -439,3 +439,90 @@ def test_the_monte_carlo_whiskers_are_the_percentiles_and_every_draw_is_drawn(ph
     draws = [float(r["objective_nonlinear"]) for r in csv.DictReader((out / "draws.csv").open())]
     assert draws in ys  # a dot per draw
     assert min(draws) < p5 < p25  # with 3 draws the interpolated 5 % point lies above the lowest draw
+
+
+#: The refinement test's short scenario (3 s, healthy ailerons, refined on JSBSim): the shortest on which a refined
+#: command flies better than the open loop within two iterations.
+REFINE_SHORT = os.path.join(os.path.dirname(__file__), "scenarios", "refine_short.toml")
+
+REFINED = f"""
+scenario = "{REFINE_SHORT}"
+formulations = ["constraints", "mld"]
+
+[vary]
+"flight_condition.airspeed_mps" = [67.0]
+"terminal_tolerance.phi_deg" = [2.0]   # Algorithm 1's first step ends 1.4 deg banked (measured): kept within 2 deg
+
+[refine]
+iterations = 2
+work_limit = 16000                     # 8000 per iteration, as the scenario's own [refine]
+
+[criteria]
+altitude_lost_max_m = 30.0
+""" + MONTE_CARLO.replace("draws = 3", "draws = 2").format(seed=3)
+
+
+@pytest.fixture(scope="module")
+def refined_sweep(tmp_path_factory):
+    """One case of the short scenario refined in two iterations, two Monte Carlo draws: (sweep file, folder,
+    the run's --json)."""
+    folder = tmp_path_factory.mktemp("refined")
+    path, out = folder / "refined.toml", folder / "out"
+    path.write_text(REFINED)
+    result = sweep(path, "--workers", 1, "--out", out, "--json", timeout=600)
+    assert result.returncode == 0, result.stderr
+    return path, out, json.loads(result.stdout)
+
+
+def test_a_sweeps_refine_table_refines_each_case_as_its_run_folder_records(refined_sweep):
+    _, out, data = refined_sweep
+    (row,) = list(csv.DictReader((out / "cases.csv").open()))
+    (case,) = data["cases"]
+    run_dir = out / row["folder"]
+    scenario = load_scenario(run_dir / "scenario.toml")
+    assert (scenario.refine.iterations, scenario.refine.work_limit) == (2, 16000)
+    formulations = json.loads((run_dir / "summary.json").read_text())["formulations"]
+    flown = json.loads((run_dir / "validation.json").read_text())["formulations"]
+    for name in ("constraints", "mld-paper"):
+        refine = formulations[name]["refine"]
+        for key in ("psi_tf_refined_deg", "psi_tf_refined_nonlinear_deg", "objective_refined",
+                    "objective_refined_nonlinear", "refine_iterations"):
+            assert float(row[f"{name}_{key}"]) == refine[key], key
+            assert case[key][name] == refine[key], key
+        assert row[f"{name}_refine_stopped_by"] == case["refine_stopped_by"][name] == refine["refine_stopped_by"]
+    # Algorithm 1's refined command is kept: its own entry, flown as JSBSim flew it in the refinement
+    refine = formulations["mld-paper"]["refine"]
+    assert refine["kept_iteration"] >= 1 and "mld-paper-refined" in formulations
+    assert refine["psi_tf_refined_nonlinear_deg"] < float(row["mld-paper_psi_tf_nonlinear_deg"])
+    assert case["psi_tf_nonlinear_deg"]["mld-paper-refined"] == flown["mld-paper-refined"]["psi_tf_nonlinear_deg"]
+    assert flown["mld-paper-refined"]["psi_tf_nonlinear_deg"] == pytest.approx(refine["psi_tf_refined_nonlinear_deg"],
+                                                                               abs=1e-9)
+
+
+def test_the_monte_carlo_draws_fly_the_refined_command_too(refined_sweep):
+    _, out, data = refined_sweep
+    rows = list(csv.DictReader((out / "draws.csv").open()))
+    psi = {(int(row["draw"]), row["formulation"]): float(row["psi_tf_nonlinear_deg"]) for row in rows}
+    assert {name for _, name in psi} >= {"constraints", "mld-paper", "mld-paper-refined"}
+    for draw in (0, 1):  # the same conditions, another command: another turn
+        assert psi[draw, "mld-paper-refined"] != psi[draw, "mld-paper"]
+    spread = {row["formulation"]: row for row in csv.DictReader((out / "draws_percentiles.csv").open())}
+    refined = [psi[draw, "mld-paper-refined"] for draw in (0, 1)]
+    assert float(spread["mld-paper-refined"]["psi_tf_p50_deg"]) == pytest.approx(np.median(refined), rel=1e-12)
+    assert spread["mld-paper-refined"]["objective_statement"]
+    assert all(row["altitude_lost_max_passed"] in ("True", "False") for row in rows)  # each flight judged
+    nominal = data["cases"][0]["psi_tf_nonlinear_deg"]  # each formulation's and each refined command's flight
+    assert "mld-paper-refined" in nominal and set(nominal) == {name for _, name in psi}
+    (criterion,) = json.loads((out / "summary.json").read_text())["criteria"]
+    assert criterion["flights"] == len(psi) + len(nominal)
+
+
+def test_the_envelope_shows_each_refined_flight(refined_sweep, monkeypatch):
+    path, out, _ = refined_sweep
+    (row,) = list(csv.DictReader((out / "cases.csv").open()))
+    ax = figures_of_a_rerun(path, out, monkeypatch)["envelope"].axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines() if line.get_linestyle() == "--"}
+    for name in ("constraints", "mld-paper"):
+        refined = lines[f"{name}-refined"]
+        assert list(refined.get_ydata()) == [float(row[f"{name}_objective_refined_nonlinear"])]
+        assert refined.get_color() != lines[name].get_color()  # darker, as every figure draws a refined command
