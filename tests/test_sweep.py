@@ -526,3 +526,16 @@ def test_the_envelope_shows_each_refined_flight(refined_sweep, monkeypatch):
         refined = lines[f"{name}-refined"]
         assert list(refined.get_ydata()) == [float(row[f"{name}_objective_refined_nonlinear"])]
         assert refined.get_color() != lines[name].get_color()  # darker, as every figure draws a refined command
+
+
+def test_a_bad_refine_table_is_one_line_naming_the_sweep_file(tmp_path):
+    from flightval.errors import FlightvalError
+    from flightval.sweep import load_sweep
+
+    path = tmp_path / "bad-refine.toml"
+    path.write_text('scenario = "reference"\n[refine]\nwork_limit = 16000\n')
+    with pytest.raises(FlightvalError, match="missing key 'refine.iterations'") as raised:
+        load_sweep(path)
+    assert str(raised.value).startswith(f"sweep {path}: ")
+    path.write_text('scenario = "reference"\n[refine]\niterations = 2\n')
+    assert load_sweep(path).to_dict()["refine"] == {"iterations": 2}
