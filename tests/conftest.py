@@ -84,6 +84,10 @@ def _objective_scenario(folder, state: str, sense: str):
     for condition in ("phi_deg = 0.0", "p_deg_s = 0.0", "r_deg_s = 0.0"):
         assert condition in text
         text = text.replace(condition, "")
+    # without terminal conditions the reference's [terminal_tolerance] has nothing to be the tolerance of
+    tolerance = "\n[terminal_tolerance]\nphi_deg = 1.0\np_deg_s = 1.0\nr_deg_s = 1.0\n"
+    assert tolerance in text
+    text = text.replace(tolerance, "\n")
     text = text.replace('sense = "minimize"', f'sense = "{sense}"', 1).replace('state = "psi"', f'state = "{state}"', 1)
     path = folder / f"{sense}-{state}.toml"
     path.write_text(text)
