@@ -824,7 +824,9 @@ def _ending(refinement: Refinement) -> str:
         why = (f"stationary after {count}: iteration {final.number}'s time-varying problem has the command "
                "refined around as its optimum" if final.no_step and final.status == "optimal" else
                f"stationary after {count}: iteration {final.number} at the smallest radius "
-               f"{degrees(refinement.min_radius_rad):.3g} deg bettered {objective.state}(tf) by {gained}, {tolerance}"
+               f"{degrees(refinement.min_radius_rad):.3g} deg "
+               + (f"bettered {objective.state}(tf) by {gained}, {tolerance}" if final.accepted else
+                  f"was rejected ({final.rejected})")
                if at_smallest else
                f"stationary after {count}: the optimum of iteration {final.number} within "
                f"{degrees(final.radius_rad):.3g} deg bettered {objective.state}(tf) by "
@@ -836,7 +838,7 @@ def _ending(refinement: Refinement) -> str:
     else:
         why = f"stopped, not stationary: its {refinement.stopped_by} budget was spent after {count}"
     if refinement.kept == 0:
-        return (f"{name}: refinement {why}; no refined command flew better: keeping iteration 0's command (the "
+        return (f"{name}: refinement {why}; no refined command was accepted: keeping iteration 0's command (the "
                 f"open loop's), flown {best.flown_objective:.3f} {unit}")
     return (f"{name}: refinement {why}; keeping iteration {best.number}'s command, predicted "
             f"{best.predicted_objective:.3f} and flown {best.flown_objective:.3f} {unit} (last improvement "
