@@ -191,8 +191,13 @@ def test_sigterm_stops_optimize_as_a_first_ctrl_c_does_and_the_exit_status_says_
 def test_ctrl_c_inside_highs_stops_branch_and_bound_with_its_incumbent_and_bound(tmp_path, short_scenario):
     # timed on the first progress line with a bound. HiGHS reads the flag at its next callback, and at its root
     # node it can go 15 s without one (measured on this problem, 2 threads, a loaded machine): the 90 s limit
-    # leaves branch and bound far more than that, so the Ctrl-C is read before the limit ends the solve
-    stopped = interrupted(["optimize", "--scenario", short_scenario, "--out", tmp_path, "--time-limit", 90],
+    # leaves branch and bound far more than that, so the Ctrl-C is read before the limit ends the solve. Counted
+    # in work, the root stops at its callback number (flightval.solve.ROOT_CALLBACK_WORK): the short scenario's
+    # 20000 units, half of them the heuristic's, left it 18 callbacks, which ended the root before its first
+    # bound; a tenth of 100000 for the heuristic (about what it took) leaves it 180
+    scenario = load_scenario(short_scenario).with_overrides(work_limit=100000, heuristic_share=0.1)
+    (tmp_path / "bb.toml").write_text(scenario.to_toml())
+    stopped = interrupted(["optimize", "--scenario", tmp_path / "bb.toml", "--out", tmp_path, "--time-limit", 90],
                           r"\[mld-paper\] +[0-9.]+ s +incumbent +-?[0-9.]+ +bound +-?[0-9]")
     assert stopped.returncode == 130
     line = one_interrupted_line(stopped)
