@@ -539,3 +539,21 @@ def test_a_bad_refine_table_is_one_line_naming_the_sweep_file(tmp_path):
     assert str(raised.value).startswith(f"sweep {path}: ")
     path.write_text('scenario = "reference"\n[refine]\niterations = 2\n')
     assert load_sweep(path).to_dict()["refine"] == {"iterations": 2}
+
+
+def test_every_shipped_sweep_reads_and_the_clearance_example_asks_every_question():
+    """Each sweep in flightval/sweeps/ reads, expands into cases whose scenarios are valid, and the clearance
+    example holds [refine], [criteria], [monte_carlo] and [worst_case] at once (README, "Sweep")."""
+    from flightval.sweep import SHIPPED_SWEEP_DIR, expand_cases, load_sweep
+
+    names = sorted(path.stem for path in SHIPPED_SWEEP_DIR.glob("*.toml"))
+    assert {"example", "jam-envelope", "turbulence", "clearance-example"} <= set(names)
+    for name in names:
+        cases = expand_cases(load_sweep(name))
+        assert cases and all(case.scenario.name for case in cases), name
+    clearance = load_sweep("clearance-example")
+    (case,) = expand_cases(clearance)
+    assert clearance.refine == {"iterations": 2, "work_limit": 16000}
+    assert clearance.worst_case.popsize == 2 and clearance.monte_carlo.draws == 4
+    assert case.scenario.refine.iterations == 2 and len(case.scenario.criteria) == 5
+    assert case.scenario.horizon.samples == 150
