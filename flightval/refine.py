@@ -217,13 +217,17 @@ def terminal_within(tr: Transcription, bands: dict[str, tuple[float, float]]) ->
     refined around ends outside that band, the band is widened to it
     (:func:`solve_in_trust_region`), so that zero deviation stays a point.
     """
-    problem, N = tr.problem, tr.problem.samples
     lower, upper = tr.col_lower.copy(), tr.col_upper.copy()
-    for state, target in problem.terminal.items():
-        column = tr.x_index[N, problem.model.state_index(state)]
+    for state, column in _terminal_columns(tr).items():
         low, high = bands[state]
-        lower[column], upper[column] = target + low, target + high
+        lower[column], upper[column] = tr.problem.terminal[state] + low, tr.problem.terminal[state] + high
     return dataclasses.replace(tr, col_lower=lower, col_upper=upper)
+
+
+def _terminal_columns(tr: Transcription) -> dict[str, int]:
+    """The column of each terminal state's final value in ``tr``."""
+    problem = tr.problem
+    return {state: int(tr.x_index[problem.samples, problem.model.state_index(state)]) for state in problem.terminal}
 
 
 @dataclass(frozen=True)
@@ -294,10 +298,8 @@ class TerminalAllowance:
 
 def _ends_within(tr: Transcription, ended: dict[str, float]) -> bool:
     """Whether ``tr``'s terminal bounds hold a flight that ended ``ended`` (SI) from each terminal condition."""
-    problem, N = tr.problem, tr.problem.samples
-    columns = {state: tr.x_index[N, problem.model.state_index(state)] for state in problem.terminal}
-    return all(tr.col_lower[columns[state]] <= problem.terminal[state] + ended[state] <= tr.col_upper[columns[state]]
-               for state in problem.terminal)
+    return all(tr.col_lower[column] <= tr.problem.terminal[state] + ended[state] <= tr.col_upper[column]
+               for state, column in _terminal_columns(tr).items())
 
 
 def terminal_error(problem: OptimalControlProblem, states: np.ndarray) -> dict[str, float]:
@@ -700,8 +702,12 @@ def stationary(iteration: Iteration, min_radius_rad: float, tolerance: float) ->
     improved = iteration.accepted and iteration.improvement >= tolerance
     proven = (iteration.status == "optimal" and iteration.held_center and iteration.predicted_improvement is not None
               and iteration.predicted_improvement < tolerance)
-    at_smallest = iteration.radius_rad is not None and iteration.radius_rad <= min_radius_rad * (1.0 + 1e-9)
-    return not improved and (proven or at_smallest)
+    return not improved and (proven or at_smallest_radius(iteration, min_radius_rad))
+
+
+def at_smallest_radius(iteration: Iteration, min_radius_rad: float) -> bool:
+    """Whether ``iteration`` was solved at the trust region's smallest radius ``min_radius_rad`` (rad)."""
+    return iteration.radius_rad is not None and iteration.radius_rad <= min_radius_rad * (1.0 + 1e-9)
 
 
 def next_radius(radius_rad: float, iteration: Iteration, best: Iteration, widest_rad: float,
@@ -812,25 +818,30 @@ def _iteration_line(iteration: Iteration) -> str:
     return f"{iteration.number}{radius}: predicted {iteration.predicted_objective:.3f}, {flown}, {verdict}"
 
 
+def _stationary_evidence(refinement: Refinement) -> str:
+    """Why the last iteration of ``refinement`` made it stationary (:func:`stationary`), in one phrase."""
+    final, objective = refinement.iterations[-1], refinement.objective
+    gained = f"{max(final.improvement, 0.0) if final.accepted else 0.0:.3g} {objective.displayed_unit}"
+    tolerance = f"less than {refinement.stationary_tolerance:g}"
+    if final.no_step and final.status == "optimal":
+        return f"iteration {final.number}'s time-varying problem has the command refined around as its optimum"
+    if at_smallest_radius(final, refinement.min_radius_rad):
+        where = f"iteration {final.number} at the smallest radius {degrees(refinement.min_radius_rad):.3g} deg"
+        if final.accepted:
+            return f"{where} bettered {objective.state}(tf) by {gained}, {tolerance}"
+        return f"{where} was rejected ({final.rejected})"
+    return (f"the optimum of iteration {final.number} within {degrees(final.radius_rad):.3g} deg bettered "
+            f"{objective.state}(tf) by {final.predicted_improvement:.3g} {objective.displayed_unit} predicted and "
+            f"{gained} flown, {tolerance}")
+
+
 def _ending(refinement: Refinement) -> str:
     """The one line on how ``refinement`` ended: why it stopped, with the evidence, and what is kept."""
     name, objective, done = refinement.formulation, refinement.objective, len(refinement.iterations) - 1
     unit, final, best = objective.displayed_unit, refinement.iterations[-1], refinement.best
     count = f"{done} iteration{'s' if done != 1 else ''}"
     if refinement.stopped_by == "stationary":
-        gained = f"{max(final.improvement, 0.0) if final.accepted else 0.0:.3g} {unit}"
-        tolerance = f"less than {refinement.stationary_tolerance:g}"
-        at_smallest = final.radius_rad <= refinement.min_radius_rad * (1.0 + 1e-9)
-        why = (f"stationary after {count}: iteration {final.number}'s time-varying problem has the command "
-               "refined around as its optimum" if final.no_step and final.status == "optimal" else
-               f"stationary after {count}: iteration {final.number} at the smallest radius "
-               f"{degrees(refinement.min_radius_rad):.3g} deg "
-               + (f"bettered {objective.state}(tf) by {gained}, {tolerance}" if final.accepted else
-                  f"was rejected ({final.rejected})")
-               if at_smallest else
-               f"stationary after {count}: the optimum of iteration {final.number} within "
-               f"{degrees(final.radius_rad):.3g} deg bettered {objective.state}(tf) by "
-               f"{final.predicted_improvement:.3g} {unit} predicted and {gained} flown, {tolerance}")
+        why = f"stationary after {count}: {_stationary_evidence(refinement)}"
     elif refinement.stopped_by == "interrupted":
         why = f"stopped by {interrupt.cause()} after {count} done"
     elif refinement.stopped_by == "iterations":
