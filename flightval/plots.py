@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 
 from flightval.formulations import formulation, label
 from flightval.runfolder import refined_from
@@ -234,6 +235,10 @@ def refine_figures(refinements: dict) -> dict[str, Figure]:
         difference.set_ylabel(f"|JSBSim − predicted| ({objective.displayed_unit})")
         radius.axhline(smallest * RAD_TO_DEG, color="k", lw=0.8, ls="--", label="smallest radius")
     radius.set_ylabel("trust radius (deg)")
+    # ticks at the radii flown and the smallest one, as a report writes them (5, 0.625), not 5×10⁰
+    radius.minorticks_off()
+    radius.set_yticks(sorted({round(line, 9) for ax_line in radius.get_lines() for line in ax_line.get_ydata()}))
+    radius.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
     radius.set_xlabel("iteration (0: the linear optimum, open loop)")
     for ax in (heading, difference, radius):
         ax.grid(True, alpha=0.3)
