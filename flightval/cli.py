@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -23,6 +24,8 @@ from flightval import __version__, console, interrupt
 from flightval.aircraft import load_spec
 from flightval.errors import FlightvalError
 from flightval.formulations import choices as formulation_choices
+from flightval.formulations import formulation as find_formulation
+from flightval.formulations import sets as formulation_sets
 from flightval.linearize import actuator_parameters, classify_modes
 from flightval.options import BACKENDS
 from flightval.pipeline import linearize_at
@@ -42,7 +45,7 @@ from flightval.scenario import DEFAULT_REFINE_ITERATIONS, load_scenario
 from flightval.transcription.encoders import ENCODERS
 from flightval.trim import trim
 from flightval.units import degrees
-from flightval.validate import FINAL_STATES, final_state_key
+from flightval.validate import FINAL_STATES, NO_DISTURBANCE, final_state_key
 
 DEFAULT_AIRCRAFT = "twin_turboprop"
 
@@ -391,6 +394,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _positive_float(text: str) -> float:
+    """An argparse type: a finite number above 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got '{text}'") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from flightval.sweep import SweepInterrupted, errors_of, format_table, load_sweep, run_sweep, summary_for_json
 
@@ -420,6 +434,68 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
+def _cmd_replan(args: argparse.Namespace) -> int:
+    from flightval.perturbations import WindStep
+    from flightval.replan import ReplanSettings, run_replan
+
+    scenario = load_scenario(args.scenario).with_overrides(aircraft=args.aircraft, work_limit=args.work_limit)
+    scenario = _threads_of_this_machine(scenario)
+    defaults = ReplanSettings()
+    settings = ReplanSettings(interval_s=args.interval, plan_step_s=args.plan_step, block_steps=args.block_steps,
+                              work_limit=args.plan_work_limit,
+                              time_limit_s=args.plan_time_limit or defaults.time_limit_s)
+    disturbance = NO_DISTURBANCE if args.wind_step is None else WindStep(*args.wind_step)
+    replanned, run_dir, summary = run_replan(scenario, find_formulation(args.formulation).name, settings, out=args.out,
+                                             aircraft_dir=args.aircraft_dir, disturbance=disturbance,
+                                             progress=not args.quiet)
+    if args.json:
+        _print_json({key: summary[key] for key in _REPLAN_JSON_KEYS})
+    else:
+        _print_replan_table(scenario, summary)
+        print(f"  wrote {run_dir}")
+    if replanned.interrupted:
+        print(f"flightval replan: interrupted ({interrupt.cause()}) at t = {replanned.flight.time_s[-1]:g} s; "
+              f"{run_dir} keeps the flight and the {len(replanned.plans)} plans made up to then, its summary.json "
+              "marked interrupted", file=sys.stderr)
+        return interrupt.exit_status()
+    if replanned.stopped_by is not None:
+        print(f"flightval replan: error: the re-planned flight left the envelope {replanned.stopped_by}; "
+              f"{run_dir} keeps it", file=sys.stderr)
+        return 1
+    return 0
+
+
+#: What ``replan --json`` prints (summary.json has these and the scenario, versions and every plan).
+_REPLAN_JSON_KEYS = ("run_dir", "formulation", "settings", "start_plan", "replanned", "open_loop",
+                     "terminal_tolerance", "plans_made", "accepted", "work", "limits_hit", "realtime_factor_max",
+                     "realtime_factor_median", "realtime_factor_in_flight_max", "realtime_factor_in_flight_median",
+                     "stopped_by")
+
+
+def _print_replan_table(scenario, summary: dict) -> None:
+    """replan's table: the start plan open loop against the re-planned flight, and the plans in numbers."""
+    objective, settings = scenario.objective, summary["settings"]
+    print(f"Scenario '{scenario.name}': {objective.words} at tf = {scenario.horizon.final_time_s:g} s, "
+          f"{summary['formulation']} re-planned every {settings['interval_s']:g} s on a {settings['plan_step_s']:g} s "
+          f"grid, {settings['work_limit']} work units per plan")
+    print(f"  {'flight':<24s}{objective.label:>14s}{_final_headers(('',))}  within tolerance")
+    for label, key in (("start plan, open loop", "open_loop"), ("re-planned", "replanned")):
+        row = summary[key]
+        if row is None:
+            continue
+        within = {True: "yes", False: "no", None: "-"}[row["within_terminal_tolerance"]]
+        print(f"  {label:<24s}{_num(row['objective_nonlinear'], '14.3f')}{_final_columns(row, ('nonlinear',))}"
+              f"  {within}")
+    print(f"  plans: {summary['plans_made']} made, {summary['accepted']} replaced the plan in force, {summary['work']} "
+          f"work units; real-time factor (plan time / interval) worst {_num(summary['realtime_factor_max'], '4.2f')}, "
+          f"median {_num(summary['realtime_factor_median'], '4.2f')}; in flight worst "
+          f"{_num(summary['realtime_factor_in_flight_max'], '4.2f')}")
+    if summary["limits_hit"]:
+        print(f"  a plan's solve was stopped by: {', '.join(summary['limits_hit'])}"
+              + (" (the clock: that flight depends on the machine's load)" if "time" in summary["limits_hit"] else ""))
+    print(f"  {_FINAL_LEGEND}: flown in JSBSim; tolerance: the scenario's [terminal_tolerance]")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``flightval`` argument parser with all subcommands."""
     parser = _Parser(
@@ -435,6 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_optimize_command(commands)
     _add_validate_command(commands)
     _add_sweep_command(commands)
+    _add_replan_command(commands)
     return parser
 
 
@@ -549,6 +626,45 @@ def _add_sweep_command(commands) -> None:
     # the sweep's client waits on Dask, which only a KeyboardInterrupt stops
     p.set_defaults(handler=_cmd_sweep, stop_handling=dict(
         stopping="cancelling the cases under way; the finished ones are kept", raise_keyboard_interrupt=True))
+
+
+def _add_replan_command(commands) -> None:
+    """The ``replan`` command: the formulation as a shrinking-horizon controller flown in JSBSim."""
+    p = commands.add_parser("replan", help="fly the scenario in JSBSim, planning the rest of the horizon again "
+                                           "every interval from the measured state",
+                            description=("Solve the scenario's formulation open loop (the start plan), then fly it "
+                                         "in JSBSim and, every --interval seconds, plan the rest of the horizon "
+                                         "again from JSBSim's state: the closed loop linearized along the plan's "
+                                         "continuation, the formulation solved on it within a work budget, the "
+                                         "new plan kept if it flies better in a second JSBSim (README, "
+                                         "\"Re-planning in flight\"). Writes a new run folder: the flight, every "
+                                         "plan, figures, summary.json."))
+    p.add_argument("--scenario", default=None,
+                   help="scenario TOML file or shipped scenario name (default: the reference scenario)")
+    p.add_argument("--formulation", default="mld-paper", choices=[c for c in formulation_choices()
+                                                                  if c not in formulation_sets()],
+                   help="the formulation every plan solves (default: mld-paper)")
+    p.add_argument("--interval", type=_positive_float, default=1.0, metavar="S",
+                   help="seconds between plans (default 1)")
+    p.add_argument("--plan-step", type=_positive_float, default=0.1, metavar="S",
+                   help="the plan grid's step, a whole number of the scenario's samples (default 0.1)")
+    p.add_argument("--block-steps", type=_positive_int, default=1, metavar="N",
+                   help="plan steps over which an MLD formulation's binaries are held (default 1)")
+    p.add_argument("--plan-work-limit", type=_positive_int, default=None, metavar="UNITS",
+                   help="work units per plan (default: 2 %% of the scenario's solver.work_limit)")
+    p.add_argument("--plan-time-limit", type=_positive_float, default=None, metavar="S",
+                   help="each plan's safety cap on the clock, s (default 60)")
+    p.add_argument("--work-limit", type=_positive_int, default=None, metavar="UNITS",
+                   help="the start plan's MILP work limit (default: the scenario's solver.work_limit)")
+    p.add_argument("--wind-step", type=float, nargs=3, default=None, metavar=("T_S", "NORTH_MPS", "EAST_MPS"),
+                   help="a steady wind (north, east, m/s, the way the air moves) that starts at T_S and blows on: "
+                        "a disturbance the start plan flown open loop cannot answer")
+    p.add_argument("--out", default=None, help="folder that collects run folders (default: runs/)")
+    p.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    _add_aircraft_options(p, None, "the aircraft, a folder NAME/ of --aircraft-dir, instead of the scenario's "
+                                   "aircraft key")
+    p.set_defaults(handler=_cmd_replan)
 
 
 def main(argv: list[str] | None = None) -> int:

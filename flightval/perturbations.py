@@ -304,11 +304,7 @@ def perturb(sim: Simulation, trim: TrimPoint, perturbation: Perturbation) -> tup
             sim.set(f"inertia/pointmass-location-{axis}-inches[{index}]", cg + inches_from_m(offset_m))
         apply_trim(sim, trim)
     mass = mass_properties(sim)
-    north_fps, east_fps = p.wind_north_mps * MPS_TO_FPS, p.wind_east_mps * MPS_TO_FPS
-    # the magnitude first: JSBSim points a wind set from zero north, then turns it to the direction,
-    # which is where the air goes (north 0, east 90 deg)
-    sim.set("ic/vw-mag-fps", math.hypot(north_fps, east_fps))
-    sim.set("ic/vw-dir-deg", degrees(math.atan2(east_fps, north_fps)))
+    set_initial_wind(sim, p.wind_north_mps, p.wind_east_mps)
     wind_body_mps = _body_from_ned(trim, p.wind_north_mps, p.wind_east_mps, 0.0)
     body = trim.rigid_body
     start = replace(trim, rigid_body=replace(body, u_mps=body.u_mps + wind_body_mps[0],
@@ -321,6 +317,17 @@ def perturb(sim: Simulation, trim: TrimPoint, perturbation: Perturbation) -> tup
         sim.set("atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps", windspeed_fps)
         sim.set("atmosphere/turbulence/milspec/severity", severity)
     return start, mass
+
+
+def set_initial_wind(sim: Simulation, north_mps: float, east_mps: float) -> None:
+    """Put a steady horizontal wind into JSBSim's initial conditions (north and east the way the air moves, m/s),
+    where every initialization, and every restored state, finds it; the initial velocities stay relative to
+    the ground."""
+    north_fps, east_fps = north_mps * MPS_TO_FPS, east_mps * MPS_TO_FPS
+    # the magnitude first: JSBSim points a wind set from zero north, then turns it to the direction,
+    # which is where the air goes (north 0, east 90 deg)
+    sim.set("ic/vw-mag-fps", math.hypot(north_fps, east_fps))
+    sim.set("ic/vw-dir-deg", degrees(math.atan2(east_fps, north_fps)))
 
 
 def mass_properties(sim: Simulation) -> dict[str, float]:
@@ -375,6 +382,38 @@ class Gust:
             sim.set(prop, value_mps * MPS_TO_FPS)
 
     def sample(self, sim: Simulation) -> dict[str, float]:
-        """:data:`WIND_SIGNALS` now: JSBSim's total wind (``atmosphere/total-wind-*-fps``), m/s."""
-        return {name: sim.get(f"atmosphere/total-wind-{name.removeprefix('wind_')}-fps") * FPS_TO_MPS
-                for name in WIND_SIGNALS}
+        """:data:`WIND_SIGNALS` now (:func:`total_wind`)."""
+        return total_wind(sim)
+
+
+#: JSBSim's steady wind, north-east-down, ft/s: what a :class:`WindStep` changes.
+STEADY_WIND_PROPERTIES = tuple(f"atmosphere/wind-{axis}-fps" for axis in ("north", "east", "down"))
+
+
+@dataclass(frozen=True)
+class WindStep:
+    """A steady horizontal wind that starts at ``start_s`` and then blows on (SI; north and east the
+    direction the air moves): the simplest disturbance an open-loop command cannot answer."""
+
+    start_s: float
+    north_mps: float
+    east_mps: float
+
+    #: the signals :meth:`sample` adds to each sample of a flight, with their SI units
+    signals = WIND_SIGNALS
+
+    def apply(self, sim: Simulation, time_s: float) -> None:
+        """Set JSBSim's steady wind to the step's from ``start_s`` on (before it, as the flight had it)."""
+        if time_s >= self.start_s:
+            for prop, value_mps in zip(STEADY_WIND_PROPERTIES, (self.north_mps, self.east_mps, 0.0)):
+                sim.set(prop, value_mps * MPS_TO_FPS)
+
+    def sample(self, sim: Simulation) -> dict[str, float]:
+        """:data:`WIND_SIGNALS` now (:func:`total_wind`)."""
+        return total_wind(sim)
+
+
+def total_wind(sim: Simulation) -> dict[str, float]:
+    """:data:`WIND_SIGNALS` of ``sim`` now: JSBSim's total wind (``atmosphere/total-wind-*-fps``), m/s."""
+    return {name: sim.get(f"atmosphere/total-wind-{name.removeprefix('wind_')}-fps") * FPS_TO_MPS
+            for name in WIND_SIGNALS}

@@ -310,3 +310,59 @@ def worst_case_figures(worst, nominal, scenario: Scenario, trim: TrimPoint, titl
     _legend_below(fig, axes[0])
     axes[-1].set_xlabel("time (s)")
     return {"flight": fig}
+
+
+def replan_figures(replanned, trim: TrimPoint, scenario: Scenario) -> dict[str, Figure]:
+    """The re-planned flight: Ψ, Φ, β, the command and every surface flown, beside the start plan flown open
+    loop; each plan's predicted continuation as a thin line from its time on.
+
+    Parameters
+    ----------
+    replanned : flightval.replan.Replanned
+        ``flight`` and ``open_loop`` (replays), ``plans`` (each with ``predicted``, a replay from its time).
+    trim : TrimPoint
+        Its heading is the zero of the heading change.
+    scenario : Scenario
+        Its name and the command's limits, in the caption.
+
+    Returns
+    -------
+    dict
+        ``flight``: one figure of five panels.
+    """
+    (control,) = scenario.controls
+    surfaces = [name[: -len("_position")] for name in replanned.flight.signals if name.endswith("_position")]
+    panels = [*_ATTITUDE, (f"{control}_cmd", "command (deg)"), ("surfaces", "surfaces (deg)")]
+    fig = Figure(figsize=(6.5, 9.0), layout="constrained")
+    axes = fig.subplots(len(panels), 1, sharex=True)
+    colours = dict(zip(surfaces, ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")))
+
+    def values(replay, name):
+        signal = replay.signals[name]
+        return (signal - trim.rigid_body.psi_rad if name == "psi" else signal) * RAD_TO_DEG
+
+    for ax, (name, ylabel) in zip(axes, panels):
+        if name == "surfaces":
+            for surface, colour in colours.items():
+                ax.plot(replanned.flight.time_s, values(replanned.flight, f"{surface}_position"), color=colour,
+                        lw=1.2, label=surface.replace("_", " "))
+            ax.legend(fontsize=7, ncols=2)
+        else:
+            for plan in replanned.plans:
+                if plan.predicted is not None:
+                    ax.plot(plan.predicted.time_s, values(plan.predicted, name), color="0.6", lw=0.6)
+            if replanned.open_loop is not None:
+                ax.plot(replanned.open_loop.time_s, values(replanned.open_loop, name), color="tab:gray", ls="--",
+                        lw=1.0, label="start plan, open loop")
+            ax.plot(replanned.flight.time_s, values(replanned.flight, name), color="black", lw=1.4,
+                    label="re-planned")
+        for plan in replanned.plans:
+            ax.axvline(plan.time_s, color="0.85", lw=0.5, zorder=0)
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.grid(True, lw=0.3)
+    axes[0].plot([], [], color="0.6", lw=0.6, label="each plan's prediction")
+    axes[0].legend(fontsize=7, loc="best")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"{caption(scenario, trim)}: {replanned.formulation} re-planned every "
+                 f"{replanned.settings.interval_s:g} s on a {replanned.grid.plan_dt_s:g} s grid", fontsize=9)
+    return {"flight": fig}

@@ -148,6 +148,7 @@ FIGURES = {
     "notebook": {"heading": "linear_vs_nonlinear_heading"},
     "sweep": {"envelope": "envelope", "monte_carlo": "monte_carlo", "criteria_map": "criteria_map"},
     "worst_case": {"flight": "worst_case_flight"},
+    "replan": {"flight": "replan_flight"},
 }
 _FIGURE_FORMATS = (("png", 200), ("pdf", None))
 
@@ -966,3 +967,43 @@ def read_run(path: str | Path) -> RunFolder:
         raise FlightvalError(f"{folder / TRIM_FILE}: malformed ({error!r}); rerun `python -m flightval optimize`") \
             from None
     return RunFolder(folder, load_scenario(folder / SCENARIO_FILE), trim, summary, solved, interrupted)
+
+
+# --- replan ---------------------------------------------------------------------
+
+#: What ``replan`` writes into its run folder besides the inputs of :func:`write_optimize_inputs`.
+REPLAN_FILES = {
+    "<formulation>.csv": "the start plan: the open-loop optimum's time history on the trim's model",
+    "flown.csv": "the re-planned flight in JSBSim (columns as <formulation>_nonlinear.csv of validate)",
+    "open_loop.csv": "the start plan flown open loop in the same conditions",
+    "plans.csv": "one row per plan: time, status, accepted and why, objectives of the plan in force and the new "
+                 "plan in the predictor, gain, work, limit hit, plan time and its ratio to the interval, terminal "
+                 "errors (SI), the state measured at the next re-plan minus the plan's prediction (SI)",
+    "plans/plan_<n>.csv": "each plan's predicted continuation: the plan kept, flown in the predictor to tf",
+    "replan_flight.png/.pdf": "heading change, bank, sideslip, command and surfaces flown, plans as thin lines",
+    "summary.json": "scenario, settings, versions, the flights' results, every plan; written last, complete or not",
+}
+
+
+def write_replan(run_dir: Path, replanned, summary: dict, figures: dict | None) -> Path:
+    """Write a replan run's flights, plans, figures and, last, summary.json (complete, or marked interrupted).
+
+    ``replanned`` is a :class:`flightval.replan.Replanned`; ``summary`` what
+    summary.json says besides the completion marks and the plans.
+    """
+    write_time_history(run_dir / "flown.csv", replanned.flight.history)
+    if replanned.open_loop is not None:
+        write_time_history(run_dir / "open_loop.csv", replanned.open_loop.history)
+    rows = [plan.to_dict(replanned.settings.interval_s) for plan in replanned.plans]
+    header = list(dict.fromkeys(key for row in rows for key in row))
+    write_table(run_dir / "plans.csv", header, [[row.get(key) for key in header] for row in rows])
+    make_folder(run_dir / "plans")
+    for plan in replanned.plans:
+        if plan.predicted is not None:
+            write_time_history(run_dir / "plans" / f"plan_{plan.number}.csv", plan.predicted.history)
+    if figures:
+        write_figures(run_dir, "replan", figures)
+    interrupted = replanned.interrupted
+    marks = {"complete": not interrupted, "interrupted": interrupted,
+             "interrupted_by": interrupt.signal_name() if interrupted else None}
+    return write_json(run_dir / SUMMARY_FILE, {**summary, "plans": rows, "files": REPLAN_FILES, **marks})

@@ -432,34 +432,108 @@ def fly(sim: Simulation, trim: TrimPoint, scenario: Scenario, command_rad: np.nd
         envelope (then ``diverged`` says why), or up to the last sample
         flown before Ctrl-C (then ``interrupted`` is True).
     """
-    start = replay_start(trim, scenario, sim.spec)
-    impose_limits(sim, scenario)
-    apply_trim(sim, start)
-    frames = frames_per_sample(scenario, sim)
-    (control,) = scenario.controls
-    rows = [_sample(sim, None, disturbance)]
-    saved = [sim.save_state()] if save_states else []
-    diverged = None
-    for k, command in enumerate(command_rad):
-        if interrupt.requested():
-            break
-        sim.set_command(control, float(command))
-        disturbance.apply(sim, (k + 0.5) * scenario.dt_s)
-        sim.step(frames)
-        rows.append(_sample(sim, rows[-1]["psi"], disturbance))
-        saved += [sim.save_state()] if save_states else []
-        why = envelope.violation(rows[-1], start)
-        if why is not None:
-            diverged = f"at t = {(k + 1) * scenario.dt_s:.2f} s: {why}"
-            break
-    units = {**signal_units(sim, scenario), **disturbance.signals}
-    signals = {"time": np.arange(len(rows)) * scenario.dt_s,
-               # row k holds the command flown from sample k on; the last row repeats it
-               f"{control}_cmd": np.asarray(command_rad, dtype=float)[np.minimum(np.arange(len(rows)),
-                                                                                 len(command_rad) - 1)]}
-    signals.update({name: np.array([row[name] for row in rows]) for name in units if name not in signals})
-    return Replay(signals, units, start, diverged, interrupted=len(rows) <= len(command_rad) and not diverged,
-                  saved_states=tuple(saved))
+    flight = Flight.from_trim(sim, trim, scenario, envelope, int(save_states), disturbance)
+    flight.fly(command_rad)
+    return flight.replay(np.asarray(command_rad, dtype=float))
+
+
+@dataclass
+class Flight:
+    """A flight in JSBSim under way: the samples flown so far, flown on by :meth:`fly` a piece at a time.
+
+    :func:`fly` flies a whole command at once; :mod:`flightval.replan` flies
+    one interval, plans, and flies on, and flies each plan's continuation
+    from a saved state (:meth:`resumed`). ``rows`` holds the signals of
+    samples ``first_sample``, ``first_sample + 1``, ...; ``commands`` the
+    command held over each sample flown (rad); ``saved`` JSBSim's state at
+    each row, when asked for. ``start`` is where the flight began (the
+    reference of the heading change and of the envelope).
+    """
+
+    sim: Simulation
+    start: TrimPoint
+    scenario: Scenario
+    envelope: Envelope
+    save_every: int
+    disturbance: Disturbance
+    first_sample: int = 0
+    rows: list = field(default_factory=list)
+    commands: list = field(default_factory=list)
+    saved: list = field(default_factory=list)
+    diverged: str | None = None
+
+    @classmethod
+    def from_trim(cls, sim: Simulation, trim: TrimPoint, scenario: Scenario, envelope: Envelope = DEFAULT_ENVELOPE,
+                  save_every: int = 0, disturbance: Disturbance = NO_DISTURBANCE) -> Flight:
+        """A flight of ``sim`` put at the trim with the scenario's fixed commands and limits, no sample flown."""
+        start = replay_start(trim, scenario, sim.spec)
+        impose_limits(sim, scenario)
+        apply_trim(sim, start)
+        flight = cls(sim, start, scenario, envelope, save_every, disturbance)
+        flight._record(None)
+        return flight
+
+    @classmethod
+    def resumed(cls, sim: Simulation, state: SavedState, sample: int, psi_rad: float, start: TrimPoint,
+                scenario: Scenario, envelope: Envelope = DEFAULT_ENVELOPE, save_every: int = 0) -> Flight:
+        """A flight of ``sim`` from ``state``, JSBSim's state at sample ``sample`` of a flight that began at
+        ``start``, its heading unwrapped from ``psi_rad`` (that flight's psi there); no disturbance. Restoring a
+        state puts JSBSim's wind back to its initial condition's."""
+        impose_limits(sim, scenario)
+        sim.restore_state(state)
+        flight = cls(sim, start, scenario, envelope, save_every, NO_DISTURBANCE, first_sample=sample)
+        flight._record(psi_rad)
+        return flight
+
+    @property
+    def sample(self) -> int:
+        """The sample the flight is at now."""
+        return self.first_sample + len(self.rows) - 1
+
+    @property
+    def stopped(self) -> bool:
+        """Whether it left the envelope (it flies no further)."""
+        return self.diverged is not None
+
+    def _record(self, psi_before: float | None) -> None:
+        self.rows.append(_sample(self.sim, psi_before, self.disturbance))
+        if self.save_every and (len(self.rows) - 1) % self.save_every == 0:
+            self.saved.append(self.sim.save_state())
+
+    def fly(self, command_rad) -> bool:
+        """Fly the samples of ``command_rad`` (absolute, rad, one per sample) from here; False if the flight left
+        the envelope or Ctrl-C came before the last of them was flown."""
+        frames = frames_per_sample(self.scenario, self.sim)
+        (control,) = self.scenario.controls
+        for command in command_rad:
+            if self.stopped or interrupt.requested():
+                return False
+            k = self.sample
+            self.sim.set_command(control, float(command))
+            self.disturbance.apply(self.sim, (k + 0.5) * self.scenario.dt_s)
+            self.sim.step(frames)
+            self.commands.append(float(command))
+            self._record(self.rows[-1]["psi"])
+            why = self.envelope.violation(self.rows[-1], self.start)
+            if why is not None:
+                self.diverged = f"at t = {(k + 1) * self.scenario.dt_s:.2f} s: {why}"
+        return not self.stopped
+
+    def replay(self, command_rad: np.ndarray | None = None) -> Replay:
+        """What was flown as a :class:`Replay`, its command column ``command_rad`` (default: the commands flown),
+        interrupted where it did not diverge and flew fewer samples than that command (default: than the
+        scenario's samples from the first)."""
+        (control,) = self.scenario.controls
+        units = {**signal_units(self.sim, self.scenario), **self.disturbance.signals}
+        rows = self.rows
+        samples = self.scenario.horizon.samples - self.first_sample if command_rad is None else len(command_rad)
+        command = np.asarray(self.commands or [math.nan], dtype=float) if command_rad is None else command_rad
+        # row k holds the command flown from sample k on; the last row repeats it
+        signals = {"time": (self.first_sample + np.arange(len(rows))) * self.scenario.dt_s,
+                   f"{control}_cmd": command[np.minimum(np.arange(len(rows)), len(command) - 1)]}
+        signals.update({name: np.array([row[name] for row in rows]) for name in units if name not in signals})
+        return Replay(signals, units, self.start, self.diverged,
+                      interrupted=len(rows) <= samples and not self.diverged, saved_states=tuple(self.saved))
 
 
 # --- the stage ---------------------------------------------------------------
