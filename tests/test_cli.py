@@ -65,7 +65,7 @@ def test_every_command_that_loads_an_aircraft_takes_the_same_pair_and_says_what_
     from flightval.cli import build_parser
 
     commands = build_parser()._subparsers._group_actions[0].choices
-    assert set(commands) == {"trim", "linearize", "optimize", "validate", "sweep"}
+    assert set(commands) == {"trim", "linearize", "optimize", "validate", "sweep", "replan"}
     for name, parser in commands.items():
         assert parser.allow_abbrev is False, name
         options = {option: action for action in parser._actions for option in action.option_strings}
