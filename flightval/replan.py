@@ -89,10 +89,8 @@ DEFAULT_RADIUS_RAD = radians(5.0)
 #: A new plan that misses the terminal conditions by at least this share less (:meth:`_Replanner.miss`) replaces
 #: the plan in force whatever it turns: wings level at tf before the heading.
 MISS_PROGRESS = 0.01
-#: A state measured further than this from the plan's prediction (rad, rad/s) is a disturbance to correct: the
-#: next plan is solved in the widest trust region again. Undisturbed, the predictor errs by about 3e-7 (the restart
-#: of JSBSim's integrators at the restored state, over an interval).
-DISTURBED_RAD = 1e-4
+#: How many trust regions a plan tries at most (:meth:`_Replanner.radii`), each solve with the plan's work limit.
+TRIES = 3
 #: The states whose prediction error at the next re-plan the records keep (SI: rad, rad/s).
 PREDICTED_STATES = ("psi", "phi", "beta", "p", "r")
 
@@ -104,11 +102,12 @@ class ReplanSettings:
     ``interval_s``: time between re-plans; ``plan_step_s``: the plan grid's
     step (None: the scenario's sample time); ``block_steps``: plan steps over
     which an MLD formulation's binaries are held; ``work_limit``: work units
-    per plan (None: :data:`PLAN_WORK_SHARE` of the scenario's work limit);
-    ``time_limit_s``: each plan's safety cap on the clock; ``radius_rad``:
-    the widest trust region about the plan in force (halved after each new
-    plan refused, down to :data:`flightval.refine.MIN_RADIUS_RAD`, doubled
-    back after each one taken); ``min_gain``: how much a new
+    per solve, a plan making at most :data:`TRIES` (None: :data:`PLAN_WORK_SHARE`
+    of the scenario's work limit);
+    ``time_limit_s``: each solve's safety cap on the clock; ``radius_rad``:
+    the widest trust region about the plan in force (a plan whose new command
+    is refused tries half of it, at most :data:`TRIES` regions, none below
+    :data:`flightval.refine.MIN_RADIUS_RAD`); ``min_gain``: how much a new
     plan must better the plan in force, flown in the predictor, to replace it.
     """
 
@@ -268,6 +267,7 @@ class Plan:
     work: int | None = None
     limit_hit: str | None = None
     radius_rad: float | None = None
+    tries: int = 0
     plan_time_s: float = 0.0
     predicted: Replay | None = None
     prediction_error: dict = field(default_factory=dict)
@@ -279,6 +279,7 @@ class Plan:
                 "reason": self.reason, "continuation_objective": self.continuation_objective,
                 "candidate_objective": self.candidate_objective, "predicted_objective": self.predicted_objective,
                 "gain": self.gain, "radius_deg": None if self.radius_rad is None else degrees(self.radius_rad),
+                "tries": self.tries,
                 "work": self.work, "limit_hit": self.limit_hit, "plan_time_s": self.plan_time_s,
                 "realtime_factor": self.plan_time_s / interval_s,
                 **{f"continuation_{s}_tf_error": v for s, v in self.continuation_terminal_error.items()},
@@ -334,8 +335,6 @@ class _Replanner:
         self.logic = logic_actuators(first, formulation)
         self.units = {state: first.model.states[first.model.state_index(state)].unit for state in first.terminal}
         self.model_error: dict[str, float] = {}
-        #: the trust region now: halved after a plan whose flight was refused, doubled back after one taken
-        self.radius_rad = settings.radius_rad
         self.predicted_errors: dict[str, float] = {}
         #: the terminal tolerance: the scenario's, else the start plan's miss and a little (refine's rule)
         self.allowance: TerminalAllowance | None = None
@@ -389,40 +388,51 @@ class _Replanner:
         if along.status != "ok":
             record.reason = f"kept: the plan in force on the plan grid leaves the envelope {along.diverged}"
             return self._timed(record, started), in_force
-        candidate = self._solved(sample, along, center, kept_errors, record)
-        if candidate is None:
-            return self._timed(record, started), in_force
-        flown = self.continuation(state, sample, psi_rad, start, candidate, wind)
-        record.candidate_objective, record.candidate_terminal_error = self.final(flown)
-        self._judge(record, kept_errors)
-        # where the model's step was refused the model is not to be trusted that far (refine's rule)
-        self.radius_rad = (min(2.0 * self.radius_rad, self.settings.radius_rad) if record.accepted
-                           else max(0.5 * self.radius_rad, MIN_RADIUS_RAD))
-        if record.accepted:
-            record.predicted, record.predicted_objective = flown, record.candidate_objective
-        return self._timed(record, started), candidate if record.accepted else in_force
+        problem = self._problem(sample, along)
+        record.work = 0
+        for radius_rad in self.radii():
+            candidate = self._solved(problem, along, center, radius_rad, record)
+            if candidate is None:  # none in this region, none in a smaller one
+                break
+            flown = self.continuation(state, sample, psi_rad, start, candidate, wind)
+            record.candidate_objective, record.candidate_terminal_error = self.final(flown)
+            self._judge(record, kept_errors)
+            if record.accepted:
+                record.predicted, record.predicted_objective = flown, record.candidate_objective
+                return self._timed(record, started), candidate
+        return self._timed(record, started), in_force
 
-    def _solved(self, sample: int, along: Replay, center: np.ndarray, kept_errors: dict[str, float],
-                record: Plan) -> np.ndarray | None:
-        """The new plan's command (absolute, rad, held on the scenario's samples) solved along ``along``; None,
-        with the record's reason, where the solve found none. Its predicted terminal errors go to
-        ``self.predicted_errors``."""
-        grid = self.grid
+    def radii(self) -> list[float]:
+        """The trust regions a plan tries, widest first (rad): the setting, halved while the new plan's flight is
+        refused (the model was not right that far), down to refinement's smallest, at most :data:`TRIES`."""
+        radii = [self.settings.radius_rad]
+        while len(radii) < TRIES and radii[-1] * 0.5 >= MIN_RADIUS_RAD * (1.0 - 1e-9):
+            radii.append(radii[-1] * 0.5)
+        return radii
+
+    def _problem(self, sample: int, along: Replay) -> OptimalControlProblem:
+        """The formulation's problem from ``sample`` to tf on the model linearized along ``along``."""
         linearized = linearize_along(self.predictor, along.saved_states)
-        problem, _ = time_varying_problem(self.template(sample), linearized, self.setup.trim, self.logic)
+        return time_varying_problem(self.template(sample), linearized, self.setup.trim, self.logic)[0]
+
+    def _solved(self, problem: OptimalControlProblem, along: Replay, center: np.ndarray, radius_rad: float,
+                record: Plan) -> np.ndarray | None:
+        """The new plan's command (absolute, rad, held on the scenario's samples) within ``radius_rad`` of
+        ``center``; None, with the record's reason, where the solve found none. Its work is added to the
+        record's, its predicted terminal errors go to ``self.predicted_errors``."""
         budget = Budget(self.settings.time_limit_s, work_limit=self.work_limit)
-        center_dev = grid.on_grid(center) - self.offset
-        record.radius_rad = self.radius_rad
-        tr, solved = solve_in_trust_region(problem, self.formulation, center_dev, self.radius_rad,
+        center_dev = self.grid.on_grid(center) - self.offset
+        tr, solved = solve_in_trust_region(problem, self.formulation, center_dev, radius_rad,
                                            self.bands(self.final(along)[1]), self.options, budget)
-        record.status, record.limit_hit = solved.status, budget.limit_hit
-        record.work = budget.work_spent() if budget.in_work else None
+        record.radius_rad, record.tries = radius_rad, record.tries + 1
+        record.status, record.limit_hit = solved.status, record.limit_hit or budget.limit_hit
+        record.work = None if not budget.in_work else (record.work or 0) + budget.work_spent()
         if not solved.has_solution:
-            record.reason = f"kept: the solve found no plan ({solved.status})"
+            record.reason = f"kept: the solve found no plan within {degrees(radius_rad):g} deg ({solved.status})"
             return None
         states, control, _ = tr.unpack(solved.z)
         self.predicted_errors = terminal_error(problem, states)
-        return grid.held(control + self.offset)
+        return self.grid.held(control + self.offset)
 
     def bands(self, ended: dict[str, float]) -> list[dict[str, tuple[float, float]]]:
         """Where a plan's predicted end may lie about each terminal target (SI offsets), tightest first: within
@@ -549,8 +559,6 @@ def replan_flight(setup: ProblemSetup, formulation: str, start_command_rad: np.n
         plans.append(plan)
         real.fly(command[sample:sample + grid.interval_samples])
         _record_prediction_error(plan, real)
-        if plan.prediction_error and max(map(abs, plan.prediction_error.values())) > DISTURBED_RAD:
-            replanner.radius_rad = settings.radius_rad  # something to correct: the next plan in the widest region
     stopped_by = ("interrupted" if interrupt.requested() and real.sample < grid.samples else real.diverged)
     return Replanned(formulation, settings, grid, plans, real.replay(command), reference, command, stopped_by,
                      replanner.allowance)

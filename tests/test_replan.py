@@ -21,7 +21,7 @@ from flightval.errors import FlightvalError
 from flightval.optimize import solve_formulation
 from flightval.perturbations import WindStep
 from flightval.pipeline import build_problem
-from flightval.replan import DISTURBED_RAD, ReplanSettings, replan_flight
+from flightval.replan import ReplanSettings, replan_flight
 from flightval.runfolder import read_time_history
 from flightval.scenario import load_scenario
 
@@ -79,17 +79,19 @@ def test_undisturbed_the_aircraft_flies_the_prediction_of_the_last_plan_taken_an
 
 
 def test_a_wind_step_mid_flight_is_seen_at_the_next_plan_and_corrected(setup, start_plan):
-    step = WindStep(start_s=1.0, north_mps=0.0, east_mps=-8.0)
+    # 16 m/s from the east from t = 1 s: flown open loop, the start plan ends 1.27 deg from wings level
+    step = WindStep(start_s=1.0, north_mps=0.0, east_mps=-16.0)
     replanned = replan_flight(setup, "constraints", start_plan, SETTINGS, disturbance=step)
-    # the wind blows from the sample after t = 1 s on: the plan made at 1 s knew none, the one before was right
+    # the wind blows from the sample after t = 1 s on: the plan made at 1 s knew none, the ones before were right
     blown = next(plan for plan in replanned.plans if plan.time_s == 1.0)
-    assert max(map(abs, blown.prediction_error.values())) > DISTURBED_RAD
+    assert max(map(abs, blown.prediction_error.values())) > 1e-3
     assert _largest_prediction_error([plan for plan in replanned.plans if plan.time_s < 1.0]) < 1e-5
-    assert any(plan.accepted for plan in replanned.plans if plan.time_s >= 1.0)
+    assert any(plan.accepted for plan in replanned.plans if plan.time_s > 1.0)
     flown, open_loop = replanned.flight.signals, replanned.open_loop.signals
-    assert abs(flown["phi"][-1]) < abs(open_loop["phi"][-1])
+    tolerance = math.radians(1.0)  # the scenario's [terminal_tolerance]
+    assert abs(open_loop["phi"][-1]) > tolerance >= abs(flown["phi"][-1])
     assert replanned.flight.heading_change_rad[-1] < replanned.open_loop.heading_change_rad[-1]
-    assert np.allclose(flown["wind_east"][-1], -8.0)
+    assert flown["wind_east"][-1] == pytest.approx(-16.0)
 
 
 @pytest.mark.parametrize("settings, message", [
