@@ -477,7 +477,7 @@ def _print_replan_table(scenario, summary: dict) -> None:
     objective, settings = scenario.objective, summary["settings"]
     print(f"Scenario '{scenario.name}': {objective.words} at tf = {scenario.horizon.final_time_s:g} s, "
           f"{summary['formulation']} re-planned every {settings['interval_s']:g} s on a {settings['plan_step_s']:g} s "
-          f"grid, {settings['work_limit']} work units per plan")
+          f"grid, {settings['work_limit']} work units per solve")
     print(f"  {'flight':<24s}{objective.label:>14s}{_final_headers(('',))}  within tolerance")
     for label, key in (("start plan, open loop", "open_loop"), ("re-planned", "replanned")):
         row = summary[key]
@@ -646,14 +646,15 @@ def _add_replan_command(commands) -> None:
                    help="the formulation every plan solves (default: mld-paper)")
     p.add_argument("--interval", type=_positive_float, default=1.0, metavar="S",
                    help="seconds between plans (default 1)")
-    p.add_argument("--plan-step", type=_positive_float, default=0.1, metavar="S",
-                   help="the plan grid's step, a whole number of the scenario's samples (default 0.1)")
+    p.add_argument("--plan-step", type=_positive_float, default=0.2, metavar="S",
+                   help="the plan grid's step, a whole number of the scenario's samples (default 0.2)")
     p.add_argument("--block-steps", type=_positive_int, default=1, metavar="N",
                    help="plan steps over which an MLD formulation's binaries are held (default 1)")
     p.add_argument("--plan-work-limit", type=_positive_int, default=None, metavar="UNITS",
-                   help="work units per plan (default: 2 %% of the scenario's solver.work_limit)")
+                   help="work units per solve, at most three solves a plan (default: 2 %% of the scenario's "
+                        "solver.work_limit)")
     p.add_argument("--plan-time-limit", type=_positive_float, default=None, metavar="S",
-                   help="each plan's safety cap on the clock, s (default 60)")
+                   help="each solve's safety cap on the clock, s (default 60)")
     p.add_argument("--work-limit", type=_positive_int, default=None, metavar="UNITS",
                    help="the start plan's MILP work limit (default: the scenario's solver.work_limit)")
     p.add_argument("--wind-step", type=float, nargs=3, default=None, metavar=("T_S", "NORTH_MPS", "EAST_MPS"),

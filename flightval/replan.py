@@ -77,12 +77,12 @@ from flightval.validate import (
 
 #: Seconds between re-plans by default.
 DEFAULT_INTERVAL_S = 1.0
-#: The plan grid's step by default, s: five of the reference's samples (README, "Re-planning in flight": the
-#: grid that plans faster than the aircraft flies on this project's 2-core machine).
-DEFAULT_PLAN_STEP_S = 0.1
+#: The plan grid's step by default, s: ten of the reference's samples (README, "Re-planning in flight": of the
+#: grids measured, the one whose re-planned MLD flight turns furthest within the terminal tolerance).
+DEFAULT_PLAN_STEP_S = 0.2
 #: Work units per plan by default: this share of the scenario's ``solver.work_limit``.
 PLAN_WORK_SHARE = 0.02
-#: A plan's safety cap on the clock by default, s (the budget is its work).
+#: A solve's safety cap on the clock by default, s (the budget is its work).
 DEFAULT_PLAN_TIME_LIMIT_S = 60.0
 #: How far a new plan's command may move from the plan in force, by default, rad.
 DEFAULT_RADIUS_RAD = radians(5.0)
