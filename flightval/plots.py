@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter
 
 from flightval.formulations import formulation, label
-from flightval.runfolder import refined_from
+from flightval.runfolder import refined_from, replanned_from
 from flightval.scenario import Scenario
 from flightval.trim import TrimPoint
 from flightval.units import RAD_TO_DEG
@@ -30,11 +30,15 @@ _RATES = {"p": "roll rate p (deg/s)", "r": "yaw rate r (deg/s)"}
 
 
 def style(name: str) -> dict:
-    """Line style of formulation ``name`` in every figure: its colour, darker for its refined command."""
-    base = refined_from(name)
-    if base is None:
+    """Line style of formulation ``name`` in every figure: its colour, darker for its refined command, lighter
+    for it re-planned in flight."""
+    refined, replanned = refined_from(name), replanned_from(name)
+    if replanned is not None:
+        # halfway to white: told apart from the darkened refined command and the formulation's own colour
+        return {"color": tuple(1.0 - 0.5 * (1.0 - channel) for channel in to_rgb(formulation(replanned).color))}
+    if refined is None:
         return {"color": formulation(name).color}
-    return {"color": tuple(0.55 * channel for channel in to_rgb(formulation(base).color))}
+    return {"color": tuple(0.55 * channel for channel in to_rgb(formulation(refined).color))}
 
 
 def caption(scenario: Scenario, trim: TrimPoint) -> str:

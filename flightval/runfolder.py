@@ -617,6 +617,21 @@ def refined_from(name: str) -> str | None:
     return name[: -len(REFINED_SUFFIX)] if name.endswith(REFINED_SUFFIX) else None
 
 
+#: A formulation re-planned in flight (:mod:`flightval.replan`) in a sweep is an entry of its own,
+#: ``<formulation>-replanned``: a flight, not a command (each flight of it flies its own).
+REPLANNED_SUFFIX = "-replanned"
+
+
+def replanned_name(formulation: str) -> str:
+    """The entry of ``formulation`` re-planned in flight (its columns, rows and lines in a sweep's outputs)."""
+    return formulation + REPLANNED_SUFFIX
+
+
+def replanned_from(name: str) -> str | None:
+    """The formulation entry ``name`` re-plans, or None for any other entry."""
+    return name[: -len(REPLANNED_SUFFIX)] if name.endswith(REPLANNED_SUFFIX) else None
+
+
 def nonlinear_file(formulation: str) -> str:
     """The file name of ``formulation``'s JSBSim replay."""
     return f"{formulation}_nonlinear.csv"

@@ -5,17 +5,22 @@ with lists of values (the cases are their product), ``[solver]`` overrides,
 the formulations, an optional ``[criteria]`` table (:mod:`flightval.criteria`),
 an optional ``[refine]`` table (a scenario's: each case's commands refined on
 JSBSim, :mod:`flightval.refine`), an optional ``[monte_carlo]`` table
-(:mod:`flightval.perturbations`) and an optional ``[worst_case]`` table
-(:mod:`flightval.worst_case`). Every case is validated as a scenario
-before anything is submitted.
+(:mod:`flightval.perturbations`), an optional ``[worst_case]`` table
+(:mod:`flightval.worst_case`) and an optional ``[replan]`` table (which
+formulations each case also flies re-planned in flight, and how:
+:mod:`flightval.replan`). Every case is validated as a scenario before
+anything is submitted.
 
 Each case is one task (:func:`case_task`): trim, linearize, optimize every
 formulation and replay in JSBSim, in a temporary folder on the worker, whose
 files come back as bytes with the case's numbers; the client writes them
 into the sweep folder. With ``[refine]`` a case's refined commands are entries
-of their own, ``<formulation>-refined``, flown like the others. Each Monte
-Carlo draw is one task (:func:`draw_task`) flying the case's commands, the
-refined ones too, in perturbed conditions. Once a case's draws are
+of their own, ``<formulation>-refined``, flown like the others; with
+``[replan]`` each formulation it names is flown re-planned from its
+command (the refined one where one was kept) as the entry
+``<formulation>-replanned``. Each Monte Carlo draw is one task
+(:func:`draw_task`) flying the case's commands, the refined ones too, and
+the re-planned flights, in perturbed conditions. Once a case's draws are
 back, each of its commands has its worst case searched, one search after
 another, each population a batch of flight tasks. Tasks are pure functions
 of their inputs, with one HiGHS thread each. The engine is Dask
@@ -68,6 +73,8 @@ from flightval.errors import FlightvalError
 from flightval.formulations import expand
 from flightval.objective import Objective
 from flightval.perturbations import MonteCarlo, monte_carlo_from_dict, payload_index, perturb
+from flightval.pipeline import build_problem
+from flightval.replan import ReplanSettings, plans_summary, replan_flight
 from flightval.runfolder import (
     DEFAULT_RUNS_DIR,
     history_file,
@@ -76,6 +83,8 @@ from flightval.runfolder import (
     read_run,
     read_time_history,
     refined_name,
+    replanned_from,
+    replanned_name,
     versions,
     write_figures,
     write_json,
@@ -100,7 +109,7 @@ from flightval.worst_case import (
 #: Where the shipped sweeps live; a bare name given to :func:`load_sweep` is looked up here.
 SHIPPED_SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
 SWEEP_KEYS = ("name", "description", "scenario", "formulations", "solver", "vary", "criteria", "refine",
-              "monte_carlo", "worst_case")
+              "monte_carlo", "worst_case", "replan")
 #: HiGHS threads of every case: one per task, so that workers sharing a machine do not fight over its cores.
 CASE_THREADS = 1
 #: A failed task is submitted again this many times before it is reported.
@@ -119,13 +128,52 @@ class SweepInterrupted(Exception):
 # --- the sweep file ----------------------------------------------------------
 
 @dataclass(frozen=True)
+class SweepReplan:
+    """A sweep's ``[replan]`` table, validated: the formulations each case re-plans in flight (names, resolved),
+    the settings of every re-planned flight, and the table as the file gives it (what sweep.toml records)."""
+
+    formulations: tuple[str, ...]
+    settings: ReplanSettings
+    table: dict
+
+    @property
+    def entries(self) -> list[str]:
+        """The entries ``<formulation>-replanned``, in formulation order."""
+        return [replanned_name(name) for name in self.formulations]
+
+    def to_task(self) -> dict:
+        """What a case's or a draw's task takes: the formulations and the table (plain data)."""
+        return {"formulations": list(self.formulations), "table": dict(self.table)}
+
+
+def replan_from_table(data, formulations: tuple[str, ...], where: str) -> SweepReplan:
+    """A sweep file's ``[replan]`` table: ``formulations`` (names or aliases among the sweep's ``formulations``;
+    default all of them) and the keys of :meth:`flightval.replan.ReplanSettings.from_table` (s, deg).
+
+    Raises
+    ------
+    FlightvalError
+        One line naming ``where`` and the key: not a table, an unknown key, a value of the wrong type, a
+        formulation unknown or not the sweep's.
+    """
+    settings = ReplanSettings.from_table(data, where)
+    names = _formulation_names(data.get("formulations", list(formulations)), "replan.formulations", where)
+    outside = [name for name in names if name not in formulations]
+    if outside:
+        raise FlightvalError(f"{where}: replan.formulations: '{outside[0]}' is not among the sweep's formulations "
+                             f"({', '.join(formulations)})")
+    return SweepReplan(names, settings, dict(data))
+
+
+@dataclass(frozen=True)
 class SweepSpec:
     """A sweep file, validated: base scenario, formulations, solver overrides, grid, criteria, Monte Carlo.
 
     ``criteria`` is the sweep's ``[criteria]`` table as the file gives it (:mod:`flightval.criteria`): every
     case's scenario takes the base scenario's criteria with these added (a key of both: the sweep's value).
     ``refine`` is its ``[refine]`` table as the file gives it (a scenario's keys), added to the base scenario's
-    ``[refine]`` in the same way; empty: each case refines as its base scenario says.
+    ``[refine]`` in the same way; empty: each case refines as its base scenario says. ``replan`` is its
+    ``[replan]`` table (None: nothing is re-planned).
     """
 
     name: str
@@ -140,6 +188,7 @@ class SweepSpec:
     criteria: dict = field(default_factory=dict)
     worst_case: WorstCase | None = None
     refine: dict = field(default_factory=dict)
+    replan: SweepReplan | None = None
 
     def to_dict(self) -> dict:
         """The sweep as used, in its file's layout."""
@@ -152,6 +201,8 @@ class SweepSpec:
             data["monte_carlo"] = self.monte_carlo.to_dict()
         if self.worst_case is not None:
             data["worst_case"] = self.worst_case.to_dict()
+        if self.replan is not None:  # as the file gave it: a resume compares sweep.toml with this
+            data["replan"] = dict(self.replan.table)
         return data
 
     def to_toml(self) -> str:
@@ -198,13 +249,7 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     scenario_ref = _string(data, "scenario", where)
     relative = file.parent / scenario_ref
     scenario_ref = str(relative.resolve()) if relative.is_file() else scenario_ref
-    formulations = data.get("formulations", ["both"])
-    if not (isinstance(formulations, list) and formulations and all(isinstance(f, str) for f in formulations)):
-        raise FlightvalError(f"{where}: formulations must be a non-empty array of names, got {formulations!r}")
-    try:
-        formulations = tuple(expand(formulations))
-    except FlightvalError as error:
-        raise FlightvalError(f"{where}: {error}") from None
+    formulations = _formulation_names(data.get("formulations", ["both"]), "formulations", where)
     criteria, refine = data.get("criteria", {}), data.get("refine", {})
     try:
         base = load_scenario(scenario_ref)
@@ -218,12 +263,23 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     monte_carlo = None if "monte_carlo" not in data else monte_carlo_from_dict(data["monte_carlo"], where)
     worst_case = None if "worst_case" not in data else worst_case_from_dict(
         data["worst_case"], monte_carlo, tuple(c.name for c in (*base.criteria, *criteria_from_table(criteria))), where)
+    replan = None if "replan" not in data else replan_from_table(data["replan"], formulations, where)
     return SweepSpec(name=_string(data, "name", where, default=file.stem),
                      description=_string(data, "description", where, default=""),
                      source=str(file), scenario_ref=scenario_ref, base=base,
                      formulations=formulations, solver=_solver_overrides(data.get("solver", {}), where),
                      vary=_vary(data.get("vary", {}), where), criteria=dict(criteria), refine=dict(refine),
-                     monte_carlo=monte_carlo, worst_case=worst_case)
+                     monte_carlo=monte_carlo, worst_case=worst_case, replan=replan)
+
+
+def _formulation_names(value, key: str, where: str) -> tuple[str, ...]:
+    """The formulations a sweep file's ``key`` names (names, aliases, sets), resolved; one line naming ``key``."""
+    if not (isinstance(value, list) and value and all(isinstance(name, str) for name in value)):
+        raise FlightvalError(f"{where}: {key} must be a non-empty array of names, got {value!r}")
+    try:
+        return tuple(expand(value))
+    except FlightvalError as error:
+        raise FlightvalError(f"{where}: {key}: {error}") from None
 
 
 def _string(data: dict, key: str, where: str, default: str | None = None) -> str:
@@ -299,9 +355,9 @@ def expand_cases(spec: SweepSpec) -> list[Case]:
     Raises
     ------
     FlightvalError
-        A ``[vary]`` or ``[solver]`` key that is not a scenario key, or a case
-        whose scenario is invalid: one line naming the sweep file, the case
-        index and the key.
+        A ``[vary]`` or ``[solver]`` key that is not a scenario key, a case
+        whose scenario is invalid, or whose horizon the ``[replan]`` plan grid
+        does not fit: one line naming the sweep file, the case index and the key.
     """
     base = spec.base.to_dict()
     for table in SCENARIO_TABLES:
@@ -328,6 +384,11 @@ def expand_cases(spec: SweepSpec) -> list[Case]:
             target[last] = value
         label = f"of sweep {spec.source}, case {index}"
         cases.append(Case(index, parameters, Scenario.from_dict(data, source=label), varied))
+    for case in cases if spec.replan is not None else ():
+        try:  # a plan grid that does not fit a case's horizon: refused before anything runs
+            spec.replan.settings.grid(case.scenario)
+        except FlightvalError as error:
+            raise FlightvalError(f"{where}, case {case.index}: {error}") from None
     return cases
 
 
@@ -358,7 +419,8 @@ def case_task(task: dict) -> dict:
         ``scenario`` (the case's scenario, :meth:`Scenario.to_dict` layout),
         ``formulations`` (names), ``aircraft`` (the aircraft folder as
         :func:`flightval.tasks.pack` gives it, so a remote worker flies the client's
-        aircraft), ``label`` (for messages).
+        aircraft), ``label`` (for messages), optionally ``replan``
+        (:meth:`SweepReplan.to_task`: the formulations to fly re-planned, and how).
 
     Returns
     -------
@@ -368,7 +430,9 @@ def case_task(task: dict) -> dict:
         flown, the objective predicted and flown (:data:`OBJECTIVE_KEYS`, in
         ``objective_unit``), solver status, gap, times), ``errors``, ``trim`` and
         ``commands_deg`` (the absolute command of each solved formulation,
-        for the Monte Carlo draws), ``times`` (s) and ``worker``.
+        for the Monte Carlo draws), ``replan_starts_deg`` (each re-planned
+        entry's start plan, absolute, deg: :func:`replan_case`), ``times`` (s)
+        and ``worker``.
 
     Raises
     ------
@@ -395,11 +459,75 @@ def case_task(task: dict) -> dict:
                 replay = flown.replay
                 numbers[name].update(flight_numbers(scenario, replay), replay="diverged" if replay.diverged else "ok")
                 commands[name] = (flown.linear[f"{control}_cmd"][:-1] * RAD_TO_DEG).tolist()
+        validated = time.perf_counter()
+        replanned, starts, replan_errors = replan_case(task.get("replan"), scenario, aircraft_dir, commands,
+                                                       task["label"])
+        numbers.update(replanned)
+        errors += replan_errors
         files = pack(run.run_dir)
     done = time.perf_counter()
     return {"files": files, "formulations": numbers, "errors": errors, "trim": run.trim.to_dict(),
-            "commands_deg": commands, "worker": worker_name(),
-            "times": {"task_s": done - started, "optimize_s": optimized - started, "validate_s": done - optimized}}
+            "commands_deg": commands, "replan_starts_deg": starts, "worker": worker_name(),
+            "times": {"task_s": done - started, "optimize_s": optimized - started,
+                      "validate_s": validated - optimized, "replan_s": done - validated}}
+
+
+#: What a case records of a re-planned flight besides its flight numbers (:func:`flightval.replan.plans_summary`).
+REPLAN_KEYS = ("plans_made", "accepted", "realtime_factor_max")
+
+
+def replan_case(replan: dict | None, scenario: Scenario, aircraft_dir, commands_deg: dict[str, list],
+                label: str) -> tuple[dict, dict, list[str]]:
+    """A case's re-planned flights, nominal conditions: each formulation of ``replan`` from its start plan.
+
+    Parameters
+    ----------
+    replan : dict or None
+        :meth:`SweepReplan.to_task` (None: nothing to re-plan).
+    scenario : Scenario
+        The case's.
+    aircraft_dir : path
+        The aircraft folder the case flew.
+    commands_deg : dict
+        Entry -> absolute command per sample flown, deg (:func:`case_task`'s ``commands_deg``): the start plan is
+        the formulation's refined command where one was kept, else its own.
+    label : str
+        For messages.
+
+    Returns
+    -------
+    (dict, dict, list)
+        Entry ``<formulation>-replanned`` -> its numbers (:func:`replanned_numbers`); entry -> the start plan
+        flown (deg), which the draws re-plan from; one line per formulation not re-planned.
+    """
+    if not replan:
+        return {}, {}, []
+    settings = ReplanSettings.from_table(replan["table"], label)
+    setup = build_problem(scenario, aircraft_dir)  # one trim and linearization for every formulation re-planned
+    numbers, starts, errors = {}, {}, []
+    for name in replan["formulations"]:
+        entry, start = replanned_name(name), commands_deg.get(refined_name(name), commands_deg.get(name))
+        if start is None:
+            errors.append(f"{entry}: not flown, {name} has no command to start from")
+            continue
+        try:
+            replanned = replan_flight(setup, name, radians(np.asarray(start, dtype=float)), settings,
+                                      open_loop=False)
+        except FlightvalError as error:
+            errors.append(f"{entry}: {_one_line(error)}")
+            continue
+        numbers[entry], starts[entry] = replanned_numbers(scenario, replanned), start
+    return numbers, starts, errors
+
+
+def replanned_numbers(scenario: Scenario, replanned) -> dict:
+    """What a case records of a re-planned flight (:class:`flightval.replan.Replanned`): its objective, flight
+    numbers (:func:`flight_numbers`) and ``replay`` status as every flight's, ``stopped_by`` (None: flown to tf)
+    and :data:`REPLAN_KEYS`."""
+    replay, plans = replanned.flight, plans_summary(replanned)
+    return {**scenario.objective.summary_keys(), **flight_numbers(scenario, replay),
+            "replay": "diverged" if replay.diverged else "ok", "stopped_by": replanned.stopped_by,
+            **{key: plans[key] for key in REPLAN_KEYS}}
 
 
 #: Each formulation's objective in a case's numbers, cases.csv and ``sweep --json``: what was asked (in that case's
@@ -441,12 +569,15 @@ def draw_task(task: dict) -> dict:
         ``scenario``, ``trim`` (:meth:`TrimPoint.to_dict`), ``commands_deg``
         (formulation -> absolute command per sample, deg), ``monte_carlo``
         (the table as used), ``case`` and ``draw`` (indices; with the seed they
-        fix the draw), ``aircraft`` (as in :func:`case_task`), ``label``.
+        fix the draw), ``aircraft`` (as in :func:`case_task`), ``label``;
+        optionally ``replan`` (:meth:`SweepReplan.to_task`) and
+        ``replan_starts_deg`` (entry ``<formulation>-replanned`` -> its start
+        plan, absolute, deg, as the case flew it): each flown re-planned.
 
     Returns
     -------
     dict
-        ``perturbation`` (the draw's conditions, SI), ``flights`` (formulation
+        ``perturbation`` (the draw's conditions, SI), ``flights`` (entry
         -> Ψ(tf) and Φ(tf) flown in deg, the objective asked for and its state
         at tf flown (:data:`DRAW_OBJECTIVE_KEYS`, in ``objective_unit``), mass
         and CG at the start, status), ``worker``, ``times``.
@@ -461,16 +592,32 @@ def draw_task(task: dict) -> dict:
     perturbation = monte_carlo_from_dict(task["monte_carlo"], task["label"]).draw(task["case"], task["draw"])
     flights = {}
     with tempfile.TemporaryDirectory(prefix="flightval-draw-") as tmp, quiet_worker():
-        spec = load_spec(scenario.aircraft, unpack(task["aircraft"], Path(tmp) / "aircraft"))
+        aircraft_dir = unpack(task["aircraft"], Path(tmp) / "aircraft")
+        spec = load_spec(scenario.aircraft, aircraft_dir)
         for name, command_deg in task["commands_deg"].items():
             sim = Simulation(spec)  # a fresh JSBSim per flight: it keeps turbulence states across flights
             start, mass = perturb(sim, trim, perturbation)
             replay = fly(sim, start, scenario, radians(np.asarray(command_deg, dtype=float)))
-            flights[name] = {**scenario.objective.summary_keys(), **flight_numbers(scenario, replay),
-                             "status": "ok" if replay.diverged is None else "diverged", "diverged": replay.diverged,
-                             **mass}
+            flights[name] = drawn_numbers(scenario, replay, mass)
+        starts = task.get("replan_starts_deg") or {}
+        setup = build_problem(scenario, aircraft_dir) if starts else None  # one trim and linearization per task
+        for entry, start_deg in starts.items():
+            sim = Simulation(spec)  # fresh, loaded as the other flights': the same wind, payload and turbulence seed
+            start, mass = perturb(sim, trim, perturbation)
+            # the predictor is setup's JSBSim, the nominal aircraft: a plan knows the state and the steady wind only
+            replanned = replan_flight(setup, replanned_from(entry), radians(np.asarray(start_deg, dtype=float)),
+                                      ReplanSettings.from_table(task["replan"]["table"], task["label"]), sim=sim,
+                                      start=start, open_loop=False)
+            flights[entry] = drawn_numbers(scenario, replanned.flight, mass)
     return {"perturbation": perturbation.to_dict(), "flights": flights, "worker": worker_name(),
             "times": {"task_s": time.perf_counter() - started}}
+
+
+def drawn_numbers(scenario: Scenario, replay, mass: dict[str, float]) -> dict:
+    """A draw's row of one flight (:class:`flightval.validate.Replay`): the objective asked for, the flight numbers
+    (:func:`flight_numbers`), ``status`` and ``diverged``, and ``mass`` (the start's mass, kg, and CG, m)."""
+    return {**scenario.objective.summary_keys(), **flight_numbers(scenario, replay),
+            "status": "ok" if replay.diverged is None else "diverged", "diverged": replay.diverged, **mass}
 
 
 def flight_numbers(scenario: Scenario, replay) -> dict:
@@ -633,6 +780,7 @@ def write_case(folder: Path, case: Case, result: dict, attempts: int) -> dict:
     record = {"index": case.index, "folder": case.folder_name, "parameters": case.parameters, "status": "done",
               "error": None, "scenario": case.scenario.to_dict(), "formulations": result["formulations"],
               "errors": result["errors"], "trim": result["trim"], "commands_deg": result["commands_deg"],
+              "replan_starts_deg": result["replan_starts_deg"],
               "task": {"worker": result["worker"], "attempts": attempts, **result["times"]}}
     write_json(case_dir / CASE_MARK, record)
     return record
@@ -823,9 +971,11 @@ def _schedule(run: SweepRun, tasks: _Tasks, aircraft: dict) -> None:
         if mc is None or case.index in run.draws or not record["commands_deg"]:
             return
         pending_draws[case.index] = {}
+        replan = None if run.spec.replan is None else run.spec.replan.to_task()
         for k in range(mc.draws):
             tasks.submit("draw", (case.index, k), draw_task, {
                 "scenario": record["scenario"], "trim": record["trim"], "commands_deg": record["commands_deg"],
+                "replan": replan, "replan_starts_deg": record.get("replan_starts_deg", {}),
                 "monte_carlo": mc.to_dict(), "case": case.index, "draw": k, "aircraft": aircraft,
                 "label": f"case {case.index}, draw {k} of sweep {run.spec.source}"})
 
@@ -835,6 +985,7 @@ def _schedule(run: SweepRun, tasks: _Tasks, aircraft: dict) -> None:
         else:
             tasks.submit("case", case.index, case_task, {
                 "scenario": case.scenario.to_dict(), "formulations": run.spec.formulations,
+                "replan": None if run.spec.replan is None else run.spec.replan.to_task(),
                 "aircraft": aircraft, "label": f"of sweep {run.spec.source}, case {case.index}"})
     for kind, key, attempt, result, error, seconds in tasks.results():
         run.tasks.append({"kind": kind, "case": key if kind == "case" else key[0],
@@ -1007,9 +1158,19 @@ def refines(run: SweepRun) -> bool:
     return any(case.scenario.refine is not None for case in run.cases)
 
 
+def replanned_entries(run: SweepRun) -> list[str]:
+    """The entries ``<formulation>-replanned`` of the sweep's ``[replan]`` (none without one)."""
+    return [] if run.spec.replan is None else run.spec.replan.entries
+
+
+#: What cases.csv holds of a re-planned entry's flight besides its objective and criteria columns.
+REPLANNED_COLUMNS = ("psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg", "replay", "stopped_by", *REPLAN_KEYS)
+
+
 def case_rows(run: SweepRun) -> list[dict]:
     """One row per case for cases.csv: index, folder, the varied values, status, per formulation the numbers
-    (where the cases refine, :data:`REFINE_KEYS` too)."""
+    (where the cases refine, :data:`REFINE_KEYS` too), per re-planned entry :data:`REPLANNED_COLUMNS`, its
+    objective and criteria."""
     rows = []
     refined = REFINE_KEYS if refines(run) else ()
     criteria = [key for c in sweep_criteria(run) for key in (c.column("value"), c.column("margin"), c.column("passed"))]
@@ -1027,6 +1188,10 @@ def case_rows(run: SweepRun) -> list[dict]:
                 value = numbers.get(key)
                 # a phase -> count table (clock_stops) in one cell, as JSON like the varied values
                 row[f"{name}_{key}"] = json.dumps(value) if isinstance(value, dict) else value
+        for entry in replanned_entries(run):
+            numbers = record["formulations"].get(entry, {})
+            row.update({f"{entry}_{key}": numbers.get(key) for key in (*REPLANNED_COLUMNS, *OBJECTIVE_KEYS,
+                                                                        *criteria)})
         row["task_time_s"] = record.get("task", {}).get("task_s")
         rows.append(row)
     return rows
@@ -1085,7 +1250,8 @@ def write_outputs(run: SweepRun) -> None:
         figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label, caption))
     criteria = sweep_criteria(run)
     if criteria and done:
-        figures.update(sweep_plots.plot_criteria_map(done, keys, run.spec.formulations, criteria, caption))
+        figures.update(sweep_plots.plot_criteria_map(done, keys, [*run.spec.formulations, *replanned_entries(run)],
+                                                     criteria, caption))
     written = write_figures(run.folder, "sweep", figures)
     worst = [run.worst[key] for key in sorted(run.worst)]
     if run.spec.worst_case is not None:
@@ -1121,8 +1287,9 @@ def write_outputs(run: SweepRun) -> None:
 
 
 def summary_for_json(run: SweepRun) -> dict:
-    """What ``sweep --json`` prints: the folder, the engine and each case's numbers by formulation and refined
-    entry; where the cases refine, each formulation's :data:`REFINE_KEYS`."""
+    """What ``sweep --json`` prints: the folder, the engine and each case's numbers by formulation, refined and
+    re-planned entry; where the cases refine, each formulation's :data:`REFINE_KEYS`; where they re-plan, each
+    re-planned entry's :data:`REPLAN_KEYS`."""
     cases = []
     for case in run.cases:
         record = run.records.get(case.index, {"status": "not run", "formulations": {}, "error": None})
@@ -1133,7 +1300,9 @@ def summary_for_json(run: SweepRun) -> dict:
                          for key in ("psi_tf_deg", "psi_tf_simulated_deg", "psi_tf_nonlinear_deg", *OBJECTIVE_KEYS)},
                       # each refined formulation's refinement, where the cases refine
                       **{key: {name: numbers[name][key] for name in numbers if key in numbers[name]}
-                         for key in REFINE_KEYS if refines(run)}})
+                         for key in REFINE_KEYS if refines(run)},
+                      **{key: {name: numbers[name][key] for name in numbers if key in numbers[name]}
+                         for key in REPLAN_KEYS if run.spec.replan is not None}})
     return {"sweep_dir": str(run.folder), "engine": run.engine, "cases": cases,
             "wall_time_s": run.wall_time_s, "reused": run.reused}
 
@@ -1150,13 +1319,14 @@ MIXED_OBJECTIVES = "each case's objective at tf, in its unit"
 
 def format_table(run: SweepRun) -> list[str]:
     """The sweep as text: one line per case with the objective predicted and flown per formulation (and where the
-    cases refine, per formulation its refined command's, the open loop's where no refined one flew better), then
-    the folder."""
+    cases refine, per formulation its refined command's, the open loop's where no refined one flew better; where
+    they re-plan, each re-planned entry's flight, with no prediction), then the folder."""
     objective = sweep_objective(run.cases)
     # (column, formulation, its predicted and flown key)
     columns = [(name, name, "objective_value", "objective_nonlinear") for name in run.spec.formulations]
     columns += [(refined_name(name), name, "objective_refined", "objective_refined_nonlinear")
                 for name in run.spec.formulations if refines(run)]
+    columns += [(entry, entry, None, "objective_nonlinear") for entry in replanned_entries(run)]
     lines = [f"Sweep '{run.spec.name}': {len(run.cases)} cases of scenario '{run.spec.base.name}' on "
              f"{run.engine['name']} {run.engine['version']} ({run.engine['workers']} workers), "
              f"{run.wall_time_s:.1f} s; {objective.label if objective else MIXED_OBJECTIVES}, predicted / flown "

@@ -18,7 +18,7 @@ from matplotlib.lines import Line2D
 
 from flightval.criteria import ALL_PASSED, tightest
 from flightval.plots import style
-from flightval.runfolder import refined_name
+from flightval.runfolder import refined_name, replanned_name
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 #: The envelope's two line styles: what the optimizer predicted and what JSBSim flew, by cases.csv's column.
@@ -28,6 +28,9 @@ ENVELOPE_STYLES = (("objective_value", "-", "predicted by the optimizer"),
 #: formulation's colour darkened (:func:`flightval.plots.style`); its prediction, on a model along an earlier
 #: flight, is left out.
 REFINED_ENVELOPE_STYLES = (("objective_refined_nonlinear", "--", "flown in JSBSim"),)
+#: A re-planned entry's line in the envelope: its flight (its own cases.csv column), dashed, in the formulation's
+#: colour lightened; it has no prediction.
+REPLANNED_ENVELOPE_STYLES = (("objective_nonlinear", "--", "flown in JSBSim"),)
 
 
 def axis_value(value) -> float | None:
@@ -45,16 +48,18 @@ def axis_value(value) -> float | None:
 
 def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str,
                   caption: str) -> dict[str, Figure]:
-    """The objective against the first varied key: per formulation predicted (solid) and flown (dashed), and
-    where the cases refine, its refined command flown (dashed, darker).
+    """The objective against the first varied key: per formulation predicted (solid) and flown (dashed), where
+    the cases refine, its refined command flown (dashed, darker), and where they re-plan, it re-planned in flight
+    (dashed, lighter).
 
     Parameters
     ----------
     rows : list of dict
         The rows of cases.csv (:func:`flightval.sweep.case_rows`): the varied
         values as JSON text, ``<formulation>_objective_value`` and
-        ``<formulation>_objective_nonlinear``, and where the cases refine
-        ``<formulation>_objective_refined_nonlinear``.
+        ``<formulation>_objective_nonlinear``, where the cases refine
+        ``<formulation>_objective_refined_nonlinear``, where they re-plan
+        ``<formulation>-replanned_objective_nonlinear``.
     keys : list of str
         The varied keys; the first is the x axis, each combination of the
         others is one line (one marker).
@@ -81,6 +86,9 @@ def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str,
     refined = bool(rows) and all(f"{name}_{REFINED_ENVELOPE_STYLES[0][0]}" in rows[0] for name in formulations)
     traced = [(name, name, ENVELOPE_STYLES) for name in formulations]
     traced += [(refined_name(name), name, REFINED_ENVELOPE_STYLES) for name in formulations] if refined else []
+    replanned = [entry for entry in map(replanned_name, formulations)
+                 if rows and f"{entry}_{REPLANNED_ENVELOPE_STYLES[0][0]}" in rows[0]]
+    traced += [(entry, entry, REPLANNED_ENVELOPE_STYLES) for entry in replanned]
     for (group, marker), (entry, name, styles) in itertools.product(zip(groups, itertools.cycle(_MARKERS)), traced):
         members = [(i, row) for i, row in enumerate(rows) if tuple(row[k] for k in others) == group]
         xs = [axis_value(values[i]) if numeric else i for i, _ in members]
@@ -97,7 +105,8 @@ def plot_envelope(rows: list[dict], keys: list[str], formulations, y_label: str,
     ax.set_ylabel(y_label)
     fig.suptitle(caption, fontsize=9)
     ax.set_title("Sweep envelope: predicted by the optimizer (solid) and flown in JSBSim (dashed)"
-                 + ("\neach formulation's command refined on JSBSim, flown (dashed, darker)" if refined else ""),
+                 + ("\neach formulation's command refined on JSBSim, flown (dashed, darker)" if refined else "")
+                 + ("\nre-planned in flight, flown (dashed, lighter)" if replanned else ""),
                  fontsize=9)
     ax.grid(True, alpha=0.3, which="both")
     _envelope_legends(fig, entries)
