@@ -637,7 +637,7 @@ def _add_replan_command(commands) -> None:
                                          "again from JSBSim's state: the closed loop linearized along the plan's "
                                          "continuation, the formulation solved on it within a work budget, the "
                                          "new plan kept if it flies better in a second JSBSim (README, "
-                                         "\"Re-planning in flight\"). Writes a new run folder: the flight, every "
+                                         "\"Re-plan\"). Writes a new run folder: the flight, every "
                                          "plan, figures, summary.json."))
     p.add_argument("--scenario", default=None,
                    help="scenario TOML file or shipped scenario name (default: the reference scenario)")

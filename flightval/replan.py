@@ -77,7 +77,7 @@ from flightval.validate import (
 
 #: Seconds between re-plans by default.
 DEFAULT_INTERVAL_S = 1.0
-#: The plan grid's step by default, s: ten of the reference's samples (README, "Re-planning in flight": of the
+#: The plan grid's step by default, s: ten of the reference's samples (README, "Re-plan": of the
 #: grids measured, the one whose re-planned MLD flight turns furthest within the terminal tolerance).
 DEFAULT_PLAN_STEP_S = 0.2
 #: Work units per plan by default: this share of the scenario's ``solver.work_limit``.
