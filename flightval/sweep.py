@@ -1165,12 +1165,22 @@ def replanned_entries(run: SweepRun) -> list[str]:
 
 #: What cases.csv holds of a re-planned entry's flight besides its objective and criteria columns.
 REPLANNED_COLUMNS = ("psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg", "replay", "stopped_by", *REPLAN_KEYS)
+#: What cases.csv holds of a kept refined command (its prediction on its time-varying model, its nominal flight)
+#: besides its objective and criteria columns: the refined flight is the one a clearance is about.
+REFINED_COLUMNS = ("psi_tf_deg", "psi_tf_nonlinear_deg", "phi_tf_nonlinear_deg", "status", "work", "replay")
+
+
+def _entry_columns(run: SweepRun) -> list[tuple[str, tuple[str, ...]]]:
+    """The entries of cases.csv besides the formulations, each with its columns: every formulation's refined
+    command where the cases refine (empty cells where a case kept none), every re-planned entry."""
+    refined = [(refined_name(name), REFINED_COLUMNS) for name in run.spec.formulations] if refines(run) else []
+    return refined + [(entry, REPLANNED_COLUMNS) for entry in replanned_entries(run)]
 
 
 def case_rows(run: SweepRun) -> list[dict]:
     """One row per case for cases.csv: index, folder, the varied values, status, per formulation the numbers
-    (where the cases refine, :data:`REFINE_KEYS` too), per re-planned entry :data:`REPLANNED_COLUMNS`, its
-    objective and criteria."""
+    (where the cases refine, :data:`REFINE_KEYS` too), per refined and re-planned entry its columns
+    (:func:`_entry_columns`), objective and criteria."""
     rows = []
     refined = REFINE_KEYS if refines(run) else ()
     criteria = [key for c in sweep_criteria(run) for key in (c.column("value"), c.column("margin"), c.column("passed"))]
@@ -1188,10 +1198,9 @@ def case_rows(run: SweepRun) -> list[dict]:
                 value = numbers.get(key)
                 # a phase -> count table (clock_stops) in one cell, as JSON like the varied values
                 row[f"{name}_{key}"] = json.dumps(value) if isinstance(value, dict) else value
-        for entry in replanned_entries(run):
+        for entry, columns in _entry_columns(run):
             numbers = record["formulations"].get(entry, {})
-            row.update({f"{entry}_{key}": numbers.get(key) for key in (*REPLANNED_COLUMNS, *OBJECTIVE_KEYS,
-                                                                        *criteria)})
+            row.update({f"{entry}_{key}": numbers.get(key) for key in (*columns, *OBJECTIVE_KEYS, *criteria)})
         row["task_time_s"] = record.get("task", {}).get("task_s")
         rows.append(row)
     return rows
@@ -1289,7 +1298,8 @@ def write_outputs(run: SweepRun) -> None:
 def summary_for_json(run: SweepRun) -> dict:
     """What ``sweep --json`` prints: the folder, the engine and each case's numbers by formulation, refined and
     re-planned entry; where the cases refine, each formulation's :data:`REFINE_KEYS`; where they re-plan, each
-    re-planned entry's :data:`REPLAN_KEYS`."""
+    re-planned entry's :data:`REPLAN_KEYS`; with ``[worst_case]``, every worst case found, as summary.json has
+    them."""
     cases = []
     for case in run.cases:
         record = run.records.get(case.index, {"status": "not run", "formulations": {}, "error": None})
@@ -1303,8 +1313,9 @@ def summary_for_json(run: SweepRun) -> dict:
                          for key in REFINE_KEYS if refines(run)},
                       **{key: {name: numbers[name][key] for name in numbers if key in numbers[name]}
                          for key in REPLAN_KEYS if run.spec.replan is not None}})
+    worst = {} if run.spec.worst_case is None else {"worst_case": [run.worst[key] for key in sorted(run.worst)]}
     return {"sweep_dir": str(run.folder), "engine": run.engine, "cases": cases,
-            "wall_time_s": run.wall_time_s, "reused": run.reused}
+            "wall_time_s": run.wall_time_s, "reused": run.reused, **worst}
 
 
 def sweep_objective(cases: list[Case]) -> Objective | None:

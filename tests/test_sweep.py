@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from flightval.perturbations import monte_carlo_from_dict
+from flightval.runfolder import read_time_history
 from flightval.scenario import load_scenario
 
 TINY = """
@@ -497,6 +498,12 @@ def test_a_sweeps_refine_table_refines_each_case_as_its_run_folder_records(refin
     assert case["psi_tf_nonlinear_deg"]["mld-paper-refined"] == flown["mld-paper-refined"]["psi_tf_nonlinear_deg"]
     assert flown["mld-paper-refined"]["psi_tf_nonlinear_deg"] == pytest.approx(refine["psi_tf_refined_nonlinear_deg"],
                                                                                abs=1e-9)
+    # the refined command's nominal flight is judged by the criteria in cases.csv, as the validation flew it
+    refined_flight = read_time_history(run_dir / "mld-paper-refined_nonlinear.csv")
+    lost = json.loads((run_dir / "trim.json").read_text())["altitude_m"] - refined_flight["altitude"].min()
+    assert float(row["mld-paper-refined_altitude_lost_max_value_m"]) == pytest.approx(lost, abs=1e-9)
+    assert float(row["mld-paper-refined_altitude_lost_max_margin_m"]) == pytest.approx(30.0 - lost, abs=1e-9)
+    assert float(row["mld-paper-refined_psi_tf_nonlinear_deg"]) == flown["mld-paper-refined"]["psi_tf_nonlinear_deg"]
 
 
 def test_the_monte_carlo_draws_fly_the_refined_command_too(refined_sweep):

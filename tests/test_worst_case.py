@@ -135,11 +135,20 @@ def searched(tmp_path_factory):
         result = sweep(path, "--workers", 2, "--out", folder / f"out{k}")
         assert result.returncode == 0, result.stderr
         runs.append(result)
+    # the first folder again, every case and search read back: what --json prints of them
+    again = sweep(path, "--workers", 2, "--out", folder / "out0", "--json")
+    assert again.returncode == 0, again.stderr
+    runs.append(again)
     return [folder / "out0", folder / "out1"], runs
 
 
+def test_sweep_json_holds_every_worst_case_as_summary_json_does(searched):
+    (out, _), (_, _, again) = searched
+    assert json.loads(again.stdout)["worst_case"] == json.loads((out / "summary.json").read_text())["worst_case"]
+
+
 def test_the_search_is_no_better_than_the_worst_draw_it_started_from(searched):
-    (out, _), (run, _) = searched
+    (out, _), (run, _, _) = searched
     (result,) = json.loads((out / "summary.json").read_text())["worst_case"]
     draws = [float(row["objective_nonlinear"]) for row in csv.DictReader((out / "draws.csv").open())]
     assert len(draws) == 3 and result["errors"] == []
@@ -194,7 +203,7 @@ def test_the_same_seed_gives_the_same_worst_case(searched):
 
 
 def test_a_rerun_reads_the_worst_case_back(searched):
-    (out, _), (first, _) = searched
+    (out, _), (first, _, _) = searched
     path = out.parent / "worst.toml"
     again = sweep(path, "--out", out)
     assert again.returncode == 0, again.stderr
