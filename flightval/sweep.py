@@ -1258,7 +1258,7 @@ def write_outputs(run: SweepRun) -> None:
                    for name, f in r["formulations"].items()}
         figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label, caption))
     criteria = sweep_criteria(run)
-    if criteria and done:
+    if criteria and done and keys:  # a map over the varied keys: a sweep that varies nothing has its table
         figures.update(sweep_plots.plot_criteria_map(done, keys, [*run.spec.formulations, *replanned_entries(run)],
                                                      criteria, caption))
     written = write_figures(run.folder, "sweep", figures)

@@ -564,3 +564,16 @@ def test_every_shipped_sweep_reads_and_the_clearance_example_asks_every_question
     assert clearance.worst_case.popsize == 2 and clearance.monte_carlo.draws == 4
     assert case.scenario.refine.iterations == 2 and len(case.scenario.criteria) == 5
     assert case.scenario.horizon.samples == 150
+
+
+def test_a_sweep_that_varies_nothing_judges_its_flights_and_draws_no_map(tmp_path):
+    # the shipped turbulence sweep's shape: one case, the base scenario, criteria (it crashed drawing the map)
+    path = tmp_path / "nothing.toml"
+    path.write_text(f'scenario = "{REFINE_SHORT}"\nformulations = ["constraints"]\n\n[vary]\n' + CRITERIA)
+    result = sweep(path, "--workers", 1, "--out", tmp_path / "out")
+    assert result.returncode == 0, result.stderr
+    (row,) = list(csv.DictReader((tmp_path / "out" / "cases.csv").open()))
+    assert row["constraints_airspeed_max_passed"] == "False" and row["constraints_criteria_passed"] == "False"
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert not any(name.startswith("criteria_map") for name in summary["figures"])
+    assert [c["key"] for c in summary["criteria"]] == ["airspeed_max_mps", "psi_tf_left_min_deg", "altitude_lost_max_m"]
