@@ -324,7 +324,13 @@ class _Replanner:
         self.setup, self.formulation, self.settings, self.log = setup, formulation, settings, log
         self.scenario = scenario = setup.scenario
         self.grid = settings.grid(scenario)
-        self.predictor = setup.linearization.sim
+        # a JSBSim of its own, loaded afresh: JSBSim keeps state that restoring a saved one does not set (the
+        # same flight re-planned twice on one instance differed by 1e-10 deg and in the solves' work), so the
+        # flight is a function of the scenario, not of what the instance flew before
+        self.predictor = Simulation(setup.linearization.spec)
+        # put at the trim as the aircraft is: what the trim sets and a saved state does not hold (the engines'
+        # settled state among it) is then the aircraft's
+        Flight.from_trim(self.predictor, setup.trim, scenario)
         self.objective = scenario.objective
         # small LPs solved cold once each: HiGHS's simplex ends them in fewer work units than its interior point
         self.options = scenario.solver
@@ -508,7 +514,7 @@ def replan_flight(setup: ProblemSetup, formulation: str, start_command_rad: np.n
     ----------
     setup : ProblemSetup
         The scenario, its trim and model (:func:`flightval.pipeline.build_problem`);
-        its JSBSim instance is the predictor.
+        the predictor is a new JSBSim instance of its aircraft.
     formulation : str
         The formulation each plan solves (``constraints``, ``mld-paper``, ``mld-exact``, ...).
     start_command_rad : ndarray

@@ -163,3 +163,11 @@ def test_ctrl_c_keeps_what_was_flown_and_marks_the_run_folder_interrupted(tmp_pa
     assert 26 <= flown.rows < 151  # past the second plan's first sample, short of tf
     assert summary["plans_made"] == len(summary["plans"]) >= 2
     assert summary["replanned"]["status"] == "interrupted"
+
+
+def test_the_same_flight_re_planned_twice_is_the_same_to_the_last_digit(setup, start_plan):
+    # each flight has a predictor of its own: what another flight left in a JSBSim instance does not count
+    first, second = (replan_flight(setup, "constraints", start_plan, SETTINGS) for _ in range(2))
+    assert np.array_equal(first.flight.heading_change_rad, second.flight.heading_change_rad)
+    assert [plan.work for plan in first.plans] == [plan.work for plan in second.plans]
+    assert [plan.accepted for plan in first.plans] == [plan.accepted for plan in second.plans]
