@@ -1259,7 +1259,8 @@ def write_outputs(run: SweepRun) -> None:
         figures.update(sweep_plots.plot_monte_carlo(draw_rows(run), run.cases, nominal, y_label, caption))
     criteria = sweep_criteria(run)
     if criteria and done and keys:  # a map over the varied keys: a sweep that varies nothing has its table
-        figures.update(sweep_plots.plot_criteria_map(done, keys, [*run.spec.formulations, *replanned_entries(run)],
+        entries = [*run.spec.formulations, *(entry for entry, _ in _entry_columns(run))]
+        figures.update(sweep_plots.plot_criteria_map(done, keys, entries,
                                                      criteria, caption))
     written = write_figures(run.folder, "sweep", figures)
     worst = [run.worst[key] for key in sorted(run.worst)]

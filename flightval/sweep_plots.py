@@ -248,8 +248,11 @@ def plot_criteria_map(rows: list[dict], keys: list[str], formulations, criteria,
             ax.plot([x], [y], marker, color=color, ms=8, linestyle="none")
             nearest = tightest(criteria, columns)
             if nearest is not None:
+                # one varied key: upright above its point, so that neighbouring jams' labels do not overlap
+                upright = {"xytext": (0, 8), "rotation": 90, "ha": "center", "va": "bottom"} if len(keys) < 2 else \
+                    {"xytext": (6, 4)}
                 ax.annotate(f"{nearest.name}\n{columns[nearest.column('margin')]:+.3g} {nearest.displayed_unit}",
-                            (x, y), textcoords="offset points", xytext=(6, 4), fontsize=6)
+                            (x, y), textcoords="offset points", fontsize=6, **upright)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel(keys[0])
         if x_ticks is not None:

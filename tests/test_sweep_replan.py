@@ -152,7 +152,7 @@ def test_the_table_and_the_figures_show_the_replanned_entry(replanned_sweep, mon
     box_colours = {tuple(patch.get_facecolor()[:3]) for patch in figures["monte_carlo"].axes[0].patches}
     assert tuple(lighter) in box_colours  # the replanned entry's draws as a box of its own
     panels = [ax.get_title() for ax in figures["criteria_map"].axes]
-    assert panels == ["constraints", ENTRY]
+    assert panels == ["constraints", "constraints-refined", ENTRY]  # every entry judged has a panel
     envelope = {line.get_label(): line for line in figures["envelope"].axes[0].get_lines()}
     assert list(envelope[ENTRY].get_ydata()) == [record["formulations"][ENTRY]["objective_nonlinear"]]
 
