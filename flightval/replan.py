@@ -73,6 +73,7 @@ from flightval.validate import (
     Flight,
     Replay,
     final_state_key,
+    fly,
 )
 
 #: Seconds between re-plans by default.
@@ -341,7 +342,6 @@ class _Replanner:
         self.logic = logic_actuators(first, formulation)
         self.units = {state: first.model.states[first.model.state_index(state)].unit for state in first.terminal}
         self.model_error: dict[str, float] = {}
-        self.predicted_errors: dict[str, float] = {}
         #: the terminal tolerance: the scenario's, else the start plan's miss and a little (refine's rule)
         self.allowance: TerminalAllowance | None = None
 
@@ -396,13 +396,15 @@ class _Replanner:
             return self._timed(record, started), in_force
         problem = self._problem(sample, along)
         record.work = 0
+        ended = self.final(along)[1]
         for radius_rad in self.radii():
-            candidate = self._solved(problem, along, center, radius_rad, record)
-            if candidate is None:  # none in this region, none in a smaller one
+            solved = self._solved(problem, ended, center, radius_rad, record)
+            if solved is None:  # none in this region, none in a smaller one
                 break
+            candidate, predicted_errors = solved
             flown = self.continuation(state, sample, psi_rad, start, candidate, wind)
             record.candidate_objective, record.candidate_terminal_error = self.final(flown)
-            self._judge(record, kept_errors)
+            self._judge(record, kept_errors, predicted_errors)
             if record.accepted:
                 record.predicted, record.predicted_objective = flown, record.candidate_objective
                 return self._timed(record, started), candidate
@@ -421,15 +423,15 @@ class _Replanner:
         linearized = linearize_along(self.predictor, along.saved_states)
         return time_varying_problem(self.template(sample), linearized, self.setup.trim, self.logic)[0]
 
-    def _solved(self, problem: OptimalControlProblem, along: Replay, center: np.ndarray, radius_rad: float,
-                record: Plan) -> np.ndarray | None:
+    def _solved(self, problem: OptimalControlProblem, ended: dict[str, float], center: np.ndarray,
+                radius_rad: float, record: Plan) -> tuple[np.ndarray, dict[str, float]] | None:
         """The new plan's command (absolute, rad, held on the scenario's samples) within ``radius_rad`` of
-        ``center``; None, with the record's reason, where the solve found none. Its work is added to the
-        record's, its predicted terminal errors go to ``self.predicted_errors``."""
+        ``center`` and its predicted terminal errors (SI), the plan in force ending ``ended`` from the terminal
+        targets; None, with the record's reason, where the solve found none. Its work is added to the record's."""
         budget = Budget(self.settings.time_limit_s, work_limit=self.work_limit)
         center_dev = self.grid.on_grid(center) - self.offset
         tr, solved = solve_in_trust_region(problem, self.formulation, center_dev, radius_rad,
-                                           self.bands(self.final(along)[1]), self.options, budget)
+                                           self.bands(ended), self.options, budget)
         record.radius_rad, record.tries = radius_rad, record.tries + 1
         record.status, record.limit_hit = solved.status, record.limit_hit or budget.limit_hit
         record.work = None if not budget.in_work else (record.work or 0) + budget.work_spent()
@@ -437,8 +439,7 @@ class _Replanner:
             record.reason = f"kept: the solve found no plan within {degrees(radius_rad):g} deg ({solved.status})"
             return None
         states, control, _ = tr.unpack(solved.z)
-        self.predicted_errors = terminal_error(problem, states)
-        return self.grid.held(control + self.offset)
+        return self.grid.held(control + self.offset), terminal_error(problem, states)
 
     def bands(self, ended: dict[str, float]) -> list[dict[str, tuple[float, float]]]:
         """Where a plan's predicted end may lie about each terminal target (SI offsets), tightest first: within
@@ -460,7 +461,7 @@ class _Replanner:
         tolerance = self.allowance.tolerance
         return sum(max(0.0, abs(error) - tolerance[state]) / tolerance[state] for state, error in errors.items())
 
-    def _judge(self, record: Plan, kept_errors: dict[str, float]) -> None:
+    def _judge(self, record: Plan, kept_errors: dict[str, float], predicted_errors: dict[str, float]) -> None:
         """Whether the new plan's predictor flight replaces the plan in force; the reason, either way.
 
         The terminal conditions first: a plan that ends nearer them (:meth:`miss` at least
@@ -473,7 +474,7 @@ class _Replanner:
             return
         # the model's terminal error on this plan: what the next plan's terminal band is shifted by
         self.model_error = {state: record.candidate_terminal_error[state] - predicted
-                            for state, predicted in self.predicted_errors.items()}
+                            for state, predicted in predicted_errors.items()}
         record.gain = self.objective.sign * (record.continuation_objective - record.candidate_objective)
         kept_miss, new_miss = self.miss(kept_errors), self.miss(record.candidate_terminal_error)
         if new_miss < (1.0 - MISS_PROGRESS) * kept_miss:
@@ -585,9 +586,7 @@ def _record_prediction_error(plan: Plan, real: Flight) -> None:
 def open_loop_flight(spec, start: TrimPoint, scenario: Scenario, command_rad: np.ndarray,
                      disturbance: Disturbance = NO_DISTURBANCE) -> Replay:
     """``command_rad`` flown open loop from ``start`` in a fresh JSBSim with ``disturbance``."""
-    flight = Flight.from_trim(Simulation(spec), start, scenario, DEFAULT_ENVELOPE, disturbance=disturbance)
-    flight.fly(command_rad)
-    return flight.replay(command_rad)
+    return fly(Simulation(spec), start, scenario, command_rad, disturbance=disturbance)
 
 
 # --- the command ---------------------------------------------------------------------
@@ -687,7 +686,7 @@ def run_replan(scenario: Scenario, formulation: str, settings: ReplanSettings = 
                "start_plan": {key: result.summary()[key] for key in START_PLAN_KEYS},
                "replanned": flight_result(scenario, replanned.flight, tolerance),
                "open_loop": flight_result(scenario, replanned.open_loop, tolerance),
-               "terminal_tolerance": tolerance_dict(replanned, tolerance),
+               "terminal_tolerance": None if replanned.allowance is None else replanned.allowance.to_dict(),
                **plans_summary(replanned), "stopped_by": replanned.stopped_by}
     figures = None if replanned.interrupted else plots.replan_figures(replanned, setup.trim, scenario)
     runfolder.write_replan(run_dir, replanned, summary, figures)
@@ -701,11 +700,6 @@ START_PLAN_KEYS = ("psi_tf_deg", "objective_value", "status", "work", "limit_hit
 def replanned_tolerance(replanned: Replanned) -> dict[str, float] | None:
     """The terminal tolerance the plans were judged by (SI), None when no plan was made."""
     return None if replanned.allowance is None else dict(replanned.allowance.tolerance)
-
-
-def tolerance_dict(replanned: Replanned, tolerance) -> dict | None:
-    """The terminal tolerance in the scenario file's units (``<state>_tf_tolerance_<unit>``), None without one."""
-    return None if replanned.allowance is None or tolerance is None else replanned.allowance.to_dict()
 
 
 def _disturbance_dict(disturbance: Disturbance) -> dict | None:

@@ -446,7 +446,7 @@ class Flight:
     from a saved state (:meth:`resumed`). ``rows`` holds the signals of
     samples ``first_sample``, ``first_sample + 1``, ...; ``commands`` the
     command held over each sample flown (rad); ``saved`` JSBSim's state at
-    each row, when asked for. ``start`` is where the flight began (the
+    every ``save_every``-th row from the first (0: none). ``start`` is where the flight began (the
     reference of the heading change and of the envelope).
     """
 
