@@ -118,8 +118,12 @@ def summary_of(stopped: Stopped) -> tuple[Path, dict]:
 # --- optimize, interrupted at three moments -------------------------------------------------
 
 def test_ctrl_c_during_the_lp_keeps_the_inputs_marks_the_run_and_validate_refuses_it(tmp_path):
-    # half a second into the reference LP's 2 to 4 s of simplex iterations
-    stopped = interrupted(["optimize", "--out", tmp_path], r"^constraints: .* built in", delay_s=0.5)
+    # half a second into the LP's simplex iterations, which the reference on a 1000-sample grid makes last 10 s
+    # (2 cores, a loaded machine; the reference's own 500 samples: 1.3 to 2.3 s, too close to a faster machine's
+    # half second); a signal before the solve starts would not reach HiGHS's simplex, which is what is tested
+    (tmp_path / "fine.toml").write_text(load_scenario().with_overrides(samples=1000).to_toml())
+    stopped = interrupted(["optimize", "--scenario", tmp_path / "fine.toml", "--out", tmp_path],
+                          r"^constraints: .* built in", delay_s=0.5)
     assert stopped.returncode == interrupt.EXIT_STATUS == 130
     line = one_interrupted_line(stopped)
     assert line.startswith(INTERRUPTED_LINE + "during constraints; kept no solution; not run: mld-paper"), line
@@ -189,15 +193,15 @@ def test_sigterm_stops_optimize_as_a_first_ctrl_c_does_and_the_exit_status_says_
 
 
 def test_ctrl_c_inside_highs_stops_branch_and_bound_with_its_incumbent_and_bound(tmp_path, short_scenario):
-    # timed on the first progress line with a bound. HiGHS reads the flag at its next callback, and at its root
-    # node it can go 15 s without one (measured on this problem, 2 threads, a loaded machine): the 90 s limit
-    # leaves branch and bound far more than that, so the Ctrl-C is read before the limit ends the solve. Counted
-    # in work, the root stops at its callback number (flightval.solve.ROOT_CALLBACK_WORK): the short scenario's
-    # 20000 units, half of them the heuristic's, left it 18 callbacks, which ended the root before its first
-    # bound; a tenth of 100000 for the heuristic (about what it took) leaves it 180
-    scenario = load_scenario(short_scenario).with_overrides(work_limit=100000, heuristic_share=0.1)
+    # timed on the first progress line with a bound; HiGHS reads the flag at its next callback. Nothing but the
+    # Ctrl-C may end this branch and bound: with a work limit of 100000 it once ended by its node or root-callback
+    # limit in the moment between that line and the next callback (a loaded machine, 1 run in 5), so the budget is
+    # one no run reaches (262403 of 10^7 units in 90 s, measured), the heuristic keeps the 10000 units it needs
+    # (6846 used), and the clock's cap is far beyond HiGHS's longest stretch without a callback (15 s measured at
+    # the root, 2 threads, a loaded machine) yet inside the watchdog's 300 s
+    scenario = load_scenario(short_scenario).with_overrides(work_limit=10**7, heuristic_share=0.001)
     (tmp_path / "bb.toml").write_text(scenario.to_toml())
-    stopped = interrupted(["optimize", "--scenario", tmp_path / "bb.toml", "--out", tmp_path, "--time-limit", 90],
+    stopped = interrupted(["optimize", "--scenario", tmp_path / "bb.toml", "--out", tmp_path, "--time-limit", 240],
                           r"\[mld-paper\] +[0-9.]+ s +incumbent +-?[0-9.]+ +bound +-?[0-9]")
     assert stopped.returncode == 130
     line = one_interrupted_line(stopped)
