@@ -291,7 +291,22 @@ def test_ctrl_c_during_validate_in_a_subprocess_is_one_line_and_exit_130(solved_
     import shutil
 
     run_dir = Path(shutil.copytree(solved_run, tmp_path / "run"))
-    stopped = interrupted(["validate", run_dir], r"^validate constraints: flown")
+    # a real SIGINT, which the process sends itself as mld-paper's replay begins: timed by a line on stderr, it
+    # raced the 2 s replay's few tens of milliseconds (a faster machine flies it before the signal arrives)
+    sending = ("import os, runpy, signal\n"
+               "from flightval import validate\n"
+               "replay = validate._replay_formulation\n"
+               "def ctrl_c_first(run, folder, name, *rest):\n"
+               "    if name == 'mld-paper':\n"
+               "        os.kill(os.getpid(), signal.SIGINT)\n"
+               "    return replay(run, folder, name, *rest)\n"
+               "validate._replay_formulation = ctrl_c_first\n"
+               "runpy.run_module('flightval', run_name='__main__')\n")
+    done = subprocess.run([sys.executable, "-c", sending, "validate", str(run_dir)], capture_output=True, text=True,
+                          timeout=300)
+    lines = done.stderr.splitlines()
+    flown = lines.index(next(line for line in lines if line.startswith("validate constraints: flown")))
+    stopped = Stopped(done.returncode, lines[:flown + 1], lines[flown + 1:], done.stdout)
     assert stopped.returncode == 130
     one_interrupted_line(stopped, STOPPING_LINE.replace("optimize", "validate"),
                          "flightval validate: interrupted (Ctrl-C); flown: constraints; ")
