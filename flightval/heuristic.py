@@ -58,9 +58,9 @@ WARM_CAP_COLD_LPS = 10.0
 #: A warm pattern LP the cap stops having done fewer work units per second than the cold LP divided
 #: by this has lost its way (legitimate ones ran at 0.4 to 1.3 times the cold rate, idle or loaded;
 #: the lost one at 1/360): it is refuted, as it would be idle, charged its whole allowance, and is not a
-#: limit the clock decided. This is a rate against the clock: HiGHS 1.16 offers no deterministic stop
-#: for it, since its dual simplex calls back on few warm LPs (on the reference's 2 s horizon 17 of 118,
-#: with ``simplex_callback_frequency`` 1), and none of the slow ones (350 to 1100 iterations in 10 s)
+#: limit the clock decided (RUNAWAY_CUTOFF now stops most such LPs first). This is a rate against the
+#: clock: HiGHS 1.16 calls back on few warm LPs (on the reference's 2 s horizon 17 of 118, with
+#: ``simplex_callback_frequency`` 1), and none of the slow ones (350 to 1100 iterations in 10 s)
 #: called back at all; the iteration limit bounds their iterations, not their seconds.
 LOST_RATE_FACTOR = 10.0
 #: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
@@ -71,6 +71,16 @@ WARM_ITERATION_LIMIT = 3000
 #: in work, its work (flightval.budget.WORK_UNIT): a few nodes of branch and bound.
 SUB_MILP_TIME_LIMIT_S = 2.0
 SUB_MILP_WORK = 5 * BRANCH_AND_BOUND_NODE_WORK
+#: What a point must better the best by to improve on it, in the MILP's objective units.
+IMPROVEMENT_TOLERANCE = 1e-9
+#: A warm pattern LP is cut off (flightval.solve.FixedBinaryLP.solve) once HiGHS proves its optimum above
+#: the best by more than this many times the best's magnitude (at least 1): it could not improve on it.
+#: No feasible pattern comes near (on the reference a pattern's optimum lies within about 1.5 times the
+#: best's magnitude of it); an infeasible one on which HiGHS's dual simplex runs away does, its dual
+#: objective climbing to 1e7 over hundreds of iterations made 30 times slower by its unbounded-ray
+#: checks, which the clock once stopped (LOST_RATE_FACTOR). Near the best, a cutoff would stop most
+#: worse patterns early but change what the search learns from them, and so where it goes.
+RUNAWAY_CUTOFF = 100.0
 #: A point built from a simulation must hold every row of the MILP to this (the solver's units).
 POINT_TOLERANCE = 1e-9
 #: A position or rate within this of its limit counts as at the limit (rad, rad/s).
@@ -334,8 +344,8 @@ class _PatternSearch:
         if not result.has_solution:
             return False
         same = self.best_modes is not None and _key(modes) == _key(self.best_modes)
-        if self.best is not None and result.objective >= self.best.objective - 1e-9:
-            if same and reduced_costs is not None and result.objective <= self.best.objective + 1e-9:
+        if self.best is not None and result.objective >= self.best.objective - IMPROVEMENT_TOLERANCE:
+            if same and reduced_costs is not None and result.objective <= self.best.objective + IMPROVEMENT_TOLERANCE:
                 self.best, self.best_reduced_costs = result, reduced_costs
             return False
         self.best, self.best_modes, self.best_reduced_costs = result, modes, reduced_costs
@@ -367,7 +377,11 @@ class _PatternSearch:
             cold = self.cold_lp_s is None
             allowance = self.budget.grant("pattern", at_most_s=self._pattern_cap_s(PATTERN_TIME_LIMIT_S),
                                           at_most_work=None if cold else WARM_ITERATION_LIMIT)
-            result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work)
+            # HiGHS stops at the iteration it proves the optimum far above the best (RUNAWAY_CUTOFF), the same
+            # iteration idle or loaded: what ends an infeasible pattern on which its dual simplex runs away
+            cutoff = None if self.best is None else (self.best.objective
+                                                     + RUNAWAY_CUTOFF * max(1.0, abs(self.best.objective)))
+            result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work, cutoff)
             lost = in_work and not cold and result.status == "time_limit" and self._lost_its_way(result)
             # a lost LP is charged its whole allowance, not the iterations it did before the clock cut it: where
             # the cap fell would otherwise move every later grant (README, "Same inputs, same answer")
@@ -418,7 +432,8 @@ class _PatternSearch:
                 continue
             result, better = self.evaluate(tried)
             improved |= better
-            if result.has_solution:  # else that choice for the mixed blocks is refuted: try the next
+            # a point, or none better than the best (cutoff): else that choice for the mixed blocks is refuted
+            if result.has_solution or result.status == "cutoff":
                 break
         return improved
 

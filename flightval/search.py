@@ -274,8 +274,10 @@ def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], 
     else:
         native = pattern_search(tr, None, budget.phase("native search"), options=options, log=heuristic_log,
                                 starts=carried_starts(guide, tr), restarts=False)
-    lost = sum(t["status"] == "lost" for t in native.tried + ([] if found is None or found is native else found.tried))
+    every = native.tried + ([] if found is None or found is native else found.tried)
+    lost, cut_off = (sum(t["status"] == status for t in every) for status in ("lost", "cutoff"))
     summary.update({"time_s": budget.spent_s(), "patterns_tried": len(native.tried), "pattern_lps_lost": lost,
+                    "pattern_lps_cut_off": cut_off,
                     "best_deg": native.best.objective if native.best else None, "cold_lp_s": native.cold_lp_s})
     return HeuristicOutcome(native.best, summary, list(native.improvements), list(native.points), native.cold_lp_s,
                             native.cold_lp_work)

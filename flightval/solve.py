@@ -464,6 +464,8 @@ _HIGHS_STATUS = {
     "Optimal": "optimal", "Time limit reached": "time_limit", "Infeasible": "infeasible",
     "Primal infeasible or unbounded": "infeasible", "Unbounded": "unbounded",
     "Iteration limit reached": "iteration_limit", "Interrupted by user": "interrupted",
+    # a pattern LP's objective_bound (FixedBinaryLP.solve's cutoff): its optimum is proved above it
+    "Bound on objective reached": "cutoff",
     # HiGHS's status for its node limit, which only a budget counted in work sets (CasADi's branch and bound)
     "Solution limit reached": "work_limit",
 }
@@ -598,17 +600,25 @@ class FixedBinaryLP:
         self._basis = None
         self.iterations = 0  # work units (iterations of every kind) of the last solve
 
-    def solve(self, binaries: np.ndarray, time_limit_s: float, iteration_limit: int | None = None) -> SolveResult:
+    def solve(self, binaries: np.ndarray, time_limit_s: float, iteration_limit: int | None = None,
+              cutoff: float | None = None) -> SolveResult:
         """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``.
 
         ``time_limit_s`` bounds this solve; ``iteration_limit`` (work units:
         simplex iterations, and interior-point ones at :data:`IPM_ITERATION_WORK`
         each) too, if given: unlike time, it does not depend on how loaded the
-        machine is.
+        machine is. With ``cutoff`` (the objective, offset included), a solve
+        whose optimum is proved above it stops there, status "cutoff", no
+        solution: HiGHS's dual simplex ends once the exact dual objective of a
+        dual feasible basis passes it (``objective_bound``), a lower bound on
+        the optimum, so nothing below the cutoff is lost. A solve that reaches
+        its optimum first (a warm start already optimal, the cold interior
+        point solve) ends optimal above it.
         """
         h = self.highs
         # HiGHS holds its time limit against the run time summed over every run of this model
         h.setOptionValue("time_limit", h.getRunTime() + float(time_limit_s))
+        h.setOptionValue("objective_bound", math.inf if cutoff is None else float(cutoff))
         limit = int(iteration_limit) if iteration_limit is not None else 2**31 - 1
         h.setOptionValue("simplex_iteration_limit", limit)
         h.setOptionValue("ipm_iteration_limit", max(limit // IPM_ITERATION_WORK, 1))
@@ -627,7 +637,8 @@ class FixedBinaryLP:
         elif ended.status != "infeasible" and self._basis is not None:
             # a later assignment starts from the last optimal basis, not from this one's infeasibility
             # certificate: only bounds change between solves, so that basis stays dual feasible (a
-            # cold start after each infeasible pattern cost up to 5 s on fault-logic-only)
+            # cold start after each infeasible pattern cost up to 5 s on fault-logic-only). Setting a
+            # basis makes HiGHS compute its dual edge weights anew: 0.5 to 1.5 s on the reference
             h.setBasis(self._basis)
         return SolveResult("highspy", ended.status, ended.has_solution, ended.z, ended.objective, ended.objective,
                            None, elapsed, None, ended.status_text, f"HiGHS {h.version()}", work=self.iterations)

@@ -169,8 +169,8 @@ def test_counted_in_work_a_pattern_lps_clock_cap_scales_with_the_cold_lps_time(f
     calls = {}  # per pattern search (its FixedBinaryLP): (cap, result) of each of its LPs
     solve_lp = flightval.solve.FixedBinaryLP.solve
 
-    def recorded(lp, binaries, time_limit_s, iteration_limit=None):
-        result = solve_lp(lp, binaries, time_limit_s, iteration_limit)
+    def recorded(lp, binaries, time_limit_s, iteration_limit=None, cutoff=None):
+        result = solve_lp(lp, binaries, time_limit_s, iteration_limit, cutoff)
         calls.setdefault(lp, []).append((time_limit_s, result))  # the key keeps lp alive: no id reused
         return result
 
@@ -194,8 +194,9 @@ def test_a_pattern_lp_lost_when_the_clock_cut_it_costs_the_same_wherever_the_cut
     for iterations_before_the_cut in (17, 230):
         calls = []
 
-        def lost_third(lp, binaries, time_limit_s, iteration_limit=None, done=iterations_before_the_cut, calls=calls):
-            result = solve_lp(lp, binaries, time_limit_s, iteration_limit)
+        def lost_third(lp, binaries, time_limit_s, iteration_limit=None, cutoff=None, done=iterations_before_the_cut,
+                       calls=calls):
+            result = solve_lp(lp, binaries, time_limit_s, iteration_limit, cutoff)
             calls.append(iteration_limit)
             if len(calls) != 3:
                 return result

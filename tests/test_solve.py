@@ -130,6 +130,30 @@ def test_each_warm_solve_gets_its_own_time_limit(faulted):
     assert after > 0.0 and statuses == ["optimal"] * 6
 
 
+def test_a_cutoff_ends_the_warm_solves_whose_optimum_lies_above_it_and_leaves_the_model_as_it_was(faulted):
+    # two assignments' optima solved without a cutoff, then warm with one just below each optimum (the solve
+    # stops, no point) and just above it (the same optimum, from the basis the cut-off solve did not keep)
+    tr = transcribe(faulted, "mld-paper")
+    lp_tr = transcribe(faulted, "constraints")
+    simulated = simulated_block_modes(tr, lp_tr.unpack(solve(lp_tr, "highspy", OPTIONS).z)[1], "complement")
+    free = {name: {"mode": ["free"] * faulted.blocks} for name in simulated}
+    cold, *assignments = [tr.fixed_modes(pattern).col_lower[tr.integer]
+                          for pattern in (simulated, free, solution_block_modes(tr, solve(tr, "highspy", OPTIONS).z))]
+    plain = FixedBinaryLP(tr, SolverOptions(time_limit_s=60, threads=1))
+    plain.solve(cold, 60.0)
+    optima = [plain.solve(binaries, 60.0).objective for binaries in assignments]
+    assert optima[0] > optima[1] + 1.0  # two different optima (the faulted toy's, rad)
+    cut = FixedBinaryLP(tr, SolverOptions(time_limit_s=60, threads=1))
+    cut.solve(cold, 60.0)  # the cold solve (interior point) is not the dual simplex that reads a cutoff
+    for binaries, optimum in zip(assignments, optima):
+        below = cut.solve(binaries, 60.0, cutoff=optimum - 1e-6 * abs(optimum))
+        assert (below.status, below.has_solution, below.objective) == ("cutoff", False, None)
+        above = cut.solve(binaries, 60.0, cutoff=optimum + 1e-6 * abs(optimum))
+        assert above.status == "optimal" and above.objective == pytest.approx(optimum, rel=1e-9)
+    # no cutoff is left behind for the next solve
+    assert cut.solve(assignments[0], 60.0).objective == pytest.approx(optima[0], rel=1e-9)
+
+
 def _worse_point(tr):
     """A feasible point of ``tr`` short of its optimum: the faulted servo never at a stop (all free)."""
     free = {name: {"mode": ["free"] * tr.problem.blocks} for name in tr.d_index}
