@@ -3,6 +3,7 @@
     python benchmarks/certified.py [--scenarios reference fault-logic-only] [--formulations mld-paper mld-exact]
                                    [--horizons 1 2 3 4] [--work-limit N] [--search-time-limit S]
                                    [--certify-time-limit 600] [--out benchmarks/results/certified.json]
+                                   [--resume | --search-only]
 
 An instance is a scenario and an MLD formulation on a short horizon: the
 shipped scenario with ``final_time_s`` set to the horizon and ``samples`` to
@@ -40,7 +41,9 @@ All headings are degrees of psi(tf) (minimized: more negative is better).
 Run one benchmark at a time: HiGHS's times are wall-clock. The JSON (full
 precision floats) is rewritten after every instance; a markdown table goes
 beside it (same name, ``.md``). ``--resume`` keeps the instances the JSON
-already holds (of a run stopped half way) and runs only the others.
+already holds (of a run stopped half way) and runs only the others;
+``--search-only`` keeps the certification of every instance it holds (HiGHS's
+part does not depend on the search's code) and runs the search again.
 """  # noqa: E501 (the first line is --help's description: kept whole)
 
 import argparse
@@ -110,26 +113,35 @@ def work_limit_of(scenario, given):
     return scenario.solver.work_limit if scenario.solver.work_limit is not None else DEFAULT_WORK_LIMIT
 
 
-def run_instance(scenario_name, horizon_s, formulation, problem, lp, search_options, certify_options):
-    load = os.getloadavg()[0]
+def certified_fields(problem, formulation, certify_options):
+    """HiGHS's certification of the instance, as the JSON holds it."""
     started = time.perf_counter()
     cert, binaries, rows = certify(problem, formulation, certify_options)
-    certify_wall_s = time.perf_counter() - started
     closed = cert.status == "optimal" and cert.has_solution
-    optimum = finite(cert.objective) if closed else None
+    return {"samples": problem.samples, "binaries": binaries, "rows": rows, "closed": closed,
+            "optimum_deg": finite(cert.objective) if closed else None,
+            "highs_status": cert.status, "highs_time_s": cert.solve_time_s,
+            "highs_wall_s": time.perf_counter() - started,
+            "highs_incumbent_deg": finite(cert.objective), "highs_bound_deg": finite(cert.dual_bound),
+            "highs_gap": finite(cert.gap), "highs_nodes": cert.nodes, "highs_message": cert.message}
+
+
+def run_instance(scenario_name, horizon_s, formulation, problem, lp, search_options, certify_options,
+                 certified=None):
+    """One instance's row: ``certified`` (an earlier row's certification) or HiGHS's, then the search."""
+    load = os.getloadavg()[0]
+    cert = {key: certified[key] for key in CERTIFICATION} if certified else certified_fields(
+        problem, formulation, certify_options)
+    optimum, incumbent, bound = cert["optimum_deg"], cert["highs_incumbent_deg"], cert["highs_bound_deg"]
+    closed = cert["closed"]
     started = time.perf_counter()
     found = solve_formulation(problem, formulation, search_options, lp_result=lp, progress=False)
     search_wall_s = time.perf_counter() - started
     answer = finite(found.psi_tf_deg)
     seconds, work, exact = first_within(found.timeline, optimum) if optimum is not None else (None, None, None)
-    incumbent, bound = finite(cert.objective), finite(cert.dual_bound)
     return {
         "scenario": scenario_name, "formulation": formulation, "horizon_s": horizon_s,
-        "samples": problem.samples, "binaries": binaries, "rows": rows, "lp_psi_deg": finite(lp.psi_tf_deg),
-        "closed": closed, "optimum_deg": optimum,
-        "highs_status": cert.status, "highs_time_s": cert.solve_time_s, "highs_wall_s": certify_wall_s,
-        "highs_incumbent_deg": incumbent, "highs_bound_deg": bound, "highs_gap": finite(cert.gap),
-        "highs_nodes": cert.nodes, "highs_message": cert.message,
+        "lp_psi_deg": finite(lp.psi_tf_deg), **cert, "certification_reused": certified is not None,
         "search_psi_deg": answer, "search_status": found.solve.status, "search_message": found.solve.message,
         "search_nodes": found.solve.nodes, "search_work": found.work,
         "search_work_limit": found.work_limit, "search_stopped_by": found.limit_hit,
@@ -145,6 +157,12 @@ def run_instance(scenario_name, horizon_s, formulation, problem, lp, search_opti
         "timeline": [[s, w, obj] for s, w, obj in found.timeline],
         "load_1min": load,
     }
+
+
+#: The fields of a row that HiGHS's certification gives (the rest are the search's).
+CERTIFICATION = ("samples", "binaries", "rows", "closed", "optimum_deg", "highs_status", "highs_time_s",
+                 "highs_wall_s", "highs_incumbent_deg", "highs_bound_deg", "highs_gap", "highs_nodes",
+                 "highs_message")
 
 
 COLUMNS = ["scenario", "formulation", "horizon", "binaries", "optimum deg", "HiGHS s", "HiGHS status",
@@ -204,6 +222,8 @@ def main():
     parser.add_argument("--out", default="benchmarks/results/certified.json")
     parser.add_argument("--resume", action="store_true",
                         help="keep the instances --out already holds and run only the others")
+    parser.add_argument("--search-only", action="store_true",
+                        help="keep the certification of each instance --out holds and run the search again")
     args = parser.parse_args()
     out = Path(args.out)
     meta = {"versions": versions(), "scenarios": args.scenarios, "formulations": args.formulations,
@@ -214,10 +234,12 @@ def main():
     print(f"versions: {meta['versions']}; load average {os.getloadavg()}", flush=True)
     certify_options = SolverOptions(time_limit_s=args.certify_time_limit, mip_gap=CERTIFY_GAP, threads=1)
     rows, begun, done = [], time.perf_counter(), {}
-    if args.resume and out.exists():
+    if (args.resume or args.search_only) and out.exists():
         earlier = json.loads(out.read_text())
         done = {(r["scenario"], r["formulation"], r["horizon_s"]): r for r in earlier["instances"]}
-        meta["resumed_after_s"] = earlier["meta"].get("total_s")
+        meta["resumed_after_s"] = earlier["meta"].get("total_s") if args.resume else None
+    certified = done if args.search_only else {}
+    done = {} if args.search_only else done
     for name in args.scenarios:
         shipped = load_scenario(name)
         work_limit = work_limit_of(shipped, args.work_limit)
@@ -238,7 +260,8 @@ def main():
                     problem = build_problem(scenario).problem
                     lp = solve_formulation(problem, "constraints",
                                            dataclasses.replace(scenario.solver, backend="highspy"), progress=False)
-                row = run_instance(name, horizon_s, formulation, problem, lp, scenario.solver, certify_options)
+                row = run_instance(name, horizon_s, formulation, problem, lp, scenario.solver, certify_options,
+                                   certified.get((name, formulation, horizon_s)))
                 rows.append(row)
                 meta["total_s"] = time.perf_counter() - begun
                 write(out, rows, meta)

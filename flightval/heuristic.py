@@ -75,11 +75,14 @@ SUB_MILP_WORK = 5 * BRANCH_AND_BOUND_NODE_WORK
 IMPROVEMENT_TOLERANCE = 1e-9
 #: A warm pattern LP is cut off (flightval.solve.FixedBinaryLP.solve) once HiGHS proves its optimum above
 #: the best by more than this many times the best's magnitude (at least 1): it could not improve on it.
-#: No feasible pattern comes near (on the reference a pattern's optimum lies within about 1.5 times the
-#: best's magnitude of it); an infeasible one on which HiGHS's dual simplex runs away does, its dual
-#: objective climbing to 1e7 over hundreds of iterations made 30 times slower by its unbounded-ray
-#: checks, which the clock once stopped (LOST_RATE_FACTOR). Near the best, a cutoff would stop most
-#: worse patterns early but change what the search learns from them, and so where it goes.
+#: An infeasible pattern on which HiGHS's dual simplex runs away passes it: its dual objective climbs
+#: over hundreds of iterations made 30 times slower by unbounded-ray checks, which only the clock
+#: stopped (LOST_RATE_FACTOR); the 8 such LPs saved from the reference's 2 s horizon, re-run from their
+#: bases, all stop at it (238 to 1330 iterations). Not every one in a search does: there 1 to 3 of that
+#: horizon's LPs still ran into the cap with the bound given (README, "Same inputs, same answer").
+#: Near the best, a cutoff would stop most worse patterns early, but the search learns less from an LP
+#: cut off (no basis kept, no reduced costs) and went elsewhere: -45.2428 deg against -45.2593 on the
+#: reference.
 RUNAWAY_CUTOFF = 100.0
 #: A point built from a simulation must hold every row of the MILP to this (the solver's units).
 POINT_TOLERANCE = 1e-9
