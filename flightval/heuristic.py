@@ -435,8 +435,9 @@ class _PatternSearch:
                 continue
             result, better = self.evaluate(tried)
             improved |= better
-            # a point, or none better than the best (cutoff): else that choice for the mixed blocks is refuted
-            if result.has_solution or result.status == "cutoff":
+            # else that choice for the mixed blocks is refuted (a cut-off LP too: far worse than the best, or a
+            # runaway on an infeasible pattern): try the next
+            if result.has_solution:
                 break
         return improved
 
