@@ -117,14 +117,19 @@ def _envelope_x_axis(ax, x_key: str, values: list, numeric: bool) -> None:
     """The envelope's x axis: the varied values by :func:`axis_value` (logarithmic over a decade or more of
     positive ones), else one tick per case labelled with its value."""
     if numeric:
-        positive = [axis_value(v) for v in values if axis_value(v) > 0]
-        if positive and len(positive) == len(values) and max(positive) >= 10 * min(positive):
+        if _spans_decades([axis_value(v) for v in values]):
             ax.set_xscale("log")
         is_range = isinstance(values[0], list)
         ax.set_xlabel(f"{x_key}" + (" (half width of the range)" if is_range else ""))
     else:
         ax.set_xticks(range(len(values)), [json.dumps(v) for v in values], rotation=30, fontsize=7)
         ax.set_xlabel(x_key)
+
+
+def _spans_decades(positions: list[float]) -> bool:
+    """Whether ``positions`` are all positive and span a decade or more: an axis to draw logarithmic (a jam's
+    0.5 to 20 deg), on which neighbouring small values do not crowd together."""
+    return bool(positions) and min(positions) > 0 and max(positions) >= 10 * min(positions)
 
 
 def _envelope_legends(fig: Figure, entries: list[Line2D]) -> None:
@@ -238,7 +243,8 @@ def plot_criteria_map(rows: list[dict], keys: list[str], formulations, criteria,
     xs, x_ticks, x_labels = _grid_positions([json.loads(row[keys[0]]) for row in rows])
     ys, y_ticks, y_labels = _grid_positions([json.loads(row[keys[1]]) for row in rows] if len(keys) > 1
                                             else [0.0] * len(rows))
-    fig = Figure(figsize=(4.6 * len(formulations) + 1.0, 4.4), layout="constrained")
+    two_keys = len(keys) > 1  # then a row of upright labels stands below the next row's points: room for it
+    fig = Figure(figsize=(4.6 * len(formulations) + 1.0, 6.0 if two_keys else 4.4), layout="constrained")
     axes = fig.subplots(1, len(formulations), sharey=True, squeeze=False)[0]
     for ax, name in zip(axes, formulations):
         for x, y, row in zip(xs, ys, rows):
@@ -248,17 +254,18 @@ def plot_criteria_map(rows: list[dict], keys: list[str], formulations, criteria,
             ax.plot([x], [y], marker, color=color, ms=8, linestyle="none")
             nearest = tightest(criteria, columns)
             if nearest is not None:
-                # one varied key: upright above its point, so that neighbouring jams' labels do not overlap
-                upright = {"xytext": (0, 8), "rotation": 90, "ha": "center", "va": "bottom"} if len(keys) < 2 else \
-                    {"xytext": (6, 4)}
+                # upright above its point, so that neighbouring jams' labels do not overlap
                 ax.annotate(f"{nearest.name}\n{columns[nearest.column('margin')]:+.3g} {nearest.displayed_unit}",
-                            (x, y), textcoords="offset points", fontsize=6, **upright)
+                            (x, y), textcoords="offset points", fontsize=6, xytext=(0, 8), rotation=90,
+                            ha="center", va="bottom")
         ax.set_title(name, fontsize=9)
         ax.set_xlabel(keys[0])
         if x_ticks is not None:
             ax.set_xticks(x_ticks, x_labels, rotation=30, fontsize=7)
+        elif _spans_decades(xs):
+            ax.set_xscale("log")
         ax.grid(True, alpha=0.3)
-        ax.margins(0.2)
+        ax.margins(x=0.2, y=0.6 if two_keys else 0.2)
     axes[0].set_ylabel(keys[1] if len(keys) > 1 else "")
     if y_ticks is not None:
         axes[0].set_yticks(y_ticks, y_labels, fontsize=7)
