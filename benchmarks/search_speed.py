@@ -68,12 +68,13 @@ def describe(point) -> str:
     return f"{work_text} units, {seconds:.1f} s"
 
 
-def run(scenario, formulation: str, work_limit: int, lp, target_deg: float) -> dict:
-    """One search with ``work_limit``: its answer, timeline and the work to each mark."""
+def run(scenario, problem, formulation: str, work_limit: int, lp, target_deg: float) -> dict:
+    """One search of ``problem`` (``scenario``'s) with ``work_limit``: its answer, timeline and the work to each
+    mark."""
     options = dataclasses.replace(scenario.solver, work_limit=work_limit)
     load = os.getloadavg()[0]
     started = time.perf_counter()
-    found = solve_formulation(build_problem(scenario).problem, formulation, options, lp_result=lp, progress=False)
+    found = solve_formulation(problem, formulation, options, lp_result=lp, progress=False)
     wall_s = time.perf_counter() - started
     answer = finite(found.psi_tf_deg)
     marks = {"answer": reached(found.timeline, answer), "target": reached(found.timeline, target_deg)}
@@ -99,10 +100,11 @@ def main():
     if None in limits:
         parser.error(f"scenario {args.scenario!r} has no solver.work_limit: give --work-limits")
     print(f"versions: {versions()}; load average {os.getloadavg()}", flush=True)
-    lp = solve_formulation(build_problem(scenario).problem, "constraints", scenario.solver, progress=False)
+    problem = build_problem(scenario).problem  # the trim and linearization, once for every work limit
+    lp = solve_formulation(problem, "constraints", scenario.solver, progress=False)
     rows = []
     for limit in limits:
-        row = run(scenario, args.formulation, limit, lp, args.target)
+        row = run(scenario, problem, args.formulation, limit, lp, args.target)
         rows.append(row)
         print(f"\n{args.scenario} {args.formulation}, work limit {limit}: psi(tf) {row['psi_tf_deg']!r} deg, "
               f"{row['work']} units, stopped by {row['limit_hit'] or 'nothing (it ended)'}, {row['wall_s']:.1f} s "

@@ -240,10 +240,10 @@ def plot_criteria_map(rows: list[dict], keys: list[str], formulations, criteria,
         left the envelope fails every criterion, with no margin); a case whose formulation was not flown
         (no solution) is a grey cross.
     """
-    xs, x_ticks, x_labels = _grid_positions([json.loads(row[keys[0]]) for row in rows])
-    ys, y_ticks, y_labels = _grid_positions([json.loads(row[keys[1]]) for row in rows] if len(keys) > 1
-                                            else [0.0] * len(rows))
     two_keys = len(keys) > 1  # then a row of upright labels stands below the next row's points: room for it
+    xs, x_ticks, x_labels = _grid_positions([json.loads(row[keys[0]]) for row in rows])
+    ys, y_ticks, y_labels = _grid_positions([json.loads(row[keys[1]]) for row in rows] if two_keys
+                                            else [0.0] * len(rows))
     fig = Figure(figsize=(4.6 * len(formulations) + 1.0, 6.0 if two_keys else 4.4), layout="constrained")
     axes = fig.subplots(1, len(formulations), sharey=True, squeeze=False)[0]
     for ax, name in zip(axes, formulations):
@@ -266,10 +266,10 @@ def plot_criteria_map(rows: list[dict], keys: list[str], formulations, criteria,
             ax.set_xscale("log")
         ax.grid(True, alpha=0.3)
         ax.margins(x=0.2, y=0.6 if two_keys else 0.2)
-    axes[0].set_ylabel(keys[1] if len(keys) > 1 else "")
+    axes[0].set_ylabel(keys[1] if two_keys else "")
     if y_ticks is not None:
         axes[0].set_yticks(y_ticks, y_labels, fontsize=7)
-    if len(keys) < 2:
+    if not two_keys:
         axes[0].set_yticks([])
     fig.legend(handles=[Line2D([], [], marker=m, color=c, linestyle="none", label=what)
                         for c, m, what in (*_VERDICTS.values(), ("tab:gray", "x", "not flown"))],
