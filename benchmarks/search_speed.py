@@ -33,6 +33,7 @@ from pathlib import Path
 
 from certified import finite, first_within
 
+from flightval.errors import FlightvalError
 from flightval.optimize import solve_formulation
 from flightval.pipeline import build_problem
 from flightval.runfolder import versions
@@ -95,7 +96,10 @@ def main():
     parser.add_argument("--target", type=float, default=BEST_KNOWN_DEG, help="the value to reach, deg")
     parser.add_argument("--out", default="benchmarks/results/search_speed.json")
     args = parser.parse_args()
-    scenario = load_scenario(args.scenario)
+    try:
+        scenario = load_scenario(args.scenario)
+    except FlightvalError as error:  # one line, as the command line says it
+        parser.error(str(error))
     limits = args.work_limits or [scenario.solver.work_limit]
     if None in limits:
         parser.error(f"scenario {args.scenario!r} has no solver.work_limit: give --work-limits")
