@@ -51,18 +51,21 @@ PATTERN_TIME_LIMIT_S = 10.0
 #: PATTERN_TIME_LIMIT_S): it scales with the machine's speed at the time. A fixed 10 s cap cut, at a
 #: load average of 6 on 2 cores, warm LPs of 500 to 1350 iterations that ended by themselves in 3 to
 #: 14 s without it, and made the reference's answer with 20000 units -45.118 or -45.243 deg instead of
-#: -45.259. No cap at all let an LP on which HiGHS's dual simplex lost its way (status "Unknown",
-#: primal infeasibilities of 1e12 after it proved the pattern infeasible with perturbed costs; no
-#: simplex callback either) run 100 s for 369 iterations, to the whole budget's clock.
-WARM_CAP_COLD_LPS = 10.0
-#: A warm pattern LP the cap stops having done fewer work units per second than the cold LP divided
-#: by this has lost its way (legitimate ones ran at 0.4 to 1.3 times the cold rate, idle or loaded;
-#: the lost one at 1/360): it is refuted, as it would be idle, charged its whole allowance, and is not a
-#: limit the clock decided (RUNAWAY_CUTOFF now stops most such LPs first). This is a rate against the
-#: clock: HiGHS 1.16 calls back on few warm LPs (on the reference's 2 s horizon 17 of 118, with
-#: ``simplex_callback_frequency`` 1), and none of the slow ones (350 to 1100 iterations in 10 s)
-#: called back at all; the iteration limit bounds their iterations, not their seconds.
-LOST_RATE_FACTOR = 10.0
+#: -45.259. No cap at all let an LP on which HiGHS's dual simplex lost its way run to the whole
+#: budget's clock (below). On the envelope's +-4 deg case at 60 m/s, idle, the slowest warm LP that
+#: ended by itself took 7.1 cold LPs (3000 iterations in 8.0 s): 30 leaves a load that rises fourfold
+#: after the cold LP room before the cap mistakes such an LP for a stalled one.
+WARM_CAP_COLD_LPS = 30.0
+#: A warm pattern LP its cap stops (it did fewer than its iterations in WARM_CAP_COLD_LPS cold LPs' time)
+#: or that HiGHS ends without a verdict ("Unknown") has stalled: its dual simplex lost its way, as on
+#: the envelope's +-4 deg case at 60 m/s, where such an LP did 2031 iterations in its 12 s cap and 32
+#: more in the next 288 s when given 300 s. It is charged its whole allowance (the iterations before the
+#: cap depend on the clock) and solved again by interior point, from no basis, with the work this many
+#: times the cold LP's (itself an interior point solve): an answer the clock does not decide. A rate
+#: against the cold LP's decided that instead before, and a cap at ten cold LPs is itself such a rate,
+#: so the two disagreed on LPs near both (the same case, idle: one LP at 221 iterations/s against a
+#: threshold of 206, counted as the clock's).
+STALLED_RESOLVE_COLD_LPS = 2.0
 #: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
 #: to 1100 and a cold solve about 6300; a time cap instead (the cold solve's time) cut off, on a
 #: loaded machine, the very LPs that improved.
@@ -370,13 +373,14 @@ class _PatternSearch:
         free_blocks = sum(m is None for groups in pattern.values() for modes in groups.values() for m in modes)
         # one sub-problem may not eat the budget: the next pattern may be better. Counted in work, its work
         # bounds it, and a warm LP's clock cap scales with the machine's speed (_pattern_cap_s)
-        in_work, lost = self.budget.in_work, False
+        stalled = False
         if free_blocks:
             result = solve(fixed, "highspy", self.options,
                            budget=self.budget.phase("pattern", at_most_s=self._pattern_cap_s(SUB_MILP_TIME_LIMIT_S),
                                                     at_most_work=SUB_MILP_WORK))
         else:
             # a warm solve is cut off by its simplex iterations, which do not depend on the machine's load
+            binaries = fixed.col_lower[tr.integer]
             cold = self.cold_lp_s is None
             allowance = self.budget.grant("pattern", at_most_s=self._pattern_cap_s(PATTERN_TIME_LIMIT_S),
                                           at_most_work=None if cold else WARM_ITERATION_LIMIT)
@@ -384,17 +388,24 @@ class _PatternSearch:
             # iteration idle or loaded: what ends an infeasible pattern on which its dual simplex runs away
             cutoff = None if self.best is None else (self.best.objective
                                                      + RUNAWAY_CUTOFF * max(1.0, abs(self.best.objective)))
-            result = self.fixed_lp.solve(fixed.col_lower[tr.integer], allowance.seconds, allowance.work, cutoff)
-            lost = in_work and not cold and result.status == "time_limit" and self._lost_its_way(result)
-            # a lost LP is charged its whole allowance, not the iterations it did before the clock cut it: where
-            # the cap fell would otherwise move every later grant (README, "Same inputs, same answer")
-            self.budget.charge(allowance.work if lost else result.work,
-                               stopped_by="time" if result.status == "time_limit" and not lost else None,
-                               phase="pattern")
+            result = self.fixed_lp.solve(binaries, allowance.seconds, allowance.work, cutoff)
+            # not stalled but stopped: the whole budget's clock ran out. Counted in seconds, where a 10 s cap
+            # cuts legitimate LPs on a loaded machine, a stall is the clock's decision too
+            stalled = not cold and result.status in ("time_limit", "error") and self.budget.left_s() > 0
+            clock_decided = result.status == "time_limit" and not (stalled and self.budget.in_work)
+            self.budget.charge(allowance.work if stalled else result.work, phase="pattern",
+                               stopped_by="time" if clock_decided else None)
             if cold:
                 self.cold_lp_s, self.cold_lp_work = result.solve_time_s, result.work
-        # "lost": a warm LP the clock stopped after its dual simplex lost its way (_lost_its_way)
-        self.tried.append({"status": "lost" if lost else result.status, "objective": result.objective,
+            elif stalled and not self.budget.exhausted:
+                again = self.budget.grant("pattern: interior point",
+                                          at_most_s=self._pattern_cap_s(PATTERN_TIME_LIMIT_S),
+                                          at_most_work=int(STALLED_RESOLVE_COLD_LPS * max(self.cold_lp_work, 1)))
+                result = self.fixed_lp.solve(binaries, again.seconds, again.work, interior_point=True)
+                self.budget.charge(result.work, stopped_by="time" if result.status == "time_limit" else None,
+                                   phase="pattern: interior point")
+        # "stalled": a warm LP whose dual simplex lost its way, then solved by interior point (its status)
+        self.tried.append({"status": result.status, "stalled": stalled, "objective": result.objective,
                            "time_s": result.solve_time_s,
                            "free_blocks": free_blocks, "iterations": None if free_blocks else self.fixed_lp.iterations})
         if not result.has_solution:
@@ -406,16 +417,11 @@ class _PatternSearch:
     def _pattern_cap_s(self, in_seconds_s: float) -> float:
         """The clock cap of the next pattern's solve, s: counted in seconds ``in_seconds_s``; counted in work,
         none for the cold LP, then :data:`WARM_CAP_COLD_LPS` cold LPs, at least :data:`PATTERN_TIME_LIMIT_S`
-        (a lost LP is bounded by nothing else; a sub-MILP's root node is stopped at its callback number,
+        (a stalled LP is bounded by nothing else; a sub-MILP's root node is stopped at its callback number,
         :data:`flightval.solve.ROOT_CALLBACK_WORK`, and the cap is only its safety)."""
         if not self.budget.in_work:
             return in_seconds_s
         return math.inf if self.cold_lp_s is None else max(PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS * self.cold_lp_s)
-
-    def _lost_its_way(self, result: SolveResult) -> bool:
-        """Whether a pattern LP the clock stopped had gone far slower than the cold one (:data:`LOST_RATE_FACTOR`)."""
-        cold_rate = self.cold_lp_work / max(self.cold_lp_s, 1e-9)
-        return result.work / max(result.solve_time_s, 1e-9) < cold_rate / LOST_RATE_FACTOR
 
     def started(self, start: Start) -> bool:
         """Try ``start``'s point (its trajectory and pattern, or its command's simulation), then its

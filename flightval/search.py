@@ -275,8 +275,8 @@ def run_heuristic(tr: Transcription, lp_optimum: tuple[np.ndarray, np.ndarray], 
         native = pattern_search(tr, None, budget.phase("native search"), options=options, log=heuristic_log,
                                 starts=carried_starts(guide, tr), restarts=False)
     every = native.tried + ([] if found is None or found is native else found.tried)
-    lost, cut_off = (sum(t["status"] == status for t in every) for status in ("lost", "cutoff"))
-    summary.update({"time_s": budget.spent_s(), "patterns_tried": len(native.tried), "pattern_lps_lost": lost,
+    stalled, cut_off = sum(t.get("stalled", False) for t in every), sum(t["status"] == "cutoff" for t in every)
+    summary.update({"time_s": budget.spent_s(), "patterns_tried": len(native.tried), "pattern_lps_stalled": stalled,
                     "pattern_lps_cut_off": cut_off,
                     "best_deg": native.best.objective if native.best else None, "cold_lp_s": native.cold_lp_s})
     return HeuristicOutcome(native.best, summary, list(native.improvements), list(native.points), native.cold_lp_s,

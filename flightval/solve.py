@@ -28,7 +28,7 @@ from flightval import interrupt
 from flightval.budget import MINIMUM_SOLVE_S, MINIMUM_SOLVE_WORK, Allowance, Budget
 from flightval.console import c_output_to
 from flightval.errors import FlightvalError
-from flightval.options import BACKENDS, HIGHS_CHOOSES, SolverOptions
+from flightval.options import BACKENDS, HIGHS_CHOOSES, INTERIOR_POINT, SolverOptions
 from flightval.transcription import Transcription
 
 #: Primal and integrality feasibility tolerance given to HiGHS (its defaults are
@@ -601,7 +601,7 @@ class FixedBinaryLP:
         self.iterations = 0  # work units (iterations of every kind) of the last solve
 
     def solve(self, binaries: np.ndarray, time_limit_s: float, iteration_limit: int | None = None,
-              cutoff: float | None = None) -> SolveResult:
+              cutoff: float | None = None, interior_point: bool = False) -> SolveResult:
         """Optimum with the binaries (in column order of ``tr.integer``) fixed to ``binaries``.
 
         ``time_limit_s`` bounds this solve; ``iteration_limit`` (work units:
@@ -613,7 +613,10 @@ class FixedBinaryLP:
         dual feasible basis passes it (``objective_bound``), a lower bound on
         the optimum, so nothing below the cutoff is lost. A solve that reaches
         its optimum first (a warm start already optimal, the cold interior
-        point solve) ends optimal above it.
+        point solve) ends optimal above it. With ``interior_point``, this one
+        solve is HiGHS's interior point method with crossover, which starts
+        from no basis (the cutoff does not apply to it); without a solution
+        the warm solves go on from the last optimal basis.
         """
         h = self.highs
         # HiGHS holds its time limit against the run time summed over every run of this model
@@ -624,6 +627,8 @@ class FixedBinaryLP:
         h.setOptionValue("ipm_iteration_limit", max(limit // IPM_ITERATION_WORK, 1))
         values = np.asarray(binaries, dtype=float)
         h.changeColsBounds(len(self.columns), self.columns, values, values)
+        if interior_point:
+            h.setOptionValue("solver", INTERIOR_POINT)
         started = time.perf_counter()
         run_highs(h)
         elapsed = time.perf_counter() - started
@@ -634,12 +639,16 @@ class FixedBinaryLP:
         if ended.has_solution:
             self._basis = h.getBasis()
             h.setOptionValue("solver", "simplex")
-        elif ended.status != "infeasible" and self._basis is not None:
-            # a later assignment starts from the last optimal basis, not from this one's infeasibility
-            # certificate: only bounds change between solves, so that basis stays dual feasible (a
-            # cold start after each infeasible pattern cost up to 5 s on fault-logic-only). Setting a
-            # basis makes HiGHS compute its dual edge weights anew: 0.5 to 1.5 s on the reference
-            h.setBasis(self._basis)
+        else:
+            # the method of the solves before it: interior point until one found a basis, then simplex
+            h.setOptionValue("solver", "simplex" if self._basis is not None else INTERIOR_POINT)
+            if (interior_point or ended.status != "infeasible") and self._basis is not None:
+                # a later assignment starts from the last optimal basis, not from where this one stopped
+                # (an interior point run leaves none): only bounds change between solves, so that basis
+                # stays dual feasible. The dual simplex's own infeasibility certificate is kept instead (a
+                # cold start after each infeasible pattern cost up to 5 s on fault-logic-only): setting a
+                # basis makes HiGHS compute its dual edge weights anew, 0.5 to 1.5 s on the reference
+                h.setBasis(self._basis)
         return SolveResult("highspy", ended.status, ended.has_solution, ended.z, ended.objective, ended.objective,
                            None, elapsed, None, ended.status_text, f"HiGHS {h.version()}", work=self.iterations)
 

@@ -12,7 +12,7 @@ from toy_problems import ManualClock
 import flightval.solve
 from flightval.budget import MINIMUM_SOLVE_WORK, Budget, Grant
 from flightval.errors import FlightvalError
-from flightval.heuristic import PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS
+from flightval.heuristic import PATTERN_TIME_LIMIT_S, WARM_CAP_COLD_LPS, WARM_ITERATION_LIMIT
 from flightval.options import SolverOptions
 from flightval.search import search
 
@@ -187,31 +187,40 @@ def test_counted_in_work_a_pattern_lps_clock_cap_scales_with_the_cold_lps_time(f
         assert [cold_cap_s] + [cap_s for cap_s, _ in warm] == pytest.approx(expected_s, rel=1e-3)
 
 
-def test_a_pattern_lp_lost_when_the_clock_cut_it_costs_the_same_wherever_the_cut_fell(faulted, faulted_lp_optimum,
-                                                                                      monkeypatch):
+def test_a_pattern_lp_stalled_at_its_cap_costs_the_same_wherever_the_cap_fell_and_is_solved_by_interior_point(
+        faulted, faulted_lp_optimum, monkeypatch):
     solve_lp = flightval.solve.FixedBinaryLP.solve
-    found = []
-    for iterations_before_the_cut in (17, 230):
+
+    def run(stalled_call=None, iterations_before_the_cap=0):
         calls = []
 
-        def lost_third(lp, binaries, time_limit_s, iteration_limit=None, cutoff=None, done=iterations_before_the_cut,
-                       calls=calls):
-            result = solve_lp(lp, binaries, time_limit_s, iteration_limit, cutoff)
-            calls.append(iteration_limit)
-            if len(calls) != 3:
+        def stalls(lp, binaries, time_limit_s, iteration_limit=None, cutoff=None, interior_point=False):
+            result = solve_lp(lp, binaries, time_limit_s, iteration_limit, cutoff, interior_point)
+            calls.append((iteration_limit, interior_point, result))
+            if len(calls) - 1 != stalled_call:
                 return result
-            # the dual simplex lost its way: the clock cap stopped it after some iterations, far slower than cold
+            # the dual simplex lost its way: the clock cap stopped it after some iterations
             return dataclasses.replace(result, status="time_limit", has_solution=False, z=None, objective=None,
-                                       solve_time_s=1e4, work=done)
+                                       solve_time_s=1e4, work=iterations_before_the_cap)
 
-        monkeypatch.setattr(flightval.solve.FixedBinaryLP, "solve", lost_third)
+        monkeypatch.setattr(flightval.solve.FixedBinaryLP, "solve", stalls)
         budget = Budget(1e6, work_limit=20_000)
         result = search(faulted, "mld-paper", SolverOptions(work_limit=20_000), budget, lp_optimum=faulted_lp_optimum)
-        assert len(calls) > 3 and calls[2] is not None  # the third LP was a warm one, with an iteration limit
-        found.append((result, budget))
-    (first, first_budget), (other, other_budget) = found
-    assert first.heuristic["pattern_lps_lost"] == other.heuristic["pattern_lps_lost"] == 1
-    assert first_budget.clock_stops == other_budget.clock_stops == {}  # refuted as idle: not the clock's decision
-    assert [g.work for g in first_budget.grants] == [g.work for g in other_budget.grants]
-    assert first_budget.work_spent() == other_budget.work_spent()
-    assert np.array_equal(first.solve.z, other.solve.z)
+        return result, budget, calls
+
+    plain, _, plain_calls = run()
+    assert plain.heuristic["pattern_lps_stalled"] == 0 and not any(ipm for _, ipm, _ in plain_calls)
+    warm = [i for i, (limit, _, _) in enumerate(plain_calls) if limit == WARM_ITERATION_LIMIT]
+    # an infeasible pattern and a feasible one: interior point, from no basis, gives the dual simplex's verdict
+    for stalled_call in (warm[0], next(i for i in warm if plain_calls[i][2].status == "optimal")):
+        (first, first_budget, first_calls), (other, other_budget, _) = (run(stalled_call, done) for done in (17, 230))
+        assert first.heuristic["pattern_lps_stalled"] == other.heuristic["pattern_lps_stalled"] == 1
+        assert [ipm for _, ipm, _ in first_calls] == [i == stalled_call + 1 for i in range(len(first_calls))]
+        alone, again = plain_calls[stalled_call][2], first_calls[stalled_call + 1][2]
+        assert again.status == alone.status and again.has_solution == alone.has_solution
+        assert (again.objective is None) == (alone.objective is None)
+        assert (again.objective or 0.0) == pytest.approx(alone.objective or 0.0, rel=1e-7, abs=1e-9)
+        assert first_budget.clock_stops == other_budget.clock_stops == {}  # not the clock's decision
+        assert [g.work for g in first_budget.grants] == [g.work for g in other_budget.grants]
+        assert first_budget.work_spent() == other_budget.work_spent()
+        assert np.array_equal(first.solve.z, other.solve.z)
