@@ -64,7 +64,7 @@ WARM_CAP_COLD_LPS = 30.0
 #: times the cold LP's (itself an interior point solve): an answer the clock does not decide. A rate
 #: against the cold LP's decided that instead before, and a cap at ten cold LPs is itself such a rate,
 #: so the two disagreed on LPs near both (the same case, idle: one LP at 221 iterations/s against a
-#: threshold of 206, counted as the clock's).
+#: threshold of 174, counted as the clock's; the other at 168, just below it).
 STALLED_RESOLVE_COLD_LPS = 2.0
 #: Simplex iterations a warm pattern LP may take. On the reference the moves that improved took 150
 #: to 1100 and a cold solve about 6300; a time cap instead (the cold solve's time) cut off, on a
