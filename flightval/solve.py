@@ -638,17 +638,15 @@ class FixedBinaryLP:
             self.reduced_costs = np.array(ended.solution.col_dual)[self.columns]
         if ended.has_solution:
             self._basis = h.getBasis()
-            h.setOptionValue("solver", "simplex")
-        else:
-            # the method of the solves before it: interior point until one found a basis, then simplex
-            h.setOptionValue("solver", "simplex" if self._basis is not None else INTERIOR_POINT)
-            if (interior_point or ended.status != "infeasible") and self._basis is not None:
-                # a later assignment starts from the last optimal basis, not from where this one stopped
-                # (an interior point run leaves none): only bounds change between solves, so that basis
-                # stays dual feasible. The dual simplex's own infeasibility certificate is kept instead (a
-                # cold start after each infeasible pattern cost up to 5 s on fault-logic-only): setting a
-                # basis makes HiGHS compute its dual edge weights anew, 0.5 to 1.5 s on the reference
-                h.setBasis(self._basis)
+        elif (interior_point or ended.status != "infeasible") and self._basis is not None:
+            # a later assignment starts from the last optimal basis, not from where this one stopped (an
+            # interior point run leaves none): only bounds change between solves, so that basis stays dual
+            # feasible. The dual simplex's own infeasibility certificate is kept instead (a cold start after
+            # each infeasible pattern cost up to 5 s on fault-logic-only): setting a basis makes HiGHS
+            # compute its dual edge weights anew, 0.5 to 1.5 s on the reference
+            h.setBasis(self._basis)
+        # interior point until a solve found a basis (the cold one), warm dual simplex from it after
+        h.setOptionValue("solver", "simplex" if self._basis is not None else INTERIOR_POINT)
         return SolveResult("highspy", ended.status, ended.has_solution, ended.z, ended.objective, ended.objective,
                            None, elapsed, None, ended.status_text, f"HiGHS {h.version()}", work=self.iterations)
 
