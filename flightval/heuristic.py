@@ -330,9 +330,9 @@ def solution_block_modes(tr: Transcription, z: np.ndarray) -> Pattern:
 class _PatternSearch:
     """One search's state: the best point, its modes and LP reduced costs, every pattern tried, the commands."""
 
-    def __init__(self, tr: Transcription, budget: Budget, options: SolverOptions, log):
+    def __init__(self, tr: Transcription, budget: Budget, options: SolverOptions, log, warm_lps: bool = True):
         self.tr, self.budget, self.options, self.log = tr, budget, options, log
-        self.fixed_lp = FixedBinaryLP(tr, options)
+        self.fixed_lp = FixedBinaryLP(tr, options, warm=warm_lps)
         self.best: SolveResult | None = None
         self.best_modes = self.best_reduced_costs = None
         self.tried, self.seen, self.improvements, self.commands, self.points = [], set(), [], [], []
@@ -390,8 +390,10 @@ class _PatternSearch:
                                                      + RUNAWAY_CUTOFF * max(1.0, abs(self.best.objective)))
             result = self.fixed_lp.solve(binaries, allowance.seconds, allowance.work, cutoff)
             # not stalled but stopped: the whole budget's clock ran out. Counted in seconds, where a 10 s cap
-            # cuts legitimate LPs on a loaded machine, a stall is the clock's decision too
-            stalled = not cold and result.status in ("time_limit", "error") and self.budget.left_s() > 0
+            # cuts legitimate LPs on a loaded machine, a stall is the clock's decision too. Every LP solved
+            # cold has no basis to stall from: its cap is the clock's
+            stalled = (self.fixed_lp.warm and not cold and result.status in ("time_limit", "error")
+                       and self.budget.left_s() > 0)
             clock_decided = result.status == "time_limit" and not (stalled and self.budget.in_work)
             self.budget.charge(allowance.work if stalled else result.work, phase="pattern",
                                stopped_by="time" if clock_decided else None)
@@ -513,15 +515,15 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
                    options: SolverOptions | None = None, log=None,
                    amplifications: tuple[float, ...] = AMPLIFICATIONS,
                    starts: list[Start] | None = None, restarts: bool = True,
-                   patience: int | None = None) -> HeuristicResult:
+                   patience: int | None = None, warm_lps: bool = True) -> HeuristicResult:
     """Search mode patterns from simulations of commands; see module docstring.
 
     From each start, the improved command's own simulated pattern is tried
     next; when those run out, the best pattern's neighbours
     (:func:`neighbour_moves`, ranked by :func:`move_estimates`) are tried
     while one improves it, each improvement's pattern again first. Patterns
-    with every binary fixed are LPs, re-solved warm
-    (:class:`flightval.solve.FixedBinaryLP`).
+    with every binary fixed are LPs, re-solved warm unless ``warm_lps`` is
+    False (:class:`flightval.solve.FixedBinaryLP`).
 
     Parameters
     ----------
@@ -545,6 +547,11 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
     patience : int, optional
         Take a pattern as a local optimum once this many of its neighbours
         (most promising first) did not improve on it; None tries them all.
+    warm_lps : bool
+        Re-solve each pattern's LP warm from the last basis by dual simplex
+        (True), or solve every one cold by interior point
+        (:class:`flightval.solve.FixedBinaryLP`'s ``warm``), where the warm
+        dual simplex stalls; either way within the same work per LP.
     log : callable, optional
         Called with a one-line message per improvement its printed value shows: the value, what found
         it, the work spent (the caller's clock leads the line).
@@ -556,7 +563,7 @@ def pattern_search(tr: Transcription, lp_control: np.ndarray | None, budget: Bud
         are seconds since ``budget`` began.
     """
     started = budget.elapsed_s()
-    search = _PatternSearch(tr, budget, options or SolverOptions(), log)
+    search = _PatternSearch(tr, budget, options or SolverOptions(), log, warm_lps)
     # within the bounds and any command rate limit: the rows every pattern's sub-problem inherits
     if starts is None:
         starts = [Start(tr.problem.admissible_command(s * lp_control)) for s in amplifications]

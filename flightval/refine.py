@@ -358,7 +358,11 @@ def _searched_from(tr: Transcription, start: SolveResult, center: np.ndarray, op
     command (without a point of that LP, from ``center``), status ``"heuristic"``; ``start`` where neither has
     a point."""
     command = tr.unpack(start.z)[1] if start.has_solution else center
-    found = pattern_search(tr, command, budget, options=options, log=log, amplifications=(1.0,))
+    # every pattern LP cold, by interior point: on the time-varying model (every A_k full, the matrix's
+    # coefficients 1e-9 to 1e2) HiGHS's warm dual simplex stalled on 6 of 21 pattern LPs of one iteration
+    # of tests/scenarios/refine_short.toml, each until its 16 to 24 s cap, where interior point solved
+    # each pattern in 0.4 to 0.9 s and 900 to 1100 work units, as many as the warm LPs that did not stall
+    found = pattern_search(tr, command, budget, options=options, log=log, amplifications=(1.0,), warm_lps=False)
     candidates = [r for r in (found.best, start) if r is not None and r.has_solution]
     if not candidates:
         return start

@@ -584,10 +584,14 @@ class FixedBinaryLP:
 
     A pattern search changes a few binaries between solves; HiGHS's dual
     simplex then starts from the last basis instead of from scratch (the
-    reference LP takes about 6000 iterations cold).
+    reference LP takes about 6000 iterations cold). With ``warm`` False every
+    solve is the cold one instead, interior point with crossover from no
+    basis: where the warm dual simplex stalls (the time-varying problems of
+    refinement, :func:`flightval.refine.solve_in_trust_region`).
     """
 
-    def __init__(self, tr: Transcription, options: SolverOptions):
+    def __init__(self, tr: Transcription, options: SolverOptions, warm: bool = True):
+        self.warm = warm
         self.columns = np.flatnonzero(tr.integer)
         # the first solve is cold: interior point with crossover took 1.3 s of CPU against dual
         # simplex's 2.0 s on the reference's pattern LP, and leaves the basis the warm solves start from
@@ -627,6 +631,7 @@ class FixedBinaryLP:
         h.setOptionValue("ipm_iteration_limit", max(limit // IPM_ITERATION_WORK, 1))
         values = np.asarray(binaries, dtype=float)
         h.changeColsBounds(len(self.columns), self.columns, values, values)
+        interior_point = interior_point or not self.warm
         if interior_point:
             h.setOptionValue("solver", INTERIOR_POINT)
         started = time.perf_counter()
@@ -638,7 +643,7 @@ class FixedBinaryLP:
             self.reduced_costs = np.array(ended.solution.col_dual)[self.columns]
         if ended.has_solution:
             self._basis = h.getBasis()
-        elif (interior_point or ended.status != "infeasible") and self._basis is not None:
+        elif self.warm and (interior_point or ended.status != "infeasible") and self._basis is not None:
             # a later assignment starts from the last optimal basis, not from where this one stopped (an
             # interior point run leaves none): only bounds change between solves, so that basis stays dual
             # feasible. The dual simplex's own infeasibility certificate is kept instead (a cold start after
@@ -646,7 +651,7 @@ class FixedBinaryLP:
             # compute its dual edge weights anew, 0.5 to 1.5 s on the reference
             h.setBasis(self._basis)
         # interior point until a solve found a basis (the cold one), warm dual simplex from it after
-        h.setOptionValue("solver", "simplex" if self._basis is not None else INTERIOR_POINT)
+        h.setOptionValue("solver", "simplex" if self.warm and self._basis is not None else INTERIOR_POINT)
         return SolveResult("highspy", ended.status, ended.has_solution, ended.z, ended.objective, ended.objective,
                            None, elapsed, None, ended.status_text, f"HiGHS {h.version()}", work=self.iterations)
 

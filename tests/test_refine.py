@@ -14,9 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import flightval.solve
 from flightval import cli, plots
 from flightval.actuator_logic import Limits, depth_in_margins, exact_successor
 from flightval.aircraft import rate_state
+from flightval.budget import Budget
 from flightval.cli import _print_optimize_table
 from flightval.errors import FlightvalError
 from flightval.heuristic import simulated_block_modes
@@ -24,6 +26,7 @@ from flightval.linearize import linearize_along, state_vector
 from flightval.logics.exact import MARGINS
 from flightval.objective import Objective
 from flightval.optimize import solve_formulation
+from flightval.options import SolverOptions
 from flightval.pipeline import build_problem
 from flightval.refine import (
     INITIAL_RADIUS_RAD,
@@ -41,6 +44,7 @@ from flightval.refine import (
     refine_formulation,
     refine_template,
     saturated_predictions,
+    solve_in_trust_region,
     stationary,
     terminal_within,
     time_varying_problem,
@@ -659,3 +663,27 @@ def test_refinement_judges_by_the_objective_asked_for_not_the_heading(tmp_path, 
     heading, difference, _ = refine_figures(drawn)["convergence"].axes
     assert (heading.get_ylabel(), difference.get_ylabel()) == ("p(tf) (deg/s), maximized",
                                                                "|JSBSim − predicted| (deg/s)")
+
+
+def test_a_refined_milps_pattern_lps_are_each_solved_cold_and_find_what_warm_ones_do(faulted, faulted_lp_optimum,
+                                                                                      monkeypatch):
+    """Refinement's pattern search solves every pattern LP by interior point from no basis (the warm dual simplex
+    stalled on the time-varying problems); on the faulted toy it ends at the point a warm search ends at."""
+    made = []
+    init = flightval.solve.FixedBinaryLP.__init__
+
+    def recorded(lp, tr, options, warm=True):
+        made.append(warm)
+        init(lp, tr, options, warm=forced if forced is not None else warm)
+
+    monkeypatch.setattr(flightval.solve.FixedBinaryLP, "__init__", recorded)
+    center = faulted_lp_optimum[1]
+    found = {}
+    for forced in (None, True):
+        _, found[forced] = solve_in_trust_region(faulted, "mld-paper", center, math.radians(30.0), [{}],
+                                                 SolverOptions(work_limit=20_000), Budget(600.0, work_limit=20_000))
+    assert made == [False, False]  # asked for cold both times (the second forced warm)
+    cold, warm = found[None], found[True]
+    assert cold.status == warm.status == "heuristic" and cold.has_solution
+    assert cold.objective == pytest.approx(warm.objective, rel=1e-7)
+    assert np.allclose(cold.z, warm.z, atol=1e-6)

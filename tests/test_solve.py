@@ -36,7 +36,10 @@ def _cold(fixed):
                  SolverOptions(time_limit_s=60, threads=2))
 
 
-def test_fixed_binary_lp_warm_is_a_cold_solve_of_each_assignment_in_turn(faulted):
+@pytest.mark.parametrize("warm", [True, False])
+def test_fixed_binary_lp_warm_or_not_is_a_cold_solve_of_each_assignment_in_turn(faulted, warm):
+    """Warm, each solve after the first starts from the last basis (dual simplex); not warm (refinement's), each
+    is interior point from no basis, the first solve's method: the same verdicts and optima either way."""
     tr = transcribe(faulted, "mld-paper")
     lp_tr = transcribe(faulted, "constraints")
     lp_control = lp_tr.unpack(solve(lp_tr, "highspy", OPTIONS).z)[1]
@@ -47,13 +50,16 @@ def test_fixed_binary_lp_warm_is_a_cold_solve_of_each_assignment_in_turn(faulted
     # at the start the faulted servo is at zero deflection, not at its lower stop
     infeasible["faulted"]["mode"][0] = "lower_position"
     patterns = [simulated, free, infeasible, solution_block_modes(tr, optimum.z), simulated]
-    warm = FixedBinaryLP(tr, SolverOptions(time_limit_s=60, threads=1))
-    found, expected = [], []
+    lp = FixedBinaryLP(tr, SolverOptions(time_limit_s=60, threads=1), warm=warm)
+    found, expected, by_simplex = [], [], []
     for pattern in patterns:
         fixed = tr.fixed_modes(pattern)
-        found.append(warm.solve(fixed.col_lower[tr.integer], 60.0))
+        found.append(lp.solve(fixed.col_lower[tr.integer], 60.0))
+        by_simplex.append(lp.highs.getInfo().simplex_iteration_count > 0)
         # the cold solve runs with another thread count in between: the warm model must not mind
         expected.append(_cold(fixed))
+    # the first solve has no basis to start from; a warm one after it starts from the last optimal basis
+    assert by_simplex == [False] + [warm] * (len(patterns) - 1)
     assert [r.status for r in found] == [r.status for r in expected] == [
         "optimal", "optimal", "infeasible", "optimal", "optimal"]
     feasible = [0, 1, 3, 4]
