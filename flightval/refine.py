@@ -318,7 +318,7 @@ def trust_region(tr: Transcription, center: np.ndarray, radius_rad: float) -> Tr
 
 def solve_in_trust_region(problem: OptimalControlProblem, formulation: str, center: np.ndarray, radius_rad: float,
                           allowances: list[dict[str, tuple[float, float]]], options: SolverOptions, budget: Budget,
-                          log=None) -> tuple[Transcription, SolveResult]:
+                          log=None, warm_lps: bool = True) -> tuple[Transcription, SolveResult]:
     """``formulation`` of ``problem`` solved with its command within ``radius_rad`` of ``center`` (rad, deviations).
 
     The terminal states may end within the first of ``allowances`` (state ->
@@ -334,7 +334,8 @@ def solve_in_trust_region(problem: OptimalControlProblem, formulation: str, cent
     branch and bound is not run: on the reference's one-sample-block MILP its
     root node alone ran for minutes, bounded by nothing but the clock, where
     the search had found its point in about 5000 work units (README,
-    "Refine"). ``log`` gets the pattern search's lines.
+    "Refine"). ``log`` gets the pattern search's lines; ``warm_lps`` is the
+    pattern search's (:func:`flightval.heuristic.pattern_search`).
     """
     region = trust_region(transcribe(problem, formulation, encoding=options.encoding), center, radius_rad)
     for number, allowed in enumerate(allowances, start=1):
@@ -348,21 +349,17 @@ def solve_in_trust_region(problem: OptimalControlProblem, formulation: str, cent
         start = solve(dataclasses.replace(own_modes, integer=np.zeros_like(tr.integer)), "highspy", options,
                       budget=budget.phase("modes of the command refined around", share=START_SHARE))
         if start.has_solution or last:
-            return tr, _searched_from(tr, start, center, options, budget, log)
+            return tr, _searched_from(tr, start, center, options, budget, log, warm_lps)
     raise ValueError("solve_in_trust_region needs at least one terminal allowance")
 
 
 def _searched_from(tr: Transcription, start: SolveResult, center: np.ndarray, options: SolverOptions,
-                   budget: Budget, log) -> SolveResult:
+                   budget: Budget, log, warm_lps: bool) -> SolveResult:
     """The better of ``start`` (the LP of the modes refined around) and the pattern search's best from its
     command (without a point of that LP, from ``center``), status ``"heuristic"``; ``start`` where neither has
     a point."""
     command = tr.unpack(start.z)[1] if start.has_solution else center
-    # every pattern LP cold, by interior point: on the time-varying model (every A_k full, the matrix's
-    # coefficients 1e-9 to 1e2) HiGHS's warm dual simplex stalled on 6 of 21 pattern LPs of one iteration
-    # of tests/scenarios/refine_short.toml, each until its 16 to 24 s cap, where interior point solved
-    # each pattern in 0.4 to 0.9 s and 900 to 1100 work units, as many as the warm LPs that did not stall
-    found = pattern_search(tr, command, budget, options=options, log=log, amplifications=(1.0,), warm_lps=False)
+    found = pattern_search(tr, command, budget, options=options, log=log, amplifications=(1.0,), warm_lps=warm_lps)
     candidates = [r for r in (found.best, start) if r is not None and r.has_solution]
     if not candidates:
         return start
@@ -644,9 +641,15 @@ class _Refiner:
         """Iteration ``number``'s command, refined around ``best`` within ``radius_rad``: (Iteration, result or
         None)."""
         problem, _ = self.linearized()
+        # every pattern LP cold, by interior point: on the model along the flight (every A_k full, the
+        # matrix's coefficients 1e-9 to 1e2) HiGHS's warm dual simplex stalled on 6 of 21 pattern LPs of one
+        # iteration of tests/scenarios/refine_short.toml, each until its 16 to 24 s cap, where interior point
+        # solved each in 0.4 to 0.9 s and 900 to 1100 work units, as many as a warm LP that did not stall.
+        # Re-planning's plans keep them warm: on their coarser grid none stalled, and cold they took 1.2 to 1.4
+        # times as long (median, benchmarks/replan.py)
         tr, solved = solve_in_trust_region(problem, self.formulation, best.command_rad - self.offset, radius_rad,
                                            self.allowances(best), self.options, budget,
-                                           self.heuristic_log)
+                                           self.heuristic_log, warm_lps=False)
         work = budget.work_spent() - budget.work_started if budget.in_work else None
         if not solved.has_solution:
             return Iteration(number, radius_rad, solved.status, None, None, work=work), None

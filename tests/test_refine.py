@@ -665,25 +665,25 @@ def test_refinement_judges_by_the_objective_asked_for_not_the_heading(tmp_path, 
                                                                "|JSBSim − predicted| (deg/s)")
 
 
-def test_a_refined_milps_pattern_lps_are_each_solved_cold_and_find_what_warm_ones_do(faulted, faulted_lp_optimum,
-                                                                                      monkeypatch):
+def test_a_trust_region_search_with_cold_lps_solves_each_by_interior_point_and_finds_what_warm_ones_do(
+        faulted, faulted_lp_optimum, monkeypatch):
     """Refinement's pattern search solves every pattern LP by interior point from no basis (the warm dual simplex
-    stalled on the time-varying problems); on the faulted toy it ends at the point a warm search ends at."""
+    stalled on its time-varying problems); on the faulted toy it ends at the point a warm search ends at."""
     made = []
     init = flightval.solve.FixedBinaryLP.__init__
 
     def recorded(lp, tr, options, warm=True):
         made.append(warm)
-        init(lp, tr, options, warm=forced if forced is not None else warm)
+        init(lp, tr, options, warm=warm)
 
     monkeypatch.setattr(flightval.solve.FixedBinaryLP, "__init__", recorded)
-    center = faulted_lp_optimum[1]
     found = {}
-    for forced in (None, True):
-        _, found[forced] = solve_in_trust_region(faulted, "mld-paper", center, math.radians(30.0), [{}],
-                                                 SolverOptions(work_limit=20_000), Budget(600.0, work_limit=20_000))
-    assert made == [False, False]  # asked for cold both times (the second forced warm)
-    cold, warm = found[None], found[True]
+    for warm in (False, True):
+        _, found[warm] = solve_in_trust_region(faulted, "mld-paper", faulted_lp_optimum[1], math.radians(30.0), [{}],
+                                               SolverOptions(work_limit=20_000), Budget(600.0, work_limit=20_000),
+                                               warm_lps=warm)
+    assert made == [False, True]
+    cold, warm = found[False], found[True]
     assert cold.status == warm.status == "heuristic" and cold.has_solution
     assert cold.objective == pytest.approx(warm.objective, rel=1e-7)
     assert np.allclose(cold.z, warm.z, atol=1e-6)
