@@ -631,7 +631,6 @@ class FixedBinaryLP:
         h.setOptionValue("ipm_iteration_limit", max(limit // IPM_ITERATION_WORK, 1))
         values = np.asarray(binaries, dtype=float)
         h.changeColsBounds(len(self.columns), self.columns, values, values)
-        interior_point = interior_point or not self.warm
         if interior_point:
             h.setOptionValue("solver", INTERIOR_POINT)
         started = time.perf_counter()
@@ -650,7 +649,8 @@ class FixedBinaryLP:
             # each infeasible pattern cost up to 5 s on fault-logic-only): setting a basis makes HiGHS
             # compute its dual edge weights anew, 0.5 to 1.5 s on the reference
             h.setBasis(self._basis)
-        # interior point until a solve found a basis (the cold one), warm dual simplex from it after
+        # the next solve's method: interior point until a solve found a basis (the cold one), warm dual
+        # simplex from it after; not warm, interior point always (the constructor's method too)
         h.setOptionValue("solver", "simplex" if self.warm and self._basis is not None else INTERIOR_POINT)
         return SolveResult("highspy", ended.status, ended.has_solution, ended.z, ended.objective, ended.objective,
                            None, elapsed, None, ended.status_text, f"HiGHS {h.version()}", work=self.iterations)
